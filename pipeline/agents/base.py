@@ -1,0 +1,71 @@
+"""The small agent interface: an agent acts and observes; the runner owns the loop."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from pipeline.tasks.spec import TaskSpec
+
+
+@dataclass(frozen=True)
+class Transition:
+    """One observed instance `(s, a, r, s')` with its episode-end flags."""
+
+    state: np.ndarray
+    action: int
+    reward: float
+    next_state: np.ndarray
+    terminated: bool
+    truncated: bool
+
+
+class Agent(Protocol):
+    """What the runner needs of a learner (or of a fixed policy)."""
+
+    name: str
+
+    def act(self, state: np.ndarray) -> int:
+        """The action to take at `state` (the actual continuous state)."""
+        ...
+
+    def observe(self, transition: Transition) -> None:
+        """Learn from one transition, right after it happened."""
+        ...
+
+    def end_episode(self) -> dict[str, float]:
+        """Called after the last transition of an episode; returns per-episode statistics."""
+        ...
+
+    def params(self) -> dict[str, Any]:
+        """The agent's parameters, JSON-serializable (stored in manifests and run folders)."""
+        ...
+
+
+AgentFactory = Callable[[TaskSpec, int], Agent]
+"""Builds an agent for a task from a seed."""
+
+AGENTS: dict[str, AgentFactory] = {}
+"""Registry of agents by name; each module adds its own entry."""
+
+
+def register_agent(name: str) -> Callable[[AgentFactory], AgentFactory]:
+    """Decorator that adds a factory to `AGENTS` under `name`."""
+
+    def add(factory: AgentFactory) -> AgentFactory:
+        AGENTS[name] = factory
+        return factory
+
+    return add
+
+
+def make_agent(name: str, task: TaskSpec, seed: int) -> Agent:
+    """Build the agent registered as `name`, or a `ValueError` listing the names."""
+    try:
+        factory = AGENTS[name]
+    except KeyError:
+        raise ValueError(f"unknown agent {name!r}; choose one of {', '.join(sorted(AGENTS))}") from None
+    return factory(task, seed)

@@ -1,0 +1,73 @@
+"""Agents with no learning: a uniform random policy and an energy-pumping bang-bang policy."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from pipeline.agents.base import Transition, register_agent
+from pipeline.tasks.spec import TaskSpec
+
+
+class RandomAgent:
+    """Uniformly random actions from its own seeded generator."""
+
+    name = "random"
+
+    def __init__(self, task: TaskSpec, seed: int) -> None:
+        self.task = task
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, state: np.ndarray) -> int:
+        return int(self.rng.integers(self.task.n_actions))
+
+    def observe(self, transition: Transition) -> None:
+        pass
+
+    def end_episode(self) -> dict[str, float]:
+        return {}
+
+    def params(self) -> dict[str, Any]:
+        return {"seed": self.seed}
+
+
+class BangBangAgent:
+    """Push each spatial dimension in the direction of its velocity (energy pumping).
+
+    With several dimensions it alternates between them step by step. Actions
+    are found from the task's pushes, not from their names.
+    """
+
+    name = "bang-bang"
+
+    def __init__(self, task: TaskSpec, seed: int = 0) -> None:
+        self.task = task
+        pushes = np.array([a.push for a in task.actions])
+        self._velocity = [i for i, v in enumerate(task.variables) if v.unit == "position/step"]
+        # For each dimension d: (action pushing d negative, action pushing d positive).
+        self._actions = [
+            (int(np.argmin(pushes[:, d])), int(np.argmax(pushes[:, d]))) for d in range(pushes.shape[1])
+        ]
+        self._t = 0
+
+    def act(self, state: np.ndarray) -> int:
+        d = self._t % len(self._actions)
+        self._t += 1
+        negative, positive = self._actions[d]
+        return positive if state[self._velocity[d]] >= 0 else negative
+
+    def observe(self, transition: Transition) -> None:
+        pass
+
+    def end_episode(self) -> dict[str, float]:
+        self._t = 0
+        return {}
+
+    def params(self) -> dict[str, Any]:
+        return {}
+
+
+register_agent("random")(RandomAgent)
+register_agent("bang-bang")(BangBangAgent)

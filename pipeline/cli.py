@@ -1,0 +1,73 @@
+"""The `timbrel` command: it parses arguments and calls the pipeline, nothing more."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+import pipeline
+
+
+class CliError(Exception):
+    """An error to show the user as one line, with a non-zero exit."""
+
+
+def cmd_tasks(args: argparse.Namespace) -> int:
+    from pipeline.tasks import SPECS
+
+    print(f"{'task':<16} {'gymnasium id':<36} {'force':>7} {'goal':<18} {'variables':<36} actions")
+    for spec in SPECS.values():
+        goal = " and ".join(f"{n}>={t}" for n, t in spec.goal) if spec.goal else "none"
+        variables = ", ".join(f"{v.name}[{v.low:g},{v.high:g}]" for v in spec.variables)
+        print(
+            f"{spec.id:<16} {spec.gym_id:<36} {spec.force:>7g} {goal:<18} {variables:<36} "
+            f"{', '.join(spec.action_names)}"
+        )
+    print(
+        "\nAll tasks: reward -1 per step, at most 500 steps, gravity 0.0025*cos(3p) "
+        "(the paper's 0.025 is an erratum), start x=-pi/6 (and y=-pi/6) at rest, "
+        "positions perturbed by U[-0.005, 0.005] once per trial."
+    )
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from pipeline.experiments.demo import DemoConfig, main
+
+    main(DemoConfig(seed=args.seed))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="timbrel",
+        description="TIMBREL: transfer instances from a source task into Fitted R-MAX on a target task "
+        "(Taylor, Jong & Stone, ECML 2008).",
+    )
+    parser.add_argument("--version", action="version", version=f"timbrel {pipeline.__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("tasks", help="list the Mountain Car tasks, their variables, actions and physics")
+    p.set_defaults(func=cmd_tasks)
+
+    p = sub.add_parser("demo", help="run the main job end to end in a few minutes")
+    p.add_argument("--seed", type=int, default=0, help="seed of the run (default: 0)")
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (CliError, ValueError, FileNotFoundError) as exc:
+        print(f"timbrel {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"timbrel {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Running agents on tasks: the trial runner, the paper's experiments, benchmarks."""

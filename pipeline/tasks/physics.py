@@ -1,0 +1,51 @@
+"""Generalized Mountain Car dynamics, shared by the 2D and 3D tasks.
+
+The public RL-Library / Sutton code, one update per spatial dimension d:
+
+    v_d += force * push_d - gravity * cos(3 p_d);  v_d = clip(v_d, -0.07, 0.07)
+    p_d += v_d;                                    p_d = clip(p_d, -1.2, 0.6)
+
+then a wall stops the velocity of a dimension that hits it: the left wall only
+in 2D, both walls in 3D (RL-Library's 3D code).
+
+Erratum: the paper prints the gravity term as `-0.025 cos(3x)`. Every public
+implementation uses 0.0025; with 0.025 the goal is unreachable under the 0.07
+velocity bound. We use 0.0025.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+POSITION_MIN = -1.2
+POSITION_MAX = 0.6
+SPEED_MAX = 0.07
+GRAVITY = 0.0025
+
+
+def step_dynamics(
+    position: np.ndarray,
+    velocity: np.ndarray,
+    push: np.ndarray,
+    force: float,
+    gravity: float = GRAVITY,
+    right_wall: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One step of every spatial dimension; returns new (position, velocity) arrays.
+
+    Works elementwise, so the arrays may hold one dimension each of one car or
+    many cars at once.
+    """
+    velocity = velocity + force * push - gravity * np.cos(3.0 * position)
+    velocity = np.clip(velocity, -SPEED_MAX, SPEED_MAX)
+    position = np.clip(position + velocity, POSITION_MIN, POSITION_MAX)
+    stopped = (position == POSITION_MIN) & (velocity < 0)
+    if right_wall:
+        stopped |= (position == POSITION_MAX) & (velocity > 0)
+    velocity = np.where(stopped, 0.0, velocity)
+    return position, velocity
+
+
+def height(position: np.ndarray) -> np.ndarray:
+    """Height of the mountain above a position: `sin(3 p)` (summed over dimensions in 3D)."""
+    return np.sin(3.0 * np.asarray(position))

@@ -1,0 +1,1 @@
+"""Replay of timbrel runs and datasets in the rerun viewer (built on `pipeline`)."""
