@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from pipeline.agents.base import Transition, register_agent
+from pipeline.agents.base import Transition, no_options, register_agent
+from pipeline.agents.instances import InstanceSource
 from pipeline.tasks.spec import TaskSpec
 
 
@@ -69,5 +71,17 @@ class BangBangAgent:
         return {}
 
 
-register_agent("random")(RandomAgent)
-register_agent("bang-bang")(BangBangAgent)
+@register_agent("random")
+def _random(
+    task: TaskSpec, seed: int, options: Mapping[str, Any] | None = None, source: InstanceSource | None = None
+) -> RandomAgent:
+    no_options("random", options, source)
+    return RandomAgent(task, seed)
+
+
+@register_agent("bang-bang")
+def _bang_bang(
+    task: TaskSpec, seed: int, options: Mapping[str, Any] | None = None, source: InstanceSource | None = None
+) -> BangBangAgent:
+    no_options("bang-bang", options, source)
+    return BangBangAgent(task, seed)

@@ -1,0 +1,42 @@
+"""Where a model-based learner can get instances besides its own experience.
+
+Fitted R-MAX builds the model of `(x, a)` from its own instances first; when
+their total weight falls short of the exploration threshold it asks an
+`InstanceSource` (TIMBREL's mapping stage) for more. The source answers in the
+*target* task's raw coordinates, already translated; the learner weighs them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Neighbours:
+    """Up to `k` instances for each of `m` query states, nearest first.
+
+    Arrays are padded: `valid[i, j]` is False where query i has fewer than
+    `j + 1` instances.
+    """
+
+    states: np.ndarray
+    """(m, k, d) float64: instance states, in the target task's raw coordinates."""
+    next_states: np.ndarray
+    """(m, k, d) float64: their successors, same coordinates."""
+    rewards: np.ndarray
+    """(m, k) float64."""
+    terminated: np.ndarray
+    """(m, k) bool: the instance ended its episode at a goal."""
+    valid: np.ndarray
+    """(m, k) bool."""
+
+
+class InstanceSource(Protocol):
+    """Translated instances near target states, for one target action at a time."""
+
+    def neighbours(self, xs: np.ndarray, action: int, k: int) -> Neighbours:
+        """Up to `k` instances of target action `action` near each row of `xs` (m, d)."""
+        ...
