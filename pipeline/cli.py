@@ -39,6 +39,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from pipeline.experiments.bench import BenchConfig, main
+
+    main(list(args.names), BenchConfig(quick=args.quick, seed=args.seed))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="timbrel",
@@ -54,6 +61,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="run the main job end to end in a few minutes")
     p.add_argument("--seed", type=int, default=0, help="seed of the run (default: 0)")
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser(
+        "bench",
+        help="measure speed against baselines run in the same process",
+        description="Print a table of our speed next to a baseline measured in the same run, with the ratio.",
+    )
+    p.add_argument(
+        "names", nargs="*", help="benchmarks to run (default: all): store, agent, transfer, replay"
+    )
+    p.add_argument("--quick", action="store_true", help="tiny sizes (a smoke run, numbers not meaningful)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the benchmark runs (default: 0)")
+    p.set_defaults(func=cmd_bench)
     return parser
 
 
