@@ -1,0 +1,131 @@
+"""The instance averager phi^S: which instances of action a count at a state, and how much.
+
+An instance (s_i, a, r_i, s'_i) weighs `w_i = exp(-(|x - s_i| / b)^2)` at x
+(Euclidean in scaled units). Instances are taken nearest first (ties by
+arrival order); the first one that adds less than `min_fraction` of the
+cumulative weight so far ends the list (the original code: `sum == 0 or
+w / sum >= min_fraction`), and instances below `min_weight` never count.
+
+Incremental form (what makes learning fast): a new instance changes the
+list of x only if it is closer than the last included instance or its weight
+passes the cutoff against the whole current sum; it is then inserted and the
+list re-cut. Instances excluded before stay excluded (sums only grow), so
+the lists of every grid point can be kept exactly, capacity
+`floor(1 / min_fraction) + 2`, without ever looking at the other instances.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+
+@nb.njit(cache=True)
+def weight(d: float, b2: float) -> float:
+    return np.exp(-d * d / b2)
+
+
+@nb.njit(cache=True)
+def cutoff(dist: np.ndarray, count: int, b2: float, min_fraction: float) -> tuple[int, float]:
+    """How many of the nearest-first `dist[:count]` are included, and their total weight."""
+    total = 0.0
+    for k in range(count):
+        w = weight(dist[k], b2)
+        if total == 0.0 or w >= min_fraction * total:
+            total += w
+        else:
+            return k, total
+    return count, total
+
+
+@nb.njit(cache=True)
+def insert_instance(
+    grid: np.ndarray,
+    s: np.ndarray,
+    inst: int,
+    b2: float,
+    min_fraction: float,
+    min_weight: float,
+    lst_idx: np.ndarray,
+    lst_dist: np.ndarray,
+    cnt: np.ndarray,
+    wsum: np.ndarray,
+    changed: np.ndarray,
+) -> int:
+    """Offer instance `inst` at scaled state `s` to the lists of every grid point; return how many changed.
+
+    `lst_idx`, `lst_dist` (N, K), `cnt`, `wsum` (N,) are one action's lists; the
+    changed grid indices are written to `changed[:n]`.
+    """
+    n_grid, k_cap = lst_idx.shape
+    dims = s.shape[0]
+    n_changed = 0
+    for x in range(n_grid):
+        d2 = 0.0
+        for j in range(dims):
+            t = grid[x, j] - s[j]
+            d2 += t * t
+        d = np.sqrt(d2)
+        w = weight(d, b2)
+        if w < min_weight or (w == 0.0 and cnt[x] > 0):
+            continue
+        c = cnt[x]
+        if not (c == 0 or d < lst_dist[x, c - 1] or w >= min_fraction * wsum[x]):
+            continue
+        pos = c
+        while pos > 0 and lst_dist[x, pos - 1] > d:
+            pos -= 1
+        last = min(c, k_cap - 1)
+        for k in range(last, pos, -1):
+            lst_idx[x, k] = lst_idx[x, k - 1]
+            lst_dist[x, k] = lst_dist[x, k - 1]
+        lst_idx[x, pos] = inst
+        lst_dist[x, pos] = d
+        included, total = cutoff(lst_dist[x], min(c + 1, k_cap), b2, min_fraction)
+        cnt[x] = included
+        wsum[x] = total
+        changed[n_changed] = x
+        n_changed += 1
+    return n_changed
+
+
+@nb.njit(cache=True)
+def nearest_first(
+    q: np.ndarray,
+    states: np.ndarray,
+    n: int,
+    b2: float,
+    min_fraction: float,
+    min_weight: float,
+    out_idx: np.ndarray,
+    out_dist: np.ndarray,
+) -> tuple[int, float]:
+    """Brute force over `states[:n]`: the included instances at q, nearest first, and their total weight.
+
+    Keeps the K = len(out_idx) nearest (ties by index) and applies the cutoff.
+    """
+    k_cap = out_idx.shape[0]
+    dims = q.shape[0]
+    m = 0
+    for i in range(n):
+        d2 = 0.0
+        for j in range(dims):
+            t = states[i, j] - q[j]
+            d2 += t * t
+        d = np.sqrt(d2)
+        if m == k_cap and d >= out_dist[m - 1]:
+            continue
+        if weight(d, b2) < min_weight:
+            continue
+        pos = m if m < k_cap else k_cap - 1
+        while pos > 0 and out_dist[pos - 1] > d:
+            pos -= 1
+        last = m if m < k_cap else k_cap - 1
+        for k in range(last, pos, -1):
+            out_idx[k] = out_idx[k - 1]
+            out_dist[k] = out_dist[k - 1]
+        out_idx[pos] = i
+        out_dist[pos] = d
+        if m < k_cap:
+            m += 1
+    return cutoff(out_dist, m, b2, min_fraction)

@@ -1,0 +1,58 @@
+"""Reverse index of the rows' far entries: which (x, a) reference grid state y outside x's stencil.
+
+The planner needs the predecessors of a state whose value changed. Stencil
+predecessors are implicit (x = y - o); far ones (wall resets) are listed
+here per target y as codes `x * n_actions + a` with the probability, kept up
+to date as rows are rebuilt: `remove` before a rebuild, `add` after.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+
+@nb.njit(cache=True)
+def remove(xs: np.ndarray, a: int, n_actions: int, far_idx: np.ndarray, rev_code, rev_p, rev_n) -> None:
+    """Drop the entries of rows (x, a), x in xs, from the index (far_idx: that action's (N, F))."""
+    for x in xs:
+        code = x * n_actions + a
+        for j in range(far_idx.shape[1]):
+            t = far_idx[x, j]
+            if t < 0:
+                break
+            for e in range(rev_n[t]):
+                if rev_code[t, e] == code:
+                    last = rev_n[t] - 1
+                    rev_code[t, e] = rev_code[t, last]
+                    rev_p[t, e] = rev_p[t, last]
+                    rev_n[t] = last
+                    break
+
+
+@nb.njit(cache=True)
+def add(xs: np.ndarray, a: int, n_actions: int, far_idx, far_p, rev_code, rev_p, rev_n) -> int:
+    """Add the entries of rows (x, a); return 0, or the capacity needed if the index is too small.
+
+    Nothing is added when the capacity is short, so the call can be repeated after growing.
+    """
+    need = rev_n.copy()
+    for x in xs:
+        for j in range(far_idx.shape[1]):
+            t = far_idx[x, j]
+            if t < 0:
+                break
+            need[t] += 1
+    most = need.max() if need.shape[0] else 0
+    if most > rev_code.shape[1]:
+        return most
+    for x in xs:
+        code = x * n_actions + a
+        for j in range(far_idx.shape[1]):
+            t = far_idx[x, j]
+            if t < 0:
+                break
+            rev_code[t, rev_n[t]] = code
+            rev_p[t, rev_n[t]] = far_p[x, j]
+            rev_n[t] += 1
+    return 0

@@ -1,0 +1,115 @@
+"""Fitted R-MAX (Jong & Stone 2007; Algorithm 1 of Taylor, Jong & Stone 2008), registered as `fitted-rmax`.
+
+After every observed transition the instance joins D^a, the rows of the
+(x, a) it reaches are rebuilt (`model.py`) and the values are re-planned
+warm from the changed states until the Bellman residual is <= 0.01
+(`planner.py`). The action is greedy on Q computed at the actual continuous
+state, ties to the lowest action index. The agent draws no random numbers;
+`seed` is kept only for its parameters.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from pipeline.agents.base import Transition, register_agent
+from pipeline.agents.instances import InstanceSource
+from pipeline.agents.model import FittedModel
+from pipeline.agents.planner import bellman_residual, plan_worklist, value_iteration
+from pipeline.agents.rmax_config import FittedRMaxConfig, resolve_config
+from pipeline.tasks.spec import TaskSpec
+
+
+class FittedRMaxAgent:
+    """Model-based, optimistic, greedy: the learner on both sides of TIMBREL."""
+
+    name = "fitted-rmax"
+
+    def __init__(
+        self,
+        task: TaskSpec,
+        cfg: FittedRMaxConfig | None = None,
+        source: InstanceSource | None = None,
+        seed: int = 0,
+        preset: str = "paper",
+    ) -> None:
+        self.task, self.seed, self.preset = task, seed, preset
+        self.cfg = cfg or FittedRMaxConfig()
+        self.model = FittedModel(task, self.cfg, source)
+        self.V = np.full(self.model.grid.size, self.cfg.v_max)
+        self.pending = np.zeros(self.model.grid.size)
+        self._dirty: list[np.ndarray] = []
+        self._steps = 0
+        self._episode = {"backups": 0.0, "planning_calls": 0.0, "capped": 0.0}
+        if source is not None:  # rows filled from source data before any own instance
+            self._dirty.append(np.flatnonzero(self.model.known.any(axis=0)))
+            self.plan()
+
+    # --- Agent protocol -------------------------------------------------------
+    def act(self, state: np.ndarray) -> int:
+        """argmax_a Q(s, a) at the actual state (first index on ties)."""
+        return int(np.argmax(self.model.evaluate(state, self.V)))
+
+    def observe(self, transition: Transition) -> None:
+        t = transition
+        changed = self.model.add(t.state, t.action, t.reward, t.next_state, t.terminated)
+        self._dirty.append(changed)
+        self._steps += 1
+        if self._steps % self.cfg.plan_every == 0 or t.terminated or t.truncated:
+            self.plan()
+
+    def end_episode(self) -> dict[str, float]:
+        stats = {**self._episode, **self.model.stats()}
+        self._episode = dict.fromkeys(self._episode, 0.0)
+        return stats
+
+    def params(self) -> dict[str, Any]:
+        return {"preset": self.preset, "seed": self.seed, **self.cfg.to_dict()}
+
+    # --- planning -------------------------------------------------------------
+    def plan(self) -> int:
+        """Re-plan from the changed states until every Bellman residual is <= cfg.residual."""
+        seeds = np.unique(np.concatenate(self._dirty)) if self._dirty else np.zeros(0, dtype=np.int64)
+        self._dirty.clear()
+        m, c = self.model, self.cfg
+        backups = plan_worklist(
+            self.V, self.pending, seeds.astype(np.int64), m.mdp(), m.grid.center, c.v_max, c.value_floor,
+            c.residual, c.max_backups,
+        )  # fmt: skip
+        self._episode["backups"] += backups
+        self._episode["planning_calls"] += 1
+        self._episode["capped"] += float(backups >= c.max_backups)
+        return int(backups)
+
+    def residual(self) -> float:
+        """The current Bellman residual of V on the model (for tests and checks)."""
+        m, c = self.model, self.cfg
+        return float(bellman_residual(self.V, m.mdp(), m.grid.center, c.v_max, c.value_floor))
+
+    def plan_from_scratch(self, theta: float | None = None, max_sweeps: int = 100_000) -> np.ndarray:
+        """Naive reference: rebuild every row and run full value iteration from V = V_max."""
+        m, c = self.model, self.cfg
+        m.rebuild_from_scratch()
+        V = np.full(m.grid.size, c.v_max)
+        value_iteration(
+            V,
+            m.mdp(),
+            m.grid.center,
+            c.v_max,
+            c.value_floor,
+            c.residual if theta is None else theta,
+            max_sweeps,
+        )
+        return V
+
+
+@register_agent("fitted-rmax")
+def make_fitted_rmax(
+    task: TaskSpec, seed: int, options: Mapping[str, Any] | None = None, source: InstanceSource | None = None
+) -> FittedRMaxAgent:
+    """Factory: options are `FittedRMaxConfig` field names and `preset` (see `rmax_config.PRESETS`)."""
+    cfg, preset = resolve_config(task, options)
+    return FittedRMaxAgent(task, cfg, source, seed=seed, preset=preset)

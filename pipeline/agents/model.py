@@ -1,0 +1,276 @@
+"""The fitted model over the grid: instances per action, the per-(x, a) lists, the rows, source instances.
+
+`FittedModel.add` takes one observed instance, updates the nearest-first
+lists of the grid points it reaches (`averager.insert_instance`), rebuilds
+only those rows (`rows.build_rows`) and returns the grid states whose rows
+changed for planning. `evaluate` is the model at an arbitrary continuous
+state (Algorithm 1, line 7). `rebuild_from_scratch` recomputes every row by
+brute force: the naive reference of the tests and of `timbrel bench agent`.
+
+Source instances (TIMBREL) come from an `InstanceSource`, only for rows whose
+own weight is below the threshold, nearest first, at most
+`max_source_instances`; they are fetched lazily once per (x, a) (the source
+data never change) and drop out by themselves as own weight grows.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from pipeline.agents import farindex
+from pipeline.agents.averager import insert_instance, nearest_first, weight
+from pipeline.agents.grid import StateGrid, interpolate
+from pipeline.agents.instances import InstanceSource
+from pipeline.agents.rmax_config import FittedRMaxConfig
+from pipeline.agents.rows import build_rows
+from pipeline.tasks.spec import TaskSpec
+
+
+class _Instances:
+    """Growing arrays of one action's instances, in scaled units."""
+
+    def __init__(self, dims: int) -> None:
+        self.n = 0
+        self.state = np.zeros((64, dims))
+        self.delta = np.zeros((64, dims))
+        self.reward = np.zeros(64)
+        self.term = np.zeros(64, dtype=np.bool_)
+
+    def append(self, s: np.ndarray, delta: np.ndarray, r: float, term: bool) -> int:
+        if self.n == len(self.reward):
+            grow = len(self.reward)
+            self.state = np.concatenate([self.state, np.zeros_like(self.state[:grow])])
+            self.delta = np.concatenate([self.delta, np.zeros_like(self.delta[:grow])])
+            self.reward = np.concatenate([self.reward, np.zeros(grow)])
+            self.term = np.concatenate([self.term, np.zeros(grow, dtype=np.bool_)])
+        i = self.n
+        self.state[i], self.delta[i], self.reward[i], self.term[i] = s, delta, r, term
+        self.n += 1
+        return i
+
+
+class FittedModel:
+    """phi^S and phi^X over a grid for every action, rows kept up to date incrementally."""
+
+    def __init__(self, task: TaskSpec, cfg: FittedRMaxConfig, source: InstanceSource | None = None) -> None:
+        self.task, self.cfg, self.source = task, cfg, source
+        self.grid = StateGrid(cfg.points(task))
+        n, na, k = self.grid.size, task.n_actions, cfg.max_included
+        self.b2 = cfg.breadth**2
+        self.data = [_Instances(task.n_dims) for _ in range(na)]
+        self.lst_idx = np.zeros((na, n, k), dtype=np.int64)
+        self.lst_dist = np.full((na, n, k), np.inf)
+        self.cnt = np.zeros((na, n), dtype=np.int64)
+        self.wsum = np.zeros((na, n))
+        self.P = np.zeros((na, n, self.grid.width))
+        far = 1 << task.n_dims  # grows on demand (`_grow_far`)
+        self.far_idx = np.full((na, n, far), -1, dtype=np.int64)
+        self.far_p = np.zeros((na, n, far))
+        self.rev_code = np.zeros((n, 4), dtype=np.int64)
+        self.rev_p = np.zeros((n, 4))
+        self.rev_n = np.zeros(n, dtype=np.int64)
+        self.pterm = np.zeros((na, n))
+        self.rew = np.zeros((na, n))
+        self.known = np.zeros((na, n), dtype=np.bool_)
+        self.nsrc = np.zeros((na, n), dtype=np.int64)
+        self.infl = np.zeros((n, self.grid.width))
+        s = max(cfg.max_source_instances, 1) if source is not None else 1
+        shape = (na, n, s)
+        self.src_cnt = np.full((na, n), -1 if source is not None else 0, dtype=np.int64)
+        self.src_state = np.zeros((*shape, task.n_dims))
+        self.src_delta = np.zeros((*shape, task.n_dims))
+        self.src_reward = np.zeros(shape)
+        self.src_term = np.zeros(shape, dtype=np.bool_)
+        self._changed = np.zeros(n, dtype=np.int64)
+        self._replan = np.zeros(n, dtype=np.bool_)
+        if source is not None:
+            for a in range(na):
+                self._rebuild(a, np.arange(n, dtype=np.int64))
+
+    # --- learning ------------------------------------------------------------
+    def add(
+        self, state: np.ndarray, action: int, reward: float, next_state: np.ndarray, term: bool
+    ) -> np.ndarray:
+        """Add one instance; return the grid states whose rows changed for planning."""
+        s = self.task.scale(state)
+        delta = self.task.scale(next_state) - s
+        inst = self.data[action].append(s, delta, reward, term)
+        a = action
+        m = insert_instance(
+            self.grid.states, s, inst, self.b2, self.cfg.min_fraction, self.cfg.min_weight,
+            self.lst_idx[a], self.lst_dist[a], self.cnt[a], self.wsum[a], self._changed,
+        )  # fmt: skip
+        return self._rebuild(a, self._changed[:m].copy())
+
+    def _rebuild(self, a: int, xs: np.ndarray) -> np.ndarray:
+        if self.source is not None:
+            self._fetch_source(a, xs)
+        d = self.data[a]
+        self._replan[xs] = False
+        na = self.task.n_actions
+        farindex.remove(xs, a, na, self.far_idx[a], self.rev_code, self.rev_p, self.rev_n)
+        while True:
+            full = build_rows(
+                xs, self.grid.states, self.grid.index, self.grid.points, self.grid.strides,
+                self.lst_idx[a], self.cnt[a], self.wsum[a],
+                d.state, d.delta, d.reward, d.term,
+                (self.src_cnt[a], self.src_state[a], self.src_delta[a], self.src_reward[a], self.src_term[a]),
+                self.b2, self.cfg.threshold, self.cfg.max_source_instances,
+                self.P[a], self.far_idx[a], self.far_p[a], self.pterm[a], self.rew[a], self.known[a],
+                self.nsrc[a], self._replan,
+            )  # fmt: skip
+            if full < 0:
+                break
+            self.far_idx, self.far_p = _grow(self.far_idx, -1), _grow(self.far_p, 0.0)
+        while (need := farindex.add(xs, a, na, self.far_idx[a], self.far_p[a], *self._rev())) > 0:
+            grow = max(need, 2 * self.rev_code.shape[1]) - self.rev_code.shape[1]
+            self.rev_code = np.pad(self.rev_code, ((0, 0), (0, grow)))
+            self.rev_p = np.pad(self.rev_p, ((0, 0), (0, grow)))
+        changed = xs[self._replan[xs]]
+        _update_influence(changed, self.P, self.infl, self.grid.center)
+        return changed
+
+    def _rev(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.rev_code, self.rev_p, self.rev_n
+
+    def mdp(self) -> tuple[np.ndarray, ...]:
+        """The arrays the planner reads (see `planner.py`)."""
+        return (
+            self.grid.neighbours, self.P, self.far_idx, self.far_p, self.rew, self.known, self.infl,
+            self.rev_code, self.rev_p, self.rev_n,
+        )  # fmt: skip
+
+    def _fetch_source(self, a: int, xs: np.ndarray) -> None:
+        """Fetch (once) the source instances of rows whose own weight is short of the threshold."""
+        assert self.source is not None
+        need = xs[(self.src_cnt[a, xs] < 0) & (self.wsum[a, xs] < self.cfg.threshold)]
+        if len(need) == 0 or self.cfg.max_source_instances == 0:
+            self.src_cnt[a, need] = 0
+            return
+        nb_ = self.source.neighbours(
+            self.task.unscale(self.grid.states[need]), a, self.cfg.max_source_instances
+        )
+        k = nb_.valid.shape[1]
+        states = self.task.scale(nb_.states)
+        self.src_state[a, need, :k] = states
+        self.src_delta[a, need, :k] = self.task.scale(nb_.next_states) - states
+        self.src_reward[a, need, :k] = nb_.rewards
+        self.src_term[a, need, :k] = nb_.terminated
+        # Padded arrays: valid entries come first (nearest first), so the count is the number valid.
+        self.src_cnt[a, need] = nb_.valid.sum(axis=1)
+
+    # --- the model at a continuous state --------------------------------------
+    def evaluate(self, state: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """Q(s, a) for every action at the actual state s: unknown actions are worth V_max."""
+        q = self.task.scale(state)
+        out = np.empty(self.task.n_actions)
+        for a, d in enumerate(self.data):
+            src = self._source_at(state, a) if self.source is not None else _NO_SOURCE
+            out[a] = _q_at(
+                q, d.state, d.delta, d.reward, d.term, d.n, src, V, self.grid.points, self.grid.strides,
+                self.b2, self.cfg.min_fraction, self.cfg.min_weight, self.cfg.threshold,
+                self.cfg.max_source_instances, self.cfg.max_included, self.cfg.v_max,
+            )  # fmt: skip
+        return out
+
+    def _source_at(self, state: np.ndarray, a: int) -> tuple[np.ndarray, ...]:
+        assert self.source is not None
+        k = self.cfg.max_source_instances
+        if k == 0:
+            return _NO_SOURCE
+        nb_ = self.source.neighbours(np.asarray(state, dtype=np.float64)[None, :], a, k)
+        valid = nb_.valid[0]
+        states = self.task.scale(nb_.states[0][valid])
+        delta = self.task.scale(nb_.next_states[0][valid]) - states
+        return (
+            states,
+            delta,
+            nb_.rewards[0][valid].astype(np.float64),
+            nb_.terminated[0][valid].astype(np.bool_),
+        )
+
+    # --- the naive reference ----------------------------------------------------
+    def rebuild_from_scratch(self) -> None:
+        """Recompute every list and row by brute force over all instances (no incremental state)."""
+        k = self.cfg.max_included
+        for a, d in enumerate(self.data):
+            for x in range(self.grid.size):
+                idx, dist = np.zeros(k, dtype=np.int64), np.full(k, np.inf)
+                inc, total = nearest_first(
+                    self.grid.states[x],
+                    d.state,
+                    d.n,
+                    self.b2,
+                    self.cfg.min_fraction,
+                    self.cfg.min_weight,
+                    idx,
+                    dist,
+                )
+                self.lst_idx[a, x], self.lst_dist[a, x] = idx, dist
+                self.cnt[a, x], self.wsum[a, x] = inc, total
+            self.known[a] = False
+            self._rebuild(a, np.arange(self.grid.size, dtype=np.int64))
+        _update_influence(np.arange(self.grid.size, dtype=np.int64), self.P, self.infl, self.grid.center)
+
+    # --- statistics ---------------------------------------------------------------
+    def stats(self) -> dict[str, float]:
+        """Fraction of (x, a) known, rows using source data, source instances in use."""
+        return {
+            "known_fraction": float(self.known.mean()),
+            "source_rows": float((self.nsrc > 0).sum()),
+            "source_instances": float(self.nsrc.sum()),
+        }
+
+
+def _grow(a: np.ndarray, fill: float) -> np.ndarray:
+    """Double the last axis of a far-entry array, padding with `fill`."""
+    return np.pad(a, ((0, 0), (0, 0), (0, a.shape[2])), constant_values=fill)
+
+
+_NO_SOURCE = (np.zeros((0, 1)), np.zeros((0, 1)), np.zeros(0), np.zeros(0, dtype=np.bool_))
+
+
+@nb.njit(cache=True)
+def _update_influence(xs: np.ndarray, P: np.ndarray, infl: np.ndarray, center: int) -> None:
+    """infl[x, o] = max_a P(x + o | x, a), the planner's bound on how much x hears of x + o."""
+    for x in xs:
+        for o in range(infl.shape[1]):
+            m = 0.0
+            if o != center:
+                for a in range(P.shape[0]):
+                    m = max(m, P[a, x, o])
+            infl[x, o] = m
+
+
+@nb.njit(cache=True)
+def _q_at(
+    q, states, deltas, rewards, terms, n, src, V, points, strides,
+    b2, min_fraction, min_weight, threshold, max_src, k_cap, v_max,
+):  # fmt: skip
+    """Q(s, a) at the scaled continuous state q from own instances (and source ones below threshold)."""
+    idx = np.zeros(k_cap, dtype=np.int64)
+    dist = np.full(k_cap, np.inf)
+    inc, total = nearest_first(q, states, n, b2, min_fraction, min_weight, idx, dist)
+    s_state, s_delta, s_reward, s_term = src
+    n_src = 0
+    if total < threshold:
+        for j in range(min(s_state.shape[0], max_src)):
+            total += weight(np.sqrt(np.sum((s_state[j] - q) ** 2)), b2)
+            n_src = j + 1
+            if total >= threshold:
+                break
+    if total < threshold:
+        return v_max
+    y = np.empty(q.shape[0])
+    value = 0.0
+    for j in range(inc + n_src):
+        own = j < inc
+        i = idx[j] if own else j - inc
+        s_i = states[i] if own else s_state[i]
+        p = weight(np.sqrt(np.sum((s_i - q) ** 2)), b2) / total
+        value += p * (rewards[i] if own else s_reward[i])
+        if not (terms[i] if own else s_term[i]):
+            y[:] = q + (deltas[i] if own else s_delta[i])
+            value += p * interpolate(V, y, points, strides)
+    return value

@@ -1,0 +1,142 @@
+"""`FittedRMaxConfig` and its presets: the paper's `mc3d` values, a tuned 2D preset, the C++ defaults.
+
+Presets live in a registry dict (`PRESETS`) keyed by name; `resolve_config`
+turns a task and the factory's options (config field names plus `preset`)
+into a validated config. How the 2D preset was chosen is in its docstring
+below and in README.md ("Fitted R-MAX").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from pipeline.tasks.spec import TaskSpec
+
+
+@dataclass(frozen=True)
+class FittedRMaxConfig:
+    """Parameters of Fitted R-MAX; defaults are the paper's `mc3d` values (Section 4.3)."""
+
+    position_points: int = 8
+    """Grid values per position variable, uniform over its scaled range [0, 1] (paper: 8)."""
+    velocity_points: int = 9
+    """Grid values per velocity variable (paper: 9)."""
+    breadth: float = 0.4
+    """Model breadth b of the Gaussian weight exp(-(d/b)^2), d Euclidean in scaled units (paper: 0.4)."""
+    min_fraction: float = 0.1
+    """Stop at the first instance (nearest first) adding less than this fraction of the cumulative weight."""
+    min_weight: float = 0.0
+    """Ignore instances whose weight is below this (the original C++ code's `minWeight`; paper: none)."""
+    threshold: float = 1.0
+    """Exploration threshold: total weight below this makes (x, a) unknown, i.e. optimistic (paper: 1.0)."""
+    v_max: float = 0.0
+    """Value of the optimistic state s_opt (R_max); 0 because every reward is -1."""
+    residual: float = 0.01
+    """Plan after every step until the Bellman residual is at most this."""
+    value_floor: float = -1.0e4
+    """Lower bound on V: keeps undiscounted planning finite where the model has closed loops."""
+    max_source_instances: int = 20
+    """At most this many source (TIMBREL) instances per (x, a) (paper, Section 5: 20)."""
+    max_backups: int = 50_000_000
+    """Safety cap on state-action backups per planning call (a run that hits it says so in its stats)."""
+    plan_every: int = 1
+    """Plan after every `plan_every` steps (1: Algorithm 1, after every step)."""
+
+    def __post_init__(self) -> None:
+        checks: list[tuple[bool, str]] = [
+            (self.position_points >= 2, "position_points must be >= 2 (an empty or 1-point grid)"),
+            (self.velocity_points >= 2, "velocity_points must be >= 2 (an empty or 1-point grid)"),
+            (self.breadth > 0 and math.isfinite(self.breadth), "breadth b must be a positive number"),
+            (0 < self.min_fraction < 1, "min_fraction must lie in (0, 1)"),
+            (0 <= self.min_weight < 1, "min_weight must lie in [0, 1)"),
+            (self.threshold > 0, "threshold must be positive"),
+            (self.residual > 0, "residual must be positive"),
+            (self.value_floor < self.v_max, "value_floor must be below v_max"),
+            (self.max_source_instances >= 0, "max_source_instances must be >= 0"),
+            (self.max_backups > 0, "max_backups must be positive"),
+            (self.plan_every >= 1, "plan_every must be >= 1"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(f"bad Fitted R-MAX config: {message}")
+
+    @property
+    def max_included(self) -> int:
+        """Capacity of a nearest-first list: instance j > 1 passes only if j - 1 <= 1 / min_fraction."""
+        return math.floor(1.0 / self.min_fraction) + 2
+
+    def points(self, task: TaskSpec) -> tuple[int, ...]:
+        """Grid values per state variable of `task`, in its variable order."""
+        return tuple(
+            self.velocity_points if v.unit == "position/step" else self.position_points
+            for v in task.variables
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named set of config values, with the tasks it was chosen for."""
+
+    values: Mapping[str, Any]
+    """Config fields it sets (the rest keep the paper's defaults)."""
+    doc: str
+    """Why these values."""
+    tasks: tuple[str, ...] = field(default=())
+    """Tasks it was tuned on (empty: any task)."""
+
+
+PRESETS: dict[str, Preset] = {
+    "paper": Preset(
+        {},
+        "The paper's mc3d values (Section 4.3): grid 8 per position, 9 per velocity, b = 0.4, "
+        "minFraction 0.1, threshold 1.0, V_max = 0.",
+    ),
+    "mc2d": Preset(
+        {"position_points": 10, "velocity_points": 10, "breadth": 0.08, "min_fraction": 0.1},
+        "Chosen for mc2d-standard (the paper does not print its 2D values): a finer grid and a narrower "
+        "breadth than mc3d; see README 'Fitted R-MAX' for the sweep.",
+        ("mc2d-standard", "mc2d-nogoal", "mc2d-highpower"),
+    ),
+    "original": Preset(
+        {
+            "position_points": 17,
+            "velocity_points": 17,
+            "breadth": 1.0 / 16.0,
+            "min_weight": 0.01,
+            "min_fraction": 0.01,
+        },
+        "The original C++ code's defaults: b = 1/16, grid spacing 1/16 of each range anchored at 0 "
+        "(17 points per variable), minWeight 0.01, minFraction 0.01.",
+    ),
+}
+"""Presets by name; `paper` is the default for mc3d, `mc2d` for the 2D tasks."""
+
+DEFAULT_PRESET: Callable[[TaskSpec], str] = lambda task: "mc2d" if task.n_dims == 2 else "paper"  # noqa: E731
+
+
+def resolve_config(task: TaskSpec, options: Mapping[str, Any] | None = None) -> tuple[FittedRMaxConfig, str]:
+    """Config for `task` from options (config field names and `preset`), and the preset name used."""
+    opts = dict(options or {})
+    preset_name = str(opts.pop("preset", None) or DEFAULT_PRESET(task))
+    if preset_name not in PRESETS:
+        raise ValueError(f"unknown Fitted R-MAX preset {preset_name!r}; choose one of {', '.join(PRESETS)}")
+    names = {f.name for f in dataclasses.fields(FittedRMaxConfig)}
+    unknown = sorted(set(opts) - names)
+    if unknown:
+        raise ValueError(
+            f"unknown Fitted R-MAX option {', '.join(unknown)}; valid: preset, {', '.join(sorted(names))}"
+        )
+    types = {f.name: type(getattr(FittedRMaxConfig(), f.name)) for f in dataclasses.fields(FittedRMaxConfig)}
+    values = {**PRESETS[preset_name].values, **opts}
+    try:
+        typed = {k: types[k](v) for k, v in values.items()}
+    except (TypeError, ValueError):
+        raise ValueError(f"bad Fitted R-MAX option value in {values}: numbers expected") from None
+    return FittedRMaxConfig(**typed), preset_name
