@@ -20,6 +20,7 @@ import numpy as np
 
 from pipeline.agents import farindex
 from pipeline.agents.averager import insert_instance, nearest_first, weight
+from pipeline.agents.compact import compact_rows, update_influence
 from pipeline.agents.grid import StateGrid, interpolate
 from pipeline.agents.instances import InstanceSource
 from pipeline.agents.rmax_config import FittedRMaxConfig
@@ -74,7 +75,13 @@ class FittedModel:
         self.rew = np.zeros((na, n))
         self.known = np.zeros((na, n), dtype=np.bool_)
         self.nsrc = np.zeros((na, n), dtype=np.int64)
-        self.infl = np.zeros((n, self.grid.width))
+        self.rinfl = np.zeros((n, self.grid.width))
+        self.row_idx = np.zeros((n, na, 2 << task.n_dims), dtype=np.int32)  # grows on demand
+        self.row_p = np.zeros((n, na, 2 << task.n_dims))
+        self.row_n = np.zeros((n, na), dtype=np.int64)
+        self.pself = np.zeros((n, na))
+        self.qrew = np.zeros((n, na))
+        self.qknown = np.zeros((n, na), dtype=np.bool_)
         s = max(cfg.max_source_instances, 1) if source is not None else 1
         shape = (na, n, s)
         self.src_cnt = np.full((na, n), -1 if source is not None else 0, dtype=np.int64)
@@ -127,9 +134,20 @@ class FittedModel:
             grow = max(need, 2 * self.rev_code.shape[1]) - self.rev_code.shape[1]
             self.rev_code = np.pad(self.rev_code, ((0, 0), (0, grow)))
             self.rev_p = np.pad(self.rev_p, ((0, 0), (0, grow)))
+        self._compact(a, xs)
         changed = xs[self._replan[xs]]
-        _update_influence(changed, self.P, self.infl, self.grid.center)
+        update_influence(changed, self.P, self.grid.neighbours, self.grid.center, self.rinfl)
         return changed
+
+    def _compact(self, a: int, xs: np.ndarray) -> None:
+        g = self.grid
+        while need := compact_rows(
+            a, xs, self.P[a], self.far_idx[a], self.far_p[a], self.rew[a], self.known[a], g.neighbours,
+            g.center, (self.row_idx, self.row_p, self.row_n, self.pself, self.qrew, self.qknown),
+        ):  # fmt: skip
+            grow = max(need, 2 * self.row_idx.shape[2]) - self.row_idx.shape[2]
+            self.row_idx = np.pad(self.row_idx, ((0, 0), (0, 0), (0, grow)))
+            self.row_p = np.pad(self.row_p, ((0, 0), (0, 0), (0, grow)))
 
     def _rev(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self.rev_code, self.rev_p, self.rev_n
@@ -137,8 +155,8 @@ class FittedModel:
     def mdp(self) -> tuple[np.ndarray, ...]:
         """The arrays the planner reads (see `planner.py`)."""
         return (
-            self.grid.neighbours, self.P, self.far_idx, self.far_p, self.rew, self.known, self.infl,
-            self.rev_code, self.rev_p, self.rev_n,
+            self.grid.neighbours, self.row_idx, self.row_p, self.row_n, self.pself, self.qrew, self.qknown,
+            self.rinfl, self.rev_code, self.rev_p, self.rev_n,
         )  # fmt: skip
 
     def _fetch_source(self, a: int, xs: np.ndarray) -> None:
@@ -211,7 +229,6 @@ class FittedModel:
                 self.cnt[a, x], self.wsum[a, x] = inc, total
             self.known[a] = False
             self._rebuild(a, np.arange(self.grid.size, dtype=np.int64))
-        _update_influence(np.arange(self.grid.size, dtype=np.int64), self.P, self.infl, self.grid.center)
 
     # --- statistics ---------------------------------------------------------------
     def stats(self) -> dict[str, float]:
@@ -229,18 +246,6 @@ def _grow(a: np.ndarray, fill: float) -> np.ndarray:
 
 
 _NO_SOURCE = (np.zeros((0, 1)), np.zeros((0, 1)), np.zeros(0), np.zeros(0, dtype=np.bool_))
-
-
-@nb.njit(cache=True)
-def _update_influence(xs: np.ndarray, P: np.ndarray, infl: np.ndarray, center: int) -> None:
-    """infl[x, o] = max_a P(x + o | x, a), the planner's bound on how much x hears of x + o."""
-    for x in xs:
-        for o in range(infl.shape[1]):
-            m = 0.0
-            if o != center:
-                for a in range(P.shape[0]):
-                    m = max(m, P[a, x, o])
-            infl[x, o] = m
 
 
 @nb.njit(cache=True)

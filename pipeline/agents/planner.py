@@ -12,14 +12,14 @@ Bellman residual is 0.
 Incremental planning keeps V warm and an upper bound `pending[x]` on x's
 Bellman residual. A change of V(y) by delta raises the bound of every
 predecessor x by at most `P(y | x, a) * |delta|`: for stencil predecessors
-x = y - o the planner uses `infl[x, o] = max_a P(x + o | x, a)`, for far ones
+x = y - o the planner uses `rinfl[y, o] = max_a P(y | x, a)`, for far ones
 the reverse index `rev` (see `farindex.py`). States whose bound exceeds the
 residual budget are queued; rows that changed get an infinite bound. When the
 queue is empty every bound, hence every Bellman residual, is at most the
 budget.
 
-`mdp` below is the tuple `(nbr, P, far_idx, far_p, rew, known, infl,
-rev_code, rev_p, rev_n)` built by `FittedModel.mdp()`.
+`mdp` below is the tuple `(nbr, row_idx, row_p, row_n, pself, rew, known,
+rinfl, rev_code, rev_p, rev_n)` built by `FittedModel.mdp()` (`compact.py`).
 """
 
 from __future__ import annotations
@@ -27,31 +27,26 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from pipeline.agents.heap import pop_max, raise_key
+
 
 @nb.njit(cache=True)
 def _q_parts(x: int, a: int, V: np.ndarray, mdp: tuple, center: int) -> tuple[float, float]:
     """(c, p_self) of row (x, a): Q = c + p_self * V(x)."""
-    nbr, P, far_idx, far_p, rew = mdp[0], mdp[1], mdp[2], mdp[3], mdp[4]
-    c = rew[a, x]
-    for o in range(nbr.shape[1]):
-        p = P[a, x, o]
-        if o != center and p != 0.0:
-            c += p * V[nbr[x, o]]
-    for j in range(far_idx.shape[2]):
-        t = far_idx[a, x, j]
-        if t < 0:
-            break
-        c += far_p[a, x, j] * V[t]
-    return c, P[a, x, center]
+    row_idx, row_p, row_n, pself, rew = mdp[1], mdp[2], mdp[3], mdp[4], mdp[5]
+    c = rew[x, a]
+    for j in range(row_n[x, a]):
+        c += row_p[x, a, j] * V[row_idx[x, a, j]]
+    return c, pself[x, a]
 
 
 @nb.njit(cache=True)
 def local_value(x: int, V: np.ndarray, mdp: tuple, center: int, v_max: float, floor: float) -> float:
     """The value of x that zeroes its own Bellman residual (self-loops solved exactly)."""
-    known = mdp[5]
+    known = mdp[6]
     best = floor
-    for a in range(known.shape[0]):
-        if not known[a, x]:
+    for a in range(known.shape[1]):
+        if not known[x, a]:
             val = v_max
         else:
             c, ps = _q_parts(x, a, V, mdp, center)
@@ -63,10 +58,10 @@ def local_value(x: int, V: np.ndarray, mdp: tuple, center: int, v_max: float, fl
 @nb.njit(cache=True)
 def plain_value(x: int, V: np.ndarray, mdp: tuple, center: int, v_max: float, floor: float) -> float:
     """(BV)(x) with the plain Bellman operator."""
-    known = mdp[5]
+    known = mdp[6]
     best = floor
-    for a in range(known.shape[0]):
-        if not known[a, x]:
+    for a in range(known.shape[1]):
+        if not known[x, a]:
             q = v_max
         else:
             c, ps = _q_parts(x, a, V, mdp, center)
@@ -87,28 +82,26 @@ def plan_worklist(
     theta: float,
     max_backups: int,
 ) -> int:
-    """Plan from the warm V until every residual bound is <= theta; return state-action backups done."""
-    nbr, infl, rev_code, rev_p, rev_n = mdp[0], mdp[6], mdp[7], mdp[8], mdp[9]
-    n_actions = mdp[5].shape[0]
+    """Plan from the warm V until every residual bound is <= theta; return state-action backups done.
+
+    States are taken largest bound first (changed rows first, since their bound is infinite).
+    """
+    nbr, rinfl, rev_code, rev_p, rev_n = mdp[0], mdp[7], mdp[8], mdp[9], mdp[10]
+    n_actions = mdp[6].shape[1]
     n = V.shape[0]
     width = nbr.shape[1]
-    queue = np.empty(n + 1, dtype=np.int64)
-    inq = np.zeros(n, dtype=np.bool_)
-    head, tail, size = 0, 0, 0
+    heap = np.empty(n, dtype=np.int64)
+    pos = np.full(n, -1, dtype=np.int64)
+    size = 0
     for x in seeds:
         pending[x] = np.inf
     for x in range(n):  # the seeds, and bounds left over from a capped call
         if pending[x] > theta:
-            inq[x] = True
-            queue[tail] = x
-            tail += 1
-            size += 1
+            size = raise_key(heap, pos, pending, size, x)
     backups = 0
     while size > 0 and backups < max_backups:
-        x = queue[head]
-        head = (head + 1) % (n + 1)
-        size -= 1
-        inq[x] = False
+        x = heap[0]
+        size = pop_max(heap, pos, pending, size)
         new = local_value(x, V, mdp, center, v_max, floor)
         backups += n_actions
         change = abs(new - V[x])
@@ -118,18 +111,15 @@ def plan_worklist(
             continue
         for e in range(width + rev_n[x]):
             if e < width:
-                if e == center or nbr[x, width - 1 - e] < 0:
+                if rinfl[x, e] == 0.0:
                     continue
                 xp = nbr[x, width - 1 - e]
-                pending[xp] += infl[xp, e] * change
+                pending[xp] += rinfl[x, e] * change
             else:
                 xp = rev_code[x, e - width] // n_actions
                 pending[xp] += rev_p[x, e - width] * change
-            if pending[xp] > theta and not inq[xp]:
-                inq[xp] = True
-                queue[tail] = xp
-                tail = (tail + 1) % (n + 1)
-                size += 1
+            if pending[xp] > theta:
+                size = raise_key(heap, pos, pending, size, xp)
     return backups
 
 

@@ -31,10 +31,10 @@ def add_successor(
     strides: np.ndarray,
     p: float,
     lows: np.ndarray,
+    fracs: np.ndarray,
 ) -> bool:
     """Add probability p at successor y (scaled) over its grid corners; False if the far list is full."""
     k = y.shape[0]
-    fracs = np.empty(k)
     for d in range(k):
         n1 = points[d] - 1
         u = min(max(y[d], 0.0), 1.0) * n1
@@ -104,6 +104,7 @@ def build_rows(
     k = grid.shape[1]
     y = np.empty(k)
     lows = np.empty(k, dtype=np.int64)
+    fracs = np.empty(k)
     for t in range(xs.shape[0]):
         x = xs[t]
         was_known = known[x]
@@ -147,7 +148,8 @@ def build_rows(
                 continue
             for d in range(k):
                 y[d] = grid[x, d] + delta[d]
-            if not add_successor(P[x], far_idx[x], far_p[x], y, grid_index[x], points, strides, p, lows):
+            ok = add_successor(P[x], far_idx[x], far_p[x], y, grid_index[x], points, strides, p, lows, fracs)
+            if not ok:
                 return x
         rew[x] = r
     return -1
