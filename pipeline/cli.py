@@ -46,6 +46,41 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_options(pairs: Sequence[str]) -> dict[str, str]:
+    options: dict[str, str] = {}
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        if not sep or not name:
+            raise CliError(f"--set expects NAME=VALUE (a Fitted R-MAX config field), got {pair!r}")
+        options[name] = value
+    return options
+
+
+def cmd_learn(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from pipeline.experiments.learn import LearnConfig, main
+
+    options: dict[str, str] = _parse_options(args.set)
+    if args.preset:
+        options["preset"] = args.preset
+    cfg = LearnConfig(
+        task=args.task,
+        episodes=args.episodes,
+        seed=args.seed,
+        out=Path(args.out),
+        agent=args.agent,
+        options=options,
+        progress=not args.no_progress,
+    )
+    results = main(cfg)
+    goals = [r.episode + 1 for r in results if r.goal]
+    first = f"first goal in episode {goals[0]}" if goals else "goal never reached"
+    print(f"{len(results)} episodes, {sum(r.steps for r in results)} steps, {len(goals)} goals, {first}")
+    print(f"wrote {cfg.out}/episodes.parquet, config.json, task.json, curve.png")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="timbrel",
@@ -73,6 +108,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="tiny sizes (a smoke run, numbers not meaningful)")
     p.add_argument("--seed", type=int, default=0, help="seed of the benchmark runs (default: 0)")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser(
+        "learn",
+        help="run one trial of Fitted R-MAX on a task and write a per-episode table and a curve",
+        description="Run one learning trial. The output folder gets episodes.parquet (episode, steps, "
+        "return, goal, wall seconds, fraction of (x, a) known, planning backups, source statistics), "
+        "config.json, task.json and curve.png.",
+    )
+    p.add_argument("--task", default="mc3d", help="task id (see `timbrel tasks`; default: mc3d)")
+    p.add_argument("--episodes", type=int, default=200, help="number of episodes (default: 200)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the start perturbation (default: 0)")
+    p.add_argument("--out", required=True, help="output folder, e.g. runs/mc3d-s0")
+    p.add_argument(
+        "--preset",
+        help="Fitted R-MAX preset: paper (mc3d default), mc2d (2D default), original (the C++ defaults)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a Fitted R-MAX config field, e.g. --set breadth=0.3 (repeatable)",
+    )
+    p.add_argument("--agent", default="fitted-rmax", help="agent name (default: fitted-rmax)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_learn)
     return parser
 
 

@@ -6,8 +6,8 @@ lists instead: per (a, x) the successors other than x itself (stencil and
 far entries together), their probabilities, and the self-probability apart,
 so that a backup can solve the self-loop exactly.
 
-`rinfl[y, o]` bounds how much the predecessor `x = y - o` depends on y:
-`max_a P(y | x, a)`, read contiguously when V(y) changes.
+`rinfl[y, o, a] = P(y | x, a)` for the predecessor `x = y - o`, and
+`rinfl[y, o, A] = max_a P(y | x, a)`: read contiguously when V(y) changes.
 """
 
 from __future__ import annotations
@@ -59,14 +59,15 @@ def compact_rows(a, xs, P, far_idx, far_p, rew, known, nbr, center, rows) -> int
 
 @nb.njit(cache=True)
 def update_influence(xs, P, nbr, center, rinfl) -> None:
-    """rinfl[x + o, o] = max_a P(x + o | x, a) for the changed states xs (P: all actions)."""
+    """rinfl[x + o, o, a] = P(x + o | x, a) and its max over a, for the changed states xs."""
+    n_actions = P.shape[0]
     for x in xs:
         for o in range(P.shape[2]):
             y = nbr[x, o]
-            if o != center and y >= 0:
-                rinfl[y, o] = 0.0
-        for a in range(P.shape[0]):
-            for o in range(P.shape[2]):
-                y = nbr[x, o]
-                if o != center and y >= 0:
-                    rinfl[y, o] = max(rinfl[y, o], P[a, x, o])
+            if o == center or y < 0:
+                continue
+            m = 0.0
+            for a in range(n_actions):
+                rinfl[y, o, a] = P[a, x, o]
+                m = max(m, P[a, x, o])
+            rinfl[y, o, n_actions] = m

@@ -41,6 +41,7 @@ class FittedRMaxAgent:
         self.model = FittedModel(task, self.cfg, source)
         self.V = np.full(self.model.grid.size, self.cfg.v_max)
         self.pending = np.zeros(self.model.grid.size)
+        self.greedy = np.zeros(self.model.grid.size, dtype=np.int64)  # all unknown: action 0 attains V_max
         self._dirty: list[np.ndarray] = []
         self._steps = 0
         self._episode = {"backups": 0.0, "planning_calls": 0.0, "capped": 0.0}
@@ -76,8 +77,8 @@ class FittedRMaxAgent:
         self._dirty.clear()
         m, c = self.model, self.cfg
         backups = plan_worklist(
-            self.V, self.pending, seeds.astype(np.int64), m.mdp(), m.grid.center, c.v_max, c.value_floor,
-            c.residual, c.max_backups,
+            self.V, self.pending, self.greedy, seeds.astype(np.int64), m.mdp(), m.grid.center, c.v_max,
+            c.value_floor, c.residual, c.max_backups,
         )  # fmt: skip
         self._episode["backups"] += backups
         self._episode["planning_calls"] += 1
@@ -88,6 +89,19 @@ class FittedRMaxAgent:
         """The current Bellman residual of V on the model (for tests and checks)."""
         m, c = self.model, self.cfg
         return float(bellman_residual(self.V, m.mdp(), m.grid.center, c.v_max, c.value_floor))
+
+    def plan_naive(self, max_sweeps: int = 100_000) -> int:
+        """The naive learner's step: rebuild every row, full value iteration from the current V.
+
+        Returns the state-action backups it did (sweeps x states x actions).
+        """
+        m, c = self.model, self.cfg
+        m.rebuild_from_scratch()
+        sweeps = value_iteration(
+            self.V, m.mdp(), m.grid.center, c.v_max, c.value_floor, c.residual, max_sweeps
+        )
+        self.pending[:] = np.inf  # greedy actions are stale: the next incremental call backs up everything
+        return int(sweeps * m.grid.size * self.task.n_actions)
 
     def plan_from_scratch(self, theta: float | None = None, max_sweeps: int = 100_000) -> np.ndarray:
         """Naive reference: rebuild every row and run full value iteration from V = V_max."""

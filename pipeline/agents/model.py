@@ -75,7 +75,7 @@ class FittedModel:
         self.rew = np.zeros((na, n))
         self.known = np.zeros((na, n), dtype=np.bool_)
         self.nsrc = np.zeros((na, n), dtype=np.int64)
-        self.rinfl = np.zeros((n, self.grid.width))
+        self.rinfl = np.zeros((n, self.grid.width, na + 1))
         self.row_idx = np.zeros((n, na, 2 << task.n_dims), dtype=np.int32)  # grows on demand
         self.row_p = np.zeros((n, na, 2 << task.n_dims))
         self.row_n = np.zeros((n, na), dtype=np.int64)

@@ -11,9 +11,13 @@ Bellman residual is 0.
 
 Incremental planning keeps V warm and an upper bound `pending[x]` on x's
 Bellman residual. A change of V(y) by delta raises the bound of every
-predecessor x by at most `P(y | x, a) * |delta|`: for stencil predecessors
-x = y - o the planner uses `rinfl[y, o] = max_a P(y | x, a)`, for far ones
-the reverse index `rev` (see `farindex.py`). States whose bound exceeds the
+predecessor x by at most `max_a P(y | x, a) * |delta|` if V(y) rose, and by at
+most `P(y | x, g) * |delta|` if it fell, g being x's greedy action when x was
+last backed up (BV(x) >= Q(x, g), which fell by exactly that). Values mostly
+fall (optimism gives way to data) and a state whose greedy action is still
+optimistic hears nothing of falls. Stencil predecessors x = y - o are read
+from `rinfl` (`compact.py`), far ones from the reverse index `rev`
+(`farindex.py`). States whose bound exceeds the
 residual budget are queued; rows that changed get an infinite bound. When the
 queue is empty every bound, hence every Bellman residual, is at most the
 budget.
@@ -41,18 +45,25 @@ def _q_parts(x: int, a: int, V: np.ndarray, mdp: tuple, center: int) -> tuple[fl
 
 
 @nb.njit(cache=True)
-def local_value(x: int, V: np.ndarray, mdp: tuple, center: int, v_max: float, floor: float) -> float:
-    """The value of x that zeroes its own Bellman residual (self-loops solved exactly)."""
+def local_value(
+    x: int, V: np.ndarray, mdp: tuple, center: int, v_max: float, floor: float
+) -> tuple[float, int]:
+    """The value of x that zeroes its own Bellman residual (self-loops solved exactly), and its argmax.
+
+    The argmax is -1 when the floor binds.
+    """
     known = mdp[6]
     best = floor
+    arg = -1
     for a in range(known.shape[1]):
         if not known[x, a]:
             val = v_max
         else:
             c, ps = _q_parts(x, a, V, mdp, center)
             val = c / (1.0 - ps) if ps < 1.0 - 1e-12 else (floor if c < 0 else v_max)
-        best = max(best, val)
-    return best
+        if val > best:
+            best, arg = val, a
+    return best, arg
 
 
 @nb.njit(cache=True)
@@ -74,6 +85,7 @@ def plain_value(x: int, V: np.ndarray, mdp: tuple, center: int, v_max: float, fl
 def plan_worklist(
     V: np.ndarray,
     pending: np.ndarray,
+    greedy: np.ndarray,
     seeds: np.ndarray,
     mdp: tuple,
     center: int,
@@ -102,21 +114,31 @@ def plan_worklist(
     while size > 0 and backups < max_backups:
         x = heap[0]
         size = pop_max(heap, pos, pending, size)
-        new = local_value(x, V, mdp, center, v_max, floor)
+        new, greedy[x] = local_value(x, V, mdp, center, v_max, floor)
         backups += n_actions
         change = abs(new - V[x])
+        fell = new < V[x]
         V[x] = new
         pending[x] = 0.0
         if change == 0.0:
             continue
         for e in range(width + rev_n[x]):
             if e < width:
-                if rinfl[x, e] == 0.0:
+                if rinfl[x, e, n_actions] == 0.0:
                     continue
                 xp = nbr[x, width - 1 - e]
-                pending[xp] += rinfl[x, e] * change
+                if fell:
+                    g = greedy[xp]
+                    if g < 0 or rinfl[x, e, g] == 0.0:
+                        continue
+                    pending[xp] += rinfl[x, e, g] * change
+                else:
+                    pending[xp] += rinfl[x, e, n_actions] * change
             else:
-                xp = rev_code[x, e - width] // n_actions
+                code = rev_code[x, e - width]
+                xp = code // n_actions
+                if fell and code % n_actions != greedy[xp]:
+                    continue
                 pending[xp] += rev_p[x, e - width] * change
             if pending[xp] > theta:
                 size = raise_key(heap, pos, pending, size, xp)

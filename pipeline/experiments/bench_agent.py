@@ -1,0 +1,117 @@
+"""`timbrel bench agent`: Fitted R-MAX milliseconds per step, next to a naive learner in the same run.
+
+For each task: a fixed-seed run of N episodes with the incremental model and
+the warm prioritized planner (ours), then, continuing from the same agent, a
+few steps of the naive learner: every row rebuilt by brute force and plain
+Gauss-Seidel value iteration over all states (warm-started from the current
+V, which favours the baseline) to the same 0.01 residual. Times are CPU
+seconds of this process (`time.process_time`), so that other work on a shared
+machine does not inflate them; wall-clock medians are printed alongside.
+Peak memory is the tracemalloc peak (NumPy arrays) while building the agent
+and running its first episode.
+"""
+
+from __future__ import annotations
+
+import time
+import tracemalloc
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from pipeline import tasks
+from pipeline.agents import make_agent
+from pipeline.agents.base import Transition
+from pipeline.agents.fitted_rmax import FittedRMaxAgent
+from pipeline.experiments.bench import BenchConfig, BenchRow, register_bench
+
+
+@dataclass(frozen=True)
+class AgentCase:
+    """One task and preset to time."""
+
+    task: str
+    preset: str
+    episodes: int
+    quick_episodes: int
+    naive_steps: int
+    note: str = ""
+
+
+CASES = (
+    AgentCase("mc3d", "paper", 20, 1, 3, "goal <= 2 ms/step median"),
+    AgentCase("mc2d-standard", "mc2d", 40, 2, 20),
+    AgentCase("mc2d-standard", "original", 40, 2, 10, "C++ original ~0.5 ms/step"),
+)
+
+
+def _step(
+    agent: FittedRMaxAgent, env: gym.Env, state: np.ndarray, naive: bool
+) -> tuple[np.ndarray, bool, float, float, int]:
+    """One act + observe; returns (next state, episode over, cpu seconds, wall seconds, naive backups)."""
+    c0, w0 = time.process_time(), time.perf_counter()
+    action = agent.act(state)
+    next_state, reward, term, trunc, _ = env.step(action)
+    t = Transition(state, action, float(reward), next_state, bool(term), bool(trunc))
+    backups = 0
+    if naive:
+        agent.model.add(t.state, t.action, t.reward, t.next_state, t.terminated)
+        backups = agent.plan_naive()
+    else:
+        agent.observe(t)
+    done = bool(term or trunc)
+    return next_state, done, time.process_time() - c0, time.perf_counter() - w0, backups
+
+
+def _run(case: AgentCase, cfg: BenchConfig) -> list[BenchRow]:
+    spec = tasks.get_spec(case.task)
+    episodes = case.quick_episodes if cfg.quick else case.episodes
+    naive_steps = 2 if cfg.quick else case.naive_steps
+    tracemalloc.start()
+    agent = make_agent("fitted-rmax", spec, cfg.seed, {"preset": case.preset})
+    assert isinstance(agent, FittedRMaxAgent)
+    env = tasks.make(case.task, seed=cfg.seed)
+    cpu, wall, backups = [], [], 0
+    for episode in range(episodes):
+        state, _ = env.reset(seed=cfg.seed if episode == 0 else None)
+        done = False
+        while not done:
+            state, done, c, w, _ = _step(agent, env, state, naive=False)
+            cpu.append(c)
+            wall.append(w)
+        backups += int(agent.end_episode()["backups"])
+        if episode == 0:
+            peak = tracemalloc.get_traced_memory()[1] / 2**20
+            tracemalloc.stop()
+    naive_cpu, naive_backups = [], 0
+    state, _ = env.reset()
+    for _ in range(naive_steps):
+        state, done, c, _w, b = _step(agent, env, state, naive=True)
+        naive_cpu.append(c)
+        naive_backups += b
+        if done:
+            state, _ = env.reset()
+    ms = 1000 * np.asarray(cpu)
+    naive_ms = 1000 * np.median(naive_cpu)
+    what = f"{case.task} {case.preset}"
+    label = f"naive rebuild + full VI ({naive_steps} steps)"
+    wall_note = f"wall median {1000 * np.median(wall):.3g} ms; {episodes} episodes, {len(ms)} steps"
+    return [
+        BenchRow("agent", f"{what} median", float(np.median(ms)), naive_ms, "ms/step", label, False,
+                 f"{case.note + '; ' if case.note else ''}{wall_note}"),
+        BenchRow("agent", f"{what} p95", float(np.percentile(ms, 95)), naive_ms, "ms/step", label, False),
+        BenchRow("agent", f"{what} backups", backups / len(ms), naive_backups / naive_steps, "backups/step",
+                 label, False, "state-action backups per step"),
+        BenchRow("agent", f"{what} peak memory", peak, peak, "MiB", "same arrays", False,
+                 "tracemalloc peak, agent + first episode"),
+    ]  # fmt: skip
+
+
+@register_bench("agent")
+def bench_agent(cfg: BenchConfig) -> list[BenchRow]:
+    """Ms per step, backups per step and memory of Fitted R-MAX on mc3d and mc2d-standard."""
+    rows: list[BenchRow] = []
+    for case in CASES:
+        rows.extend(_run(case, cfg))
+    return rows

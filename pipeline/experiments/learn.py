@@ -1,0 +1,116 @@
+"""`timbrel learn`: one trial of Fitted R-MAX on a task, with a per-episode table and a learning curve.
+
+    timbrel learn --task mc3d --episodes 200 --seed 0 --out runs/mc3d-s0
+
+writes to the output folder `episodes.parquet` (episode, steps, return,
+goal, wall seconds, fraction of (x, a) known, planning backups, source
+statistics), `config.json` (this config and the agent's parameters),
+`task.json` (the TaskSpec) and `curve.png`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+from tqdm import tqdm
+
+from pipeline import tasks
+from pipeline.agents import make_agent
+from pipeline.agents.instances import InstanceSource
+from pipeline.experiments.runner import EpisodeResult, run_trial
+
+COLUMNS = ("known_fraction", "backups", "planning_calls", "source_rows", "source_instances")
+"""Agent statistics stored per episode (0 where the agent does not report them)."""
+
+
+@dataclass
+class LearnConfig:
+    """One learning trial."""
+
+    task: str = "mc3d"
+    """Task id (see `timbrel tasks`)."""
+    episodes: int = 200
+    """Number of episodes."""
+    seed: int = 0
+    """Seed of the task's start perturbation (the agent itself draws no random numbers)."""
+    out: Path = field(default_factory=lambda: Path("runs/learn"))
+    """Output folder (created; existing files in it are overwritten)."""
+    agent: str = "fitted-rmax"
+    """Agent name in `pipeline.agents.AGENTS`."""
+    options: dict[str, Any] = field(default_factory=dict)
+    """Agent options: config field names and `preset` (e.g. {"preset": "original"})."""
+    progress: bool = True
+    """Show a tqdm progress bar."""
+
+    def __post_init__(self) -> None:
+        self.out = Path(self.out)
+        if self.episodes < 1:
+            raise ValueError(f"episodes must be >= 1, got {self.episodes}")
+        tasks.get_spec(self.task)  # a clear error for an unknown task
+
+
+def main(cfg: LearnConfig, source: InstanceSource | None = None) -> list[EpisodeResult]:
+    """Run the trial, write the run folder, and return the episode results."""
+    spec = tasks.get_spec(cfg.task)
+    agent = make_agent(cfg.agent, spec, cfg.seed, cfg.options, source)
+    env = tasks.make(cfg.task, seed=cfg.seed)
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    (cfg.out / "task.json").write_text(spec.to_json())
+    config = {"learn": {**asdict(cfg), "out": str(cfg.out)}, "agent": agent.params()}
+    (cfg.out / "config.json").write_text(json.dumps(config, indent=2))
+    results: list[EpisodeResult] = []
+    goals = 0
+    bar = tqdm(total=cfg.episodes, desc=f"{cfg.agent} {cfg.task}", unit="ep", disable=not cfg.progress)
+    with bar:
+        for result in run_trial(env, agent, cfg.episodes, cfg.seed):
+            results.append(result)
+            goals += result.goal
+            bar.set_postfix(steps=result.steps, goals=goals)
+            bar.update()
+    write_table(results, cfg.out / "episodes.parquet")
+    plot_curve(results, cfg.out / "curve.png", f"{cfg.agent} on {cfg.task}, seed {cfg.seed}")
+    return results
+
+
+def write_table(results: list[EpisodeResult], path: Path) -> None:
+    """The per-episode Parquet table."""
+    columns: dict[str, Any] = {
+        "episode": pa.array([r.episode for r in results], pa.int32()),
+        "steps": pa.array([r.steps for r in results], pa.int32()),
+        "return": pa.array([r.ret for r in results], pa.float64()),
+        "goal": pa.array([r.goal for r in results], pa.bool_()),
+        "seconds": pa.array([r.seconds for r in results], pa.float64()),
+    }
+    for name in COLUMNS:
+        columns[name] = pa.array([float(r.stats.get(name, 0.0)) for r in results], pa.float64())
+    pq.write_table(pa.table(columns), path)
+
+
+def plot_curve(results: list[EpisodeResult], path: Path, title: str) -> None:
+    """Steps per episode, and the fraction of (x, a) known, against the episode."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    episodes = [r.episode + 1 for r in results]
+    ax.plot(episodes, [r.steps for r in results], color="tab:blue", lw=1)
+    ax.set_xlabel("episode")
+    ax.set_ylabel("steps per episode", color="tab:blue")
+    ax.set_ylim(0, 520)
+    if all("known_fraction" in r.stats for r in results):
+        known = [r.stats["known_fraction"] for r in results]
+        twin = ax.twinx()
+        twin.plot(episodes, known, color="tab:orange", lw=1)
+        twin.set_ylabel("fraction of (x, a) known", color="tab:orange")
+        twin.set_ylim(0, 1.02)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
