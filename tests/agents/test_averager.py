@@ -1,0 +1,88 @@
+"""phi^S on hand-made instances: weights, nearest-first cutoff, threshold, incremental == brute force."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.agents.averager import cutoff, insert_instance, nearest_first
+
+
+def _brute(
+    q: np.ndarray, states: np.ndarray, b: float, mf: float, mw: float = 0.0
+) -> tuple[list[int], float]:
+    k = int(np.floor(1 / mf)) + 2
+    idx, dist = np.zeros(k, dtype=np.int64), np.full(k, np.inf)
+    inc, total = nearest_first(q, states, len(states), b * b, mf, mw, idx, dist)
+    return idx[:inc].tolist(), total
+
+
+def test_weights_are_gaussian_in_scaled_euclidean_distance() -> None:
+    states = np.array([[0.3, 0.4]])  # distance 0.5 from the origin
+    idx, total = _brute(np.zeros(2), states, b=0.4, mf=0.1)
+    assert idx == [0]
+    assert np.isclose(total, np.exp(-((0.5 / 0.4) ** 2)))
+
+
+def test_nearest_first_stops_at_the_first_instance_below_min_fraction() -> None:
+    # Distances 0, 0.1, 0.2, 0.5, 0.05: nearest first is 0, 4, 1, 2, 3.
+    states = np.array([[0.0], [0.1], [0.2], [0.5], [0.05]])
+    b, mf = 0.2, 0.1
+    w = np.exp(-((np.array([0.0, 0.05, 0.1, 0.2, 0.5]) / b) ** 2))
+    idx, total = _brute(np.zeros(1), states, b, mf)
+    # 0.5 has weight 0.0019 < 0.1 * (sum of the other four): it is cut, and so would be anything after it.
+    assert idx == [0, 4, 1, 2]
+    assert np.isclose(total, w[:4].sum())
+    included, cut_total = cutoff(np.array([0.0, 0.05, 0.1, 0.2, 0.5]), 5, b * b, mf)
+    assert included == 4 and np.isclose(cut_total, total)
+
+
+def test_the_cutoff_is_against_the_cumulative_weight_so_far() -> None:
+    # Weights 1, then 0.095 (< 0.1 * 1): cut at once even though a later one is heavier than 0.095 alone.
+    d_second = 0.4 * np.sqrt(-np.log(0.095))
+    included, total = cutoff(np.array([0.0, d_second, d_second]), 3, 0.16, 0.1)
+    assert included == 1 and np.isclose(total, 1.0)
+
+
+def test_min_weight_drops_far_instances_but_keeps_the_nearest_within_range() -> None:
+    b = 1 / 16
+    states = np.array([[0.2], [0.1]])  # weights exp(-10.24) and exp(-2.56) = 0.077
+    idx, total = _brute(np.zeros(1), states, b, mf=0.01, mw=0.01)
+    assert idx == [1] and np.isclose(total, np.exp(-2.56))
+
+
+def test_incremental_lists_equal_brute_force() -> None:
+    rng = np.random.default_rng(3)
+    grid = rng.random((40, 3))
+    b, mf = 0.3, 0.1
+    k = int(np.floor(1 / mf)) + 2
+    lst_idx = np.zeros((40, k), dtype=np.int64)
+    lst_dist = np.full((40, k), np.inf)
+    cnt, wsum = np.zeros(40, dtype=np.int64), np.zeros(40)
+    changed = np.zeros(40, dtype=np.int64)
+    states = rng.random((300, 3))
+    for i, s in enumerate(states):
+        insert_instance(grid, s, i, b * b, mf, 0.0, lst_idx, lst_dist, cnt, wsum, changed)
+    for x in range(40):
+        idx, total = _brute(grid[x], states, b, mf)
+        assert lst_idx[x, : cnt[x]].tolist() == idx
+        assert np.isclose(wsum[x], total)
+
+
+def test_total_weight_below_the_threshold_makes_x_a_optimistic() -> None:
+    from pipeline import tasks
+    from pipeline.agents.model import FittedModel
+    from pipeline.agents.rmax_config import FittedRMaxConfig
+
+    spec = tasks.get_spec("mc2d-standard")
+    model = FittedModel(spec, FittedRMaxConfig(position_points=3, velocity_points=3, breadth=0.3))
+    x = model.grid.states[4]
+    raw = spec.unscale(x)
+    model.add(raw, 1, -1.0, raw + np.array([0.01, 0.001]), False)
+    assert model.known[1, 4] and np.isclose(model.wsum[1, 4], 1.0)  # weight exp(0) = 1 reaches 1.0
+    others = np.arange(9) != 4
+    assert np.all(model.wsum[1, others] < 1) and not model.known[1, others].any()
+    assert not model.known[[0, 2]].any()
+    V = np.full(model.grid.size, -7.0)
+    q = model.evaluate(raw, V)
+    assert q[0] == q[2] == 0.0  # unknown: V_max
+    assert np.isclose(q[1], -1.0 + -7.0)  # known: reward plus the interpolated successor value

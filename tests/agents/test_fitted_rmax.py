@@ -1,0 +1,110 @@
+"""Fitted R-MAX end to end on real tasks, with tiny budgets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline import tasks
+from pipeline.agents import AGENTS, make_agent
+from pipeline.agents.fitted_rmax import FittedRMaxAgent
+from pipeline.agents.rmax_config import PRESETS, FittedRMaxConfig, resolve_config
+from pipeline.experiments.runner import run_trial
+
+MC2D = tasks.get_spec("mc2d-standard")
+
+
+def _agent(task: str = "mc2d-standard", **options: object) -> FittedRMaxAgent:
+    agent = make_agent("fitted-rmax", tasks.get_spec(task), 0, options)
+    assert isinstance(agent, FittedRMaxAgent)
+    return agent
+
+
+def test_registered_with_the_papers_defaults() -> None:
+    assert "fitted-rmax" in AGENTS
+    cfg = FittedRMaxConfig()
+    assert (cfg.position_points, cfg.velocity_points, cfg.breadth) == (8, 9, 0.4)
+    assert (cfg.min_fraction, cfg.threshold, cfg.v_max) == (0.1, 1.0, 0.0)
+    mc3d, preset = resolve_config(tasks.get_spec("mc3d"))
+    assert preset == "paper" and mc3d == cfg
+    assert mc3d.points(tasks.get_spec("mc3d")) == (8, 9, 8, 9)
+    original, _ = resolve_config(MC2D, {"preset": "original"})
+    assert original.breadth == 1 / 16 and original.position_points == 17
+    assert original.min_weight == 0.01 and original.min_fraction == 0.01
+    assert set(PRESETS) >= {"paper", "mc2d", "original"}
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"breadth": -0.1}, "breadth"),
+        ({"position_points": 0}, "empty"),
+        ({"velocity_points": 1}, "grid"),
+        ({"preset": "nope"}, "unknown Fitted R-MAX preset"),
+        ({"bredth": 0.3}, "unknown Fitted R-MAX option bredth"),
+        ({"breadth": "wide"}, "numbers expected"),
+        ({"min_fraction": 1.5}, "min_fraction"),
+    ],
+)
+def test_bad_config_is_a_clear_error(options: dict[str, object], message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        make_agent("fitted-rmax", MC2D, 0, options)
+
+
+def test_unknown_task_is_a_clear_error() -> None:
+    with pytest.raises(ValueError, match="unknown task 'mc4d'"):
+        tasks.get_spec("mc4d")
+
+
+def _steps(agent: FittedRMaxAgent, episodes: int, seed: int = 0, task: str = "mc2d-standard") -> list[int]:
+    return [r.steps for r in run_trial(tasks.make(task, seed=seed), agent, episodes, seed)]
+
+
+def test_a_seeded_run_is_deterministic() -> None:
+    a, b = _agent(), _agent()
+    assert _steps(a, 3, seed=5) == _steps(b, 3, seed=5)
+    assert np.array_equal(a.V, b.V)
+
+
+def test_short_mc2d_run_reaches_the_goal() -> None:
+    results = list(run_trial(tasks.make("mc2d-standard", seed=0), _agent(), 6, 0))
+    assert any(r.goal for r in results)
+    stats = results[-1].stats
+    assert 0 < stats["known_fraction"] <= 1 and stats["backups"] > 0
+
+
+def test_incremental_model_and_planning_equal_the_naive_rebuild() -> None:
+    agent = _agent(residual=1e-7)
+    _steps(agent, 2, seed=1)
+    assert agent.residual() <= 1e-7
+    m = agent.model
+    before = {
+        k: getattr(m, k).copy() for k in ("P", "far_idx", "far_p", "pterm", "rew", "known", "cnt", "wsum")
+    }
+    V_incremental = agent.V.copy()
+    V_scratch = agent.plan_from_scratch(theta=1e-9)
+    for name, value in before.items():
+        assert np.array_equal(getattr(m, name), value), name
+    assert np.allclose(V_incremental, V_scratch, atol=1e-3)
+
+
+def test_the_residual_stays_within_budget_after_every_step() -> None:
+    agent = _agent()
+    env = tasks.make("mc2d-standard", seed=2)
+    state, _ = env.reset(seed=2)
+    for _ in range(60):
+        action = agent.act(state)
+        nxt, reward, term, trunc, _ = env.step(action)
+        from pipeline.agents.base import Transition
+
+        agent.observe(Transition(state, action, float(reward), nxt, bool(term), bool(trunc)))
+        assert agent.residual() <= agent.cfg.residual + 1e-12
+        state = nxt
+
+
+def test_acting_is_greedy_at_the_continuous_state_with_ties_to_the_lowest_index() -> None:
+    agent = _agent()
+    state = np.array([-0.5, 0.0])
+    assert agent.act(state) == 0  # nothing known: every action is worth V_max, the first wins
+    q = agent.model.evaluate(state, agent.V)
+    assert np.all(q == agent.cfg.v_max)

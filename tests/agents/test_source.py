@@ -1,0 +1,77 @@
+"""The instance-source path with a hand-made source: used only below threshold, capped, dropping out."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline import tasks
+from pipeline.agents import make_agent
+from pipeline.agents.base import Transition
+from pipeline.agents.fitted_rmax import FittedRMaxAgent
+from pipeline.agents.instances import Neighbours
+
+SPEC = tasks.get_spec("mc2d-standard")
+B = 0.2
+OPTIONS = {"position_points": 3, "velocity_points": 3, "breadth": B}
+
+
+class StubSource:
+    """k instances per query, each at a scaled distance that gives weight `w`, all pushing right."""
+
+    def __init__(self, w: float) -> None:
+        self.offset = B * np.sqrt(-np.log(w)) * (SPEC.high - SPEC.low)[1]
+        self.calls: list[int] = []
+
+    def neighbours(self, xs: np.ndarray, action: int, k: int) -> Neighbours:
+        self.calls.append(len(xs))
+        m = len(xs)
+        states = np.repeat(xs[:, None, :], k, axis=1).copy()
+        states[:, :, 1] += self.offset  # along velocity, in raw units
+        nxt = states.copy()
+        nxt[:, :, 0] += 0.01
+        return Neighbours(states, nxt, np.full((m, k), -1.0), np.zeros((m, k), bool), np.ones((m, k), bool))
+
+
+def _agent(source: StubSource) -> FittedRMaxAgent:
+    agent = make_agent("fitted-rmax", SPEC, 0, OPTIONS, source)
+    assert isinstance(agent, FittedRMaxAgent)
+    return agent
+
+
+def test_source_instances_fill_rows_up_to_the_threshold() -> None:
+    source = StubSource(w=0.3)  # four instances reach 1.2 >= 1
+    agent = _agent(source)
+    stats = agent.model.stats()
+    assert stats["known_fraction"] == 1.0
+    assert np.all(agent.model.nsrc == 4)
+    assert stats["source_instances"] == 4 * 9 * 3
+    assert source.calls == [9, 9, 9]  # one batched, lazy query per action, never repeated
+    assert np.all(agent.V < 0)  # planned from the transferred model
+
+
+def test_at_most_max_source_instances_are_used() -> None:
+    agent = _agent(StubSource(w=0.01))  # 20 instances weigh 0.2 < 1: still unknown
+    assert not agent.model.known.any()
+    assert agent.model.stats()["source_instances"] == 0
+    capped = make_agent("fitted-rmax", SPEC, 0, {**OPTIONS, "max_source_instances": 3}, StubSource(w=0.3))
+    assert isinstance(capped, FittedRMaxAgent)
+    assert not capped.model.known.any()
+
+
+def test_source_instances_drop_out_as_own_data_arrive() -> None:
+    source = StubSource(w=0.3)
+    agent = _agent(source)
+    x = agent.model.grid.states[4]  # the middle grid point
+    raw = SPEC.unscale(x)
+    own = Transition(raw, 2, -1.0, raw + np.array([0.001, 0.0]), False, False)
+    agent.observe(own)  # weight 1 at x: own data reach the threshold alone
+    assert agent.model.nsrc[2, 4] == 0 and agent.model.known[2, 4]
+    assert agent.model.nsrc[0, 4] == 4  # other actions still use the source
+    # Other grid points: own weight below threshold, topped up with no more source instances than needed.
+    own_w = agent.model.wsum[2]
+    partial = (own_w > 0) & (own_w < 1)
+    assert partial.any()
+    used = agent.model.nsrc[2][partial]
+    assert np.all(own_w[partial] + 0.3 * used >= 1 - 1e-9)
+    assert np.all(own_w[partial] + 0.3 * (used - 1) < 1)
+    assert source.calls == [9, 9, 9]

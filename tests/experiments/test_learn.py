@@ -1,0 +1,69 @@
+"""`timbrel learn` end to end as a subprocess, and the agent benchmark at its tiniest."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pyarrow.parquet as pq
+
+from pipeline.experiments.bench import BenchConfig
+from pipeline.experiments.bench_agent import AgentCase, _run
+
+
+def timbrel(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", *args], capture_output=True, text=True, timeout=300
+    )
+
+
+def test_learn_writes_the_run_folder(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    done = timbrel("learn", "--task", "mc2d-standard", "--episodes", "3", "--seed", "1", "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    assert "3 episodes" in done.stdout
+    table = pq.read_table(out / "episodes.parquet").to_pylist()
+    assert [row["episode"] for row in table] == [0, 1, 2]
+    assert all(0 < row["steps"] <= 500 and row["return"] == -row["steps"] for row in table)
+    assert {"goal", "seconds", "known_fraction", "backups", "source_rows", "source_instances"} <= set(
+        table[0]
+    )
+    assert table[-1]["known_fraction"] > 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["agent"]["preset"] == "mc2d" and config["learn"]["seed"] == 1
+    assert json.loads((out / "task.json").read_text())["id"] == "mc2d-standard"
+    assert (out / "curve.png").stat().st_size > 1000
+
+
+def test_learn_takes_a_preset_and_overrides(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    done = timbrel(
+        "learn", "--task", "mc2d-standard", "--episodes", "1", "--out", str(out), "--preset", "original",
+        "--set", "threshold=2", "--no-progress",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    agent = json.loads((out / "config.json").read_text())["agent"]
+    assert agent["preset"] == "original" and agent["threshold"] == 2.0 and agent["breadth"] == 1 / 16
+
+
+def test_learn_bad_input_is_one_line(tmp_path: Path) -> None:
+    for args, message in [
+        (("--task", "mc4d"), "unknown task 'mc4d'"),
+        (("--set", "breadth=-1"), "breadth b must be a positive number"),
+        (("--set", "breadth"), "--set expects NAME=VALUE"),
+        (("--preset", "fast"), "unknown Fitted R-MAX preset 'fast'"),
+    ]:
+        done = timbrel(
+            "learn", "--episodes", "1", "--out", str(tmp_path / "x"), "--task", "mc2d-standard", *args
+        )
+        assert done.returncode == 2
+        assert message in done.stderr and "Traceback" not in done.stderr
+        assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_agent_benchmark_runs() -> None:
+    rows = _run(AgentCase("mc2d-standard", "mc2d", 1, 1, 2), BenchConfig(quick=True))
+    assert [r.unit for r in rows] == ["ms/step", "ms/step", "backups/step", "MiB"]
+    assert all(r.ours > 0 and r.baseline > 0 for r in rows)
