@@ -20,6 +20,7 @@ import numpy as np
 
 from pipeline.agents import farindex
 from pipeline.agents.averager import insert_instance, nearest_first, weight
+from pipeline.agents.buckets import bucket_add, bucket_nearest_first
 from pipeline.agents.compact import compact_rows, update_influence
 from pipeline.agents.grid import StateGrid, interpolate
 from pipeline.agents.instances import InstanceSource
@@ -29,7 +30,7 @@ from pipeline.tasks.spec import TaskSpec
 
 
 class _Instances:
-    """Growing arrays of one action's instances, in scaled units."""
+    """Growing arrays of one action's instances, in scaled units, with their bucket index."""
 
     def __init__(self, dims: int) -> None:
         self.n = 0
@@ -37,6 +38,9 @@ class _Instances:
         self.delta = np.zeros((64, dims))
         self.reward = np.zeros(64)
         self.term = np.zeros(64, dtype=np.bool_)
+        self.cells = BUCKET_CELLS.get(dims, 4)
+        self.head = np.full(self.cells**dims, -1, dtype=np.int64)
+        self.next = np.full(64, -1, dtype=np.int64)
 
     def append(self, s: np.ndarray, delta: np.ndarray, r: float, term: bool) -> int:
         if self.n == len(self.reward):
@@ -45,10 +49,16 @@ class _Instances:
             self.delta = np.concatenate([self.delta, np.zeros_like(self.delta[:grow])])
             self.reward = np.concatenate([self.reward, np.zeros(grow)])
             self.term = np.concatenate([self.term, np.zeros(grow, dtype=np.bool_)])
+            self.next = np.concatenate([self.next, np.full(grow, -1, dtype=np.int64)])
         i = self.n
         self.state[i], self.delta[i], self.reward[i], self.term[i] = s, delta, r, term
+        bucket_add(self.head, self.next, s, i, self.cells)
         self.n += 1
         return i
+
+
+BUCKET_CELLS = {1: 64, 2: 32, 3: 12, 4: 8}
+"""Bucket cells per variable by the number of state variables (about 1,000-4,000 cells)."""
 
 
 class FittedModel:
@@ -56,6 +66,7 @@ class FittedModel:
 
     def __init__(self, task: TaskSpec, cfg: FittedRMaxConfig, source: InstanceSource | None = None) -> None:
         self.task, self.cfg, self.source = task, cfg, source
+        self._low, self._span = task.low, task.high - task.low
         self.grid = StateGrid(cfg.points(task))
         n, na, k = self.grid.size, task.n_actions, cfg.max_included
         self.b2 = cfg.breadth**2
@@ -100,8 +111,8 @@ class FittedModel:
         self, state: np.ndarray, action: int, reward: float, next_state: np.ndarray, term: bool
     ) -> np.ndarray:
         """Add one instance; return the grid states whose rows changed for planning."""
-        s = self.task.scale(state)
-        delta = self.task.scale(next_state) - s
+        s = (state - self._low) / self._span
+        delta = (next_state - self._low) / self._span - s
         inst = self.data[action].append(s, delta, reward, term)
         a = action
         m = insert_instance(
@@ -181,14 +192,15 @@ class FittedModel:
     # --- the model at a continuous state --------------------------------------
     def evaluate(self, state: np.ndarray, V: np.ndarray) -> np.ndarray:
         """Q(s, a) for every action at the actual state s: unknown actions are worth V_max."""
-        q = self.task.scale(state)
+        q = (state - self._low) / self._span
         out = np.empty(self.task.n_actions)
+        c, g = self.cfg, self.grid
         for a, d in enumerate(self.data):
             src = self._source_at(state, a) if self.source is not None else _NO_SOURCE
             out[a] = _q_at(
-                q, d.state, d.delta, d.reward, d.term, d.n, src, V, self.grid.points, self.grid.strides,
-                self.b2, self.cfg.min_fraction, self.cfg.min_weight, self.cfg.threshold,
-                self.cfg.max_source_instances, self.cfg.max_included, self.cfg.v_max,
+                q, (d.state, d.delta, d.reward, d.term, d.head, d.next, d.cells), src, V, g.points, g.strides,
+                (self.b2, c.min_fraction, c.min_weight, c.threshold, c.v_max), c.max_source_instances,
+                c.max_included,
             )  # fmt: skip
         return out
 
@@ -249,14 +261,17 @@ _NO_SOURCE = (np.zeros((0, 1)), np.zeros((0, 1)), np.zeros(0), np.zeros(0, dtype
 
 
 @nb.njit(cache=True)
-def _q_at(
-    q, states, deltas, rewards, terms, n, src, V, points, strides,
-    b2, min_fraction, min_weight, threshold, max_src, k_cap, v_max,
-):  # fmt: skip
-    """Q(s, a) at the scaled continuous state q from own instances (and source ones below threshold)."""
+def _q_at(q, data, src, V, points, strides, params, max_src, k_cap):  # type: ignore[no-untyped-def]
+    """Q(s, a) at the scaled continuous state q from own instances (and source ones below threshold).
+
+    data = (states, deltas, rewards, terminated, bucket head, bucket next, cells);
+    params = (b^2, min_fraction, min_weight, threshold, V_max).
+    """
+    states, deltas, rewards, terms, head, nxt, cells = data
+    b2, min_fraction, min_weight, threshold, v_max = params
     idx = np.zeros(k_cap, dtype=np.int64)
     dist = np.full(k_cap, np.inf)
-    inc, total = nearest_first(q, states, n, b2, min_fraction, min_weight, idx, dist)
+    inc, total = bucket_nearest_first(q, states, head, nxt, cells, b2, min_fraction, min_weight, idx, dist)
     s_state, s_delta, s_reward, s_term = src
     n_src = 0
     if total < threshold:
@@ -272,8 +287,7 @@ def _q_at(
     for j in range(inc + n_src):
         own = j < inc
         i = idx[j] if own else j - inc
-        s_i = states[i] if own else s_state[i]
-        p = weight(np.sqrt(np.sum((s_i - q) ** 2)), b2) / total
+        p = (weight(dist[j], b2) if own else weight(np.sqrt(np.sum((s_state[i] - q) ** 2)), b2)) / total
         value += p * (rewards[i] if own else s_reward[i])
         if not (terms[i] if own else s_term[i]):
             y[:] = q + (deltas[i] if own else s_delta[i])

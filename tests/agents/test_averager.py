@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from pipeline.agents.averager import cutoff, insert_instance, nearest_first
+from pipeline.agents.buckets import bucket_add, bucket_nearest_first
+from pipeline.agents.model import BUCKET_CELLS
 
 
 def _brute(
@@ -86,3 +89,22 @@ def test_total_weight_below_the_threshold_makes_x_a_optimistic() -> None:
     q = model.evaluate(raw, V)
     assert q[0] == q[2] == 0.0  # unknown: V_max
     assert np.isclose(q[1], -1.0 + -7.0)  # known: reward plus the interpolated successor value
+
+
+@pytest.mark.parametrize(
+    ("dims", "b", "mf", "mw"), [(2, 1 / 16, 0.01, 0.01), (4, 0.4, 0.1, 0.0), (2, 0.1, 0.1, 0.0)]
+)
+def test_bucket_query_equals_brute_force(dims: int, b: float, mf: float, mw: float) -> None:
+    rng = np.random.default_rng(dims)
+    cells = BUCKET_CELLS[dims]
+    states = np.concatenate([rng.random((400, dims)) * 0.5, np.repeat(rng.random((5, dims)), 4, axis=0)])
+    head, nxt = np.full(cells**dims, -1, dtype=np.int64), np.full(len(states), -1, dtype=np.int64)
+    for i, s in enumerate(states):
+        bucket_add(head, nxt, s, i, cells)
+    k = int(np.floor(1 / mf)) + 2
+    for q in np.concatenate([rng.random((30, dims)), states[-20:]]):
+        want = _brute(q, states, b, mf, mw)
+        idx, dist = np.zeros(k, dtype=np.int64), np.full(k, np.inf)
+        inc, total = bucket_nearest_first(q, states, head, nxt, cells, b * b, mf, mw, idx, dist)
+        assert idx[:inc].tolist() == want[0]
+        assert np.isclose(total, want[1])
