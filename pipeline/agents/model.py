@@ -261,7 +261,7 @@ _NO_SOURCE = (np.zeros((0, 1)), np.zeros((0, 1)), np.zeros(0), np.zeros(0, dtype
 
 
 @nb.njit(cache=True)
-def _q_at(q, data, src, V, points, strides, params, max_src, k_cap):  # type: ignore[no-untyped-def]
+def _q_at(q, data, src, V, points, strides, params, max_src, k_cap):
     """Q(s, a) at the scaled continuous state q from own instances (and source ones below threshold).
 
     data = (states, deltas, rewards, terminated, bucket head, bucket next, cells);
