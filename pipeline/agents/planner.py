@@ -31,8 +31,6 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from pipeline.agents.heap import pop_max, raise_key
-
 
 @nb.njit(cache=True)
 def _q_parts(x: int, a: int, V: np.ndarray, mdp: tuple, center: int) -> tuple[float, float]:
@@ -82,6 +80,12 @@ def plain_value(x: int, V: np.ndarray, mdp: tuple, center: int, v_max: float, fl
 
 
 @nb.njit(cache=True)
+def _push(queue: np.ndarray, tail: int, x: int) -> int:
+    queue[tail] = x
+    return (tail + 1) % queue.shape[0]
+
+
+@nb.njit(cache=True)
 def plan_worklist(
     V: np.ndarray,
     pending: np.ndarray,
@@ -93,27 +97,37 @@ def plan_worklist(
     floor: float,
     theta: float,
     max_backups: int,
+    hot: float = 1.0,
 ) -> int:
     """Plan from the warm V until every residual bound is <= theta; return state-action backups done.
 
-    States are taken largest bound first (changed rows first, since their bound is infinite).
+    Two FIFO queues: states whose bound reaches `hot` (always: changed rows, bound infinite) go
+    first, the others after; a queued state is never moved. On mc3d (steps 500-1000, seed 0)
+    this did 13.9k backups per step at 240 ns each, a max-heap 11.2k at 430 ns, one FIFO 17.1k.
     """
     nbr, rinfl, rev_code, rev_p, rev_n = mdp[0], mdp[7], mdp[8], mdp[9], mdp[10]
     n_actions = mdp[6].shape[1]
     n = V.shape[0]
     width = nbr.shape[1]
-    heap = np.empty(n, dtype=np.int64)
-    pos = np.full(n, -1, dtype=np.int64)
-    size = 0
+    queues = np.empty((2, n + 1), dtype=np.int64)
+    heads = np.zeros(2, dtype=np.int64)
+    tails = np.zeros(2, dtype=np.int64)
+    inq = np.zeros(n, dtype=np.bool_)
     for x in seeds:
         pending[x] = np.inf
     for x in range(n):  # the seeds, and bounds left over from a capped call
         if pending[x] > theta:
-            size = raise_key(heap, pos, pending, size, x)
+            q = 0 if pending[x] >= hot else 1
+            tails[q] = _push(queues[q], tails[q], x)
+            inq[x] = True
     backups = 0
-    while size > 0 and backups < max_backups:
-        x = heap[0]
-        size = pop_max(heap, pos, pending, size)
+    while backups < max_backups:
+        q = 0 if heads[0] != tails[0] else 1
+        if heads[q] == tails[q]:
+            break
+        x = queues[q, heads[q]]
+        heads[q] = (heads[q] + 1) % (n + 1)
+        inq[x] = False
         new, greedy[x] = local_value(x, V, mdp, center, v_max, floor)
         backups += n_actions
         change = abs(new - V[x])
@@ -140,8 +154,10 @@ def plan_worklist(
                 if fell and code % n_actions != greedy[xp]:
                     continue
                 pending[xp] += rev_p[x, e - width] * change
-            if pending[xp] > theta:
-                size = raise_key(heap, pos, pending, size, xp)
+            if pending[xp] > theta and not inq[xp]:
+                q = 0 if pending[xp] >= hot else 1
+                tails[q] = _push(queues[q], tails[q], xp)
+                inq[xp] = True
     return backups
 
 
