@@ -18,7 +18,7 @@ import numpy as np
 from pipeline.agents.base import Transition, register_agent
 from pipeline.agents.instances import InstanceSource
 from pipeline.agents.model import FittedModel
-from pipeline.agents.planner import bellman_residual, plan_worklist, value_iteration
+from pipeline.agents.planner import bellman_residual, exact_sums, plan_worklist, value_iteration
 from pipeline.agents.rmax_config import FittedRMaxConfig, resolve_config
 from pipeline.tasks.spec import TaskSpec
 
@@ -40,8 +40,7 @@ class FittedRMaxAgent:
         self.cfg = cfg or FittedRMaxConfig()
         self.model = FittedModel(task, self.cfg, source)
         self.V = np.full(self.model.grid.size, self.cfg.v_max)
-        self.pending = np.zeros(self.model.grid.size)
-        self.greedy = np.zeros(self.model.grid.size, dtype=np.int64)  # all unknown: action 0 attains V_max
+        self.C = np.zeros((self.model.grid.size, task.n_actions))  # warm sums, see planner.py
         self._dirty: list[np.ndarray] = []
         self._steps = 0
         self._episode = {"backups": 0.0, "planning_calls": 0.0, "capped": 0.0}
@@ -77,8 +76,8 @@ class FittedRMaxAgent:
         self._dirty.clear()
         m, c = self.model, self.cfg
         backups = plan_worklist(
-            self.V, self.pending, self.greedy, seeds.astype(np.int64), m.mdp(), m.grid.center, c.v_max,
-            c.value_floor, c.residual, c.max_backups,
+            self.V, self.C, seeds.astype(np.int64), m.mdp(), m.grid.center, c.v_max, c.value_floor,
+            c.residual, c.max_backups,
         )  # fmt: skip
         self._episode["backups"] += backups
         self._episode["planning_calls"] += 1
@@ -100,7 +99,7 @@ class FittedRMaxAgent:
         sweeps = value_iteration(
             self.V, m.mdp(), m.grid.center, c.v_max, c.value_floor, c.residual, max_sweeps
         )
-        self.pending[:] = np.inf  # greedy actions are stale: the next incremental call backs up everything
+        exact_sums(np.arange(m.grid.size), self.V, self.C, m.mdp(), m.grid.center)  # V changed everywhere
         return int(sweeps * m.grid.size * self.task.n_actions)
 
     def plan_from_scratch(self, theta: float | None = None, max_sweeps: int = 100_000) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Undiscounted planning on the fitted MDP, incremental (a worklist) and from scratch (the reference).
+"""Undiscounted planning on the fitted MDP: incremental (prioritized sweeping) and from scratch.
 
 V(x) = max_a Q(x, a), Q(x, a) = V_max for an unknown (x, a), else
 `R(x, a) + sum_y P(y | x, a) V(y)` over the row's stencil and far entries
@@ -6,21 +6,16 @@ V(x) = max_a Q(x, a), Q(x, a) = V_max for an unknown (x, a), else
 
 Rows put most of their mass on x itself, so a backup eliminates the self-loop
 exactly: with `c_a` the rest of the sum and `p_a` the self-probability, the
-local fixed point is `V(x) = max_a c_a / (1 - p_a)`; after a backup x's own
-Bellman residual is 0.
+local fixed point is `v'(x) = max_a c_a / (1 - p_a)`; after a backup, x's
+own Bellman residual is 0.
 
-Incremental planning keeps V warm and an upper bound `pending[x]` on x's
-Bellman residual. A change of V(y) by delta raises the bound of every
-predecessor x by at most `max_a P(y | x, a) * |delta|` if V(y) rose, and by at
-most `P(y | x, g) * |delta|` if it fell, g being x's greedy action when x was
-last backed up (BV(x) >= Q(x, g), which fell by exactly that). Values mostly
-fall (optimism gives way to data) and a state whose greedy action is still
-optimistic hears nothing of falls. Stencil predecessors x = y - o are read
-from `rinfl` (`compact.py`), far ones from the reverse index `rev`
-(`farindex.py`). States whose bound exceeds the
-residual budget are queued; rows that changed get an infinite bound. When the
-queue is empty every bound, hence every Bellman residual, is at most the
-budget.
+Incremental planning keeps V and the sums `C[x, a] = c_a` warm. When V(y)
+changes by delta, every predecessor row gets `C[x, a] += P(y | x, a) delta`
+(stencil predecessors x = y - o from `rinfl`, `compact.py`; far ones from the
+reverse index, `farindex.py`), and x is queued if its Bellman residual
+`|max_a (C[x, a] + p_a V(x)) - V(x)|`, exact and O(|A|), now exceeds the
+budget. Rows that changed have their sums recomputed exactly first. When the
+queue is empty every Bellman residual is at most the budget.
 
 `mdp` below is the tuple `(nbr, row_idx, row_p, row_n, pself, rew, known,
 rinfl, rev_code, rev_p, rev_n)` built by `FittedModel.mdp()` (`compact.py`).
@@ -80,6 +75,41 @@ def plain_value(x: int, V: np.ndarray, mdp: tuple, center: int, v_max: float, fl
 
 
 @nb.njit(cache=True)
+def _gap_value(x: int, C: np.ndarray, mdp: tuple, v_max: float, floor: float) -> float:
+    """v'(x) from the warm sums: max_a C[x, a] / (1 - p_a), V_max for unknown actions."""
+    pself, known = mdp[4], mdp[6]
+    best = floor
+    for a in range(C.shape[1]):
+        if not known[x, a]:
+            val = v_max
+        else:
+            ps = pself[x, a]
+            c = C[x, a]
+            val = c / (1.0 - ps) if ps < 1.0 - 1e-12 else (floor if c < 0 else v_max)
+        best = max(best, val)
+    return best
+
+
+@nb.njit(cache=True)
+def _residual_at(x: int, V: np.ndarray, C: np.ndarray, mdp: tuple, v_max: float, floor: float) -> float:
+    """|BV(x) - V(x)| from the warm sums: the plain Bellman residual of x."""
+    pself, known = mdp[4], mdp[6]
+    best = floor
+    for a in range(C.shape[1]):
+        q = C[x, a] + pself[x, a] * V[x] if known[x, a] else v_max
+        best = max(best, q)
+    return abs(best - V[x])
+
+
+@nb.njit(cache=True)
+def exact_sums(xs: np.ndarray, V: np.ndarray, C: np.ndarray, mdp: tuple, center: int) -> None:
+    """C[x, a] = R(x, a) + sum over successors other than x of P V, recomputed from the rows."""
+    for x in xs:
+        for a in range(C.shape[1]):
+            C[x, a] = _q_parts(x, a, V, mdp, center)[0]
+
+
+@nb.njit(cache=True)
 def _push(queue: np.ndarray, tail: int, x: int) -> int:
     queue[tail] = x
     return (tail + 1) % queue.shape[0]
@@ -88,8 +118,7 @@ def _push(queue: np.ndarray, tail: int, x: int) -> int:
 @nb.njit(cache=True)
 def plan_worklist(
     V: np.ndarray,
-    pending: np.ndarray,
-    greedy: np.ndarray,
+    C: np.ndarray,
     seeds: np.ndarray,
     mdp: tuple,
     center: int,
@@ -99,25 +128,25 @@ def plan_worklist(
     max_backups: int,
     hot: float = 1.0,
 ) -> int:
-    """Plan from the warm V until every residual bound is <= theta; return state-action backups done.
+    """Plan from the warm V and C until every Bellman residual is <= theta; return state-action backups.
 
-    Two FIFO queues: states whose bound reaches `hot` (always: changed rows, bound infinite) go
-    first, the others after; a queued state is never moved. On mc3d (steps 500-1000, seed 0)
-    this did 13.9k backups per step at 240 ns each, a max-heap 11.2k at 430 ns, one FIFO 17.1k.
+    `seeds` are the states whose rows changed. Every state's gap is checked first (O(|X| |A|)), so
+    a capped call leaves nothing behind. Two FIFO queues: gaps >= `hot` first, a queued state is
+    never moved (cheap, roughly prioritized).
     """
     nbr, rinfl, rev_code, rev_p, rev_n = mdp[0], mdp[7], mdp[8], mdp[9], mdp[10]
-    n_actions = mdp[6].shape[1]
+    n_actions = C.shape[1]
     n = V.shape[0]
     width = nbr.shape[1]
     queues = np.empty((2, n + 1), dtype=np.int64)
     heads = np.zeros(2, dtype=np.int64)
     tails = np.zeros(2, dtype=np.int64)
     inq = np.zeros(n, dtype=np.bool_)
-    for x in seeds:
-        pending[x] = np.inf
-    for x in range(n):  # the seeds, and bounds left over from a capped call
-        if pending[x] > theta:
-            q = 0 if pending[x] >= hot else 1
+    exact_sums(seeds, V, C, mdp, center)
+    for x in range(n):
+        gap = _residual_at(x, V, C, mdp, v_max, floor)
+        if gap > theta:
+            q = 0 if gap >= hot else 1
             tails[q] = _push(queues[q], tails[q], x)
             inq[x] = True
     backups = 0
@@ -128,12 +157,10 @@ def plan_worklist(
         x = queues[q, heads[q]]
         heads[q] = (heads[q] + 1) % (n + 1)
         inq[x] = False
-        new, greedy[x] = local_value(x, V, mdp, center, v_max, floor)
+        new = _gap_value(x, C, mdp, v_max, floor)
         backups += n_actions
-        change = abs(new - V[x])
-        fell = new < V[x]
+        change = new - V[x]
         V[x] = new
-        pending[x] = 0.0
         if change == 0.0:
             continue
         for e in range(width + rev_n[x]):
@@ -141,23 +168,18 @@ def plan_worklist(
                 if rinfl[x, e, n_actions] == 0.0:
                     continue
                 xp = nbr[x, width - 1 - e]
-                if fell:
-                    g = greedy[xp]
-                    if g < 0 or rinfl[x, e, g] == 0.0:
-                        continue
-                    pending[xp] += rinfl[x, e, g] * change
-                else:
-                    pending[xp] += rinfl[x, e, n_actions] * change
+                for a in range(n_actions):
+                    C[xp, a] += rinfl[x, e, a] * change
             else:
                 code = rev_code[x, e - width]
                 xp = code // n_actions
-                if fell and code % n_actions != greedy[xp]:
-                    continue
-                pending[xp] += rev_p[x, e - width] * change
-            if pending[xp] > theta and not inq[xp]:
-                q = 0 if pending[xp] >= hot else 1
-                tails[q] = _push(queues[q], tails[q], xp)
-                inq[xp] = True
+                C[xp, code % n_actions] += rev_p[x, e - width] * change
+            if not inq[xp]:
+                gap = _residual_at(xp, V, C, mdp, v_max, floor)
+                if gap > theta:
+                    q = 0 if gap >= hot else 1
+                    tails[q] = _push(queues[q], tails[q], xp)
+                    inq[xp] = True
     return backups
 
 

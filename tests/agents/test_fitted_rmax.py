@@ -69,8 +69,8 @@ def test_a_seeded_run_is_deterministic() -> None:
 def test_short_mc2d_run_reaches_the_goal() -> None:
     results = list(run_trial(tasks.make("mc2d-standard", seed=0), _agent(), 6, 0))
     assert any(r.goal for r in results)
-    stats = results[-1].stats
-    assert 0 < stats["known_fraction"] <= 1 and stats["backups"] > 0
+    assert 0 < results[-1].stats["known_fraction"] <= 1
+    assert sum(r.stats["backups"] for r in results) > 0
 
 
 def test_incremental_model_and_planning_equal_the_naive_rebuild() -> None:

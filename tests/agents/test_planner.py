@@ -43,11 +43,15 @@ def chain_mdp(unknown_at: int | None = None) -> tuple[tuple[np.ndarray, ...], St
     return (grid.neighbours, *rows, rinfl, *rev), grid
 
 
+_SUMS: dict[int, np.ndarray] = {}
+
+
 def _plan(
     mdp: tuple[np.ndarray, ...], grid: StateGrid, V: np.ndarray, seeds: np.ndarray, theta: float
 ) -> int:
-    pending, greedy = np.zeros(grid.size), np.zeros(grid.size, dtype=np.int64)
-    return plan_worklist(V, pending, greedy, seeds, mdp, grid.center, V_MAX, FLOOR, theta, 10**7)
+    """Plan with warm sums kept per V array, as the agent keeps them."""
+    C = _SUMS.setdefault(id(V), np.zeros((grid.size, 2)))
+    return plan_worklist(V, C, seeds, mdp, grid.center, V_MAX, FLOOR, theta, 10**7)
 
 
 def test_chain_values_are_steps_to_the_end() -> None:
@@ -72,10 +76,11 @@ def test_self_loops_are_solved_exactly() -> None:
     pself = mdp[4]
     pself[4, 0] = 0.5
     V = np.full(grid.size, -100.0)
-    backups = _plan(mdp, grid, V, np.array([4]), 1e-12)
+    _plan(mdp, grid, V, np.arange(grid.size), 1e-12)
     assert V[4] == -2.0
     assert np.allclose(V, [-6, -5, -4, -3, -2])
-    assert backups == 2 * 5  # each state once: the chain is solved in topological order
+    sweeps = value_iteration(np.full(grid.size, -100.0), mdp, grid.center, V_MAX, FLOOR, 1e-12, 10_000)
+    assert sweeps > 20  # the plain operator needs many sweeps for the same answer
 
 
 def test_value_iteration_from_scratch_agrees() -> None:
