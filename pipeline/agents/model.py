@@ -89,6 +89,7 @@ class FittedModel:
         self.rinfl = np.zeros((n, self.grid.width, na + 1))
         self.row_idx = np.zeros((n, na, 2 << task.n_dims), dtype=np.int32)  # grows on demand
         self.row_p = np.zeros((n, na, 2 << task.n_dims))
+        self.row_off = np.zeros((n, na, 2 << task.n_dims), dtype=np.int32)
         self.row_n = np.zeros((n, na), dtype=np.int64)
         self.pself = np.zeros((n, na))
         self.qrew = np.zeros((n, na))
@@ -145,20 +146,25 @@ class FittedModel:
             grow = max(need, 2 * self.rev_code.shape[1]) - self.rev_code.shape[1]
             self.rev_code = np.pad(self.rev_code, ((0, 0), (0, grow)))
             self.rev_p = np.pad(self.rev_p, ((0, 0), (0, grow)))
-        self._compact(a, xs)
         changed = xs[self._replan[xs]]
-        update_influence(changed, self.P, self.grid.neighbours, self.grid.center, self.rinfl)
+        rows = (self.row_idx, self.row_p, self.row_off, self.row_n)
+        update_influence(changed, a, *rows, self.rinfl, True)
+        self._compact(a, xs)
+        rows = (self.row_idx, self.row_p, self.row_off, self.row_n)
+        update_influence(changed, a, *rows, self.rinfl, False)
         return changed
 
     def _compact(self, a: int, xs: np.ndarray) -> None:
         g = self.grid
         while need := compact_rows(
             a, xs, self.P[a], self.far_idx[a], self.far_p[a], self.rew[a], self.known[a], g.neighbours,
-            g.center, (self.row_idx, self.row_p, self.row_n, self.pself, self.qrew, self.qknown),
+            g.center,
+            (self.row_idx, self.row_p, self.row_off, self.row_n, self.pself, self.qrew, self.qknown),
         ):  # fmt: skip
             grow = max(need, 2 * self.row_idx.shape[2]) - self.row_idx.shape[2]
             self.row_idx = np.pad(self.row_idx, ((0, 0), (0, 0), (0, grow)))
             self.row_p = np.pad(self.row_p, ((0, 0), (0, 0), (0, grow)))
+            self.row_off = np.pad(self.row_off, ((0, 0), (0, 0), (0, grow)))
 
     def _rev(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self.rev_code, self.rev_p, self.rev_n

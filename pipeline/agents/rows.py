@@ -123,12 +123,14 @@ def build_rows(
         is_known = total >= threshold
         known[x] = is_known
         replan[x] = was_known or is_known
+        nsrc[x] = n_src if is_known else 0
+        if not replan[x]:
+            continue  # unknown before and after: the row is already all zero
         P[x, :] = 0.0
         far_idx[x, :] = -1
         far_p[x, :] = 0.0
         pterm[x] = 0.0
         rew[x] = 0.0
-        nsrc[x] = n_src if is_known else 0
         if not is_known:
             continue
         r = 0.0

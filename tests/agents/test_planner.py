@@ -26,8 +26,9 @@ def chain_mdp(unknown_at: int | None = None) -> tuple[tuple[np.ndarray, ...], St
     if unknown_at is not None:
         known[1, unknown_at], P[1, unknown_at], rew[1, unknown_at] = False, 0.0, 0.0
     rows = (
-        np.zeros((n, na, 4), dtype=np.int32), np.zeros((n, na, 4)), np.zeros((n, na), dtype=np.int64),
-        np.zeros((n, na)), np.zeros((n, na)), np.zeros((n, na), dtype=np.bool_),
+        np.zeros((n, na, 4), dtype=np.int32), np.zeros((n, na, 4)), np.zeros((n, na, 4), dtype=np.int32),
+        np.zeros((n, na), dtype=np.int64), np.zeros((n, na)), np.zeros((n, na)),
+        np.zeros((n, na), dtype=np.bool_),
     )  # fmt: skip
     xs = np.arange(n, dtype=np.int64)
     for a in range(na):
@@ -38,9 +39,11 @@ def chain_mdp(unknown_at: int | None = None) -> tuple[tuple[np.ndarray, ...], St
             == 0
         )
     rinfl = np.zeros((n, w, na + 1))
-    update_influence(xs, P, grid.neighbours, grid.center, rinfl)
+    for a in range(na):
+        update_influence(xs, a, rows[0], rows[1], rows[2], rows[3], rinfl, False)
     rev = (np.zeros((n, 1), dtype=np.int64), np.zeros((n, 1)), np.zeros(n, dtype=np.int64))
-    return (grid.neighbours, *rows, rinfl, *rev), grid
+    row_idx, row_p, _, row_n, pself, rew_c, known_c = rows
+    return (grid.neighbours, row_idx, row_p, row_n, pself, rew_c, known_c, rinfl, *rev), grid
 
 
 _SUMS: dict[int, np.ndarray] = {}
