@@ -50,12 +50,15 @@ def insert_instance(
     lst_dist: np.ndarray,
     cnt: np.ndarray,
     wsum: np.ndarray,
+    reach2: np.ndarray,
     changed: np.ndarray,
 ) -> int:
     """Offer instance `inst` at scaled state `s` to the lists of every grid point; return how many changed.
 
-    `lst_idx`, `lst_dist` (N, K), `cnt`, `wsum` (N,) are one action's lists; the
-    changed grid indices are written to `changed[:n]`.
+    `lst_idx`, `lst_dist` (N, K), `cnt`, `wsum`, `reach2` (N,) are one action's lists;
+    `reach2[x] = -b^2 ln(min_fraction * wsum[x])` is the squared distance within which a new
+    instance passes the cutoff on weight, a prefilter that spares most exponentials (the exact
+    test follows). The changed grid indices are written to `changed[:n]`.
     """
     n_grid, k_cap = lst_idx.shape
     dims = s.shape[0]
@@ -65,6 +68,9 @@ def insert_instance(
         for j in range(dims):
             t = grid[x, j] - s[j]
             d2 += t * t
+        c0 = cnt[x]
+        if c0 > 0 and d2 > reach2[x] * (1.0 + 1e-9) and d2 >= lst_dist[x, c0 - 1] ** 2:
+            continue
         d = np.sqrt(d2)
         w = weight(d, b2)
         if w < min_weight or (w == 0.0 and cnt[x] > 0):
@@ -84,6 +90,7 @@ def insert_instance(
         included, total = cutoff(lst_dist[x], min(c + 1, k_cap), b2, min_fraction)
         cnt[x] = included
         wsum[x] = total
+        reach2[x] = -b2 * np.log(min_fraction * total) if total > 0 else np.inf
         changed[n_changed] = x
         n_changed += 1
     return n_changed

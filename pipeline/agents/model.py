@@ -75,6 +75,7 @@ class FittedModel:
         self.lst_dist = np.full((na, n, k), np.inf)
         self.cnt = np.zeros((na, n), dtype=np.int64)
         self.wsum = np.zeros((na, n))
+        self.reach2 = np.full((na, n), np.inf)
         self.P = np.zeros((na, n, self.grid.width))
         far = 1 << task.n_dims  # grows on demand (`_grow_far`)
         self.far_idx = np.full((na, n, far), -1, dtype=np.int64)
@@ -118,7 +119,7 @@ class FittedModel:
         a = action
         m = insert_instance(
             self.grid.states, s, inst, self.b2, self.cfg.min_fraction, self.cfg.min_weight,
-            self.lst_idx[a], self.lst_dist[a], self.cnt[a], self.wsum[a], self._changed,
+            self.lst_idx[a], self.lst_dist[a], self.cnt[a], self.wsum[a], self.reach2[a], self._changed,
         )  # fmt: skip
         return self._rebuild(a, self._changed[:m].copy())
 
@@ -245,6 +246,7 @@ class FittedModel:
                 )
                 self.lst_idx[a, x], self.lst_dist[a, x] = idx, dist
                 self.cnt[a, x], self.wsum[a, x] = inc, total
+                self.reach2[a, x] = -self.b2 * np.log(self.cfg.min_fraction * total) if total > 0 else np.inf
             self.known[a] = False
             self._rebuild(a, np.arange(self.grid.size, dtype=np.int64))
 

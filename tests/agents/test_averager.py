@@ -62,9 +62,10 @@ def test_incremental_lists_equal_brute_force() -> None:
     lst_dist = np.full((40, k), np.inf)
     cnt, wsum = np.zeros(40, dtype=np.int64), np.zeros(40)
     changed = np.zeros(40, dtype=np.int64)
+    reach2 = np.full(40, np.inf)
     states = rng.random((300, 3))
     for i, s in enumerate(states):
-        insert_instance(grid, s, i, b * b, mf, 0.0, lst_idx, lst_dist, cnt, wsum, changed)
+        insert_instance(grid, s, i, b * b, mf, 0.0, lst_idx, lst_dist, cnt, wsum, reach2, changed)
     for x in range(40):
         idx, total = _brute(grid[x], states, b, mf)
         assert lst_idx[x, : cnt[x]].tolist() == idx
