@@ -59,7 +59,7 @@ def _parse_options(pairs: Sequence[str]) -> dict[str, str]:
 def cmd_learn(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from pipeline.experiments.learn import LearnConfig, main
+    from pipeline.experiments.learn import LearnConfig, main, main_trials
 
     options: dict[str, str] = _parse_options(args.set)
     if args.preset:
@@ -73,6 +73,12 @@ def cmd_learn(args: argparse.Namespace) -> int:
         options=options,
         progress=not args.no_progress,
     )
+    if args.trials:
+        summary = main_trials(cfg, args.trials)
+        for key, value in summary.items():
+            print(f"{key:<42} {value}")
+        print(f"wrote {cfg.out}/seed-*/ and {cfg.out}/summary.json")
+        return 0
     results = main(cfg)
     goals = [r.episode + 1 for r in results if r.goal]
     first = f"first goal in episode {goals[0]}" if goals else "goal never reached"
@@ -130,6 +136,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="NAME=VALUE",
         help="override a Fitted R-MAX config field, e.g. --set breadth=0.3 (repeatable)",
+    )
+    p.add_argument(
+        "--trials",
+        type=int,
+        default=0,
+        help="run seeds 0..N-1 into OUT/seed-K and print the paper's summary figures (default: one trial)",
     )
     p.add_argument("--agent", default="fitted-rmax", help="agent name (default: fitted-rmax)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

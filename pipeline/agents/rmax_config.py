@@ -99,9 +99,11 @@ PRESETS: dict[str, Preset] = {
         "minFraction 0.1, threshold 1.0, V_max = 0.",
     ),
     "mc2d": Preset(
-        {"position_points": 10, "velocity_points": 10, "breadth": 0.08, "min_fraction": 0.1},
-        "Chosen for mc2d-standard (the paper does not print its 2D values): a finer grid and a narrower "
-        "breadth than mc3d; see README 'Fitted R-MAX' for the sweep.",
+        {"position_points": 9, "velocity_points": 9, "breadth": 0.4},
+        "Chosen for mc2d-standard (the paper does not print its 2D values): the mc3d values with 9 "
+        "points per position. Of 17 settings tried (12 seeds x 100 episodes for the finalists; README "
+        "'Fitted R-MAX'), the only one within 25% of all four of the paper's figures (422, 298, 238 "
+        "steps per episode over episodes 1-5, 1-10, 1-20; 24,480 transitions in 100 episodes).",
         ("mc2d-standard", "mc2d-nogoal", "mc2d-highpower"),
     ),
     "original": Preset(

@@ -5,16 +5,22 @@
 writes to the output folder `episodes.parquet` (episode, steps, return,
 goal, wall seconds, fraction of (x, a) known, planning backups, source
 statistics), `config.json` (this config and the agent's parameters),
-`task.json` (the TaskSpec) and `curve.png`.
+`task.json` (the TaskSpec) and `curve.png`. With `--trials N` it runs seeds
+0..N-1 into `OUT/seed-K` and prints (and writes to `OUT/summary.json`) the
+figures the paper reports: mean steps per episode over episodes 1-5, 1-10,
+1-20 and the last 20, transitions in the first 100 episodes, and the episode
+of each trial's first goal.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm import tqdm
@@ -114,3 +120,35 @@ def plot_curve(results: list[EpisodeResult], path: Path, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def main_trials(cfg: LearnConfig, trials: int) -> dict[str, Any]:
+    """Run seeds 0..trials-1 into `cfg.out / seed-K`; return and write the summary."""
+    steps: list[list[int]] = []
+    first: list[int] = []
+    for seed in range(trials):
+        results = main(replace(cfg, seed=seed, out=cfg.out / f"seed-{seed}"))
+        steps.append([r.steps for r in results])
+        first.append(next((r.episode + 1 for r in results if r.goal), 0))
+    summary = summarize(steps, first)
+    (cfg.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def summarize(steps: Sequence[Sequence[int]], first: Sequence[int]) -> dict[str, Any]:
+    """Steps per episode of each trial and its first-goal episode (0: never) -> the paper's figures."""
+    S = np.array(steps, dtype=float)
+    n = S.shape[1]
+    out: dict[str, Any] = {"trials": len(first), "episodes": n}
+    for k in (5, 10, 20):
+        if n >= k:
+            out[f"mean steps 1-{k}"] = round(float(S[:, :k].mean()), 1)
+    if n >= 100:
+        out["transitions in 100 episodes"] = round(float(S[:, :100].sum(axis=1).mean()))
+        out["trials with a goal within 100 episodes"] = sum(0 < f <= 100 for f in first)
+    last = S[:, -20:].mean(axis=1)
+    out["mean steps, last 20 episodes"] = round(float(last.mean()), 1)
+    out["best trial, last 20 episodes"] = round(float(last.min()), 1)
+    out["first goal episode per trial (0: never)"] = list(first)
+    out["median first goal episode (never = inf)"] = float(np.median([f or np.inf for f in first]))
+    return out

@@ -67,3 +67,16 @@ def test_agent_benchmark_runs() -> None:
     rows = _run(AgentCase("mc2d-standard", "mc2d", 1, 1, 2), BenchConfig(quick=True))
     assert [r.unit for r in rows] == ["ms/step", "ms/step", "backups/step", "MiB"]
     assert all(r.ours > 0 and r.baseline > 0 for r in rows)
+
+
+def test_learn_trials_prints_the_papers_figures(tmp_path: Path) -> None:
+    out = tmp_path / "many"
+    done = timbrel(
+        "learn", "--task", "mc2d-standard", "--episodes", "2", "--trials", "2", "--out", str(out),
+        "--no-progress",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["trials"] == 2 and len(summary["first goal episode per trial (0: never)"]) == 2
+    assert (out / "seed-1" / "episodes.parquet").exists()
+    assert "mean steps, last 20 episodes" in done.stdout
