@@ -43,6 +43,7 @@ CASES = (
     AgentCase("mc3d", "paper", 20, 1, 3, "goal <= 2 ms/step median"),
     AgentCase("mc2d-standard", "mc2d", 40, 2, 20),
     AgentCase("mc2d-standard", "original", 40, 2, 10, "C++ original ~0.5 ms/step"),
+    AgentCase("mc3d", "original", 4, 1, 1, "C++ original ~12 ms/step, 4 GB"),
 )
 
 
