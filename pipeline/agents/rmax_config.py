@@ -99,11 +99,12 @@ PRESETS: dict[str, Preset] = {
         "minFraction 0.1, threshold 1.0, V_max = 0.",
     ),
     "mc2d": Preset(
-        {"position_points": 9, "velocity_points": 9, "breadth": 0.4},
-        "Chosen for mc2d-standard (the paper does not print its 2D values): the mc3d values with 9 "
-        "points per position. Of 17 settings tried (12 seeds x 100 episodes for the finalists; README "
-        "'Fitted R-MAX'), the only one within 25% of all four of the paper's figures (422, 298, 238 "
-        "steps per episode over episodes 1-5, 1-10, 1-20; 24,480 transitions in 100 episodes).",
+        {"position_points": 7, "velocity_points": 7, "breadth": 0.25, "threshold": 8.0},
+        "Chosen for mc2d-standard (the paper does not print its 2D values): a 7x7 grid, b = 0.25, "
+        "threshold 8. Of about 25 settings tried (12 seeds x 100 episodes for the finalists; README "
+        "'Fitted R-MAX'), the one within 25% of all four of the paper's figures (422, 298, 238 steps "
+        "per episode over episodes 1-5, 1-10, 1-20; 24,480 transitions in 100 episodes) with every "
+        "trial reaching the goal.",
         ("mc2d-standard", "mc2d-nogoal", "mc2d-highpower"),
     ),
     "original": Preset(
