@@ -46,6 +46,73 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_record(args: argparse.Namespace) -> int:
+    from pipeline.store.record import RecordConfig, RecordInterrupted, record
+    from pipeline.store.writer import Mode
+
+    mode: Mode = "append" if args.append else "overwrite" if args.overwrite else "new"
+    formats = ("parquet", "mcap") if args.format == "both" else (args.format,)
+    cfg = RecordConfig(
+        out=args.out,
+        task=args.task,
+        agent=args.agent,
+        episodes=args.episodes,
+        seed=args.seed,
+        mode=mode,
+        formats=formats,
+        progress=not args.quiet,
+    )
+    try:
+        m = record(cfg)
+    except RecordInterrupted as exc:
+        raise CliError(str(exc)) from None
+    print(
+        f"{args.out}: {m.episodes} episodes, {m.transitions} tuples, {m.goals} reached the goal "
+        f"({', '.join(m.files)})"
+    )
+    return 0
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    import json
+
+    from pipeline.store import open_dataset
+    from pipeline.store.inspect import format_summary, plot_coverage, summarize
+
+    ds = open_dataset(args.dir)
+    summary = summarize(ds)
+    print(json.dumps(summary.to_dict(), indent=2) if args.json else format_summary(summary))
+    if args.plot:
+        print(f"coverage plot: {plot_coverage(ds, args.plot)}", file=sys.stderr if args.json else sys.stdout)
+    return 0
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    from pipeline.store.verify import convert
+
+    m = convert(args.dir, args.to)
+    sizes = ", ".join(f"{name} {entry.bytes:,} bytes" for name, entry in m.files.items())
+    print(f"{args.dir}: rebuilt {args.to} from the other format; files: {sizes}")
+    return 0
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    from pipeline.store.verify import repair, verify
+
+    if args.repair:
+        _, message = repair(args.dir)
+        print(message)
+    checks = verify(args.dir)
+    for check in checks:
+        print(f"{'ok' if check.ok else 'FAIL':<5} {check.what}")
+    problems = [c.problem for c in checks if not c.ok]
+    if problems:
+        raise CliError(
+            problems[0] + (f" (and {len(problems) - 1} more problems)" if len(problems) > 1 else "")
+        )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="timbrel",
@@ -73,7 +140,59 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="tiny sizes (a smoke run, numbers not meaningful)")
     p.add_argument("--seed", type=int, default=0, help="seed of the benchmark runs (default: 0)")
     p.set_defaults(func=cmd_bench)
+
+    _add_store_commands(sub)
     return parser
+
+
+def _add_store_commands(sub: argparse._SubParsersAction) -> None:
+    from pathlib import Path
+
+    from pipeline.agents import AGENTS
+    from pipeline.tasks import SPECS
+
+    p = sub.add_parser(
+        "record",
+        help="run an agent on a task and record its tuples as a dataset",
+        description="Run an agent on a task and write every (s, a, r, s') tuple to a dataset folder: "
+        "manifest.json, tuples.parquet and tuples.mcap. Every finished episode is flushed, so a crash "
+        "loses at most the episode in progress (recover with timbrel verify --repair).",
+    )
+    p.add_argument(
+        "--task", default="mc2d-standard", choices=list(SPECS), help="task id (default: mc2d-standard)"
+    )
+    p.add_argument("--agent", default="random", help=f"agent: {', '.join(sorted(AGENTS))} (default: random)")
+    p.add_argument("--episodes", type=int, default=100, help="episodes to record (default: 100)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the trial: task and agent (default: 0)")
+    p.add_argument("--out", type=Path, required=True, help="dataset folder to create")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--append", action="store_true", help="add episodes to the dataset in --out")
+    mode.add_argument("--overwrite", action="store_true", help="replace the dataset in --out")
+    p.add_argument("--format", choices=["parquet", "mcap", "both"], default="both", help="(default: both)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_record)
+
+    p = sub.add_parser("inspect", help="summarize a dataset; --plot draws its state-space coverage")
+    p.add_argument("dir", type=Path, help="dataset folder")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--plot", type=Path, metavar="FILE.png", help="write a coverage plot (states by action)")
+    p.set_defaults(func=cmd_inspect)
+
+    p = sub.add_parser("convert", help="rebuild one format of a dataset from the other")
+    p.add_argument("dir", type=Path, help="dataset folder")
+    p.add_argument("--to", choices=["parquet", "mcap"], required=True, help="format to (re)build")
+    p.set_defaults(func=cmd_convert)
+
+    p = sub.add_parser(
+        "verify",
+        help="check a dataset's checksums, formats and episodes; --repair recovers a crashed one",
+        description="Check the manifest, each file's SHA-256, the columns and types, that next_state of "
+        "step t equals state of step t+1, that episode lengths match the manifest and that all formats "
+        "agree. --repair first rebuilds every format from the best surviving copy (e.g. after kill -9).",
+    )
+    p.add_argument("dir", type=Path, help="dataset folder")
+    p.add_argument("--repair", action="store_true", help="recover every finished episode, then verify")
+    p.set_defaults(func=cmd_verify)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,33 @@
+"""Datasets of `(s, a, r, s')` tuples: one folder, a manifest, the same tuples as Parquet and as MCAP.
+
+    from pipeline.store import DatasetWriter, Recorder, RunInfo, open_dataset
+
+See `writer.py` for recording, `dataset.py` for reading, `storage.py` for the
+format interface, and `tools.py` for inspect, verify, repair and convert.
+"""
+
+from pipeline.store import mcap_storage as _mcap  # noqa: F401  (registers the format)
+from pipeline.store import parquet_storage as _parquet  # noqa: F401  (registers the format)
+from pipeline.store.dataset import Dataset, open_dataset
+from pipeline.store.manifest import FileEntry, Manifest, Session
+from pipeline.store.schema import SCHEMA_VERSION, DatasetError, EpisodeIndex, TupleArrays
+from pipeline.store.storage import STORAGES, Storage
+from pipeline.store.writer import FORMATS, DatasetWriter, Recorder, RunInfo
+
+__all__ = [
+    "FORMATS",
+    "SCHEMA_VERSION",
+    "STORAGES",
+    "Dataset",
+    "DatasetError",
+    "DatasetWriter",
+    "EpisodeIndex",
+    "FileEntry",
+    "Manifest",
+    "Recorder",
+    "RunInfo",
+    "Session",
+    "Storage",
+    "TupleArrays",
+    "open_dataset",
+]

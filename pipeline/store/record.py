@@ -1,0 +1,72 @@
+"""`timbrel record`: run an agent on a task and record every transition into a dataset.
+
+timbrel record --task mc2d-standard --agent random --episodes 100 --seed 0 --out datasets/random-mc2d
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tqdm import tqdm
+
+from pipeline import tasks
+from pipeline.agents import make_agent
+from pipeline.experiments.runner import run_trial
+from pipeline.store.manifest import Manifest
+from pipeline.store.writer import FORMATS, DatasetWriter, Mode, Recorder, RunInfo
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    """What to record and where."""
+
+    out: Path
+    """Dataset folder to create (or to append to)."""
+    task: str = "mc2d-standard"
+    """Task id (see `timbrel tasks`)."""
+    agent: str = "random"
+    """Agent name from `pipeline.agents.AGENTS`."""
+    episodes: int = 100
+    """Number of episodes to record."""
+    seed: int = 0
+    """Seed of the trial: task initialization and agent."""
+    mode: Mode = "new"
+    """`new` refuses a folder holding a dataset; `append` adds episodes; `overwrite` replaces it."""
+    formats: tuple[str, ...] = FORMATS
+    """Formats to write."""
+    progress: bool = True
+    """Show a progress bar."""
+    options: dict[str, object] = field(default_factory=dict)
+    """Agent options (its config fields by name)."""
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ValueError(f"--episodes must be at least 1, got {self.episodes}")
+
+
+class RecordInterrupted(Exception):
+    """The run stopped before its last episode; the finished ones wait in the journals."""
+
+
+def record(cfg: RecordConfig) -> Manifest:
+    """Run the trial and write the dataset; returns the final manifest."""
+    spec = tasks.get_spec(cfg.task)
+    env = tasks.make(cfg.task)
+    agent = make_agent(cfg.agent, spec, cfg.seed, cfg.options or None)
+    run = RunInfo(spec, cfg.agent, agent.params(), cfg.seed)
+    with DatasetWriter(cfg.out, run, formats=cfg.formats, mode=cfg.mode) as writer:
+        bar = tqdm(total=cfg.episodes, unit="episode", disable=not cfg.progress, desc=f"record {cfg.task}")
+        try:
+            trial = run_trial(env, agent, cfg.episodes, cfg.seed, [Recorder(writer)], writer.first_episode)
+            for result in trial:
+                bar.update()
+                bar.set_postfix(steps=result.steps, goal=result.goal)
+        except KeyboardInterrupt:
+            raise RecordInterrupted(
+                f"recording interrupted: {cfg.out} is marked incomplete; run timbrel verify --repair "
+                f"{cfg.out} to keep its finished episodes"
+            ) from None
+        finally:
+            bar.close()
+    return writer.manifest

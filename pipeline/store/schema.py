@@ -1,0 +1,221 @@
+"""The tuple schema shared by every storage format: typed arrays, the episode index, the checks.
+
+A dataset holds `(s, a, r, s')` tuples, one row per transition, ordered by
+episode and step. Every format stores exactly these eight columns; readers
+return them as a `TupleArrays` and every check here names the row it rejects.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+SCHEMA_VERSION = 1
+"""Version of the dataset layout (manifest fields, columns, MCAP messages) this code reads and writes."""
+
+MANIFEST = "manifest.json"
+"""Name of the manifest inside a dataset folder."""
+
+COLUMNS: tuple[str, ...] = (
+    "episode",
+    "step",
+    "state",
+    "action",
+    "reward",
+    "next_state",
+    "terminated",
+    "truncated",
+)
+"""The columns of every format, in order."""
+
+DTYPES: dict[str, np.dtype] = {
+    "episode": np.dtype(np.int32),
+    "step": np.dtype(np.int32),
+    "state": np.dtype(np.float64),
+    "action": np.dtype(np.int8),
+    "reward": np.dtype(np.float64),
+    "next_state": np.dtype(np.float64),
+    "terminated": np.dtype(np.bool_),
+    "truncated": np.dtype(np.bool_),
+}
+"""NumPy dtype of each column (`state` and `next_state` are (n, d))."""
+
+
+class DatasetError(ValueError):
+    """A dataset that cannot be read or written as asked; the message names the file and what to do."""
+
+
+@dataclass(frozen=True, eq=False)
+class TupleArrays:
+    """Transitions as column arrays, one row per transition."""
+
+    episode: np.ndarray
+    """(n,) int32: episode index, from 0."""
+    step: np.ndarray
+    """(n,) int32: step within the episode, from 0."""
+    state: np.ndarray
+    """(n, d) float64: the state the action was taken in."""
+    action: np.ndarray
+    """(n,) int8: action index (see the task's actions)."""
+    reward: np.ndarray
+    """(n,) float64."""
+    next_state: np.ndarray
+    """(n, d) float64: the state that followed."""
+    terminated: np.ndarray
+    """(n,) bool: the episode ended at the goal with this transition."""
+    truncated: np.ndarray
+    """(n,) bool: the episode hit the step limit with this transition."""
+
+    def __len__(self) -> int:
+        return int(self.episode.shape[0])
+
+    @property
+    def n_dims(self) -> int:
+        return int(self.state.shape[1])
+
+    def columns(self) -> dict[str, np.ndarray]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def slice(self, start: int, stop: int) -> TupleArrays:
+        """Rows `start:stop` (views, no copy)."""
+        return TupleArrays(**{k: v[start:stop] for k, v in self.columns().items()})
+
+    def take(self, rows: np.ndarray) -> TupleArrays:
+        """Rows selected by a boolean mask or an index array (copies)."""
+        return TupleArrays(**{k: v[rows] for k, v in self.columns().items()})
+
+    def equals(self, other: TupleArrays) -> bool:
+        """Same values and dtypes in every column."""
+        a, b = self.columns(), other.columns()
+        return all(a[k].dtype == b[k].dtype and np.array_equal(a[k], b[k]) for k in a)
+
+    @staticmethod
+    def concat(parts: list[TupleArrays], n_dims: int) -> TupleArrays:
+        """Rows of every part in order (an empty list gives zero rows of width `n_dims`)."""
+        if not parts:
+            return empty_tuples(n_dims)
+        if len(parts) == 1:
+            return parts[0]
+        cols = [p.columns() for p in parts]
+        return TupleArrays(**{k: np.concatenate([c[k] for c in cols]) for k in COLUMNS})
+
+
+def empty_tuples(n_dims: int) -> TupleArrays:
+    """Zero rows."""
+    return TupleArrays(
+        **{k: np.zeros((0, n_dims) if k in ("state", "next_state") else (0,), DTYPES[k]) for k in COLUMNS}
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class EpisodeIndex:
+    """Where each episode lies in the rows of a dataset."""
+
+    episode: np.ndarray
+    """(m,) int32: episode ids, ascending from 0."""
+    first_row: np.ndarray
+    """(m,) int64: row of the episode's first transition."""
+    length: np.ndarray
+    """(m,) int64: number of transitions."""
+    goal: np.ndarray
+    """(m,) bool: the episode ended at the goal (its last transition is terminated)."""
+
+    def __len__(self) -> int:
+        return int(self.episode.shape[0])
+
+    @staticmethod
+    def from_lengths(lengths: np.ndarray, goals: np.ndarray) -> EpisodeIndex:
+        lengths = np.asarray(lengths, dtype=np.int64)
+        first = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+        return EpisodeIndex(
+            np.arange(len(lengths), dtype=np.int32), first, lengths, np.asarray(goals, dtype=bool)
+        )
+
+    def rows(self, episodes: np.ndarray) -> np.ndarray:
+        """Row numbers of the given episodes, in the order given."""
+        episodes = np.asarray(episodes, dtype=np.int64)
+        bad = episodes[(episodes < 0) | (episodes >= len(self))]
+        if bad.size:
+            raise DatasetError(f"no episode {int(bad[0])}: the dataset has episodes 0..{len(self) - 1}")
+        if episodes.size == 0:
+            return np.zeros(0, dtype=np.int64)
+        starts, lens = self.first_row[episodes], self.length[episodes]
+        offsets = np.arange(int(lens.sum())) - np.repeat(np.cumsum(lens) - lens, lens)
+        return np.repeat(starts, lens) + offsets
+
+
+def episode_bounds(t: TupleArrays, where: Path, first_episode: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(first_row, length) of each run of equal `episode` values; ids must count up from `first_episode`."""
+    if len(t) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    change = np.flatnonzero(np.diff(t.episode)) + 1
+    first = np.concatenate([[0], change]).astype(np.int64)
+    ids = t.episode[first]
+    expected = np.arange(first_episode, first_episode + len(first))
+    if not np.array_equal(ids, expected):
+        bad = int(np.flatnonzero(ids != expected)[0])
+        raise DatasetError(
+            f"{where}: episode ids must count up by one in row order, found episode {int(ids[bad])} "
+            f"at row {int(first[bad])} where episode {int(expected[bad])} was expected; re-record the dataset"
+        )
+    return first, np.diff(np.concatenate([first, [len(t)]])).astype(np.int64)
+
+
+def check_finite(t: TupleArrays, where: Path) -> None:
+    """Refuse NaN or infinite states and rewards, naming the first bad row."""
+    for name in ("state", "next_state", "reward"):
+        values = getattr(t, name)
+        ok = np.isfinite(values) if values.ndim == 1 else np.isfinite(values).all(axis=1)
+        if not ok.all():
+            row = int(np.flatnonzero(~ok)[0])
+            raise DatasetError(
+                f"{where}: {name} is not finite ({values[row]}) at row {row} "
+                f"(episode {int(t.episode[row])}, step {int(t.step[row])}); "
+                "the file is corrupt or was written by a broken task: re-record it"
+            )
+
+
+def check_structure(t: TupleArrays, where: Path, first_episode: int = 0) -> EpisodeIndex:
+    """Check what every finished episode must satisfy and return the episode index.
+
+    Steps run 0..len-1; only the last transition of an episode is terminated or
+    truncated, and it is one of them; `next_state` of step t equals `state` of
+    step t+1; states and rewards are finite.
+    """
+    check_finite(t, where)
+    first, length = episode_bounds(t, where, first_episode)
+    start_of_row = np.repeat(first, length)
+    expected_step = np.arange(len(t)) - start_of_row
+    problems = [
+        (t.step != expected_step, "step does not count 0, 1, 2, ... within its episode"),
+    ]
+    last = np.zeros(len(t), dtype=bool)
+    last[first + length - 1] = True
+    ended = t.terminated | t.truncated
+    problems.append((ended != last, "terminated/truncated is set on a row that is not its episode's last"))
+    follows = ~last[:-1]
+    mismatch = np.zeros(len(t), dtype=bool)
+    mismatch[:-1] = follows & np.any(t.next_state[:-1] != t.state[1:], axis=1)
+    problems.append((mismatch, "next_state differs from the state of the next step"))
+    for bad, what in problems:
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raise DatasetError(
+                f"{where}: {what} at row {row} (episode {int(t.episode[row])}, step {int(t.step[row])}); "
+                "the file is corrupt: run timbrel verify --repair on the dataset or re-record it"
+            )
+    ids = np.arange(first_episode, first_episode + len(first), dtype=np.int32)
+    return EpisodeIndex(ids, first, length, t.terminated[first + length - 1].copy())
+
+
+def as_episode(t: TupleArrays, episode: int, where: Path) -> TupleArrays:
+    """Coerce one episode's rows to the schema dtypes, with `episode` set, after checking it."""
+    cols = {k: np.ascontiguousarray(v, dtype=DTYPES[k]) for k, v in t.columns().items()}
+    cols["episode"] = np.full(len(t), episode, dtype=np.int32)
+    out = TupleArrays(**cols)
+    if len(out) == 0:
+        raise DatasetError(f"{where}: episode {episode} has no transitions; nothing to write")
+    check_structure(out, where, first_episode=episode)
+    return out

@@ -1,0 +1,93 @@
+"""The storage interface: one implementation per format, found through `STORAGES`.
+
+The dataset writer and reader depend only on this interface (Minari's
+`_storages` layout). A format writes one file per dataset; while recording it
+streams to a journal that survives `kill -9` with every finished episode, and
+`close()` turns the journal into the final file.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from pipeline.store.schema import TupleArrays
+from pipeline.tasks.spec import TaskSpec
+
+
+@dataclass(frozen=True)
+class FileInfo:
+    """What a format stores about the dataset inside its own file, so the file alone describes itself."""
+
+    task: TaskSpec
+    """The task of the tuples (variable and action names come from it)."""
+    agent: str
+    """Agent name."""
+    extra: dict[str, Any]
+    """More JSON-serializable facts (e.g. the manifest without checksums), stored as file metadata."""
+
+
+class FormatWriter(Protocol):
+    """Streams episodes into one format's journal."""
+
+    def write_episode(self, tuples: TupleArrays) -> None:
+        """Append one finished episode and flush it to the operating system."""
+        ...
+
+    def close(self, info: FileInfo) -> Path:
+        """Write the final file from the journal (atomically) and return its path."""
+        ...
+
+    def abort(self) -> None:
+        """Stop writing and leave the journal as it is (for `timbrel verify --repair`)."""
+        ...
+
+
+class Storage(Protocol):
+    """One file format for the tuples."""
+
+    name: str
+    """Registry key, e.g. `parquet`."""
+    filename: str
+    """Name of the final file in the dataset folder."""
+    journal: str
+    """Name of the journal the writer streams into while recording."""
+
+    def writer(self, folder: Path, task: TaskSpec) -> FormatWriter:
+        """A writer streaming into `folder / journal` (replacing any old journal)."""
+        ...
+
+    def read(self, path: Path, task: TaskSpec) -> TupleArrays:
+        """All tuples of a final file, checked against the schema; `DatasetError` if unreadable."""
+        ...
+
+    def read_rows(self, path: Path, task: TaskSpec, start: int, stop: int) -> TupleArrays:
+        """Rows `start:stop` of a final file, reading as little of it as the format allows."""
+        ...
+
+    def recover(self, path: Path, task: TaskSpec) -> TupleArrays:
+        """Every complete episode in a journal or a damaged final file (maybe none)."""
+        ...
+
+
+STORAGES: dict[str, Storage] = {}
+"""Storage formats by name."""
+
+
+def register_storage(name: str) -> Callable[[type], type]:
+    """Class decorator: instantiate the storage and add it to `STORAGES`."""
+
+    def add(cls: type) -> type:
+        STORAGES[name] = cls()
+        return cls
+
+    return add
+
+
+def get_storage(name: str) -> Storage:
+    try:
+        return STORAGES[name]
+    except KeyError:
+        raise ValueError(f"unknown format {name!r}; choose one of {', '.join(STORAGES)}") from None

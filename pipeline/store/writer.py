@@ -1,0 +1,245 @@
+"""Writing datasets: `DatasetWriter` (a context manager) and `Recorder` (a runner hook).
+
+    with DatasetWriter(out, RunInfo(task, "random", agent.params(), seed)) as w:
+        for _ in run_trial(env, agent, 100, seed, [Recorder(w)], w.first_episode):
+            pass
+
+Each finished episode is checked and flushed to every format's journal; the
+manifest says `complete: false` until `close()` has written the final files,
+their checksums and the counts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+
+import pipeline
+from pipeline.store.dataset import open_dataset
+from pipeline.store.manifest import FileEntry, Manifest, Session, now, sha256, write_manifest
+from pipeline.store.schema import MANIFEST, DatasetError, TupleArrays, as_episode, check_structure
+from pipeline.store.storage import STORAGES, FileInfo, FormatWriter, get_storage
+from pipeline.tasks.spec import TaskSpec
+
+if TYPE_CHECKING:
+    from pipeline.agents.base import Agent, Transition
+    from pipeline.experiments.runner import EpisodeResult
+
+Mode = Literal["new", "append", "overwrite"]
+FORMATS: tuple[str, ...] = ("parquet", "mcap")
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """Who produced the tuples about to be written."""
+
+    task: TaskSpec
+    """The task being run."""
+    agent: str
+    """Agent name (a key of `pipeline.agents.AGENTS`)."""
+    params: dict[str, Any]
+    """The agent's parameters, JSON-serializable."""
+    seed: int
+    """Seed of the trial."""
+
+
+def dataset_files(folder: Path) -> list[Path]:
+    """The files of ours present in `folder` (manifest, data files, journals)."""
+    names = [MANIFEST, MANIFEST + ".tmp"]
+    for s in STORAGES.values():
+        names += [s.filename, s.journal, s.filename + ".tmp"]
+    return [folder / n for n in names if (folder / n).exists()]
+
+
+class DatasetWriter:
+    """Streams episodes into a dataset folder; `close()` finalizes it (idempotent)."""
+
+    def __init__(
+        self, path: Path | str, run: RunInfo, *, formats: tuple[str, ...] = FORMATS, mode: Mode = "new"
+    ) -> None:
+        self.path = Path(path)
+        self.storages = [get_storage(f) for f in formats]
+        previous = self._prepare(run, tuple(formats), mode)
+        session = Session(run.seed, dict(run.params), len(self.lengths), now())
+        sessions = (previous.sessions if previous else ()) + (session,)
+        self.manifest = Manifest(
+            task=run.task,
+            agent=run.agent,
+            sessions=sessions,
+            formats=tuple(formats),
+            created=previous.created if previous else session.created,
+            tool_version=pipeline.__version__,
+            notes=previous.notes if previous else (),
+        ).with_counts(self.lengths, self.goals)
+        write_manifest(self.path, self.manifest)  # complete: false from here on
+        self.writers: list[FormatWriter] = [s.writer(self.path, run.task) for s in self.storages]
+        self._closed = False
+        self._buffer: list[Transition] = []
+        if previous is not None:
+            self._copy_previous()
+
+    @property
+    def first_episode(self) -> int:
+        """Id the next episode gets (the number of episodes already in the dataset)."""
+        return len(self.lengths)
+
+    def _prepare(self, run: RunInfo, formats: tuple[str, ...], mode: Mode) -> Manifest | None:
+        self.lengths: list[int] = []
+        self.goals: list[bool] = []
+        self._previous: TupleArrays | None = None
+        existing = dataset_files(self.path) if self.path.is_dir() else []
+        if mode == "append" and existing:
+            return self._check_append(run, formats)
+        if existing and mode == "new":
+            raise DatasetError(
+                f"{self.path} already holds a dataset; pass --append to add episodes or --overwrite "
+                "to replace it (or choose another --out)"
+            )
+        for f in existing:
+            f.unlink()
+        self.path.mkdir(parents=True, exist_ok=True)
+        return None
+
+    def _check_append(self, run: RunInfo, formats: tuple[str, ...]) -> Manifest:
+        dataset = open_dataset(self.path)
+        old = dataset.manifest
+        where = f"cannot append to dataset {self.path}:"
+        if old.task != run.task:
+            raise DatasetError(
+                f"{where} it holds task {old.task.id}, this run is task {run.task.id}; "
+                "record into another folder (--out) instead"
+            )
+        if old.agent != run.agent:
+            raise DatasetError(f"{where} it was recorded by agent {old.agent}, not {run.agent}; use --out")
+        if set(old.formats) != set(formats):
+            raise DatasetError(f"{where} it holds {'+'.join(old.formats)}; pass --format to match")
+        if run.seed in old.seeds:
+            raise DatasetError(f"{where} seed {run.seed} is already in it; choose another --seed")
+        self._previous = dataset.arrays()
+        self._previous_index = dataset.episodes
+        self.lengths, self.goals = list(old.episode_lengths), list(old.episode_goals)
+        return old
+
+    def _copy_previous(self) -> None:
+        t, index = self._previous, self._previous_index
+        assert t is not None
+        for first, length in zip(index.first_row, index.length, strict=True):
+            episode = t.slice(int(first), int(first + length))
+            for w in self.writers:
+                w.write_episode(episode)
+        self._previous = None
+
+    def write_episode(self, tuples: TupleArrays) -> None:
+        """Check one finished episode, number it `first_episode`, and flush it to every format."""
+        episode = as_episode(tuples, self.first_episode, self.path)
+        for w in self.writers:
+            w.write_episode(episode)
+        self.lengths.append(len(episode))
+        self.goals.append(bool(episode.terminated[-1]))
+
+    def add_transition(self, step: int, transition: Transition) -> None:
+        """Buffer one transition of the episode in progress."""
+        if step != len(self._buffer):
+            raise ValueError(f"step {step} arrived where step {len(self._buffer)} was expected")
+        self._buffer.append(transition)
+
+    def end_episode(self) -> None:
+        """Write the buffered episode."""
+        b, self._buffer = self._buffer, []
+        n = len(b)
+        self.write_episode(
+            TupleArrays(
+                episode=np.zeros(n, np.int32),
+                step=np.arange(n, dtype=np.int32),
+                state=np.array([x.state for x in b], dtype=np.float64),
+                action=np.array([x.action for x in b], dtype=np.int8),
+                reward=np.array([x.reward for x in b], dtype=np.float64),
+                next_state=np.array([x.next_state for x in b], dtype=np.float64),
+                terminated=np.array([x.terminated for x in b], dtype=bool),
+                truncated=np.array([x.truncated for x in b], dtype=bool),
+            )
+        )
+
+    def close(self, complete: bool = True) -> Manifest:
+        """Write the final files and the complete manifest; with `complete=False`, keep the journals."""
+        if self._closed:
+            return self.manifest
+        self._closed = True
+        if not complete:
+            for w in self.writers:
+                w.abort()
+            return self.manifest
+        manifest = self.manifest.with_counts(self.lengths, self.goals)
+        info = FileInfo(manifest.task, manifest.agent, {"manifest": manifest_summary(manifest)})
+        files = {}
+        for storage, w in zip(self.storages, self.writers, strict=True):
+            path = w.close(info)
+            files[storage.filename] = FileEntry(storage.name, path.stat().st_size, sha256(path))
+        self.manifest = replace(manifest, files=files, complete=True)
+        write_manifest(self.path, self.manifest)
+        return self.manifest
+
+    def __enter__(self) -> DatasetWriter:
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close(complete=kind is None)
+
+
+def manifest_summary(manifest: Manifest) -> dict[str, Any]:
+    """The manifest without per-episode lists and checksums (stored inside the data files)."""
+    data = manifest.to_dict()
+    for key in ("files", "episode_lengths", "episode_goals"):
+        data.pop(key)
+    data["complete"] = True
+    return data
+
+
+class Recorder:
+    """A `RunHook` that records every transition of a run into a `DatasetWriter`."""
+
+    def __init__(self, writer: DatasetWriter) -> None:
+        self.writer = writer
+
+    def on_transition(self, episode: int, step: int, transition: Transition) -> None:
+        if episode != self.writer.first_episode:
+            raise ValueError(
+                f"episode {episode} arrived where the dataset expects episode {self.writer.first_episode}; "
+                "pass first_episode=writer.first_episode to run_trial"
+            )
+        self.writer.add_transition(step, transition)
+
+    def on_episode_end(self, result: EpisodeResult, agent: Agent) -> None:
+        self.writer.end_episode()
+
+
+def rewrite(folder: Path, manifest: Manifest, tuples: TupleArrays, formats: tuple[str, ...]) -> Manifest:
+    """Write `tuples` (whole, checked episodes) as the files of `formats`; returns the complete manifest.
+
+    The manifest is marked incomplete while the files are rewritten, so a crash
+    here is caught like a crash while recording.
+    """
+    index = check_structure(tuples, folder)
+    manifest = manifest.with_counts([int(n) for n in index.length], [bool(g) for g in index.goal])
+    write_manifest(folder, replace(manifest, complete=False))
+    info = FileInfo(manifest.task, manifest.agent, {"manifest": manifest_summary(manifest)})
+    files = dict(manifest.files)
+    for fmt in formats:
+        storage = get_storage(fmt)
+        w = storage.writer(folder, manifest.task)
+        for first, length in zip(index.first_row, index.length, strict=True):
+            w.write_episode(tuples.slice(int(first), int(first + length)))
+        path = w.close(info)
+        files[storage.filename] = FileEntry(storage.name, path.stat().st_size, sha256(path))
+    formats_now = tuple(f for f in FORMATS if f in set(manifest.formats) | set(formats))
+    manifest = replace(
+        manifest, files=files, formats=formats_now, complete=True, tool_version=pipeline.__version__
+    )
+    write_manifest(folder, manifest)
+    return manifest
