@@ -84,6 +84,9 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     print(json.dumps(summary.to_dict(), indent=2) if args.json else format_summary(summary))
     if args.plot:
         print(f"coverage plot: {plot_coverage(ds, args.plot)}", file=sys.stderr if args.json else sys.stdout)
+    damaged = [status for status in summary.checksums.values() if status != "ok"]
+    if damaged:
+        raise CliError(damaged[0])  # the summary above came from an intact format
     return 0
 
 

@@ -12,6 +12,7 @@ size and SHA-256 of each file before it is read, so a damaged dataset gives a
 from __future__ import annotations
 
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -47,24 +48,36 @@ class Dataset:
 
     def check_file(self, fmt: str) -> Path:
         """The path of a format's file after checking its size and SHA-256 against the manifest."""
+        path = self._check_size(fmt)
+        self._check_sha256(path)
+        return path
+
+    def _check_size(self, fmt: str) -> Path:
         if fmt not in self.manifest.formats:
             raise DatasetError(
                 f"{self.path} holds no {fmt} file (it has {', '.join(self.manifest.formats)}); "
                 f"make one with timbrel convert {self.path} --to {fmt}"
             )
         path = self.file(fmt)
-        if path.name in self.verified:
-            return path
-        entry = self.manifest.files.get(path.name)
         if not path.is_file():
             raise DatasetError(f"{path}: missing; rebuild it with timbrel convert {self.path} --to {fmt}")
-        if entry is None or path.stat().st_size != entry.bytes or sha256(path) != entry.sha256:
+        entry = self.manifest.files.get(path.name)
+        if entry is None or path.stat().st_size != entry.bytes:
             raise DatasetError(
-                f"{path}: checksum mismatch with {self.path / MANIFEST} (the file changed or is "
-                f"truncated); run timbrel verify --repair {self.path}"
+                f"{path}: size differs from {self.path / MANIFEST} (the file is truncated or was "
+                f"replaced); run timbrel verify --repair {self.path}"
+            )
+        return path
+
+    def _check_sha256(self, path: Path) -> None:
+        if path.name in self.verified:
+            return
+        if sha256(path) != self.manifest.files[path.name].sha256:
+            raise DatasetError(
+                f"{path}: checksum mismatch with {self.path / MANIFEST} (the file changed since it was "
+                f"written); run timbrel verify --repair {self.path}"
             )
         self.verified.add(path.name)
-        return path
 
     def arrays(
         self,
@@ -79,20 +92,20 @@ class Dataset:
         """
         fmt = format or self.default_format()
         storage = get_storage(fmt)
-        path = self.check_file(fmt)
+        path = self._check_size(fmt)
         task = self.manifest.task
-        if episodes is None:
-            t = storage.read(path, task)
-            offset = 0
-        else:
-            rows = self.episodes.rows(np.asarray(episodes, dtype=np.int64))
-            lo, hi = (int(rows.min()), int(rows.max()) + 1) if rows.size else (0, 0)
-            t = storage.read_rows(path, task, lo, hi)
-            rows = rows - lo
-            offset = lo
-            if not (rows.size == len(t) and np.array_equal(rows, np.arange(len(t)))):
-                t = t.take(rows)
-        self._check_rows(t, path, offset if episodes is None else None)
+        # Hash while the file is decoded (both release the GIL); nothing is returned before it matches.
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            checked = pool.submit(self._check_sha256, path)
+            try:
+                t = storage.read(path, task) if episodes is None else self._read_episodes(episodes, fmt)
+            finally:
+                checked.result()
+        if episodes is None and len(t) != self.manifest.transitions:
+            raise DatasetError(
+                f"{path}: {len(t)} tuples where {self.path / MANIFEST} says {self.manifest.transitions}; "
+                f"run timbrel verify --repair {self.path}"
+            )
         check_finite(t, path)
         if action is not None:
             if not 0 <= action < task.n_actions:
@@ -100,12 +113,14 @@ class Dataset:
             t = t.take(t.action == action)
         return t
 
-    def _check_rows(self, t: TupleArrays, path: Path, whole: int | None) -> None:
-        if whole is not None and len(t) != self.manifest.transitions:
-            raise DatasetError(
-                f"{path}: {len(t)} tuples where {self.path / MANIFEST} says {self.manifest.transitions}; "
-                f"run timbrel verify --repair {self.path}"
-            )
+    def _read_episodes(self, episodes: Sequence[int], fmt: str) -> TupleArrays:
+        rows = self.episodes.rows(np.asarray(episodes, dtype=np.int64))
+        lo, hi = (int(rows.min()), int(rows.max()) + 1) if rows.size else (0, 0)
+        t = get_storage(fmt).read_rows(self.file(fmt), self.manifest.task, lo, hi)
+        rows = rows - lo
+        if rows.size == len(t) and np.array_equal(rows, np.arange(len(t))):
+            return t  # contiguous episodes in order: views
+        return t.take(rows)
 
 
 def open_dataset(path: Path | str, check: bool = True) -> Dataset:

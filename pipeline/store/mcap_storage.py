@@ -19,9 +19,11 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 from pathlib import Path
 from typing import IO, Any
 
+import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message
@@ -30,7 +32,7 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
 
 from pipeline.store import proto
-from pipeline.store.schema import DatasetError, TupleArrays, empty_tuples
+from pipeline.store.schema import DatasetError, EpisodeIndex, TupleArrays, empty_tuples
 from pipeline.store.storage import FileInfo, register_storage
 from pipeline.tasks.spec import TaskSpec
 
@@ -38,7 +40,18 @@ TOPIC = "/transitions"
 EPISODES_TOPIC = "/episodes"
 STEP_NS = 1_000_000
 """Log-time period of one transition: 1 ms (Mountain Car has no real time; this keeps time monotonic)."""
-_READ_ERRORS = (McapError, ValueError, KeyError, EOFError, OSError, AssertionError, IndexError)
+_READ_ERRORS = (
+    McapError,
+    ValueError,
+    KeyError,
+    EOFError,
+    OSError,
+    AssertionError,
+    IndexError,
+    struct.error,
+    zstandard.ZstdError,
+)
+"""What the mcap reader raises on a cut or damaged file (it has no single error type)."""
 
 
 class McapJournalWriter:
@@ -62,6 +75,10 @@ class McapJournalWriter:
         self.episode_channel = self.writer.register_channel(EPISODES_TOPIC, "protobuf", episode_schema)
         self.rows = 0
         self.file.flush()
+
+    def write_episodes(self, tuples: TupleArrays, index: EpisodeIndex) -> None:
+        for first, length in zip(index.first_row, index.length, strict=True):
+            self.write_episode(tuples.slice(int(first), int(first + length)))
 
     def write_episode(self, tuples: TupleArrays) -> None:
         data = proto.encode(tuples)
@@ -105,7 +122,7 @@ def _check_channel(schema: Any, channel: Any, path: Path) -> None:
     if channel.message_encoding != "protobuf" or schema is None or schema.name != proto.FULL_NAME:
         raise DatasetError(
             f"{path}: topic {TOPIC} does not hold {proto.FULL_NAME} Protobuf messages; "
-            "rebuild it with timbrel convert DIR --to mcap"
+            f"rebuild it with timbrel convert {path.parent} --to mcap"
         )
 
 
@@ -127,24 +144,29 @@ class McapStorage:
 
     def _read(self, path: Path, task: TaskSpec, start: int | None, end: int | None) -> TupleArrays:
         if not path.is_file():
-            raise DatasetError(f"{path}: missing; rebuild it with timbrel convert DIR --to mcap")
-        data: list[bytes] = []
+            raise DatasetError(f"{path}: missing; rebuild it with timbrel convert {path.parent} --to mcap")
         try:
             with open(path, "rb") as f:
                 reader = make_reader(f)
-                if reader.get_summary() is None:
+                summary = reader.get_summary()
+                if summary is None:
                     raise McapError("no summary section (the footer is missing)")
-                for schema, channel, message in reader.iter_messages(
-                    topics=[TOPIC], start_time=start, end_time=end, log_time_order=False
-                ):
-                    _check_channel(schema, channel, path)
-                    data.append(message.data)
+                channels = [c for c in summary.channels.values() if c.topic == TOPIC]
+                if len(channels) != 1:
+                    raise DatasetError(
+                        f"{path}: no {TOPIC} topic; rebuild it with timbrel convert {path.parent} --to mcap"
+                    )
+                _check_channel(summary.schemas.get(channels[0].schema_id), channels[0], path)
+                messages = reader.iter_messages(
+                    topics=[TOPIC], starting_at=start, ending_before=end, log_time_order=False
+                )
+                data = [message.data for _, _, message in messages]
+        except DatasetError:
+            raise
         except _READ_ERRORS as exc:
-            if isinstance(exc, DatasetError):
-                raise
             raise DatasetError(
                 f"{path}: not a readable MCAP file ({exc!s:.120}); it may be truncated: "
-                "run timbrel verify --repair on its folder"
+                f"run timbrel verify --repair {path.parent}"
             ) from None
         return self._decode(data, task, path)
 

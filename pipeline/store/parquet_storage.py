@@ -12,6 +12,8 @@ stream, `tuples.parquet.journal`, and flushes it to the OS; a killed stream is
 readable up to its last whole batch. `close()` writes `tuples.parquet` from the
 journal in one pass (atomically, via a temporary name) and deletes the
 journal; `timbrel verify --repair` does the same for the journal a crash left.
+Each `write_episodes` call (one episode when recording) is one batch, so a
+batch is either whole on disk or dropped by the recovery.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline.store.schema import COLUMNS, DatasetError, TupleArrays, empty_tuples
+from pipeline.store.schema import COLUMNS, DatasetError, EpisodeIndex, TupleArrays, empty_tuples
 from pipeline.store.storage import FileInfo, register_storage
 from pipeline.tasks.spec import TaskSpec
 
@@ -69,14 +71,14 @@ def check_schema(schema: pa.Schema, n_dims: int, path: Path) -> None:
     if schema.names != expected.names:
         raise DatasetError(
             f"{path}: columns are {', '.join(schema.names)}; expected {', '.join(expected.names)}; "
-            "this file was not written by timbrel: rebuild it with timbrel convert DIR --to parquet"
+            f"not written by timbrel: rebuild it with timbrel convert {path.parent} --to parquet"
         )
     for field in expected:
         got = schema.field(field.name).type
         if not got.equals(field.type):
             raise DatasetError(
                 f"{path}: column {field.name!r} has type {got}, expected {field.type}; "
-                "rebuild it with timbrel convert DIR --to parquet"
+                f"rebuild it with timbrel convert {path.parent} --to parquet"
             )
 
 
@@ -101,8 +103,8 @@ class ParquetJournalWriter:
         self.schema = arrow_schema(task.n_dims)
         self.stream = pa.ipc.new_stream(self.sink, self.schema)
 
-    def write_episode(self, tuples: TupleArrays) -> None:
-        self.stream.write_table(to_table(tuples))
+    def write_episodes(self, tuples: TupleArrays, index: EpisodeIndex) -> None:
+        self.stream.write_table(to_table(tuples), max_chunksize=len(tuples))  # one batch: whole or absent
         self.sink.flush()
 
     def abort(self) -> None:
@@ -129,13 +131,13 @@ def write_parquet(table: pa.Table, info: FileInfo, path: Path) -> None:
 
 def _open(path: Path) -> pq.ParquetFile:
     if not path.is_file():
-        raise DatasetError(f"{path}: missing; rebuild it with timbrel convert DIR --to parquet")
+        raise DatasetError(f"{path}: missing; rebuild it with timbrel convert {path.parent} --to parquet")
     try:
         return pq.ParquetFile(pa.memory_map(str(path)))
     except (pa.ArrowInvalid, OSError) as exc:
         raise DatasetError(
             f"{path}: not a readable Parquet file ({exc}); it may be truncated: "
-            "run timbrel verify --repair on its folder"
+            f"run timbrel verify --repair {path.parent}"
         ) from None
 
 
@@ -155,7 +157,7 @@ class ParquetStorage:
             return from_table(pf.read(), task.n_dims)
         except (pa.ArrowInvalid, OSError) as exc:
             raise DatasetError(
-                f"{path}: corrupt data ({exc}); run timbrel verify --repair on its folder"
+                f"{path}: corrupt data ({exc}); run timbrel verify --repair {path.parent}"
             ) from None
 
     def read_rows(self, path: Path, task: TaskSpec, start: int, stop: int) -> TupleArrays:

@@ -112,7 +112,7 @@ def encode(t: TupleArrays) -> bytes:
 def decode(messages: list[bytes], n_dims: int) -> TupleArrays:
     """Messages back to arrays: vectorized when they are all ours, else through Protobuf."""
     dtype = wire_dtype(n_dims)
-    if all(len(m) == dtype.itemsize for m in messages):
+    if {len(m) for m in messages} == {dtype.itemsize}:
         rows = np.frombuffer(b"".join(messages), dtype=dtype)
         header = _header(n_dims)
         tags = [n for n in dtype.names or () if n.endswith(("_tag", "_len"))]

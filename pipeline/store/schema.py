@@ -167,14 +167,17 @@ def check_finite(t: TupleArrays, where: Path) -> None:
     """Refuse NaN or infinite states and rewards, naming the first bad row."""
     for name in ("state", "next_state", "reward"):
         values = getattr(t, name)
+        if np.isfinite(values.sum()):  # fast path: a NaN or inf anywhere makes the sum non-finite
+            continue
         ok = np.isfinite(values) if values.ndim == 1 else np.isfinite(values).all(axis=1)
-        if not ok.all():
-            row = int(np.flatnonzero(~ok)[0])
-            raise DatasetError(
-                f"{where}: {name} is not finite ({values[row]}) at row {row} "
-                f"(episode {int(t.episode[row])}, step {int(t.step[row])}); "
-                "the file is corrupt or was written by a broken task: re-record it"
-            )
+        if ok.all():
+            continue  # the sum overflowed, every value is finite
+        row = int(np.flatnonzero(~ok)[0])
+        raise DatasetError(
+            f"{where}: {name} is not finite ({values[row]}) at row {row} "
+            f"(episode {int(t.episode[row])}, step {int(t.step[row])}); "
+            "the file is corrupt or was written by a broken task: re-record it"
+        )
 
 
 def check_structure(t: TupleArrays, where: Path, first_episode: int = 0) -> EpisodeIndex:
@@ -186,19 +189,24 @@ def check_structure(t: TupleArrays, where: Path, first_episode: int = 0) -> Epis
     """
     check_finite(t, where)
     first, length = episode_bounds(t, where, first_episode)
-    start_of_row = np.repeat(first, length)
-    expected_step = np.arange(len(t)) - start_of_row
-    problems = [
-        (t.step != expected_step, "step does not count 0, 1, 2, ... within its episode"),
-    ]
-    last = np.zeros(len(t), dtype=bool)
+    n = len(t)
+    last = np.zeros(n, dtype=bool)
     last[first + length - 1] = True
-    ended = t.terminated | t.truncated
-    problems.append((ended != last, "terminated/truncated is set on a row that is not its episode's last"))
     follows = ~last[:-1]
-    mismatch = np.zeros(len(t), dtype=bool)
-    mismatch[:-1] = follows & np.any(t.next_state[:-1] != t.state[1:], axis=1)
-    problems.append((mismatch, "next_state differs from the state of the next step"))
+    problems = (
+        (
+            t.step != np.arange(n) - np.repeat(first, length),
+            "step does not count 0, 1, 2, ... within its episode",
+        ),
+        (
+            (t.terminated | t.truncated) != last,
+            "terminated/truncated is set on a row that is not its episode's last",
+        ),
+        (
+            follows & (t.next_state[:-1] != t.state[1:]).any(axis=1),
+            "next_state differs from the state of the next step",
+        ),
+    )
     for bad, what in problems:
         if bad.any():
             row = int(np.flatnonzero(bad)[0])
@@ -210,12 +218,15 @@ def check_structure(t: TupleArrays, where: Path, first_episode: int = 0) -> Epis
     return EpisodeIndex(ids, first, length, t.terminated[first + length - 1].copy())
 
 
-def as_episode(t: TupleArrays, episode: int, where: Path) -> TupleArrays:
-    """Coerce one episode's rows to the schema dtypes, with `episode` set, after checking it."""
+def as_episodes(t: TupleArrays, first_episode: int, where: Path) -> tuple[TupleArrays, EpisodeIndex]:
+    """Coerce whole episodes to the schema dtypes, renumbered from `first_episode`, after checking them.
+
+    The rows' own `episode` values only say where one episode ends and the next begins.
+    """
+    if len(t) == 0:
+        raise DatasetError(f"{where}: no transitions to write")
     cols = {k: np.ascontiguousarray(v, dtype=DTYPES[k]) for k, v in t.columns().items()}
-    cols["episode"] = np.full(len(t), episode, dtype=np.int32)
+    change = np.diff(cols["episode"]) != 0
+    cols["episode"] = (first_episode + np.concatenate([[0], np.cumsum(change)])).astype(np.int32)
     out = TupleArrays(**cols)
-    if len(out) == 0:
-        raise DatasetError(f"{where}: episode {episode} has no transitions; nothing to write")
-    check_structure(out, where, first_episode=episode)
-    return out
+    return out, check_structure(out, where, first_episode=first_episode)

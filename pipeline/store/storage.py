@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from pipeline.store.schema import TupleArrays
+from pipeline.store.schema import EpisodeIndex, TupleArrays
 from pipeline.tasks.spec import TaskSpec
 
 
@@ -32,8 +32,8 @@ class FileInfo:
 class FormatWriter(Protocol):
     """Streams episodes into one format's journal."""
 
-    def write_episode(self, tuples: TupleArrays) -> None:
-        """Append one finished episode and flush it to the operating system."""
+    def write_episodes(self, tuples: TupleArrays, index: EpisodeIndex) -> None:
+        """Append whole, checked episodes (`index` says where each lies) and flush them to the OS."""
         ...
 
     def close(self, info: FileInfo) -> Path:

@@ -21,7 +21,7 @@ import numpy as np
 import pipeline
 from pipeline.store.dataset import open_dataset
 from pipeline.store.manifest import FileEntry, Manifest, Session, now, sha256, write_manifest
-from pipeline.store.schema import MANIFEST, DatasetError, TupleArrays, as_episode, check_structure
+from pipeline.store.schema import MANIFEST, DatasetError, TupleArrays, as_episodes, check_structure
 from pipeline.store.storage import STORAGES, FileInfo, FormatWriter, get_storage
 from pipeline.tasks.spec import TaskSpec
 
@@ -127,19 +127,27 @@ class DatasetWriter:
     def _copy_previous(self) -> None:
         t, index = self._previous, self._previous_index
         assert t is not None
-        for first, length in zip(index.first_row, index.length, strict=True):
-            episode = t.slice(int(first), int(first + length))
-            for w in self.writers:
-                w.write_episode(episode)
+        for w in self.writers:
+            w.write_episodes(t, index)
         self._previous = None
 
-    def write_episode(self, tuples: TupleArrays) -> None:
-        """Check one finished episode, number it `first_episode`, and flush it to every format."""
-        episode = as_episode(tuples, self.first_episode, self.path)
+    def write_episodes(self, tuples: TupleArrays) -> None:
+        """Check whole episodes, number them from `first_episode`, and flush them to every format.
+
+        The `episode` column only marks where one episode ends and the next
+        begins; one call is the unit a crash keeps or loses.
+        """
+        if self._closed:
+            raise DatasetError(f"{self.path}: the writer is closed; open a new one with mode='append'")
+        episodes, index = as_episodes(tuples, self.first_episode, self.path)
         for w in self.writers:
-            w.write_episode(episode)
-        self.lengths.append(len(episode))
-        self.goals.append(bool(episode.terminated[-1]))
+            w.write_episodes(episodes, index)
+        self.lengths += [int(n) for n in index.length]
+        self.goals += [bool(g) for g in index.goal]
+
+    def write_episode(self, tuples: TupleArrays) -> None:
+        """Check one finished episode and flush it to every format."""
+        self.write_episodes(replace(tuples, episode=np.zeros(len(tuples), np.int32)))
 
     def add_transition(self, step: int, transition: Transition) -> None:
         """Buffer one transition of the episode in progress."""
@@ -233,8 +241,7 @@ def rewrite(folder: Path, manifest: Manifest, tuples: TupleArrays, formats: tupl
     for fmt in formats:
         storage = get_storage(fmt)
         w = storage.writer(folder, manifest.task)
-        for first, length in zip(index.first_row, index.length, strict=True):
-            w.write_episode(tuples.slice(int(first), int(first + length)))
+        w.write_episodes(tuples, index)
         path = w.close(info)
         files[storage.filename] = FileEntry(storage.name, path.stat().st_size, sha256(path))
     formats_now = tuple(f for f in FORMATS if f in set(manifest.formats) | set(formats))

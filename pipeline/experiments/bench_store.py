@@ -1,0 +1,160 @@
+"""`timbrel bench store`: write and read throughput of our Parquet and MCAP paths vs the raw libraries.
+
+Ours: `DatasetWriter` taking 1,000,000 tuples episode by episode (as when
+recording) or in one bulk call (as `convert` does), with everything it does:
+checks, journal, final file, SHA-256, manifest; and `open_dataset(...).arrays()`
+(size + SHA-256, schema check, NumPy arrays, finiteness check). Baselines, in the same process on
+the same arrays: `pyarrow.parquet.write_table` / `read_table`, and an `mcap`
+`Writer.add_message` loop of pre-encoded messages / an `iter_messages` loop.
+"""
+
+from __future__ import annotations
+
+import itertools
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from pipeline.experiments.bench import BenchConfig, BenchRow, register_bench
+from pipeline.store import DatasetWriter, RunInfo, TupleArrays, open_dataset, proto
+from pipeline.store.mcap_storage import STEP_NS, TOPIC
+from pipeline.store.parquet_storage import to_table
+from pipeline.tasks import get_spec
+
+EPISODE_STEPS = 500
+"""Steps per synthetic episode (Mountain Car's step limit)."""
+
+
+def synthetic_tuples(n: int, seed: int) -> TupleArrays:
+    """`n` valid tuples of `mc2d-standard` shape: 500-step episodes, next_state chained to state."""
+    rng = np.random.default_rng(seed)
+    episodes = -(-n // EPISODE_STEPS)
+    step = np.arange(n, dtype=np.int32) % EPISODE_STEPS
+    episode = (np.arange(n) // EPISODE_STEPS).astype(np.int32)
+    states = rng.uniform([-1.2, -0.07], [0.6, 0.07], size=(n + episodes, 2))
+    rows = np.arange(n) + episode  # each episode owns len+1 consecutive states
+    last = np.zeros(n, dtype=bool)
+    last[np.minimum(np.arange(1, episodes + 1) * EPISODE_STEPS, n) - 1] = True
+    return TupleArrays(
+        episode=episode,
+        step=step,
+        state=states[rows],
+        action=rng.integers(0, 3, n).astype(np.int8),
+        reward=np.full(n, -1.0),
+        next_state=states[rows + 1],
+        terminated=np.zeros(n, dtype=bool),
+        truncated=last,
+    )
+
+
+def _timed(fn: Callable[[], object], repeat: int = 1) -> float:
+    """Best of `repeat` wall times (the first run also pays for imports and caches)."""
+    best = float("inf")
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def _write_ours(t: TupleArrays, folder: Path, fmt: str, per_episode: bool) -> None:
+    """Through `DatasetWriter`: one `write_episode` per episode (as when recording) or one bulk call."""
+    run = RunInfo(get_spec("mc2d-standard"), "random", {}, 0)
+    with DatasetWriter(folder, run, formats=(fmt,), mode="overwrite") as w:
+        if not per_episode:
+            w.write_episodes(t)
+            return
+        bounds = np.flatnonzero(np.diff(t.episode, prepend=-1, append=-1))
+        for a, b in itertools.pairwise(bounds):
+            w.write_episode(t.slice(int(a), int(b)))
+
+
+def _write_raw_mcap(t: TupleArrays, path: Path) -> Callable[[], None]:
+    data = proto.encode(t)
+    size = len(data) // len(t)
+    messages = [data[i * size : (i + 1) * size] for i in range(len(t))]  # pre-encoded, outside the timing
+
+    def write() -> None:
+        with open(path, "wb") as f:
+            w = Writer(f)
+            w.start()
+            schema = w.register_schema(
+                proto.FULL_NAME, "protobuf", proto.file_descriptor().SerializeToString()
+            )
+            channel = w.register_channel(TOPIC, "protobuf", schema)
+            for i, m in enumerate(messages):
+                w.add_message(channel, i * STEP_NS, m, i * STEP_NS, i)
+            w.finish()
+
+    return write
+
+
+def _read_raw_mcap(path: Path) -> list[bytes]:
+    with open(path, "rb") as f:
+        return [m.data for _, _, m in make_reader(f).iter_messages(log_time_order=False)]
+
+
+def _row(what: str, n: int, ours: float, raw: float, baseline: str, note: str = "") -> BenchRow:
+    return BenchRow("store", what, n / ours, n / raw, "tuples/s", baseline, note=note)
+
+
+@register_bench("store")
+def bench_store(cfg: BenchConfig) -> list[BenchRow]:
+    n = 5_000 if cfg.quick else 1_000_000
+    t = synthetic_tuples(n, cfg.seed)
+    with tempfile.TemporaryDirectory(prefix="timbrel-bench-") as tmp:
+        root = Path(tmp)
+        table = to_table(t)
+        pq_write = "pyarrow.parquet.write_table"
+        raw = _timed(lambda: pq.write_table(table, root / "raw.parquet"), repeat=3)
+        rows = [
+            _row(
+                "parquet write, 1 call/episode",
+                n,
+                _timed(lambda: _write_ours(t, root / "pq", "parquet", True), 3),
+                raw,
+                pq_write,
+                "goal >= 0.8",
+            ),
+            _row(
+                "parquet write, 1 bulk call",
+                n,
+                _timed(lambda: _write_ours(t, root / "pq", "parquet", False), 3),
+                raw,
+                pq_write,
+                "goal >= 0.8",
+            ),
+            _row(
+                "parquet read (sha256 + checks)",
+                n,
+                _timed(lambda: open_dataset(root / "pq").arrays(), 3),
+                _timed(lambda: pq.read_table(root / "raw.parquet"), 3),
+                "pyarrow.parquet.read_table",
+                "goal >= 0.8",
+            ),
+        ]
+        raw = _timed(_write_raw_mcap(t, root / "raw.mcap"))
+        rows += [
+            _row(
+                "mcap write, 1 call/episode",
+                n,
+                _timed(lambda: _write_ours(t, root / "mc", "mcap", True)),
+                raw,
+                "mcap Writer.add_message loop, pre-encoded",
+                "goal >= 0.7",
+            ),
+            _row(
+                "mcap read (sha256 + decode)",
+                n,
+                _timed(lambda: open_dataset(root / "mc").arrays(format="mcap")),
+                _timed(lambda: _read_raw_mcap(root / "raw.mcap")),
+                "mcap iter_messages loop, no decoding",
+            ),
+        ]
+    return rows
