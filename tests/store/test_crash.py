@@ -1,0 +1,73 @@
+"""kill -9 a real `timbrel record` mid-run; `timbrel verify --repair` must recover every finished episode."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from pipeline.store import STORAGES, open_dataset
+from pipeline.store.manifest import read_manifest
+from pipeline.store.record import RecordConfig, record
+
+from .conftest import timbrel
+
+
+def finished_episodes(folder: Path) -> dict[str, int]:
+    """Episodes each format's journal holds whole right now (read while the recorder writes)."""
+    if not (folder / "manifest.json").is_file():
+        return {}
+    task = read_manifest(folder).task
+    counts = {}
+    for name, storage in STORAGES.items():
+        journal = folder / storage.journal
+        if journal.is_file():
+            t = storage.recover(journal, task)
+            counts[name] = int(t.episode[-1]) + 1 if len(t) else 0
+    return counts
+
+
+def test_kill_9_mid_recording_loses_only_the_episode_in_progress(tmp_path: Path) -> None:
+    out = tmp_path / "crashed"
+    args = ["record", "--task", "mc2d-nogoal", "--agent", "random", "--episodes", "100000", "--seed", "3"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pipeline.cli", *args, "--out", str(out), "--quiet"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        seen: dict[str, int] = {}
+        while min(seen.values(), default=0) < 3:
+            assert proc.poll() is None, "the recorder exited on its own"
+            assert time.monotonic() < deadline, f"no 3 finished episodes after 120 s: {seen}"
+            time.sleep(0.05)
+            seen = finished_episodes(out)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    left = finished_episodes(out)  # what the journals hold after the kill
+    assert min(left.values()) >= min(seen.values())
+    assert max(left.values()) - min(left.values()) <= 1  # the formats flush one after the other
+
+    unrepaired = timbrel("inspect", out)
+    assert unrepaired.returncode == 2 and "incomplete dataset" in unrepaired.stderr
+    assert "timbrel verify --repair" in unrepaired.stderr
+
+    repaired = timbrel("verify", "--repair", out)
+    assert repaired.returncode == 0, repaired.stderr
+    ds = open_dataset(out)
+    n = max(left.values())
+    assert ds.manifest.complete and ds.manifest.episodes == n and ds.manifest.transitions == 500 * n
+    assert "repaired" in ds.manifest.notes[-1]
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "tuples.mcap", "tuples.parquet"]
+
+    # The recovered episodes are exactly those of an uninterrupted run with the same seed.
+    record(RecordConfig(out=tmp_path / "ref", task="mc2d-nogoal", episodes=n, seed=3, progress=False))
+    reference = open_dataset(tmp_path / "ref").arrays()
+    assert ds.arrays(format="parquet").equals(reference)
+    assert ds.arrays(format="mcap").equals(reference)
