@@ -131,18 +131,26 @@ def plot_coverage(ds: Dataset, out: Path, max_points: int = 100_000) -> Path:
     cols = min(3, len(pairs))
     rows = -(-len(pairs) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 4 * rows), squeeze=False)
-    colors = plt.get_cmap("tab10")
+    palette = np.asarray(plt.get_cmap("tab10")(np.arange(10)))
+    order = np.random.default_rng(1).permutation(len(t))  # no action is drawn on top of all the others
+    colors = palette[t.action[order] % len(palette)]
     for ax, (i, j) in zip(axes.flat, pairs, strict=False):
-        for a, name in enumerate(task.action_names):
-            sel = t.action == a
-            ax.scatter(t.state[sel, i], t.state[sel, j], s=1, alpha=0.4, color=colors(a), label=name)
+        size = 4.0 if len(t) < 20_000 else 1.5
+        ax.scatter(t.state[order, i], t.state[order, j], s=size, alpha=0.5, c=colors, linewidths=0)
         vi, vj = task.variables[i], task.variables[j]
         ax.set(xlim=(vi.low, vi.high), ylim=(vj.low, vj.high), xlabel=vi.name, ylabel=vj.name)
+    handles = [
+        plt.Line2D([], [], marker="o", linestyle="", color=palette[a % len(palette)], label=name)
+        for a, name in enumerate(task.action_names)
+    ]
     for ax in axes.flat[len(pairs) :]:
         ax.axis("off")
-    axes.flat[0].legend(markerscale=8, fontsize=8, loc="upper left")
+    axes.flat[0].legend(handles=handles, fontsize=8, loc="upper left")
     m = ds.manifest
-    fig.suptitle(f"{task.id}: {m.agent}, {m.episodes} episodes, {m.transitions} tuples (states by action)")
+    shown = f" ({len(t):,} shown)" if len(t) < m.transitions else ""
+    fig.suptitle(
+        f"{task.id}, agent {m.agent}: {m.episodes} episodes\n{m.transitions:,} states by action{shown}"
+    )
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=90)
