@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -36,21 +37,25 @@ _DICTIONARY = ["episode", "step", "action", "reward"]
 """Columns worth dictionary encoding (states are nearly all distinct)."""
 
 
+@cache
 def arrow_schema(n_dims: int) -> pa.Schema:
     vec = pa.list_(pa.float64(), n_dims)
     types = [pa.int32(), pa.int32(), vec, pa.int8(), pa.float64(), vec, pa.bool_(), pa.bool_()]
     return pa.schema([pa.field(n, t, nullable=False) for n, t in zip(COLUMNS, types, strict=True)])
 
 
-def to_table(t: TupleArrays) -> pa.Table:
+def to_batch(t: TupleArrays) -> pa.RecordBatch:
+    """Zero-copy for the numeric columns (bools are bit-packed, so they are copied)."""
     d = t.n_dims
-    arrays = []
-    for value in t.columns().values():
-        if value.ndim == 2:
-            arrays.append(pa.FixedSizeListArray.from_arrays(pa.array(value.reshape(-1)), d))
-        else:
-            arrays.append(pa.array(value))
-    return pa.Table.from_arrays(arrays, schema=arrow_schema(d))
+    arrays = [
+        pa.FixedSizeListArray.from_arrays(pa.array(v.reshape(-1)), d) if v.ndim == 2 else pa.array(v)
+        for v in t.columns().values()
+    ]
+    return pa.RecordBatch.from_arrays(arrays, schema=arrow_schema(d))
+
+
+def to_table(t: TupleArrays) -> pa.Table:
+    return pa.Table.from_batches([to_batch(t)])
 
 
 def _column(col: pa.ChunkedArray, n_dims: int) -> np.ndarray:
@@ -104,7 +109,7 @@ class ParquetJournalWriter:
         self.stream = pa.ipc.new_stream(self.sink, self.schema)
 
     def write_episodes(self, tuples: TupleArrays, index: EpisodeIndex) -> None:
-        self.stream.write_table(to_table(tuples), max_chunksize=len(tuples))  # one batch: whole or absent
+        self.stream.write_batch(to_batch(tuples))  # one batch: whole on disk or dropped by the recovery
         self.sink.flush()
 
     def abort(self) -> None:

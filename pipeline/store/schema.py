@@ -180,6 +180,12 @@ def check_finite(t: TupleArrays, where: Path) -> None:
         )
 
 
+def _rows(a: np.ndarray) -> np.ndarray:
+    """Each row of a 2-D array as one opaque value: comparing rows compares their bytes, in one pass."""
+    a = np.ascontiguousarray(a)
+    return a.view(np.dtype((np.void, a.itemsize * a.shape[1]))).reshape(len(a))
+
+
 def check_structure(t: TupleArrays, where: Path, first_episode: int = 0) -> EpisodeIndex:
     """Check what every finished episode must satisfy and return the episode index.
 
@@ -190,12 +196,14 @@ def check_structure(t: TupleArrays, where: Path, first_episode: int = 0) -> Epis
     check_finite(t, where)
     first, length = episode_bounds(t, where, first_episode)
     n = len(t)
-    last = np.zeros(n, dtype=bool)
+    start, last = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+    start[first] = True
     last[first + length - 1] = True
-    follows = ~last[:-1]
+    counts_up = np.ones(n, dtype=bool)
+    counts_up[1:] = np.diff(t.step) == 1
     problems = (
         (
-            t.step != np.arange(n) - np.repeat(first, length),
+            np.where(start, t.step != 0, ~counts_up),
             "step does not count 0, 1, 2, ... within its episode",
         ),
         (
@@ -203,7 +211,7 @@ def check_structure(t: TupleArrays, where: Path, first_episode: int = 0) -> Epis
             "terminated/truncated is set on a row that is not its episode's last",
         ),
         (
-            follows & (t.next_state[:-1] != t.state[1:]).any(axis=1),
+            ~last[:-1] & (_rows(t.next_state)[:-1] != _rows(t.state)[1:]),
             "next_state differs from the state of the next step",
         ),
     )

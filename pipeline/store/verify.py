@@ -87,21 +87,43 @@ def verify(path: Path) -> list[Check]:
     return checks
 
 
-def _candidates(folder: Path, m: Manifest) -> dict[str, TupleArrays]:
+@dataclass(frozen=True)
+class _Candidate:
+    """A copy of the tuples that survived in one file."""
+
+    source: str
+    """Format and file name."""
+    tuples: TupleArrays
+    """Its whole, valid episodes."""
+    trust: int
+    """2: a final file matching its checksum; 1: a journal; 0: a final file that no longer matches."""
+
+    def rank(self) -> tuple[bool, int, int, bool]:
+        """Unaltered copies first, then the most tuples, then the most trusted, then Parquet."""
+        return (self.trust > 0, len(self.tuples), self.trust, self.source.startswith("parquet"))
+
+
+def _candidates(folder: Path, m: Manifest) -> list[_Candidate]:
     """Whole, valid episodes from every file a format may have left (final file or journal)."""
-    found: dict[str, TupleArrays] = {}
+    found = []
+    ds = Dataset(folder, m)
     for fmt in m.formats:
         storage = get_storage(fmt)
-        for name in (storage.filename, storage.journal):
+        for name, trust in ((storage.filename, 2), (storage.journal, 1)):
             path = folder / name
             if not path.is_file():
                 continue
+            if trust == 2:
+                try:
+                    ds.check_file(fmt)
+                except DatasetError:
+                    trust = 0  # changed since it was written: use it only if nothing else survives
             t = storage.recover(path, m.task)
             try:
                 check_structure(t, path)
             except DatasetError:
                 continue
-            found[f"{fmt} {name}"] = t
+            found.append(_Candidate(f"{fmt} {name}", t, trust))
     return found
 
 
@@ -112,12 +134,13 @@ def repair(path: Path) -> tuple[Manifest, str]:
     if m.complete and all(c.ok for c in verify(folder)):
         return m, f"{folder}: nothing to repair ({m.episodes} episodes, {m.transitions} tuples)"
     found = _candidates(folder, m)
-    if not found or max(len(t) for t in found.values()) == 0:
+    if not found or max(len(c.tuples) for c in found) == 0:
         raise DatasetError(
             f"{folder}: no finished episode survives in any file; record it again with timbrel record "
             f"--overwrite --out {folder}"
         )
-    source, best = max(found.items(), key=lambda kv: (len(kv[1]), kv[0].startswith("parquet")))
+    chosen = max(found, key=_Candidate.rank)
+    source, best = chosen.source, chosen.tuples
     episodes = int(best.episode[-1]) + 1
     sessions = tuple(s for s in m.sessions if s.first_episode < episodes) or m.sessions[:1]
     note = f"{now()} repaired by timbrel verify --repair: kept {episodes} episodes from {source}"

@@ -184,3 +184,20 @@ def test_bad_input_exits_non_zero_from_a_real_subprocess(copy: Callable[[str], P
     assert out.returncode == 2
     assert out.stderr.strip().count("\n") == 0 and "Traceback" not in out.stderr
     assert "manifest.json: missing" in out.stderr
+
+
+def test_repair_prefers_the_copy_that_still_matches_its_checksum(
+    capsys: pytest.CaptureFixture[str], copy: Callable[[str], Path]
+) -> None:
+    ds = copy("goal")
+    original = open_dataset(ds).arrays()
+    path = ds / "tuples.parquet"
+    table = pq.read_table(path)
+    reward = table.column("reward").to_numpy().copy()
+    reward[5] = 123.0  # a readable, plausible, wrong file
+    pq.write_table(table.set_column(4, "reward", pa.array(reward)), path)
+    err = fails(capsys, "verify", ds)
+    assert str(path) in err
+    assert cli.main(["verify", "--repair", str(ds)]) == 0
+    assert "from mcap tuples.mcap" in capsys.readouterr().out
+    assert open_dataset(ds).arrays(format="parquet").equals(original)

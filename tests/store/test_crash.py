@@ -71,3 +71,35 @@ def test_kill_9_mid_recording_loses_only_the_episode_in_progress(tmp_path: Path)
     reference = open_dataset(tmp_path / "ref").arrays()
     assert ds.arrays(format="parquet").equals(reference)
     assert ds.arrays(format="mcap").equals(reference)
+
+
+def test_ctrl_c_leaves_an_incomplete_dataset_and_says_how_to_repair(tmp_path: Path) -> None:
+    out = tmp_path / "interrupted"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "pipeline.cli",
+            "record",
+            "--episodes",
+            "100000",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 120
+    while min(finished_episodes(out).values(), default=0) < 2:
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2
+    assert err.strip().count("\n") == 0 and "Traceback" not in err, err
+    assert "recording interrupted" in err and f"timbrel verify --repair {out}" in err
+    assert not read_manifest(out).complete
+    assert timbrel("verify", "--repair", out).returncode == 0
+    assert open_dataset(out).manifest.episodes >= 2
