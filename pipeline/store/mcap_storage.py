@@ -32,6 +32,7 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
 
 from pipeline.store import proto
+from pipeline.store.mcap_chunks import read_transitions
 from pipeline.store.schema import DatasetError, EpisodeIndex, TupleArrays, empty_tuples
 from pipeline.store.storage import FileInfo, register_storage
 from pipeline.tasks.spec import TaskSpec
@@ -157,6 +158,10 @@ class McapStorage:
                         f"{path}: no {TOPIC} topic; rebuild it with timbrel convert {path.parent} --to mcap"
                     )
                 _check_channel(summary.schemas.get(channels[0].schema_id), channels[0], path)
+                rows = read_transitions(f, summary, channels[0].id, task.n_dims, start, end)
+                fast = None if rows is None else proto.from_rows(rows["data"], task.n_dims)
+                if fast is not None:
+                    return fast
                 messages = reader.iter_messages(
                     topics=[TOPIC], starting_at=start, ending_before=end, log_time_order=False
                 )

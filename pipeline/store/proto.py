@@ -109,15 +109,22 @@ def encode(t: TupleArrays) -> bytes:
     return rows.tobytes()
 
 
+def from_rows(rows: np.ndarray, n_dims: int) -> TupleArrays | None:
+    """Structured rows of `wire_dtype(n_dims)` to arrays, or None if a tag or length byte is not ours."""
+    header = _header(n_dims)
+    tags = [n for n in rows.dtype.names or () if n.endswith(("_tag", "_len"))]
+    if not all((rows[n] == header[n]).all() for n in tags):
+        return None
+    return TupleArrays(**{name: rows[name].astype(DTYPES[name]) for name, *_ in _FIELDS})
+
+
 def decode(messages: list[bytes], n_dims: int) -> TupleArrays:
     """Messages back to arrays: vectorized when they are all ours, else through Protobuf."""
     dtype = wire_dtype(n_dims)
     if {len(m) for m in messages} == {dtype.itemsize}:
-        rows = np.frombuffer(b"".join(messages), dtype=dtype)
-        header = _header(n_dims)
-        tags = [n for n in dtype.names or () if n.endswith(("_tag", "_len"))]
-        if all((rows[n] == header[n]).all() for n in tags):
-            return TupleArrays(**{name: rows[name].astype(DTYPES[name]) for name, *_ in _FIELDS})
+        fast = from_rows(np.frombuffer(b"".join(messages), dtype=dtype), n_dims)
+        if fast is not None:
+            return fast
     return _decode_slow(messages, n_dims)
 
 

@@ -102,3 +102,50 @@ def test_rerun_mcap_check_passes(datasets: dict[str, Path]) -> None:
         line.split() for line in out.stdout.splitlines() if "/transitions" in line or "/episodes" in line
     ]
     assert [line[0] for line in lines] == ["ok", "ok"], out.stdout
+
+
+def test_mcap_written_by_the_generic_protobuf_writer_reads_back(
+    tmp_path: Path, datasets: dict[str, Path]
+) -> None:
+    """Messages from another tool (defaults omitted, so sizes vary) go through the generic path."""
+    from mcap_protobuf.writer import Writer
+
+    from pipeline.store import mcap_chunks, proto
+    from pipeline.store.mcap_storage import McapStorage
+
+    ds = open_dataset(datasets["goal"])
+    t = ds.arrays()
+    path = tmp_path / "other.mcap"
+    cls = proto.message_class()
+    with open(path, "wb") as f, Writer(f) as w:
+        for i in range(len(t)):
+            message = cls(
+                episode=int(t.episode[i]),
+                step=int(t.step[i]),
+                state=list(t.state[i]),
+                action=int(t.action[i]),
+                reward=float(t.reward[i]),
+                next_state=list(t.next_state[i]),
+                terminated=bool(t.terminated[i]),
+                truncated=bool(t.truncated[i]),
+            )
+            w.write_message("/transitions", message, log_time=i, publish_time=i)
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+        assert mcap_chunks.read_transitions(f, summary, 1, 2, None, None) is None  # not our layout
+    assert McapStorage().read(path, ds.manifest.task).equals(t)
+
+
+def test_mcap_fast_path_equals_the_generic_reader(
+    datasets: dict[str, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from pipeline.store import mcap_storage
+
+    ds = open_dataset(datasets["random3d"])
+    fast = ds.arrays(format="mcap")
+    with open(ds.file("mcap"), "rb") as f:
+        summary = make_reader(f).get_summary()
+        assert mcap_storage.read_transitions(f, summary, 1, 4, None, None) is not None  # our layout
+    monkeypatch.setattr(mcap_storage, "read_transitions", lambda *args: None)
+    assert open_dataset(ds.path).arrays(format="mcap").equals(fast)
+    assert open_dataset(ds.path).arrays(format="mcap", episodes=[1]).equals(fast.slice(500, 1000))
