@@ -17,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 from mcap.reader import make_reader
 from mcap.writer import Writer
@@ -95,6 +96,13 @@ def _write_raw_mcap(t: TupleArrays, path: Path) -> Callable[[], None]:
     return write
 
 
+def _write_raw_parquet_per_episode(table: pa.Table, path: Path) -> None:
+    """pyarrow's own streaming writer, one row group per 500-step episode (no crash safety)."""
+    with pq.ParquetWriter(path, table.schema) as w:
+        for start in range(0, len(table), EPISODE_STEPS):
+            w.write_table(table.slice(start, EPISODE_STEPS))
+
+
 def _read_raw_mcap(path: Path) -> list[bytes]:
     with open(path, "rb") as f:
         return [m.data for _, _, m in make_reader(f).iter_messages(log_time_order=False)]
@@ -111,50 +119,35 @@ def bench_store(cfg: BenchConfig) -> list[BenchRow]:
     with tempfile.TemporaryDirectory(prefix="timbrel-bench-") as tmp:
         root = Path(tmp)
         table = to_table(t)
-        pq_write = "pyarrow.parquet.write_table"
-        raw = _timed(lambda: pq.write_table(table, root / "raw.parquet"), repeat=3)
-        rows = [
-            _row(
-                "parquet write, 1 call/episode",
-                n,
-                _timed(lambda: _write_ours(t, root / "pq", "parquet", True), 3),
-                raw,
-                pq_write,
-                "goal >= 0.8",
-            ),
-            _row(
-                "parquet write, 1 bulk call",
-                n,
-                _timed(lambda: _write_ours(t, root / "pq", "parquet", False), 3),
-                raw,
-                pq_write,
-                "goal >= 0.8",
-            ),
-            _row(
-                "parquet read (sha256 + checks)",
-                n,
-                _timed(lambda: open_dataset(root / "pq").arrays(), 3),
-                _timed(lambda: pq.read_table(root / "raw.parquet"), 3),
-                "pyarrow.parquet.read_table",
-                "goal >= 0.8",
-            ),
-        ]
-        raw = _timed(_write_raw_mcap(t, root / "raw.mcap"))
-        rows += [
-            _row(
-                "mcap write, 1 call/episode",
-                n,
-                _timed(lambda: _write_ours(t, root / "mc", "mcap", True)),
-                raw,
-                "mcap Writer.add_message loop, pre-encoded",
-                "goal >= 0.7",
-            ),
-            _row(
-                "mcap read (sha256 + decode)",
-                n,
-                _timed(lambda: open_dataset(root / "mc").arrays(format="mcap")),
-                _timed(lambda: _read_raw_mcap(root / "raw.mcap")),
-                "mcap iter_messages loop, no decoding",
-            ),
-        ]
-    return rows
+        raw_write = _timed(lambda: pq.write_table(table, root / "raw.parquet"), 3)
+        raw_stream = _timed(lambda: _write_raw_parquet_per_episode(table, root / "stream.parquet"), 3)
+        streamed = _timed(lambda: _write_ours(t, root / "pq", "parquet", True), 3)
+        bulk = _timed(lambda: _write_ours(t, root / "pq", "parquet", False), 3)
+        read = _timed(lambda: open_dataset(root / "pq").arrays(), 3)
+        raw_read = _timed(lambda: pq.read_table(root / "raw.parquet"), 3)
+        raw_mcap = _timed(_write_raw_mcap(t, root / "raw.mcap"))
+        mcap = _timed(lambda: _write_ours(t, root / "mc", "mcap", True))
+        mcap_read = _timed(lambda: open_dataset(root / "mc").arrays(format="mcap"))
+        raw_mcap_read = _timed(lambda: _read_raw_mcap(root / "raw.mcap"))
+    write_table = "pyarrow.parquet.write_table"
+    return [
+        _row("parquet write, 1 bulk call", n, bulk, raw_write, write_table, "goal >= 0.8"),
+        _row("parquet write, 1 call/episode", n, streamed, raw_write, write_table, "goal >= 0.8"),
+        _row(
+            "parquet write, 1 call/episode", n, streamed, raw_stream, "pq.ParquetWriter, 1 row group/episode"
+        ),
+        _row(
+            "parquet read (sha256 + checks)", n, read, raw_read, "pyarrow.parquet.read_table", "goal >= 0.8"
+        ),
+        _row(
+            "mcap write, 1 call/episode",
+            n,
+            mcap,
+            raw_mcap,
+            "mcap add_message loop, pre-encoded",
+            "goal >= 0.7",
+        ),
+        _row(
+            "mcap read (sha256 + decode)", n, mcap_read, raw_mcap_read, "mcap iter_messages loop, no decoding"
+        ),
+    ]
