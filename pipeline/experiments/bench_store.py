@@ -1,11 +1,17 @@
 """`timbrel bench store`: write and read throughput of our Parquet and MCAP paths vs the raw libraries.
 
-Ours: `DatasetWriter` taking 1,000,000 tuples episode by episode (as when
-recording) or in one bulk call (as `convert` does), with everything it does:
-checks, journal, final file, SHA-256, manifest; and `open_dataset(...).arrays()`
-(size + SHA-256, schema check, NumPy arrays, finiteness check). Baselines, in the same process on
-the same arrays: `pyarrow.parquet.write_table` / `read_table`, and an `mcap`
-`Writer.add_message` loop of pre-encoded messages / an `iter_messages` loop.
+Ours: `DatasetWriter` taking 1,000,000 tuples in one bulk call (as `convert`
+and `verify --repair` do) or episode by episode (as when recording), with all
+it does: checks, journal, final file, SHA-256, manifest; and
+`open_dataset(...).arrays()` (size + SHA-256, schema check, NumPy arrays,
+finiteness check). Baselines, in the same process on the same arrays:
+`pyarrow.parquet.write_table` / `read_table` (and, for the episode-by-episode
+path, pyarrow's own `ParquetWriter` with one row group per episode); an `mcap`
+`Writer.add_message` loop of pre-encoded messages and an `iter_messages` loop
+that decodes nothing.
+
+    timbrel bench store          # about a minute
+    timbrel bench store --quick  # 5,000 tuples: a smoke test, ratios not meaningful
 """
 
 from __future__ import annotations
