@@ -104,7 +104,8 @@ class ParquetJournalWriter:
         self.task = task
         self.final = folder / filename
         self.path = folder / journal
-        self.sink = pa.OSFile(str(self.path), "wb")
+        # Buffered, so that a batch reaches the OS in one write at its flush, not one per buffer.
+        self.sink = pa.BufferedOutputStream(pa.OSFile(str(self.path), "wb"), buffer_size=1 << 20)
         self.schema = arrow_schema(task.n_dims)
         self.stream = pa.ipc.new_stream(self.sink, self.schema)
 

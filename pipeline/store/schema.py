@@ -7,7 +7,7 @@ return them as a `TupleArrays` and every check here names the row it rejects.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -76,7 +76,7 @@ class TupleArrays:
         return int(self.state.shape[1])
 
     def columns(self) -> dict[str, np.ndarray]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return {name: getattr(self, name) for name in COLUMNS}
 
     def slice(self, start: int, stop: int) -> TupleArrays:
         """Rows `start:stop` (views, no copy)."""
@@ -234,7 +234,12 @@ def as_episodes(t: TupleArrays, first_episode: int, where: Path) -> tuple[TupleA
     if len(t) == 0:
         raise DatasetError(f"{where}: no transitions to write")
     cols = {k: np.ascontiguousarray(v, dtype=DTYPES[k]) for k, v in t.columns().items()}
-    change = np.diff(cols["episode"]) != 0
-    cols["episode"] = (first_episode + np.concatenate([[0], np.cumsum(change)])).astype(np.int32)
+    starts = np.flatnonzero(np.diff(cols["episode"])) + 1
+    if starts.size == 0:  # one episode, as when recording
+        cols["episode"] = np.full(len(t), first_episode, dtype=np.int32)
+    else:
+        lengths = np.diff(np.concatenate([[0], starts, [len(t)]]))
+        ids = np.arange(first_episode, first_episode + len(lengths), dtype=np.int32)
+        cols["episode"] = np.repeat(ids, lengths)
     out = TupleArrays(**cols)
     return out, check_structure(out, where, first_episode=first_episode)
