@@ -10,7 +10,7 @@ path, pyarrow's own `ParquetWriter` with one row group per episode); an `mcap`
 `Writer.add_message` loop of pre-encoded messages and an `iter_messages` loop
 that decodes nothing.
 
-    timbrel bench store          # about a minute
+    timbrel bench store          # one to two minutes
     timbrel bench store --quick  # 5,000 tuples: a smoke test, ratios not meaningful
 """
 
@@ -131,9 +131,9 @@ def bench_store(cfg: BenchConfig) -> list[BenchRow]:
         bulk = _timed(lambda: _write_ours(t, root / "pq", "parquet", False), 3)
         read = _timed(lambda: open_dataset(root / "pq").arrays(), 3)
         raw_read = _timed(lambda: pq.read_table(root / "raw.parquet"), 3)
-        raw_mcap = _timed(_write_raw_mcap(t, root / "raw.mcap"))
-        mcap = _timed(lambda: _write_ours(t, root / "mc", "mcap", True))
-        mcap_read = _timed(lambda: open_dataset(root / "mc").arrays(format="mcap"))
+        raw_mcap = _timed(_write_raw_mcap(t, root / "raw.mcap"), 2)
+        mcap = _timed(lambda: _write_ours(t, root / "mc", "mcap", True), 2)
+        mcap_read = _timed(lambda: open_dataset(root / "mc").arrays(format="mcap"), 3)
         raw_mcap_read = _timed(lambda: _read_raw_mcap(root / "raw.mcap"))
     write_table = "pyarrow.parquet.write_table"
     return [
