@@ -12,7 +12,8 @@ Crash safety. The writer streams into `tuples.mcap.journal` and flushes after
 every episode's chunk; `close()` writes the summary and footer and renames it
 to `tuples.mcap`. A journal cut by `kill -9` has no footer, but its records
 read in order up to the cut, and an episode counts as finished when its
-`/episodes` message is there (a chunk is written whole or not at all).
+`/episodes` message is there (a chunk torn by the cut does not decode, so the
+episode in progress is dropped).
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ _READ_ERRORS = (
 
 
 class McapJournalWriter:
-    """Streams one chunk plus one `timbrel.episode` record per episode."""
+    """Streams one chunk per episode: its transitions, then its `/episodes` message."""
 
     def __init__(self, folder: Path, task: TaskSpec, filename: str, journal: str) -> None:
         self.task = task
