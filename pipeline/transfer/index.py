@@ -1,0 +1,271 @@
+"""The lazy source index: nearest source instances of x_T, translated into the target task.
+
+For a target state x_T and target action a_T, TIMBREL (the paper's Section 5)
+looks at source instances of action χ_A(a_T) and, for each alternative of χ_S,
+takes those nearest to x_T in that alternative's mapped variables, each
+distance scaled by the variable's range. It translates each chosen instance
+by χ^-1: the mapped target variables take the source values, the unmapped
+ones are held at x_T's values, in the state and in the next state alike.
+
+Everything is lazy. Constructing the index reads only the action column (to
+count instances per action). The first query for a source action finds its
+rows and builds one `cKDTree` per distinct set of mapped source columns (the
+two Mountain Car alternatives both map onto the source's (x, x_dot), so they
+share one tree). A tree holds only the mapped, scaled columns of one action's
+rows; instances are translated only when a query returns them.
+
+Merging alternatives (`IndexConfig.merge`):
+- `nearest` (default): all alternatives' candidates sorted by their scaled
+  distance, ties to the earlier alternative. Because the translated state
+  differs from x_T only in the mapped variables, that distance is exactly the
+  learner's own scaled distance to the translated instance, so the answer is
+  nearest first in the target task, as `Neighbours` promises, and Fitted
+  R-MAX's cumulative-weight cut-off sees instances in weight order.
+- `pairs`: round robin, the nearest of every alternative first (the paper's
+  worked example takes one instance per alternative, "pairs of source task
+  instances"), then the second of every alternative, and so on; within a round
+  nearest first.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from pipeline.agents.instances import Neighbours
+from pipeline.transfer.mapping import InterTaskMapping, StateAlternative
+from pipeline.transfer.source import SourceInstances
+
+DEFAULT_K = 20
+"""The paper's limit of source instances per (x, a) (Section 5)."""
+
+
+class NoSourceDataWarning(UserWarning):
+    """A mapped source action has no recorded instance: its target actions get no source help."""
+
+
+def _merge_nearest(distance: np.ndarray, rank: np.ndarray) -> np.ndarray:
+    return np.argsort(distance, axis=1, kind="stable")
+
+
+def _merge_pairs(distance: np.ndarray, rank: np.ndarray) -> np.ndarray:
+    return np.lexsort((distance, rank), axis=1)
+
+
+MERGES: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
+    "nearest": _merge_nearest,
+    "pairs": _merge_pairs,
+}
+"""How candidates of several alternatives are ordered: (m, c) distances and ranks -> (m, c) order."""
+
+
+@dataclass(frozen=True)
+class IndexConfig:
+    """Settings of the source index."""
+
+    merge: str = "nearest"
+    """How alternatives are interleaved: `nearest` (global distance order) or `pairs` (round robin)."""
+    leafsize: int = 32
+    """Points per cKDTree leaf."""
+    balanced_tree: bool = False
+    """cKDTree median splits (slower build) instead of sliding-midpoint splits."""
+    workers: int = 1
+    """Threads per cKDTree query (-1: all cores)."""
+
+    def __post_init__(self) -> None:
+        if self.merge not in MERGES:
+            raise ValueError(f"unknown merge {self.merge!r}; choose one of {', '.join(MERGES)}")
+
+
+@dataclass(frozen=True)
+class IndexStats:
+    """What the index has done so far (nothing, until it is asked)."""
+
+    source_instances: int
+    """Number of source instances it serves from."""
+    trees_built: int
+    """cKDTrees built so far."""
+    indexed_points: int
+    """Points in those trees (each a row of one action's mapped columns)."""
+    queries: int
+    """Calls to `neighbours`."""
+    instances_translated: int
+    """Translated target instances returned so far."""
+
+
+@dataclass(frozen=True)
+class _Tree:
+    tree: cKDTree
+    rows: np.ndarray
+    """(n_a,) source rows of the tree's points."""
+
+
+class SourceIndex:
+    """TIMBREL's mapping stage over one source: an `InstanceSource` for the target learner."""
+
+    def __init__(
+        self, mapping: InterTaskMapping, instances: SourceInstances, config: IndexConfig | None = None
+    ) -> None:
+        if instances.task != mapping.source:
+            raise ValueError(
+                f"{instances.origin} holds task {instances.task.id!r}, but mapping {mapping.origin} "
+                f"is for source task {mapping.source.id!r}"
+            )
+        if instances.n == 0:
+            raise ValueError(f"{instances.origin} holds no instances; record a source run first")
+        self.mapping = mapping
+        self.instances = instances
+        self.config = config or IndexConfig()
+        self.counts = np.bincount(instances.action, minlength=mapping.source.n_actions)
+        """Source instances per source action."""
+        self._rows: dict[int, np.ndarray] = {}
+        self._trees: dict[tuple[int, tuple[int, ...]], _Tree] = {}
+        self._queries = 0
+        self._translated = 0
+        self._low = mapping.source.low
+        self._span = mapping.source.high - mapping.source.low
+        self._warn_missing()
+
+    def _warn_missing(self) -> None:
+        mapped = sorted({self.mapping.source_action(a) for a in range(self.mapping.target.n_actions)})
+        for a_s in mapped:
+            if self.counts[a_s] == 0:
+                warnings.warn(
+                    f"{self.instances.origin} has no instance of source action "
+                    f"{self.mapping.source.action_names[a_s]!r}: target action(s) "
+                    f"{', '.join(self.mapping.target_actions_of(a_s))} get no source help",
+                    NoSourceDataWarning,
+                    stacklevel=3,
+                )
+
+    @property
+    def stats(self) -> IndexStats:
+        return IndexStats(
+            source_instances=self.instances.n,
+            trees_built=len(self._trees),
+            indexed_points=sum(t.tree.n for t in self._trees.values()),
+            queries=self._queries,
+            instances_translated=self._translated,
+        )
+
+    def _tree(self, source_action: int, alt: StateAlternative) -> _Tree:
+        key = (source_action, tuple(int(c) for c in alt.source_columns))
+        found = self._trees.get(key)
+        if found is None:
+            rows = self._rows.get(source_action)
+            if rows is None:
+                dtype = np.int32 if self.instances.n < 2**31 else np.int64
+                rows = np.flatnonzero(self.instances.action == source_action).astype(dtype, copy=False)
+                self._rows[source_action] = rows
+            cols = alt.source_columns
+            points = np.asarray(self.instances.state)[np.ix_(rows, cols)].astype(np.float64, copy=False)
+            points -= self._low[cols]
+            points /= self._span[cols]
+            tree = cKDTree(
+                points,
+                leafsize=self.config.leafsize,
+                balanced_tree=self.config.balanced_tree,
+                copy_data=False,
+            )
+            found = self._trees[key] = _Tree(tree, rows)
+        return found
+
+    def warm(self) -> None:
+        """Build every tree now (benchmarks; a learner never needs to)."""
+        for a_t in range(self.mapping.target.n_actions):
+            a_s = self.mapping.source_action(a_t)
+            if self.counts[a_s]:
+                for alt in self.mapping.alternatives:
+                    self._tree(a_s, alt)
+
+    def _candidates(
+        self, xs: np.ndarray, source_action: int, k: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per alternative, the k nearest: distances, ranks, alternative numbers, source rows; (m, c) each."""
+        m = len(xs)
+        parts: list[tuple[np.ndarray, ...]] = []
+        for j, alt in enumerate(self.mapping.alternatives):
+            entry = self._tree(source_action, alt)
+            kk = min(k, entry.tree.n)
+            query = (xs[:, alt.target_columns] - self._low[alt.source_columns]) / self._span[
+                alt.source_columns
+            ]
+            dist, pos = entry.tree.query(query, k=kk, workers=self.config.workers)
+            rank = np.broadcast_to(np.arange(kk), (m, kk))
+            parts.append((dist.reshape(m, kk), rank, np.full((m, kk), j), entry.rows[pos.reshape(m, kk)]))
+        dist, rank, alt_no, rows = (np.concatenate([p[i] for p in parts], axis=1) for i in range(4))
+        return dist, rank, alt_no, rows
+
+    def neighbours(self, xs: np.ndarray, action: int, k: int = DEFAULT_K) -> Neighbours:
+        """Up to `k` translated source instances of target action `action` near each row of `xs`.
+
+        `xs` (m, d_T) are raw target states; the answer is in raw target
+        coordinates, padded to width k, ordered as `IndexConfig.merge` says.
+        """
+        target = self.mapping.target
+        xs = np.asarray(xs, dtype=np.float64)
+        if xs.ndim != 2 or xs.shape[1] != target.n_dims:
+            raise ValueError(
+                f"xs must have shape (m, {target.n_dims}) for task {target.id!r}, got {xs.shape}"
+            )
+        if k < 1:
+            raise ValueError(f"k must be at least 1, got {k}")
+        self._queries += 1
+        m = len(xs)
+        source_action = self.mapping.source_action(action)
+        if self.counts[source_action] == 0 or m == 0:
+            return _empty(xs, k)
+        dist, rank, alt_no, rows = self._candidates(xs, source_action, k)
+        order = MERGES[self.config.merge](dist, rank)[:, :k]
+        alt_no, rows = np.take_along_axis(alt_no, order, 1), np.take_along_axis(rows, order, 1)
+        width = order.shape[1]
+        neighbours = self._translate(xs, alt_no, rows)
+        self._translated += m * width
+        return _pad(neighbours, k)
+
+    def _translate(self, xs: np.ndarray, alt_no: np.ndarray, rows: np.ndarray) -> Neighbours:
+        """χ^-1 of the chosen source rows, unmapped variables held at x_T (state and next state)."""
+        m, width = rows.shape
+        states = np.repeat(xs[:, None, :], width, axis=1)
+        next_states = states.copy()
+        src = self.instances
+        for j, alt in enumerate(self.mapping.alternatives):
+            qi, ci = np.nonzero(alt_no == j)
+            r = rows[qi, ci][:, None]
+            tcols, scols = alt.target_columns[None, :], alt.source_columns[None, :]
+            states[qi[:, None], ci[:, None], tcols] = src.state[r, scols]
+            next_states[qi[:, None], ci[:, None], tcols] = src.next_state[r, scols]
+        return Neighbours(
+            states=states,
+            next_states=next_states,
+            rewards=np.asarray(src.reward[rows], dtype=np.float64),
+            terminated=np.asarray(src.terminated[rows], dtype=bool),
+            valid=np.ones((m, width), dtype=bool),
+        )
+
+
+def _empty(xs: np.ndarray, k: int) -> Neighbours:
+    m, d = xs.shape
+    return Neighbours(
+        states=np.zeros((m, k, d)),
+        next_states=np.zeros((m, k, d)),
+        rewards=np.zeros((m, k)),
+        terminated=np.zeros((m, k), dtype=bool),
+        valid=np.zeros((m, k), dtype=bool),
+    )
+
+
+def _pad(n: Neighbours, k: int) -> Neighbours:
+    width = n.valid.shape[1]
+    if width == k:
+        return n
+    extra = k - width
+
+    def pad(a: np.ndarray) -> np.ndarray:
+        return np.pad(a, [(0, 0), (0, extra)] + [(0, 0)] * (a.ndim - 2))
+
+    return Neighbours(pad(n.states), pad(n.next_states), pad(n.rewards), pad(n.terminated), pad(n.valid))

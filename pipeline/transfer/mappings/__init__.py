@@ -1,0 +1,1 @@
+"""Built-in inter-task mapping files (data, one TOML file per task pair)."""
