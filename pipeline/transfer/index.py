@@ -233,12 +233,12 @@ class SourceIndex:
         states = np.repeat(xs[:, None, :], width, axis=1)
         next_states = states.copy()
         src = self.instances
+        chosen_state, chosen_next = src.state[rows], src.next_state[rows]  # (m, width, d_S)
         for j, alt in enumerate(self.mapping.alternatives):
-            qi, ci = np.nonzero(alt_no == j)
-            r = rows[qi, ci][:, None]
-            tcols, scols = alt.target_columns[None, :], alt.source_columns[None, :]
-            states[qi[:, None], ci[:, None], tcols] = src.state[r, scols]
-            next_states[qi[:, None], ci[:, None], tcols] = src.next_state[r, scols]
+            mine = (alt_no == j)[:, :, None]
+            tcols, scols = alt.target_columns, alt.source_columns
+            states[:, :, tcols] = np.where(mine, chosen_state[:, :, scols], states[:, :, tcols])
+            next_states[:, :, tcols] = np.where(mine, chosen_next[:, :, scols], next_states[:, :, tcols])
         return Neighbours(
             states=states,
             next_states=next_states,

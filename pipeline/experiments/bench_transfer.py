@@ -1,0 +1,301 @@
+"""`timbrel bench transfer`: the source index against plain k-d tree and brute-force baselines.
+
+Rows, all measured in this process on the same synthetic source:
+- index ready: `SourceIndex` plus `warm()` (every tree of every mapped action)
+  for 1,000,000 mc2d-like tuples, against one plain `cKDTree` over all their
+  scaled states. Goal: <= 2 s.
+- index memory: resident memory the ready index adds, against the plain tree.
+- query throughput: translated `Neighbours` (k = 20, both alternatives) for a
+  batch of mc3d states, against raw `cKDTree.query` of the same projections
+  on the plain tree (the cost of action filtering, merging and translating),
+  and against a brute-force NumPy search over one action's instances.
+- per step, with and without transfer (`per_step_rows`): Fitted R-MAX on mc3d
+  with a source recorded by Fitted R-MAX on mc2d-standard. It runs once the
+  agent is registered as `FITTED_RMAX` by `FITTED_RMAX_MODULE`; until then
+  it prints why it is skipped.
+"""
+
+from __future__ import annotations
+
+import gc
+import importlib
+import importlib.util
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+from tqdm import tqdm
+
+from pipeline.agents.base import AGENTS, Agent, Transition, make_agent
+from pipeline.agents.instances import InstanceSource
+from pipeline.experiments.bench import BenchConfig, BenchRow, register_bench
+from pipeline.experiments.runner import EpisodeResult, run_trial
+from pipeline.tasks import get_spec, make
+from pipeline.tasks.physics import step_dynamics
+from pipeline.transfer import SourceIndex, SourceInstances, StateAlternative, find_mapping
+
+SOURCE_TASK, TARGET_TASK = "mc2d-standard", "mc3d"
+FITTED_RMAX = "fitted-rmax"
+"""Registry name of the Fitted R-MAX agent (another branch)."""
+FITTED_RMAX_MODULE = "pipeline.agents.fitted_rmax"
+"""Module whose import registers it; the per-step rows are skipped while it is missing."""
+
+
+@dataclass(frozen=True)
+class Sizes:
+    """How big each measurement is."""
+
+    tuples: int = 1_000_000
+    """Source tuples (the issue's 1,000,000)."""
+    cars: int = 2000
+    """Cars simulated side by side to generate them."""
+    grid: int = 8
+    """Query states per target variable: grid**4 states per batch."""
+    brute_queries: int = 20
+    """Query states for the brute-force baseline."""
+    repeats: int = 3
+    """Best of this many timings."""
+    source_episodes: int = 100
+    """Per-step rows: source episodes recorded by Fitted R-MAX."""
+    target_episodes: int = 10
+    """Per-step rows: mc3d episodes with and without transfer."""
+
+
+QUICK = Sizes(
+    tuples=10_000, cars=100, grid=3, brute_queries=3, repeats=1, source_episodes=1, target_episodes=1
+)
+
+
+def synthetic_source(n: int, cars: int, seed: int) -> SourceInstances:
+    """n mc2d-standard tuples: `cars` cars from random states under a random policy, restarted at the goal."""
+    task = get_spec(SOURCE_TASK)
+    rng = np.random.default_rng(seed)
+    steps = -(-n // cars)
+    push = np.array([a.push[0] for a in task.actions])
+    goal = dict(task.goal or ())
+    state = np.empty((steps * cars, 2))
+    next_state = np.empty_like(state)
+    action = rng.integers(0, task.n_actions, steps * cars)
+    terminated = np.zeros(steps * cars, dtype=bool)
+    p, v = rng.uniform(task.low[0], task.high[0], cars), rng.uniform(task.low[1], task.high[1], cars)
+    for t in range(steps):
+        rows = slice(t * cars, (t + 1) * cars)
+        state[rows, 0], state[rows, 1] = p, v
+        p, v = step_dynamics(p, v, push[action[rows]], task.force, task.gravity)
+        next_state[rows, 0], next_state[rows, 1] = p, v
+        done = p >= goal.get("x", np.inf)
+        terminated[rows] = done
+        p = np.where(done, rng.uniform(-0.6, -0.4, cars), p)
+        v = np.where(done, 0.0, v)
+    return SourceInstances(task, state[:n], action[:n], -np.ones(n), next_state[:n], terminated[:n])
+
+
+def _rss() -> float:
+    """Resident memory of this process in bytes (Linux), or nan."""
+    try:
+        with open("/proc/self/statm") as f:
+            return float(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except OSError:
+        return float("nan")
+
+
+def _best(fn: Callable[[], object], repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        gc.collect()
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def _held(build: Callable[[], object]) -> float:
+    """Resident bytes a freshly built object adds while it is alive (MB)."""
+    gc.collect()
+    before = _rss()
+    kept = build()
+    added = _rss() - before
+    del kept
+    gc.collect()
+    return added / 1e6
+
+
+def _ready_index(source: SourceInstances) -> SourceIndex:
+    index = SourceIndex(find_mapping(source.task, get_spec(TARGET_TASK)), source)
+    index.warm()
+    return index
+
+
+def _plain_tree(source: SourceInstances) -> cKDTree:
+    return cKDTree(source.task.scale(source.state))
+
+
+def _query_states(grid: int) -> np.ndarray:
+    target = get_spec(TARGET_TASK)
+    axes = [np.linspace(lo, hi, grid) for lo, hi in zip(target.low, target.high, strict=True)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, target.n_dims)
+
+
+def build_rows(source: SourceInstances, sizes: Sizes) -> list[BenchRow]:
+    ours = _best(lambda: _ready_index(source), sizes.repeats)
+    plain = _best(lambda: _plain_tree(source), sizes.repeats)
+    mem_ours, mem_plain = _held(lambda: _ready_index(source)), _held(lambda: _plain_tree(source))
+    n = f"{source.n:,} tuples"
+    return [
+        BenchRow(
+            "transfer",
+            f"index ready, {n}",
+            ours,
+            plain,
+            "s",
+            "one cKDTree over all states",
+            higher_is_better=False,
+            note="goal <= 2 s",
+        ),
+        BenchRow(
+            "transfer",
+            f"index memory, {n}",
+            mem_ours,
+            mem_plain,
+            "MB",
+            "one cKDTree over all states",
+            higher_is_better=False,
+            note=f"source states {2 * source.state.nbytes / 1e6:.0f} MB",
+        ),
+    ]
+
+
+def query_rows(source: SourceInstances, sizes: Sizes, seed: int) -> list[BenchRow]:
+    index, plain, target = _ready_index(source), _plain_tree(source), get_spec(TARGET_TASK)
+    xs, k = _query_states(sizes.grid), 20
+    alternatives = index.mapping.alternatives
+
+    def ours() -> None:
+        for a in range(target.n_actions):
+            index.neighbours(xs, a, k)
+
+    def raw() -> None:
+        for _ in range(target.n_actions):
+            for alt in alternatives:
+                plain.query(target.scale(xs)[:, alt.target_columns], k=k)
+
+    per_batch = target.n_actions * len(xs)
+    t_ours, t_raw = _best(ours, sizes.repeats), _best(raw, sizes.repeats)
+    rng = np.random.default_rng(seed)
+    few = xs[rng.choice(len(xs), sizes.brute_queries, replace=False)]
+    t_brute = _best(lambda: _brute_force(source, index.mapping.alternatives, few, k), 1)
+    t_few = _best(lambda: index.neighbours(few, 0, k), sizes.repeats)
+    return [
+        BenchRow(
+            "transfer",
+            f"query, {len(xs):,} states x {target.n_actions} actions",
+            per_batch / t_ours,
+            per_batch / t_raw,
+            "states/s",
+            "raw cKDTree.query, no action or translation",
+            note=f"k = {k}, {len(alternatives)} alternatives",
+        ),
+        BenchRow(
+            "transfer",
+            f"query, {len(few)} states",
+            len(few) / t_few,
+            len(few) / t_brute,
+            "states/s",
+            "NumPy brute force over one action",
+        ),
+    ]
+
+
+def _brute_force(
+    source: SourceInstances, alternatives: tuple[StateAlternative, ...], xs: np.ndarray, k: int
+) -> list[np.ndarray]:
+    """The k nearest of action 0 for each alternative, by computing every distance."""
+    scaled = source.task.scale(source.state[source.action == 0])
+    found = []
+    for x in get_spec(TARGET_TASK).scale(xs):
+        for alt in alternatives:
+            d = np.linalg.norm(scaled[:, alt.source_columns] - x[alt.target_columns], axis=1)
+            found.append(np.argpartition(d, k)[:k])
+    return found
+
+
+class Collect:
+    """A run hook that keeps every transition (to serve as an in-memory source)."""
+
+    def __init__(self) -> None:
+        self.transitions: list[Transition] = []
+
+    def on_transition(self, episode: int, step: int, transition: Transition) -> None:
+        self.transitions.append(transition)
+
+    def on_episode_end(self, result: EpisodeResult, agent: Agent) -> None:
+        pass
+
+    def instances(self, task_id: str) -> SourceInstances:
+        t = self.transitions
+        return SourceInstances(
+            get_spec(task_id),
+            np.array([x.state for x in t]).reshape(len(t), -1),
+            np.array([x.action for x in t], dtype=np.int64),
+            np.array([x.reward for x in t]),
+            np.array([x.next_state for x in t]).reshape(len(t), -1),
+            np.array([x.terminated for x in t], dtype=bool),
+            origin=f"{len(t)} in-memory {task_id} transitions",
+        )
+
+
+def record(task_id: str, agent: str, episodes: int, seed: int) -> SourceInstances:
+    """Run `agent` on `task_id` for `episodes` episodes and keep its instances."""
+    hook = Collect()
+    learner = make_agent(agent, get_spec(task_id), seed)
+    for _ in tqdm(run_trial(make(task_id), learner, episodes, seed, [hook]), total=episodes, desc=task_id):
+        pass
+    return hook.instances(task_id)
+
+
+def _ms_per_step(source: InstanceSource | None, episodes: int, seed: int) -> float:
+    agent = make_agent(FITTED_RMAX, get_spec(TARGET_TASK), seed, None, source)
+    results = list(
+        tqdm(run_trial(make(TARGET_TASK), agent, episodes, seed), total=episodes, desc=TARGET_TASK)
+    )
+    return 1e3 * sum(r.seconds for r in results) / sum(r.steps for r in results)
+
+
+def per_step_rows(sizes: Sizes, seed: int) -> list[BenchRow]:
+    """Hook for the Fitted R-MAX branch: ms per mc3d step with a recorded source vs without."""
+    if importlib.util.find_spec(FITTED_RMAX_MODULE) is not None:
+        importlib.import_module(FITTED_RMAX_MODULE)
+    if FITTED_RMAX not in AGENTS:
+        print(
+            f"bench transfer: per-step rows skipped: no agent {FITTED_RMAX!r} registered "
+            f"(module {FITTED_RMAX_MODULE} not found)",
+            file=sys.stderr,
+        )
+        return []
+    source = record(SOURCE_TASK, FITTED_RMAX, sizes.source_episodes, seed)
+    index: InstanceSource = SourceIndex(find_mapping(source.task, get_spec(TARGET_TASK)), source)
+    with_transfer = _ms_per_step(index, sizes.target_episodes, seed)
+    without = _ms_per_step(None, sizes.target_episodes, seed)
+    return [
+        BenchRow(
+            "transfer",
+            f"mc3d, {sizes.target_episodes} episodes, with transfer",
+            with_transfer,
+            without,
+            "ms/step",
+            "Fitted R-MAX without transfer",
+            higher_is_better=False,
+            note=f"source {sizes.source_episodes} episodes; goal: cost <= 1.3x (speed >= 0.77x)",
+        ),
+    ]
+
+
+@register_bench("transfer")
+def bench_transfer(cfg: BenchConfig) -> list[BenchRow]:
+    sizes = QUICK if cfg.quick else Sizes()
+    source = synthetic_source(sizes.tuples, sizes.cars, cfg.seed)
+    return [*build_rows(source, sizes), *query_rows(source, sizes, cfg.seed), *per_step_rows(sizes, cfg.seed)]

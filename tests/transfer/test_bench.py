@@ -1,0 +1,48 @@
+"""`timbrel bench transfer`: runs end to end (tiny); its source generator and recorder hook are real."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+
+from pipeline.experiments.bench_transfer import record, synthetic_source
+from pipeline.tasks import get_spec
+from pipeline.transfer import SourceIndex, find_mapping
+
+
+def test_bench_transfer_quick_runs() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", "bench", "transfer", "--quick"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "index ready, 10,000 tuples" in out.stdout
+    assert "states/s" in out.stdout
+
+
+def test_synthetic_source_follows_the_task() -> None:
+    source = synthetic_source(5000, 50, seed=3)
+    task = source.task
+    assert source.n == 5000
+    assert np.all(source.state >= task.low) and np.all(source.state <= task.high)
+    assert np.all(source.next_state[source.terminated, 0] >= 0.5)
+    assert not np.any(source.next_state[~source.terminated, 0] >= 0.5)
+    assert set(np.unique(source.action)) == {0, 1, 2}
+
+
+def test_recorded_run_serves_as_a_source() -> None:
+    source = record("mc2d-standard", "random", episodes=1, seed=0)
+    assert source.n == 500  # a random car does not reach the goal in one episode
+    mc3d = get_spec("mc3d")
+    index = SourceIndex(find_mapping(source.task, mc3d), source)
+    got = index.neighbours(np.array([[-0.5, 0.0, -0.5, 0.0]]), mc3d.action_index("north"), 20)
+    assert got.valid.all()
+    held = np.array([-0.5, 0.0])
+    for state, next_state in zip(got.states[0], got.next_states[0], strict=True):
+        halves = [(state[:2], next_state[:2]), (state[2:], next_state[2:])]
+        # One alternative's variables came from the source; the other's are x_T's in both states.
+        assert any(np.array_equal(s, held) and np.array_equal(n, held) for s, n in halves)
