@@ -189,6 +189,12 @@ def query_rows(source: SourceInstances, sizes: Sizes, seed: int) -> list[BenchRo
     few = xs[rng.choice(len(xs), sizes.brute_queries, replace=False)]
     t_brute = _best(lambda: _brute_force(source, index.mapping.alternatives, few, k), 1)
     t_few = _best(lambda: index.neighbours(few, 0, k), sizes.repeats)
+    one, calls = xs[:1], 50 * sizes.brute_queries
+    t_one = _best(
+        lambda: [index.neighbours(one, c % target.n_actions, k) for c in range(calls)], sizes.repeats
+    )
+    plain_one = [target.scale(one)[:, alt.target_columns] for alt in alternatives]
+    t_one_raw = _best(lambda: [plain.query(q, k=k) for _ in range(calls) for q in plain_one], sizes.repeats)
     return [
         BenchRow(
             "transfer",
@@ -206,6 +212,16 @@ def query_rows(source: SourceInstances, sizes: Sizes, seed: int) -> list[BenchRo
             len(few) / t_brute,
             "states/s",
             "NumPy brute force over one action",
+        ),
+        BenchRow(
+            "transfer",
+            "query latency, 1 state",
+            1e6 * t_one / calls,
+            1e6 * t_one_raw / calls,
+            "us/query",
+            "raw cKDTree.query of both alternatives",
+            higher_is_better=False,
+            note="what a learner asking one (x, a) at a time pays",
         ),
     ]
 

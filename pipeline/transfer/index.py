@@ -37,6 +37,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from pipeline.agents.instances import Neighbours
+from pipeline.tasks.spec import TaskSpec
 from pipeline.transfer.mapping import InterTaskMapping, StateAlternative
 from pipeline.transfer.source import SourceInstances
 
@@ -53,14 +54,14 @@ def _merge_nearest(distance: np.ndarray, rank: np.ndarray) -> np.ndarray:
 
 
 def _merge_pairs(distance: np.ndarray, rank: np.ndarray) -> np.ndarray:
-    return np.lexsort((distance, rank), axis=1)
+    return np.lexsort((distance, np.broadcast_to(rank, distance.shape)), axis=1)
 
 
 MERGES: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
     "nearest": _merge_nearest,
     "pairs": _merge_pairs,
 }
-"""How candidates of several alternatives are ordered: (m, c) distances and ranks -> (m, c) order."""
+"""How candidates of several alternatives are ordered: (m, c) distances, (c,) ranks -> (m, c) order."""
 
 
 @dataclass(frozen=True)
@@ -98,6 +99,26 @@ class IndexStats:
 
 
 @dataclass(frozen=True)
+class _Projection:
+    """One alternative of χ_S, ready to query."""
+
+    target_columns: np.ndarray
+    source_columns: np.ndarray
+    low: np.ndarray
+    """Lower bounds of the mapped source variables."""
+    span: np.ndarray
+    """Their ranges."""
+    key: tuple[int, ...]
+    """Source columns: alternatives with the same key share a tree."""
+
+    @classmethod
+    def of(cls, alt: StateAlternative, source: TaskSpec) -> _Projection:
+        cols = alt.source_columns
+        key = tuple(int(c) for c in cols)
+        return cls(alt.target_columns, cols, source.low[cols], (source.high - source.low)[cols], key)
+
+
+@dataclass(frozen=True)
 class _Tree:
     tree: cKDTree
     rows: np.ndarray
@@ -126,13 +147,12 @@ class SourceIndex:
         self._trees: dict[tuple[int, tuple[int, ...]], _Tree] = {}
         self._queries = 0
         self._translated = 0
-        self._low = mapping.source.low
-        self._span = mapping.source.high - mapping.source.low
+        self._projections = tuple(_Projection.of(alt, mapping.source) for alt in mapping.alternatives)
+        self._chi_a = tuple(mapping.source_action(a) for a in range(mapping.target.n_actions))
         self._warn_missing()
 
     def _warn_missing(self) -> None:
-        mapped = sorted({self.mapping.source_action(a) for a in range(self.mapping.target.n_actions)})
-        for a_s in mapped:
+        for a_s in sorted(set(self._chi_a)):
             if self.counts[a_s] == 0:
                 warnings.warn(
                     f"{self.instances.origin} has no instance of source action "
@@ -152,53 +172,59 @@ class SourceIndex:
             instances_translated=self._translated,
         )
 
-    def _tree(self, source_action: int, alt: StateAlternative) -> _Tree:
-        key = (source_action, tuple(int(c) for c in alt.source_columns))
-        found = self._trees.get(key)
+    def _tree(self, source_action: int, projection: _Projection) -> _Tree:
+        found = self._trees.get((source_action, projection.key))
         if found is None:
             rows = self._rows.get(source_action)
             if rows is None:
                 dtype = np.int32 if self.instances.n < 2**31 else np.int64
                 rows = np.flatnonzero(self.instances.action == source_action).astype(dtype, copy=False)
                 self._rows[source_action] = rows
-            cols = alt.source_columns
-            points = np.asarray(self.instances.state)[np.ix_(rows, cols)].astype(np.float64, copy=False)
-            points -= self._low[cols]
-            points /= self._span[cols]
+            points = np.asarray(self.instances.state)[np.ix_(rows, projection.source_columns)]
+            points = points.astype(np.float64, copy=False)
+            points -= projection.low
+            points /= projection.span
             tree = cKDTree(
                 points,
                 leafsize=self.config.leafsize,
                 balanced_tree=self.config.balanced_tree,
                 copy_data=False,
             )
-            found = self._trees[key] = _Tree(tree, rows)
+            found = self._trees[(source_action, projection.key)] = _Tree(tree, rows)
         return found
 
     def warm(self) -> None:
         """Build every tree now (benchmarks; a learner never needs to)."""
-        for a_t in range(self.mapping.target.n_actions):
-            a_s = self.mapping.source_action(a_t)
+        for a_s in sorted(set(self._chi_a)):
             if self.counts[a_s]:
-                for alt in self.mapping.alternatives:
-                    self._tree(a_s, alt)
+                for projection in self._projections:
+                    self._tree(a_s, projection)
 
     def _candidates(
         self, xs: np.ndarray, source_action: int, k: int
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Per alternative, the k nearest: distances, ranks, alternative numbers, source rows; (m, c) each."""
-        m = len(xs)
-        parts: list[tuple[np.ndarray, ...]] = []
-        for j, alt in enumerate(self.mapping.alternatives):
-            entry = self._tree(source_action, alt)
+        """Each alternative's k nearest: (m, c) distances and rows, (c,) alternative numbers, ranks."""
+        dists, rows, alt_no, rank = [], [], [], []
+        for j, p in enumerate(self._projections):
+            entry = self._tree(source_action, p)
             kk = min(k, entry.tree.n)
-            query = (xs[:, alt.target_columns] - self._low[alt.source_columns]) / self._span[
-                alt.source_columns
-            ]
-            dist, pos = entry.tree.query(query, k=kk, workers=self.config.workers)
-            rank = np.broadcast_to(np.arange(kk), (m, kk))
-            parts.append((dist.reshape(m, kk), rank, np.full((m, kk), j), entry.rows[pos.reshape(m, kk)]))
-        dist, rank, alt_no, rows = (np.concatenate([p[i] for p in parts], axis=1) for i in range(4))
-        return dist, rank, alt_no, rows
+            dist, pos = entry.tree.query(
+                (xs[:, p.target_columns] - p.low) / p.span, k=kk, workers=self.config.workers
+            )
+            if kk == 1:
+                dist, pos = dist[:, None], pos[:, None]
+            dists.append(dist)
+            rows.append(entry.rows[pos])
+            alt_no.append(np.full(kk, j))
+            rank.append(np.arange(kk))
+        if len(dists) == 1:
+            return dists[0], rows[0], alt_no[0], rank[0]
+        return (
+            np.concatenate(dists, axis=1),
+            np.concatenate(rows, axis=1),
+            np.concatenate(alt_no),
+            np.concatenate(rank),
+        )
 
     def neighbours(self, xs: np.ndarray, action: int, k: int = DEFAULT_K) -> Neighbours:
         """Up to `k` translated source instances of target action `action` near each row of `xs`.
@@ -216,15 +242,19 @@ class SourceIndex:
             raise ValueError(f"k must be at least 1, got {k}")
         self._queries += 1
         m = len(xs)
-        source_action = self.mapping.source_action(action)
+        if not 0 <= action < len(self._chi_a):
+            self.mapping.source_action(action)  # raises the out-of-range error
+        source_action = self._chi_a[action]
         if self.counts[source_action] == 0 or m == 0:
             return _empty(xs, k)
-        dist, rank, alt_no, rows = self._candidates(xs, source_action, k)
-        order = MERGES[self.config.merge](dist, rank)[:, :k]
-        alt_no, rows = np.take_along_axis(alt_no, order, 1), np.take_along_axis(rows, order, 1)
-        width = order.shape[1]
-        neighbours = self._translate(xs, alt_no, rows)
-        self._translated += m * width
+        dist, rows, alt_no, rank = self._candidates(xs, source_action, k)
+        if len(self._projections) == 1:  # one tree's answer is already nearest first
+            chosen_alt, chosen_rows = alt_no[None, :].repeat(m, axis=0), rows
+        else:
+            order = MERGES[self.config.merge](dist, rank)[:, :k]
+            chosen_alt, chosen_rows = alt_no[order], np.take_along_axis(rows, order, 1)
+        neighbours = self._translate(xs, chosen_alt, chosen_rows)
+        self._translated += chosen_rows.size
         return _pad(neighbours, k)
 
     def _translate(self, xs: np.ndarray, alt_no: np.ndarray, rows: np.ndarray) -> Neighbours:
