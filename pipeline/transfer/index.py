@@ -25,6 +25,12 @@ Merging alternatives (`IndexConfig.merge`):
   worked example takes one instance per alternative, "pairs of source task
   instances"), then the second of every alternative, and so on; within a round
   nearest first.
+
+A translated instance keeps the source's reward and, by default, its
+`terminated` flag (`IndexConfig.terminal`): a source goal (say x >= 0.5 in
+2D) then counts as a goal in the target even where the held variables say
+otherwise; `target-goal` keeps the flag only where the translated next state
+also meets the target task's goal (read from its `TaskSpec`).
 """
 
 from __future__ import annotations
@@ -57,6 +63,25 @@ def _merge_pairs(distance: np.ndarray, rank: np.ndarray) -> np.ndarray:
     return np.lexsort((distance, np.broadcast_to(rank, distance.shape)), axis=1)
 
 
+def _terminal_as_recorded(terminated: np.ndarray, next_states: np.ndarray, target: TaskSpec) -> np.ndarray:
+    return terminated
+
+
+def _terminal_at_target_goal(terminated: np.ndarray, next_states: np.ndarray, target: TaskSpec) -> np.ndarray:
+    if target.goal is None:
+        return np.zeros_like(terminated)
+    at_goal = np.ones_like(terminated)
+    for name, threshold in target.goal:
+        at_goal &= next_states[..., target.index(name)] >= threshold
+    return terminated & at_goal
+
+
+TERMINALS: dict[str, Callable[[np.ndarray, np.ndarray, TaskSpec], np.ndarray]] = {
+    "source": _terminal_as_recorded,
+    "target-goal": _terminal_at_target_goal,
+}
+"""Whether a translated instance ends its episode: (source flags, translated next states, target) -> flags."""
+
 MERGES: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
     "nearest": _merge_nearest,
     "pairs": _merge_pairs,
@@ -70,6 +95,9 @@ class IndexConfig:
 
     merge: str = "nearest"
     """How alternatives are interleaved: `nearest` (global distance order) or `pairs` (round robin)."""
+    terminal: str = "source"
+    """A translated instance is terminal: `source` as recorded (the paper is silent), `target-goal` only
+    if it was and its translated next state also meets the target task's goal."""
     leafsize: int = 32
     """Points per cKDTree leaf."""
     balanced_tree: bool = False
@@ -80,6 +108,8 @@ class IndexConfig:
     def __post_init__(self) -> None:
         if self.merge not in MERGES:
             raise ValueError(f"unknown merge {self.merge!r}; choose one of {', '.join(MERGES)}")
+        if self.terminal not in TERMINALS:
+            raise ValueError(f"unknown terminal {self.terminal!r}; choose one of {', '.join(TERMINALS)}")
 
 
 @dataclass(frozen=True)
@@ -273,7 +303,9 @@ class SourceIndex:
             states=states,
             next_states=next_states,
             rewards=np.asarray(src.reward[rows], dtype=np.float64),
-            terminated=np.asarray(src.terminated[rows], dtype=bool),
+            terminated=TERMINALS[self.config.terminal](
+                np.asarray(src.terminated[rows], dtype=bool), next_states, self.mapping.target
+            ),
             valid=np.ones((m, width), dtype=bool),
         )
 

@@ -280,3 +280,19 @@ def test_bad_instances_and_queries() -> None:
         index.neighbours(np.zeros((3, 4)), 5, 5)
     with pytest.raises(ValueError, match="unknown merge"):
         IndexConfig(merge="zip")
+
+
+@pytest.mark.parametrize(("y", "as_recorded", "at_target_goal"), [(-0.5, True, False), (0.55, True, True)])
+def test_terminal_flags(y: float, as_recorded: bool, at_target_goal: bool) -> None:
+    """A source goal x >= 0.5 is an mc3d goal only where the held y is past 0.5 too (`target-goal`)."""
+    src = instances(MC2D, [([0.49, 0.02], RIGHT, -1.0, [0.51, 0.021], True)])
+    x_t = np.array([[0.49, 0.02, y, 0.0]])
+    east = MC3D.action_index("east")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NoSourceDataWarning)
+        recorded = SourceIndex(find_mapping(MC2D, MC3D), src).neighbours(x_t, east, 1)
+        goal = SourceIndex(find_mapping(MC2D, MC3D), src, IndexConfig(terminal="target-goal"))
+    got = goal.neighbours(x_t, east, 1)
+    np.testing.assert_allclose(got.next_states[0, 0], [0.51, 0.021, y, 0.0])
+    assert recorded.terminated[0, 0] == as_recorded
+    assert got.terminated[0, 0] == at_target_goal
