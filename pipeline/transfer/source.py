@@ -8,10 +8,26 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
 from pipeline.tasks.spec import TaskSpec
+
+
+class TupleColumns(Protocol):
+    """The columns of the store's `TupleArrays` that the mapping stage reads."""
+
+    @property
+    def state(self) -> np.ndarray: ...
+    @property
+    def action(self) -> np.ndarray: ...
+    @property
+    def reward(self) -> np.ndarray: ...
+    @property
+    def next_state(self) -> np.ndarray: ...
+    @property
+    def terminated(self) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -54,6 +70,13 @@ class SourceInstances:
                 f"but task {self.task.id!r} has actions 0..{self.task.n_actions - 1}"
             )
 
+    @classmethod
+    def of(cls, task: TaskSpec, arrays: TupleColumns, origin: str = "the source") -> SourceInstances:
+        """From the store's `TupleArrays` (or anything with the same columns), holding its arrays."""
+        return cls(
+            task, arrays.state, arrays.action, arrays.reward, arrays.next_state, arrays.terminated, origin
+        )
+
     @property
     def n(self) -> int:
         """Number of instances."""
@@ -68,13 +91,4 @@ def from_dataset(path: Path | str) -> SourceInstances:
     from pipeline.store import open_dataset  # type: ignore[attr-defined]
 
     dataset = open_dataset(Path(path))
-    arrays = dataset.arrays()
-    return SourceInstances(
-        task=dataset.manifest.task,
-        state=arrays.state,
-        action=arrays.action,
-        reward=arrays.reward,
-        next_state=arrays.next_state,
-        terminated=arrays.terminated,
-        origin=f"dataset {path}",
-    )
+    return SourceInstances.of(dataset.manifest.task, dataset.arrays(), origin=f"dataset {path}")
