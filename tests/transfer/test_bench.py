@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from typing import Any
 
 import numpy as np
+import pytest
 
+from pipeline.agents.base import AGENTS, Transition
+from pipeline.agents.instances import InstanceSource
+from pipeline.experiments import bench_transfer
 from pipeline.experiments.bench_transfer import record, synthetic_source
-from pipeline.tasks import get_spec
+from pipeline.tasks import TaskSpec, get_spec
 from pipeline.transfer import SourceIndex, find_mapping
 
 
@@ -46,3 +51,44 @@ def test_recorded_run_serves_as_a_source() -> None:
         halves = [(state[:2], next_state[:2]), (state[2:], next_state[2:])]
         # One alternative's variables came from the source; the other's are x_T's in both states.
         assert any(np.array_equal(s, held) and np.array_equal(n, held) for s, n in halves)
+
+
+class AsksTheSource:
+    """Stand-in for Fitted R-MAX: bang-bang on x, and asks its source at every step."""
+
+    name = "fitted-rmax"
+
+    def __init__(self, task: TaskSpec, source: InstanceSource | None) -> None:
+        self.task, self.source, self.asked = task, source, 0
+
+    def act(self, state: np.ndarray) -> int:
+        if self.source is not None:
+            got = self.source.neighbours(state[None, :], 0, 20)
+            self.asked += int(got.valid.sum())
+        return self.task.n_actions - 1 if state[1] >= 0 else 0
+
+    def observe(self, transition: Transition) -> None:
+        pass
+
+    def end_episode(self) -> dict[str, float]:
+        return {"asked": float(self.asked)}
+
+    def params(self) -> dict[str, Any]:
+        return {}
+
+
+@pytest.mark.filterwarnings("ignore::pipeline.transfer.NoSourceDataWarning")
+def test_per_step_hook_runs_with_a_registered_learner(monkeypatch: pytest.MonkeyPatch) -> None:
+    made: list[AsksTheSource] = []
+
+    def factory(task, seed, options=None, source=None):  # type: ignore[no-untyped-def]
+        made.append(AsksTheSource(task, source))
+        return made[-1]
+
+    monkeypatch.setitem(AGENTS, bench_transfer.FITTED_RMAX, factory)
+    monkeypatch.setattr(bench_transfer, "FITTED_RMAX_MODULE", "pipeline.agents.simple")
+    rows = bench_transfer.per_step_rows(bench_transfer.QUICK, seed=0)
+    assert [r.unit for r in rows] == ["ms/step"] and rows[0].ours > 0 and rows[0].baseline > 0
+    # source recording, then mc3d with the index, then mc3d without
+    assert [m.source is not None for m in made] == [False, True, False]
+    assert made[1].asked > 0
