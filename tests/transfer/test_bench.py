@@ -63,7 +63,7 @@ class AsksTheSource:
 
     def act(self, state: np.ndarray) -> int:
         if self.source is not None:
-            got = self.source.neighbours(state[None, :], 0, 20)
+            got = self.source.neighbours(state[None, :], self.task.n_actions - 1, 20)
             self.asked += int(got.valid.sum())
         return self.task.n_actions - 1 if state[1] >= 0 else 0
 
