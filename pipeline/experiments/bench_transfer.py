@@ -12,7 +12,8 @@ Rows, all measured in this process on the same synthetic source:
 - per step, with and without transfer (`per_step_rows`): Fitted R-MAX on mc3d
   with a source recorded by Fitted R-MAX on mc2d-standard. It runs once the
   agent is registered as `FITTED_RMAX` by `FITTED_RMAX_MODULE`; until then
-  it prints why it is skipped.
+  it prints why it is skipped. `--quick` skips it (one Fitted R-MAX episode
+  alone takes tens of seconds).
 """
 
 from __future__ import annotations
@@ -63,10 +64,19 @@ class Sizes:
     """Per-step rows: source episodes recorded by Fitted R-MAX."""
     target_episodes: int = 10
     """Per-step rows: mc3d episodes with and without transfer."""
+    per_step: bool = True
+    """Run the per-step rows (a Fitted R-MAX episode takes tens of seconds even when tiny)."""
 
 
 QUICK = Sizes(
-    tuples=10_000, cars=100, grid=3, brute_queries=3, repeats=1, source_episodes=1, target_episodes=1
+    tuples=10_000,
+    cars=100,
+    grid=3,
+    brute_queries=3,
+    repeats=1,
+    source_episodes=1,
+    target_episodes=1,
+    per_step=False,
 )
 
 
@@ -283,6 +293,9 @@ def _ms_per_step(source: InstanceSource | None, episodes: int, seed: int) -> flo
 
 def per_step_rows(sizes: Sizes, seed: int) -> list[BenchRow]:
     """Hook for the Fitted R-MAX branch: ms per mc3d step with a recorded source vs without."""
+    if not sizes.per_step:
+        print("bench transfer: per-step rows skipped (--quick)", file=sys.stderr)
+        return []
     if importlib.util.find_spec(FITTED_RMAX_MODULE) is not None:
         importlib.import_module(FITTED_RMAX_MODULE)
     if FITTED_RMAX not in AGENTS:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -87,7 +88,7 @@ def test_per_step_hook_runs_with_a_registered_learner(monkeypatch: pytest.Monkey
 
     monkeypatch.setitem(AGENTS, bench_transfer.FITTED_RMAX, factory)
     monkeypatch.setattr(bench_transfer, "FITTED_RMAX_MODULE", "pipeline.agents.simple")
-    rows = bench_transfer.per_step_rows(bench_transfer.QUICK, seed=0)
+    rows = bench_transfer.per_step_rows(replace(bench_transfer.QUICK, per_step=True), seed=0)
     assert [r.unit for r in rows] == ["ms/step"] and rows[0].ours > 0 and rows[0].baseline > 0
     # source recording, then mc3d with the index, then mc3d without
     assert [m.source is not None for m in made] == [False, True, False]
