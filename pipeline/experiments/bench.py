@@ -53,7 +53,10 @@ BenchFn = Callable[[BenchConfig], list[BenchRow]]
 BENCHES: dict[str, BenchFn] = {}
 """Benchmarks by name; each `bench_*` module registers its own."""
 
-_MODULES: tuple[str, ...] = ("pipeline.experiments.bench_store",)
+_MODULES: tuple[str, ...] = (
+    "pipeline.experiments.bench_store",
+    "pipeline.experiments.bench_transfer",
+)
 """Modules that register benchmarks, imported on demand (they pull in heavy dependencies)."""
 
 
