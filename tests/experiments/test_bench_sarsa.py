@@ -1,0 +1,30 @@
+"""The Sarsa benchmark runs, and its naive baseline is the same algorithm as the fast agent."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import pipeline
+from pipeline.agents.sarsa import SarsaAgent, SarsaConfig
+from pipeline.experiments.bench import BenchConfig, load_benches
+from pipeline.experiments.bench_sarsa import NaiveSarsa
+from pipeline.experiments.runner import run_trial
+
+
+def test_fast_agent_matches_the_dense_textbook_update() -> None:
+    spec = pipeline.tasks.get_spec("mc2d-standard")
+    cfg = SarsaConfig(min_trace=0.0)  # keep every trace, as the dense version does
+    fast, naive = SarsaAgent(spec, 5, cfg), NaiveSarsa(spec, 5, cfg)
+    steps = []
+    for agent in (fast, naive):
+        env = pipeline.tasks.make(spec.id, seed=5)
+        steps.append([r.steps for r in run_trial(env, agent, 2, seed=5)])  # type: ignore[arg-type]
+    assert steps[0] == steps[1]
+    assert np.allclose(fast.theta.reshape(naive.theta.shape), naive.theta, atol=1e-9)
+    assert np.abs(naive.theta).max() > 0.1
+
+
+def test_bench_sarsa_quick_rows() -> None:
+    rows = load_benches()["sarsa"](BenchConfig(quick=True))
+    assert {r.what for r in rows} == {"sarsa act+observe mc3d", "sarsa act+observe mc2d-standard"}
+    assert all(r.ours > 0 and r.baseline > 0 and r.unit == "us/step" for r in rows)
