@@ -46,6 +46,23 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from pipeline.experiments.backends import BackendConfig
+    from pipeline.experiments.experiment import ExperimentConfig, main
+
+    backend = BackendConfig(backend=args.backend, workers=args.workers, address=args.address)
+    if args.address and args.backend != "ray":
+        raise CliError("--address needs --backend ray")
+    cfg = ExperimentConfig(
+        name=args.name, trials=args.trials, episodes=args.episodes, out=Path(args.out), seed=args.seed,
+        backend=backend,
+    )  # fmt: skip
+    main(cfg)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="timbrel",
@@ -73,6 +90,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="tiny sizes (a smoke run, numbers not meaningful)")
     p.add_argument("--seed", type=int, default=0, help="seed of the benchmark runs (default: 0)")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser(
+        "experiment",
+        help="reproduce a figure of the paper: resumable trials, plot, t-tests, report.md",
+        description="Run the paper's experiments (Section 6) as sets of independent trials, then write "
+        "per-episode tables, curves.png, ttests.csv, success.csv, wall_time.csv and report.md to OUT/NAME/. "
+        "Rerunning the same command resumes: finished trials are never run again. "
+        "fig3: Fitted R-MAX vs Sarsa on mc3d; fig4a: no transfer vs TIMBREL from 100 mc2d-standard "
+        "episodes; fig5a: sources of 5, 10, 20, 100 episodes; fig5b: sources mc2d-nogoal and "
+        "mc2d-highpower; all: the four; smoke: a small check of the machinery (random, bang-bang, Sarsa).",
+    )
+    p.add_argument("name", help="fig3, fig4a, fig5a, fig5b, all, or smoke")
+    p.add_argument("--trials", type=int, default=None, help="trials per condition (default: the paper's 12)")
+    p.add_argument(
+        "--episodes", type=int, default=None,
+        help="episodes per trial for every condition (default: the paper's: 1000; Sarsa in fig3: 20000)",
+    )  # fmt: skip
+    p.add_argument(
+        "--workers", type=int, default=2, help="trials run at once (default: 2; 1: in this process)"
+    )
+    p.add_argument(
+        "--backend", choices=["local", "ray"], default="local",
+        help="local: worker processes on this machine (default); ray: Ray tasks (pip install 'timbrel[ray]')",
+    )  # fmt: skip
+    p.add_argument("--address", default=None, help="with --backend ray: an existing cluster (e.g. auto)")
+    p.add_argument("--out", default="datasets/results", help="results folder (default: datasets/results)")
+    p.add_argument("--seed", type=int, default=0, help="trial k uses seed SEED + k (default: 0)")
+    p.set_defaults(func=cmd_experiment)
     return parser
 
 

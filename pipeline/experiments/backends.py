@@ -1,0 +1,158 @@
+"""Where trials run: in this process, in local worker processes, or as Ray tasks.
+
+Every backend runs `run_trial_job` on each job and hands each outcome to the
+driver's `on_done` (which writes the final table and the done marker), so a
+finished trial is recorded the same way wherever it ran. Workers report
+finished episodes through a queue; the driver shows one progress bar.
+"""
+
+from __future__ import annotations
+
+import functools
+import multiprocessing
+import queue
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from typing import Any
+
+from tqdm import tqdm
+
+from pipeline.experiments.trials import TrialJob, TrialOutcome, run_trial_job
+
+OnDone = Callable[[TrialJob, TrialOutcome], None]
+
+
+@dataclass(frozen=True)
+class BackendConfig:
+    """Where and how widely to run the trials."""
+
+    backend: str = "local"
+    """`local` (processes on this machine) or `ray` (a local Ray, or the cluster at `address`)."""
+    workers: int = 2
+    """Trials run at the same time (local: processes; 1 runs them in this process)."""
+    address: str | None = None
+    """Ray cluster address (e.g. `ray://head:10001` or `auto`); None starts a local Ray."""
+
+
+class Progress:
+    """One bar for the whole experiment: episodes (with rate and time left) and trials done."""
+
+    def __init__(self, total_episodes: int, total_trials: int, done_episodes: int, done_trials: int) -> None:
+        self.trials, self.total_trials = done_trials, total_trials
+        self.bar = tqdm(
+            total=total_episodes, initial=done_episodes, unit="ep", desc="episodes", smoothing=0.05
+        )
+        self._show()
+
+    def episodes(self, n: int) -> None:
+        self.bar.update(n)
+
+    def trial_done(self, job: TrialJob, outcome: TrialOutcome, reported: int) -> None:
+        self.bar.update(max(0, len(outcome.columns["episode"]) - reported))
+        self.trials += 1
+        self._show()
+
+    def _show(self) -> None:
+        self.bar.set_postfix_str(f"trials {self.trials}/{self.total_trials}")
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _drain(q: Any, progress: Progress, reported: dict[str, int]) -> None:
+    while True:
+        try:
+            key, n = q.get_nowait()
+        except queue.Empty:
+            return
+        reported[key] = reported.get(key, 0) + n
+        progress.episodes(n)
+
+
+def _queued_job(job: TrialJob, q: Any) -> TrialOutcome:
+    return run_trial_job(job, lambda n: q.put((job.key, n)))
+
+
+def run_inline(jobs: Sequence[TrialJob], cfg: BackendConfig, progress: Progress, on_done: OnDone) -> None:
+    reported: dict[str, int] = {}
+
+    def report(key: str, n: int) -> None:
+        reported[key] = reported.get(key, 0) + n
+        progress.episodes(n)
+
+    for job in jobs:
+        outcome = run_trial_job(job, functools.partial(report, job.key))
+        on_done(job, outcome)
+        progress.trial_done(job, outcome, reported.get(job.key, 0))
+
+
+def run_local(jobs: Sequence[TrialJob], cfg: BackendConfig, progress: Progress, on_done: OnDone) -> None:
+    """Local worker processes (spawned: no inherited threads or numba state)."""
+    if cfg.workers <= 1:
+        run_inline(jobs, cfg, progress, on_done)
+        return
+    ctx = multiprocessing.get_context("spawn")
+    reported: dict[str, int] = {}
+    with ctx.Manager() as manager, ProcessPoolExecutor(cfg.workers, mp_context=ctx) as pool:
+        q = manager.Queue()
+        pending: dict[Future[TrialOutcome], TrialJob] = {pool.submit(_queued_job, j, q): j for j in jobs}
+        while pending:
+            finished, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            _drain(q, progress, reported)
+            for future in finished:
+                job = pending.pop(future)
+                outcome = future.result()
+                on_done(job, outcome)
+                progress.trial_done(job, outcome, reported.get(job.key, 0))
+
+
+def run_ray(jobs: Sequence[TrialJob], cfg: BackendConfig, progress: Progress, on_done: OnDone) -> None:
+    """Ray tasks, one CPU each, on a local Ray (`address` None) or an existing cluster.
+
+    On a cluster, every node needs timbrel installed (`pip install timbrel[ray]`);
+    the driver writes the finished tables, so only it needs the output folder.
+    """
+    try:
+        import ray
+        from ray.util.queue import Queue
+    except ImportError:
+        raise ValueError("--backend ray needs Ray: pip install 'timbrel[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        cpus = cfg.workers if cfg.address is None else None
+        ray.init(address=cfg.address, num_cpus=cpus, include_dashboard=False, log_to_driver=False)
+    try:
+        q = Queue()
+        remote = ray.remote(num_cpus=1)(_queued_job)
+        pending = {remote.remote(job, q): job for job in jobs}
+        reported: dict[str, int] = {}
+        while pending:
+            finished, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
+            _drain(q, progress, reported)
+            for ref in finished:
+                job = pending.pop(ref)
+                outcome = ray.get(ref)
+                on_done(job, outcome)
+                progress.trial_done(job, outcome, reported.get(job.key, 0))
+        q.shutdown()
+    finally:
+        if started:
+            ray.shutdown()
+
+
+BACKENDS: dict[str, Callable[[Sequence[TrialJob], BackendConfig, Progress, OnDone], None]] = {
+    "local": run_local,
+    "ray": run_ray,
+}
+"""Backends by the name `--backend` takes."""
+
+
+def run_jobs(jobs: Sequence[TrialJob], cfg: BackendConfig, progress: Progress, on_done: OnDone) -> None:
+    try:
+        backend = BACKENDS[cfg.backend]
+    except KeyError:
+        raise ValueError(f"unknown backend {cfg.backend!r}; choose one of {', '.join(BACKENDS)}") from None
+    if cfg.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {cfg.workers}")
+    backend(jobs, cfg, progress, on_done)

@@ -1,0 +1,116 @@
+"""`timbrel experiment NAME`: run the paper's figures as resumable sets of trials, then report.
+
+Output, per experiment, under `out/NAME/`: a folder per condition with every
+trial's per-episode table (`trial-k.parquet`, done marker `trial-k.json`),
+`curves.png`, `ttests.csv`, `success.csv`, `wall_time.csv` and `report.md`.
+Recorded source datasets go to `out/sources/`, shared by the experiments.
+Rerunning the same command resumes: finished trials are skipped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pipeline.agents import AGENTS
+from pipeline.experiments.backends import BackendConfig, Progress, run_jobs
+from pipeline.experiments.hooks import hook
+from pipeline.experiments.paper import Experiment, resolve
+from pipeline.experiments.report import analyse
+from pipeline.experiments.trials import Condition, TrialJob, TrialOutcome, done_marker, finish
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """What to run and where; None falls back to the experiment's own (the paper's) values."""
+
+    name: str = "all"
+    """An experiment of `paper.EXPERIMENTS` (fig3, fig4a, fig5a, fig5b), or `all`."""
+    trials: int | None = None
+    """Trials per condition; None: the experiment's (the paper: 12)."""
+    episodes: int | None = None
+    """Episodes per trial for every condition; None: each condition's (the paper's)."""
+    out: Path = Path("datasets/results")
+    """Results folder; each experiment writes to `out/NAME/`."""
+    seed: int = 0
+    """Trial k of every condition uses seed `seed + k`."""
+    backend: BackendConfig = field(default_factory=BackendConfig)
+    """Where the trials run."""
+    flush_seconds: float = 2.0
+    """A running trial rewrites its partial table at most this often."""
+
+
+def _conditions(exp: Experiment, cfg: ExperimentConfig) -> tuple[Condition, ...]:
+    if cfg.episodes is None:
+        return exp.conditions
+    if cfg.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {cfg.episodes}")
+    return tuple(dataclasses.replace(c, episodes=cfg.episodes) for c in exp.conditions)
+
+
+def check_available(exp: Experiment, conditions: tuple[Condition, ...]) -> None:
+    """Fail before running anything if an agent or the transfer stage is missing."""
+    names = {*exp.needs, *(c.agent for c in conditions), *(c.source.agent for c in conditions if c.source)}
+    missing = sorted(n for n in names if n not in AGENTS)
+    if missing:
+        raise ValueError(
+            f"experiment {exp.name} needs agent {', '.join(map(repr, missing))}, which is not registered in "
+            f"this install (registered: {', '.join(sorted(AGENTS))}); it comes with the Fitted R-MAX stage"
+        )
+    for c in conditions:
+        if c.transfers:
+            hook("build", f"experiment {exp.name}, condition {c.label!r}")
+            if c.source is not None:
+                hook("record", f"experiment {exp.name}, condition {c.label!r}")
+
+
+def plan(
+    exp: Experiment, cfg: ExperimentConfig
+) -> tuple[tuple[Condition, ...], list[TrialJob], list[TrialJob]]:
+    """The conditions, the jobs still to run and the finished ones."""
+    conditions = _conditions(exp, cfg)
+    trials = exp.trials if cfg.trials is None else cfg.trials
+    if trials < 1:
+        raise ValueError(f"--trials must be >= 1, got {trials}")
+    folder = cfg.out / exp.name
+    todo: list[TrialJob] = []
+    done: list[TrialJob] = []
+    for c in conditions:
+        for k in range(trials):
+            job = TrialJob(c, k, cfg.seed + k, folder / c.slug, cfg.out / "sources", cfg.flush_seconds)
+            (done if done_marker(job) is not None else todo).append(job)
+    return conditions, todo, done
+
+
+def _finish(job: TrialJob, outcome: TrialOutcome) -> None:
+    finish(job, outcome)
+
+
+def run_experiment(exp: Experiment, cfg: ExperimentConfig) -> Path:
+    """Run every unfinished trial of `exp`, then write its outputs; returns its report.md."""
+    conditions, todo, done = plan(exp, cfg)
+    if todo:
+        check_available(exp, conditions)
+    total = sum(j.condition.episodes for j in (*todo, *done))
+    print(
+        f"{exp.name}: {len(done)} of {len(todo) + len(done)} trials already finished in "
+        f"{cfg.out / exp.name}; "
+        f"running {len(todo)} on {cfg.backend.backend} with {cfg.backend.workers} worker(s)",
+        flush=True,
+    )
+    progress = Progress(total, len(todo) + len(done), sum(j.condition.episodes for j in done), len(done))
+    try:
+        run_jobs(todo, cfg.backend, progress, _finish)
+    finally:
+        progress.close()
+    report = analyse(exp, cfg.out / exp.name, conditions)
+    print(
+        f"{exp.name}: wrote {report.parent}/ (report.md, curves.png, ttests.csv, success.csv, wall_time.csv)"
+    )
+    return report
+
+
+def main(cfg: ExperimentConfig) -> list[Path]:
+    """Run the experiment(s) `cfg.name` names; returns their report.md paths."""
+    return [run_experiment(exp, cfg) for exp in resolve(cfg.name)]

@@ -1,0 +1,178 @@
+"""The paper's experiments (Section 6, SPEC section 6) as data: conditions, defaults and claims.
+
+Defaults are the paper's: 12 trials per condition, 1000 target episodes,
+sources of 100 episodes (5, 10, 20 for Figure 5a). Figure 3 runs Sarsa for
+20,000 episodes, long enough to pass the ~10,000 the paper needed to find the
+goal. Every claim names the metric in `pipeline.experiments.report.METRICS`
+that measures it on our results; nothing here is a result.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from pipeline.experiments.trials import Condition, SourceRecipe
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One claim of the paper, and how to measure it on our results."""
+
+    text: str
+    """The claim, in the paper's words (SPEC section 6)."""
+    metric: str
+    """Key of the function in `report.METRICS` that measures it."""
+    labels: tuple[str, ...]
+    """Condition labels the metric looks at (first: the one the claim is about)."""
+    paper: float
+    """The paper's figure for it (episodes, a fraction of trials or points, a ratio)."""
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One figure: its conditions, the condition t-tests compare against, and the paper's claims."""
+
+    name: str
+    """Name on the command line, e.g. `fig4a`."""
+    title: str
+    """Title of the plot and the report."""
+    conditions: tuple[Condition, ...]
+    """The curves of the figure."""
+    baseline: str
+    """Label of the condition every other one is t-tested against."""
+    trials: int = 12
+    """Independent trials per condition (the paper: 12)."""
+    log_x: bool = False
+    """Log-scale episode axis (Figure 3)."""
+    window: int = 10
+    """Episodes per plotted (and t-tested) point: the paper's 10-episode smoothing."""
+    claims: tuple[Claim, ...] = ()
+    """What the paper reports for this figure."""
+    hidden: bool = False
+    """Left out of `all` (machinery checks)."""
+    needs: tuple[str, ...] = field(default=())
+    """Agents the experiment needs registered (checked before anything runs)."""
+
+
+NO_TRANSFER = "No transfer"
+
+
+def _rmax(label: str, source: SourceRecipe | None = None) -> Condition:
+    return Condition(label=label, task="mc3d", agent="fitted-rmax", episodes=1000, source=source)
+
+
+def _timbrel(task: str, episodes: int) -> Condition:
+    return _rmax(f"TIMBREL from {episodes} {task} episodes", SourceRecipe(task, "fitted-rmax", episodes))
+
+
+FIG3 = Experiment(
+    name="fig3",
+    title="Figure 3: Fitted R-MAX vs Sarsa(lambda)/CMAC on mc3d",
+    conditions=(
+        _rmax("Fitted R-MAX"),
+        Condition(label="Sarsa", task="mc3d", agent="sarsa", episodes=20_000),
+    ),
+    baseline="Sarsa",
+    log_x=True,
+    claims=(
+        Claim("Fitted R-MAX finds the goal in about 50 episodes", "first_goal", ("Fitted R-MAX",), 50),
+        Claim("Sarsa needs about 10,000 episodes to find the goal", "first_goal", ("Sarsa",), 10_000),
+    ),
+    needs=("fitted-rmax", "sarsa"),
+)
+
+_T100 = _timbrel("mc2d-standard", 100)
+FIG4A = Experiment(
+    name="fig4a",
+    title="Figure 4a: TIMBREL from 100 mc2d-standard episodes vs no transfer, mc3d",
+    conditions=(_rmax(NO_TRANSFER), _T100),
+    baseline=NO_TRANSFER,
+    claims=(
+        Claim(
+            "Transfer is better at every plotted point but one (episode 9)",
+            "better_points",
+            (_T100.label, NO_TRANSFER),
+            99 / 100,
+        ),
+        Claim("No transfer: 10 of 12 trials find the goal", "success", (NO_TRANSFER,), 10 / 12),
+        Claim("Transfer: 12 of 12 trials find the goal", "success", (_T100.label,), 12 / 12),
+        Claim("Transfer takes about twice the wall clock", "wall_ratio", (_T100.label, NO_TRANSFER), 2.0),
+    ),
+    needs=("fitted-rmax",),
+)
+
+_SOURCES_5A = tuple(_timbrel("mc2d-standard", n) for n in (5, 10, 20, 100))
+FIG5A = Experiment(
+    name="fig5a",
+    title="Figure 5a: sources of 5, 10, 20 and 100 mc2d-standard episodes, mc3d",
+    conditions=(_rmax(NO_TRANSFER), *_SOURCES_5A),
+    baseline=NO_TRANSFER,
+    claims=(
+        Claim(
+            "20 source episodes are about as good as 100", "similar", (_SOURCES_5A[2].label, _T100.label), 0.8
+        ),
+        Claim(
+            "20 source episodes beat no transfer at 98 of 100 points",
+            "better_points",
+            (_SOURCES_5A[2].label, NO_TRANSFER),
+            98 / 100,
+        ),
+        Claim("5 source episodes help early", "early_better", (_SOURCES_5A[0].label, NO_TRANSFER), 3 / 5),
+        Claim("10 source episodes help early", "early_better", (_SOURCES_5A[1].label, NO_TRANSFER), 3 / 5),
+    ),
+    needs=("fitted-rmax",),
+)
+
+_NOGOAL, _HIGHPOWER = _timbrel("mc2d-nogoal", 100), _timbrel("mc2d-highpower", 100)
+FIG5B = Experiment(
+    name="fig5b",
+    title="Figure 5b: sources mc2d-nogoal and mc2d-highpower (100 episodes), mc3d",
+    conditions=(_rmax(NO_TRANSFER), _NOGOAL, _HIGHPOWER),
+    baseline=NO_TRANSFER,
+    claims=(
+        Claim(
+            "The no-goal source helps early only (4 of the first 5 points)",
+            "early_only",
+            (_NOGOAL.label, NO_TRANSFER),
+            4 / 5,
+        ),
+        Claim("The high-power source helps early only", "early_only", (_HIGHPOWER.label, NO_TRANSFER), 3 / 5),
+        Claim("No-goal source: 9 of 12 trials find the goal", "success", (_NOGOAL.label,), 9 / 12),
+        Claim("High-power source: 9 of 12 trials find the goal", "success", (_HIGHPOWER.label,), 9 / 12),
+    ),
+    needs=("fitted-rmax",),
+)
+
+SMOKE = Experiment(
+    name="smoke",
+    title="Smoke test of the trial runner: bang-bang, random and Sarsa on mc2d-standard",
+    conditions=(
+        Condition(label="Random", task="mc2d-standard", agent="random", episodes=20),
+        Condition(label="Bang-bang", task="mc2d-standard", agent="bang-bang", episodes=20),
+        Condition(label="Sarsa", task="mc2d-standard", agent="sarsa", episodes=20),
+    ),
+    baseline="Random",
+    trials=2,
+    claims=(
+        Claim(
+            "(not a paper claim) Sarsa beats random at most points", "better_points", ("Sarsa", "Random"), 0.5
+        ),
+    ),
+    hidden=True,
+    needs=("random", "bang-bang", "sarsa"),
+)
+
+EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (FIG3, FIG4A, FIG5A, FIG5B, SMOKE)}
+"""The experiments by name; `all` runs every one that is not hidden."""
+
+
+def resolve(name: str) -> list[Experiment]:
+    """The experiments `name` stands for (`all`: every paper figure), or a ValueError listing the names."""
+    if name == "all":
+        return [e for e in EXPERIMENTS.values() if not e.hidden]
+    try:
+        return [EXPERIMENTS[name]]
+    except KeyError:
+        raise ValueError(
+            f"unknown experiment {name!r}; choose one of {', '.join([*EXPERIMENTS, 'all'])}"
+        ) from None

@@ -1,0 +1,45 @@
+"""Learning curves in the paper's style: mean steps per episode with standard-error bands."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from pipeline.experiments import stats
+
+
+def plot_curves(
+    curves: Mapping[str, np.ndarray],
+    path: Path,
+    title: str,
+    window: int = 10,
+    log_x: bool = False,
+) -> Path:
+    """Plot each (trials, episodes) curve set smoothed over `window` episodes, mean +- standard error."""
+    fig, ax = plt.subplots(figsize=(7.0, 4.5), dpi=120)
+    for label, steps in curves.items():
+        if steps.size == 0:
+            continue
+        points = stats.smooth(steps, window)
+        mean, sem = stats.mean_sem(points)
+        x = stats.block_episodes(steps.shape[1], window)
+        line = ax.plot(x, mean, label=f"{label} ({steps.shape[0]} trials)", linewidth=1.4)[0]
+        ax.fill_between(x, mean - sem, mean + sem, color=line.get_color(), alpha=0.25, linewidth=0)
+    if log_x:
+        ax.set_xscale("log")
+    ax.set_xlabel("episode" + (" (log scale)" if log_x else ""))
+    ax.set_ylabel(f"steps per episode (mean of {window}-episode blocks)")
+    ax.set_title(title)
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path

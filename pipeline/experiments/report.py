@@ -1,0 +1,306 @@
+"""An experiment's outputs from its finished trials: t-tests, success counts, wall times, report.md.
+
+Every number in these files is computed from the trial tables on disk; each
+claim's verdict follows the rule its metric's docstring states.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from pipeline.experiments import stats
+from pipeline.experiments.paper import Claim, Experiment
+from pipeline.experiments.plots import plot_curves
+from pipeline.experiments.trials import Condition
+
+
+@dataclass(frozen=True)
+class ConditionResults:
+    """The finished trials of one condition."""
+
+    condition: Condition
+    """The condition."""
+    steps: np.ndarray
+    """(trials, episodes) steps per episode, NaN-padded."""
+    final_goals: tuple[bool, ...]
+    """Per trial: its last episode reached the goal (its final policy succeeds)."""
+    first_goals: tuple[int | None, ...]
+    """Per trial: the first episode (1-based) that reached the goal, None if none did."""
+    wall_seconds: tuple[float, ...]
+    """Per trial: wall time."""
+    seeds: tuple[int, ...]
+    """Per trial: seed."""
+
+    @property
+    def n(self) -> int:
+        return len(self.seeds)
+
+    def points(self, window: int) -> np.ndarray:
+        return stats.smooth(self.steps, window) if self.n else np.zeros((0, 0))
+
+
+def load_condition(condition: Condition, folder: Path) -> ConditionResults:
+    """Read every finished trial (one with a done marker) of a condition's folder."""
+    curves, finals, firsts, walls, seeds = [], [], [], [], []
+    for marker_path in sorted(folder.glob("trial-[0-9]*.json")):
+        marker = json.loads(marker_path.read_text())
+        table = pq.read_table(marker_path.with_suffix(".parquet"), columns=["steps"])
+        curves.append(table.column("steps").to_numpy().astype(float))
+        finals.append(bool(marker["final_goal"]))
+        first = marker["first_goal_episode"]
+        firsts.append(None if first is None else int(first) + 1)
+        walls.append(float(marker["wall_seconds"]))
+        seeds.append(int(marker["seed"]))
+    return ConditionResults(
+        condition, stats.stack(curves), tuple(finals), tuple(firsts), tuple(walls), tuple(seeds)
+    )
+
+
+# --- metrics: (claim, results, window) -> (our finding, agrees?) -------------------
+Results = dict[str, ConditionResults]
+Metric = Callable[[Claim, Results, int], tuple[str, bool | None]]
+METRICS: dict[str, Metric] = {}
+
+
+def metric(name: str) -> Callable[[Metric], Metric]:
+    def add(fn: Metric) -> Metric:
+        METRICS[name] = fn
+        return fn
+
+    return add
+
+
+def _tests(claim: Claim, results: Results, window: int) -> stats.PointTests:
+    a, b = (results[label].points(window) for label in claim.labels[:2])
+    return stats.welch(a, b)
+
+
+@metric("first_goal")
+def first_goal(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
+    """Median first goal episode over the trials that found it; agrees within a factor of 3."""
+    r = results[claim.labels[0]]
+    found = [f for f in r.first_goals if f is not None]
+    if not found:
+        longest = r.steps.shape[1]
+        verdict = None if longest < claim.paper else False
+        return f"never found in {longest} episodes ({r.n} trials)", verdict
+    median = float(np.median(found))
+    agrees = claim.paper / 3 <= median <= claim.paper * 3 and 2 * len(found) >= r.n
+    return (
+        f"median episode {median:g} ({len(found)}/{r.n} trials found it; range {min(found)}-{max(found)})",
+        agrees,
+    )
+
+
+@metric("success")
+def success(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
+    """Trials whose last episode reached the goal; agrees within 2 trials in 12 of the paper's fraction."""
+    r = results[claim.labels[0]]
+    k = stats.successes(r.final_goals)
+    return f"{k}/{r.n} trials", abs(k / max(r.n, 1) - claim.paper) <= 2 / 12 + 1e-9
+
+
+@metric("better_points")
+def better_points(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
+    """Points where the first condition takes significantly fewer steps; agrees if >= paper - 5%."""
+    tests = _tests(claim, results, window)
+    better = tests.a_better()
+    total = len(better)
+    missed = [int((i + 1) * window) for i in np.flatnonzero(~better)][:8]
+    note = (
+        f"; not at episodes {', '.join(map(str, missed))}{'...' if (~better).sum() > 8 else ''}"
+        if missed
+        else ""
+    )
+    return f"{int(better.sum())}/{total} points (p < 0.05){note}", better.sum() / max(
+        total, 1
+    ) >= claim.paper - 0.05
+
+
+@metric("similar")
+def similar(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
+    """Points with no significant difference; agrees if at least the paper's fraction (0.8) of them."""
+    tests = _tests(claim, results, window)
+    same = ~tests.significant
+    return f"no significant difference at {int(same.sum())}/{len(same)} points", same.mean() >= claim.paper
+
+
+@metric("early_better")
+def early_better(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
+    """Significantly better at the first 5 points; agrees if at >= paper x 5 of them."""
+    better = _tests(claim, results, window).a_better()[:5]
+    return f"better at {int(better.sum())} of the first {len(better)} points", better.sum() >= claim.paper * 5
+
+
+@metric("early_only")
+def early_only(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
+    """Better early (>= paper x 5 of the first 5 points) and at <= 10% of the points after the first 20%."""
+    better = _tests(claim, results, window).a_better()
+    late = better[max(5, len(better) // 5) :]
+    early_ok = better[:5].sum() >= claim.paper * 5
+    late_share = late.mean() if len(late) else 0.0
+    text = (
+        f"better at {int(better[:5].sum())} of the first 5 points, {int(late.sum())}/{len(late)} later points"
+    )
+    return text, bool(early_ok and late_share <= 0.1)
+
+
+@metric("wall_ratio")
+def wall_ratio(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
+    """Mean wall time per trial, first condition over second; agrees within [0.7, 1.5] x the paper's."""
+    a, b = (float(np.mean(results[label].wall_seconds)) for label in claim.labels[:2])
+    ratio = a / b if b else float("nan")
+    return f"{ratio:.2f}x ({a:.0f} s vs {b:.0f} s per trial)", claim.paper * 0.7 <= ratio <= claim.paper * 1.5
+
+
+# --- files ---------------------------------------------------------------------
+def _write_csv(path: Path, header: list[str], rows: list[list[object]]) -> None:
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        writer.writerows(rows)
+
+
+def write_ttests(exp: Experiment, results: Results, path: Path) -> None:
+    """Per-point Welch t-tests of every condition against the baseline."""
+    base = results[exp.baseline].points(exp.window)
+    rows: list[list[object]] = []
+    for label, r in results.items():
+        if label == exp.baseline or not r.n or not base.size:
+            continue
+        a = r.points(exp.window)
+        tests = stats.welch(a, base)
+        mean_a, mean_b = stats.mean_sem(a)[0], stats.mean_sem(base)[0]
+        episodes = stats.block_episodes(
+            min(r.steps.shape[1], results[exp.baseline].steps.shape[1]), exp.window
+        )
+        for i in range(len(tests.p)):
+            rows.append([
+                label, exp.baseline, i + 1, int(episodes[i]), f"{mean_a[i]:.2f}", f"{mean_b[i]:.2f}",
+                f"{tests.t[i]:.4g}", f"{tests.p[i]:.4g}", bool(tests.significant[i]),
+                "condition" if tests.a_better()[i] else ("baseline" if tests.b_better()[i] else ""),
+            ])  # fmt: skip
+    header = [
+        "condition",
+        "versus",
+        "point",
+        "episode",
+        "mean",
+        "mean_versus",
+        "t",
+        "p",
+        "significant",
+        "better",
+    ]
+    _write_csv(path, header, rows)
+
+
+def write_success(results: Results, path: Path) -> None:
+    rows: list[list[object]] = []
+    for label, r in results.items():
+        found = [f for f in r.first_goals if f is not None]
+        median = f"{np.median(found):g}" if found else ""
+        rows.append([label, r.n, stats.successes(r.final_goals), len(found), median])
+    _write_csv(path, ["condition", "trials", "final_policy_reaches_goal", "ever_reached_goal",
+                      "median_first_goal_episode"], rows)  # fmt: skip
+
+
+def write_wall_times(results: Results, path: Path) -> None:
+    rows: list[list[object]] = [
+        [label, seed, r.steps.shape[1] and int(np.sum(~np.isnan(r.steps[i]))), f"{wall:.2f}"]
+        for label, r in results.items()
+        for i, (seed, wall) in enumerate(zip(r.seeds, r.wall_seconds, strict=True))
+    ]
+    _write_csv(path, ["condition", "seed", "episodes", "wall_seconds"], rows)
+
+
+def _summary_rows(exp: Experiment, results: Results) -> list[str]:
+    lines = [
+        "| condition | agent | task | source | trials | episodes | mean steps, first 10 "
+        "| mean steps, last 10 | final policy reaches goal | wall s / trial |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for label, r in results.items():
+        c = r.condition
+        source = (
+            f"{c.source.episodes} {c.source.task} episodes" if c.source else (str(c.source_dataset or "none"))
+        )
+        if not r.n:
+            lines.append(f"| {label} | {c.agent} | {c.task} | {source} | 0 | - | - | - | - | - |")
+            continue
+        first, last = np.nanmean(r.steps[:, :10]), np.nanmean(r.steps[:, -10:])
+        lines.append(
+            f"| {label} | {c.agent} | {c.task} | {source} | {r.n} | {r.steps.shape[1]} | {first:.1f} | "
+            f"{last:.1f} | {stats.successes(r.final_goals)}/{r.n} | {np.mean(r.wall_seconds):.1f} |"
+        )
+    return lines
+
+
+def _claim_rows(exp: Experiment, results: Results) -> list[str]:
+    lines = ["| the paper's claim | paper | ours | agrees |", "|---|---|---|---|"]
+    for claim in exp.claims:
+        if any(not results[label].n for label in claim.labels):
+            ours, agrees = "not measured (a condition has no finished trials)", None
+        else:
+            ours, agrees = METRICS[claim.metric](claim, results, exp.window)
+        verdict = {True: "yes", False: "**no**", None: "cannot tell"}[agrees]
+        lines.append(f"| {claim.text} | {claim.paper:g} | {ours} | {verdict} |")
+    return lines
+
+
+def write_report(exp: Experiment, results: Results, folder: Path, png: Path) -> Path:
+    """report.md: the conditions, our numbers next to the paper's claim by claim, and the figure."""
+    lines = [
+        f"# {exp.title}",
+        "",
+        f"Generated by `timbrel experiment {exp.name}` from the trial tables in this folder. "
+        f"Points are means of {exp.window}-episode blocks; t-tests are Welch's (p < 0.05) per point against "
+        f"**{exp.baseline}** (`ttests.csv`). A trial succeeds when its last episode reaches the goal.",
+        "",
+        "## Conditions",
+        "",
+        *_summary_rows(exp, results),
+        "",
+        "## Claim by claim",
+        "",
+        *_claim_rows(exp, results),
+        "",
+        "How each verdict is decided: "
+        + "; ".join(f"`{c.metric}`: {METRICS[c.metric].__doc__}" for c in _unique_metrics(exp)),
+        "",
+        f"![{exp.title}]({png.name})",
+        "",
+    ]
+    path = folder / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def _unique_metrics(exp: Experiment) -> list[Claim]:
+    seen: dict[str, Claim] = {}
+    for c in exp.claims:
+        seen.setdefault(c.metric, c)
+    return list(seen.values())
+
+
+def analyse(exp: Experiment, folder: Path, conditions: tuple[Condition, ...]) -> Path:
+    """Write curves.png, ttests.csv, success.csv, wall_time.csv and report.md; returns report.md."""
+    results = {c.label: load_condition(c, folder / c.slug) for c in conditions}
+    png = plot_curves(
+        {label: r.steps for label, r in results.items()},
+        folder / "curves.png",
+        exp.title,
+        exp.window,
+        exp.log_x,
+    )
+    write_ttests(exp, results, folder / "ttests.csv")
+    write_success(results, folder / "success.csv")
+    write_wall_times(results, folder / "wall_time.csv")
+    return write_report(exp, results, folder, png)

@@ -1,0 +1,270 @@
+"""Conditions and trials: one trial is one seed of one condition, written to its own files.
+
+Files of trial k of a condition, in the condition's folder:
+
+- `trial-k.starts`: one JSON line per start (time, pid): how often it was run.
+- `trial-k.partial.parquet`: the episodes so far, rewritten atomically every
+  few seconds while it runs (a kill loses at most those seconds of the table).
+- `trial-k.parquet` then `trial-k.json`: the finished table and the done
+  marker (condition, seed, wall time, outcome). A trial with a done marker is
+  never run again; one without restarts from its first episode (its agent's
+  state is not checkpointed, so resuming mid-trial could not be exact).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+import pipeline
+from pipeline import tasks
+from pipeline.agents import make_agent
+from pipeline.agents.base import Agent
+from pipeline.agents.instances import InstanceSource
+from pipeline.experiments.hooks import hook
+from pipeline.experiments.runner import EpisodeResult, run_trial
+
+BASE_COLUMNS = ("episode", "steps", "return", "goal", "seconds")
+
+
+@dataclass(frozen=True)
+class SourceRecipe:
+    """How to record a source dataset: a learner run on a source task (one dataset per trial seed)."""
+
+    task: str
+    """Source task id, e.g. `mc2d-standard`."""
+    agent: str = "fitted-rmax"
+    """Agent that learns the source task while it is recorded."""
+    episodes: int = 100
+    """Source episodes to record."""
+    options: dict[str, Any] = field(default_factory=dict)
+    """The source agent's config fields."""
+
+    @property
+    def slug(self) -> str:
+        return slugify(f"{self.task}-{self.agent}-{self.episodes}ep-{_options_slug(self.options)}")
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One line of a figure: an agent on a task, with or without transfer, for some episodes."""
+
+    label: str
+    """Name in plots, tables and the report, e.g. `TIMBREL, 100 source episodes`."""
+    task: str
+    """Target task id."""
+    agent: str
+    """Agent name in `pipeline.agents.AGENTS`."""
+    episodes: int = 1000
+    """Episodes per trial."""
+    options: dict[str, Any] = field(default_factory=dict)
+    """The agent's config fields; empty: the paper's defaults."""
+    source: SourceRecipe | None = None
+    """Record this source (once per seed, then reused) and transfer from it."""
+    source_dataset: Path | None = None
+    """An existing source dataset to transfer from, instead of a recipe."""
+    mapping: Path | None = None
+    """Inter-task mapping file; None: the transfer stage's default for the two tasks."""
+
+    @property
+    def slug(self) -> str:
+        return slugify(self.label)
+
+    @property
+    def transfers(self) -> bool:
+        return self.source is not None or self.source_dataset is not None
+
+    def fingerprint(self) -> dict[str, Any]:
+        """What must match for a finished trial to count for this condition (JSON-safe)."""
+        return json.loads(json.dumps(asdict(self), default=str))
+
+
+@dataclass(frozen=True)
+class TrialJob:
+    """One trial to run: everything a worker process (or a Ray task) needs, picklable."""
+
+    condition: Condition
+    """The condition."""
+    trial: int
+    """Trial index within the condition, from 0."""
+    seed: int
+    """Seed of the task's start perturbation and of the agent (and of its source)."""
+    folder: Path
+    """The condition's folder."""
+    sources: Path
+    """Folder of recorded source datasets, shared by every experiment."""
+    flush_seconds: float = 2.0
+    """Rewrite the partial table at most this often."""
+
+    @property
+    def key(self) -> str:
+        return f"{self.condition.slug}/trial-{self.trial:02d}"
+
+    def path(self, suffix: str) -> Path:
+        return self.folder / f"trial-{self.trial:02d}{suffix}"
+
+
+@dataclass(frozen=True)
+class TrialOutcome:
+    """What a finished trial sends back to the driver (which writes the final files)."""
+
+    columns: dict[str, list[Any]]
+    """The per-episode table, by column."""
+    wall_seconds: float
+    """Wall time of the whole trial, source building included."""
+    agent_params: dict[str, Any]
+    """The agent's parameters."""
+
+
+def slugify(text: str) -> str:
+    return re.sub(r"[^a-z0-9.]+", "-", text.lower()).strip("-")
+
+
+def _options_slug(options: Mapping[str, Any]) -> str:
+    return "-".join(f"{k}={v}" for k, v in sorted(options.items())) or "defaults"
+
+
+# --- files ------------------------------------------------------------------
+def write_table(
+    columns: Mapping[str, list[Any]], path: Path, metadata: Mapping[str, str] | None = None
+) -> None:
+    """Write a per-episode table atomically (temporary file, then rename)."""
+    table = pa.table({name: pa.array(values) for name, values in columns.items()})
+    if metadata:
+        table = table.replace_schema_metadata({k.encode(): v.encode() for k, v in metadata.items()})
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    pq.write_table(table, tmp)
+    os.replace(tmp, path)
+
+
+def write_json(data: Mapping[str, Any], path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+def done_marker(job: TrialJob) -> dict[str, Any] | None:
+    """The done marker of a finished trial, None if it has none; an error if it belongs to another run."""
+    path = job.path(".json")
+    if not path.exists():
+        return None
+    try:
+        marker = json.loads(path.read_text())
+        same = marker["condition"] == job.condition.fingerprint() and marker["seed"] == job.seed
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not a trial done marker ({exc}); delete it to rerun that trial") from None
+    if not same or not job.path(".parquet").exists():
+        raise ValueError(
+            f"{path} was written by a different run (condition or seed differ, or its table is missing): "
+            f"use another --out folder, or delete {job.folder} to rerun that condition"
+        )
+    return dict(marker)
+
+
+def finish(job: TrialJob, outcome: TrialOutcome) -> dict[str, Any]:
+    """Write a finished trial's table, then its done marker; returns the marker."""
+    goals = outcome.columns["goal"]
+    marker = {
+        "condition": job.condition.fingerprint(),
+        "trial": job.trial,
+        "seed": job.seed,
+        "episodes": len(goals),
+        "wall_seconds": outcome.wall_seconds,
+        "final_goal": bool(goals[-1]) if goals else False,
+        "first_goal_episode": next((i for i, g in enumerate(goals) if g), None),
+        "agent_params": outcome.agent_params,
+        "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "timbrel": pipeline.__version__,
+    }
+    write_table(outcome.columns, job.path(".parquet"), {"timbrel.trial": json.dumps(marker, default=str)})
+    write_json(marker, job.path(".json"))
+    job.path(".partial.parquet").unlink(missing_ok=True)
+    return marker
+
+
+# --- running one trial ---------------------------------------------------------
+def build_source(job: TrialJob) -> InstanceSource | None:
+    """The condition's instance source: its dataset (recorded once per seed if a recipe) and mapping."""
+    cond = job.condition
+    if not cond.transfers:
+        return None
+    dataset = cond.source_dataset
+    if dataset is None:
+        assert cond.source is not None
+        dataset = job.sources / cond.source.slug / f"seed-{job.seed}"
+        if not (dataset / ".complete").exists():
+            record = hook("record", f"condition {cond.label!r}")
+            tmp = dataset.with_name(f".{dataset.name}.{os.getpid()}.tmp")
+            tmp.mkdir(parents=True, exist_ok=True)
+            record(
+                cond.source.task, cond.source.agent, cond.source.options, cond.source.episodes, job.seed, tmp
+            )
+            (tmp / ".complete").write_text(json.dumps(asdict(cond.source), default=str))
+            os.replace(tmp, dataset)
+    build = hook("build", f"condition {cond.label!r}")
+    source: InstanceSource = build(tasks.get_spec(cond.task), dataset, cond.mapping)
+    return source
+
+
+class _Table:
+    """Collects episode rows and rewrites the partial table every `flush_seconds`."""
+
+    def __init__(self, job: TrialJob, report: Callable[[int], None]) -> None:
+        self.job, self.report = job, report
+        self.columns: dict[str, list[Any]] = {name: [] for name in BASE_COLUMNS}
+        self._flushed_at = time.monotonic()
+        self._unreported = 0
+
+    def on_transition(self, episode: int, step: int, transition: object) -> None:
+        pass
+
+    def on_episode_end(self, result: EpisodeResult, agent: Agent) -> None:
+        n = len(self.columns["episode"])
+        for value, name in zip(
+            (result.episode, result.steps, result.ret, result.goal, result.seconds), BASE_COLUMNS, strict=True
+        ):
+            self.columns[name].append(value)
+        for name, value in result.stats.items():
+            column = f"agent_{name}" if name in BASE_COLUMNS else name
+            self.columns.setdefault(column, [float("nan")] * n).append(float(value))
+        for values in self.columns.values():
+            if len(values) == n:
+                values.append(float("nan"))  # a stat this episode did not report
+        self._unreported += 1
+        if time.monotonic() - self._flushed_at >= self.job.flush_seconds:
+            self.flush()
+
+    def flush(self) -> None:
+        write_table(self.columns, self.job.path(".partial.parquet"))
+        self.report(self._unreported)
+        self._unreported = 0
+        self._flushed_at = time.monotonic()
+
+
+def run_trial_job(job: TrialJob, report: Callable[[int], None] = lambda n: None) -> TrialOutcome:
+    """Run one trial from its first episode; `report(n)` is told of every n newly finished episodes."""
+    start = time.perf_counter()
+    job.folder.mkdir(parents=True, exist_ok=True)
+    with job.path(".starts").open("a") as f:
+        f.write(
+            json.dumps({"started_at": time.time(), "pid": os.getpid(), "host": os.uname().nodename}) + "\n"
+        )
+    cond = job.condition
+    spec = tasks.get_spec(cond.task)
+    source = build_source(job)
+    agent = make_agent(cond.agent, spec, job.seed, cond.options, source)
+    env = tasks.make(cond.task, seed=job.seed)
+    table = _Table(job, report)
+    for _ in run_trial(env, agent, cond.episodes, seed=job.seed, hooks=[table]):
+        pass
+    table.flush()
+    return TrialOutcome(table.columns, time.perf_counter() - start, agent.params())
