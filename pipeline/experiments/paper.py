@@ -155,7 +155,10 @@ SMOKE = Experiment(
     trials=2,
     claims=(
         Claim(
-            "(not a paper claim) Sarsa beats random at most points", "better_points", ("Sarsa", "Random"), 0.5
+            "(not a paper claim) bang-bang beats random at every point",
+            "better_points",
+            ("Bang-bang", "Random"),
+            1.0,
         ),
     ),
     hidden=True,

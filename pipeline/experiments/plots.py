@@ -35,7 +35,7 @@ def plot_curves(
         ax.set_xscale("log")
     ax.set_xlabel("episode" + (" (log scale)" if log_x else ""))
     ax.set_ylabel(f"steps per episode (mean of {window}-episode blocks)")
-    ax.set_title(title)
+    ax.set_title(title, fontsize=9)
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)

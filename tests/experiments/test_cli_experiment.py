@@ -1,0 +1,77 @@
+"""`timbrel experiment` as a subprocess: end to end, clear errors, and resuming after a kill."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from pipeline.agents import AGENTS
+
+CMD = [sys.executable, "-m", "pipeline.cli", "experiment"]
+
+
+def timbrel_experiment(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*CMD, *args], capture_output=True, text=True, timeout=300)
+
+
+def test_smoke_experiment_end_to_end(tmp_path: Path) -> None:
+    args = ("smoke", "--trials", "2", "--episodes", "3", "--workers", "1", "--out", str(tmp_path))
+    out = timbrel_experiment(*args)
+    assert out.returncode == 0, out.stderr
+    assert "wrote" in out.stdout
+    report = (tmp_path / "smoke" / "report.md").read_text()
+    assert "## Claim by claim" in report and "Bang-bang" in report
+    again = timbrel_experiment(*args)
+    assert again.returncode == 0 and "6 of 6 trials already finished" in again.stdout
+
+
+@pytest.mark.skipif("fitted-rmax" in AGENTS, reason="fitted-rmax is registered: fig3 really runs")
+def test_fig3_needs_fitted_rmax(tmp_path: Path) -> None:
+    out = timbrel_experiment("fig3", "--trials", "2", "--episodes", "5", "--out", str(tmp_path))
+    assert out.returncode == 2
+    assert "needs agent 'fitted-rmax'" in out.stderr and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_bad_arguments_fail_in_one_line(tmp_path: Path) -> None:
+    for args in (["fig9"], ["smoke", "--trials", "0"], ["smoke", "--address", "auto"]):
+        out = timbrel_experiment(*args, "--out", str(tmp_path))
+        assert out.returncode == 2, args
+        assert out.stderr.startswith("timbrel experiment: error:"), out.stderr
+
+
+def _markers(folder: Path) -> dict[str, int]:
+    return {str(p.relative_to(folder)): p.stat().st_mtime_ns for p in folder.rglob("trial-*.json")}
+
+
+def test_killed_experiment_resumes_without_redoing_finished_trials(tmp_path: Path) -> None:
+    args = ["smoke", "--trials", "3", "--episodes", "40", "--workers", "1", "--out", str(tmp_path)]
+    folder = tmp_path / "smoke"
+    proc = subprocess.Popen([*CMD, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while len(_markers(folder)) < 2 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = _markers(folder)
+    assert 2 <= len(before) < 9, "the run was not killed mid-way"
+    rerun = timbrel_experiment(*args)
+    assert rerun.returncode == 0, rerun.stderr
+    assert f"{len(before)} of 9 trials already finished" in rerun.stdout
+    after = _markers(folder)
+    assert len(after) == 9
+    assert all(after[k] == v for k, v in before.items())  # finished trials were not rewritten
+    starts = {
+        str(p.relative_to(folder)): len(p.read_text().splitlines()) for p in folder.rglob("trial-*.starts")
+    }
+    for key in before:
+        assert starts[key.replace(".json", ".starts")] == 1
+    assert sum(n - 1 for n in starts.values()) <= 1  # at most the trial in progress started twice
+    for marker in after:
+        assert json.loads((folder / marker).read_text())["episodes"] == 40
