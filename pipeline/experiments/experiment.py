@@ -4,7 +4,8 @@ Output, per experiment, under `out/NAME/`: a folder per condition with every
 trial's per-episode table (`trial-k.parquet`, done marker `trial-k.json`),
 `curves.png`, `ttests.csv`, `success.csv`, `wall_time.csv` and `report.md`.
 Recorded source datasets go to `out/sources/`, shared by the experiments.
-Rerunning the same command resumes: finished trials are skipped.
+Rerunning the same command resumes: finished trials are skipped, a trial that
+was running continues from its last checkpoint (or from its start).
 """
 
 from __future__ import annotations
@@ -39,6 +40,8 @@ class ExperimentConfig:
     """Where the trials run."""
     flush_seconds: float = 2.0
     """A running trial rewrites its partial table at most this often."""
+    checkpoint_seconds: float = 120.0
+    """A running trial pickles its agent and task at most this often, to resume after a kill (0: never)."""
 
 
 def _conditions(exp: Experiment, cfg: ExperimentConfig) -> tuple[Condition, ...]:
@@ -78,7 +81,15 @@ def plan(
     done: list[TrialJob] = []
     for c in conditions:
         for k in range(trials):
-            job = TrialJob(c, k, cfg.seed + k, folder / c.slug, cfg.out / "sources", cfg.flush_seconds)
+            job = TrialJob(
+                c,
+                k,
+                cfg.seed + k,
+                folder / c.slug,
+                cfg.out / "sources",
+                cfg.flush_seconds,
+                cfg.checkpoint_seconds,
+            )
             (done if done_marker(job) is not None else todo).append(job)
     return conditions, todo, done
 

@@ -2,26 +2,34 @@
 
 Files of trial k of a condition, in the condition's folder:
 
-- `trial-k.starts`: one JSON line per start (time, pid): how often it was run.
+- `trial-k.starts`: one JSON line per start (time, pid, first episode): how
+  often it was run.
 - `trial-k.partial.parquet`: the episodes so far, rewritten atomically every
   few seconds while it runs (a kill loses at most those seconds of the table).
+- `trial-k.ckpt.pkl`: the agent, the task and the table between two episodes,
+  pickled every few minutes; a rerun continues from it, exactly (same table,
+  same agent), and an agent that cannot be pickled simply restarts.
 - `trial-k.parquet` then `trial-k.json`: the finished table and the done
   marker (condition, seed, wall time, outcome). A trial with a done marker is
-  never run again; one without restarts from its first episode (its agent's
-  state is not checkpointed, so resuming mid-trial could not be exact).
+  never run again.
+
+Checkpoints are pickles: load results folders you trust only.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import pickle
 import re
+import sys
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -31,7 +39,7 @@ from pipeline.agents import make_agent
 from pipeline.agents.base import Agent
 from pipeline.agents.instances import InstanceSource
 from pipeline.experiments.hooks import hook
-from pipeline.experiments.runner import EpisodeResult, run_trial
+from pipeline.experiments.runner import EpisodeResult, run_episode
 
 BASE_COLUMNS = ("episode", "steps", "return", "goal", "seconds")
 
@@ -104,6 +112,8 @@ class TrialJob:
     """Folder of recorded source datasets, shared by every experiment."""
     flush_seconds: float = 2.0
     """Rewrite the partial table at most this often."""
+    checkpoint_seconds: float = 120.0
+    """Pickle the agent and the task between episodes at most this often (0: never; a kill restarts)."""
 
     @property
     def key(self) -> str:
@@ -188,6 +198,7 @@ def finish(job: TrialJob, outcome: TrialOutcome) -> dict[str, Any]:
     write_table(outcome.columns, job.path(".parquet"), {"timbrel.trial": json.dumps(marker, default=str)})
     write_json(marker, job.path(".json"))
     job.path(".partial.parquet").unlink(missing_ok=True)
+    job.path(".ckpt.pkl").unlink(missing_ok=True)
     return marker
 
 
@@ -216,12 +227,12 @@ def build_source(job: TrialJob) -> InstanceSource | None:
 
 
 class _Table:
-    """Collects episode rows and rewrites the partial table every `flush_seconds`."""
+    """Collects episode rows; rewrites the partial table and the checkpoint when they are due."""
 
-    def __init__(self, job: TrialJob, report: Callable[[int], None]) -> None:
-        self.job, self.report = job, report
-        self.columns: dict[str, list[Any]] = {name: [] for name in BASE_COLUMNS}
-        self._flushed_at = time.monotonic()
+    def __init__(self, job: TrialJob, report: Callable[[int], None], columns: dict[str, list[Any]]) -> None:
+        self.job, self.report, self.columns = job, report, columns
+        self.checkpoint: Callable[[], None] = lambda: None
+        self._flushed_at = self._saved_at = time.monotonic()
         self._unreported = 0
 
     def on_transition(self, episode: int, step: int, transition: object) -> None:
@@ -240,7 +251,11 @@ class _Table:
             if len(values) == n:
                 values.append(float("nan"))  # a stat this episode did not report
         self._unreported += 1
-        if time.monotonic() - self._flushed_at >= self.job.flush_seconds:
+        now = time.monotonic()
+        if self.job.checkpoint_seconds > 0 and now - self._saved_at >= self.job.checkpoint_seconds:
+            self.checkpoint()
+            self._saved_at = time.monotonic()
+        if now - self._flushed_at >= self.job.flush_seconds:
             self.flush()
 
     def flush(self) -> None:
@@ -250,21 +265,84 @@ class _Table:
         self._flushed_at = time.monotonic()
 
 
-def run_trial_job(job: TrialJob, report: Callable[[int], None] = lambda n: None) -> TrialOutcome:
-    """Run one trial from its first episode; `report(n)` is told of every n newly finished episodes."""
-    start = time.perf_counter()
-    job.folder.mkdir(parents=True, exist_ok=True)
-    with job.path(".starts").open("a") as f:
-        f.write(
-            json.dumps({"started_at": time.time(), "pid": os.getpid(), "host": os.uname().nodename}) + "\n"
+@dataclass
+class _Checkpoint:
+    """A trial between two episodes: enough to continue it exactly (pickled to `trial-k.ckpt.pkl`)."""
+
+    fingerprint: dict[str, Any]
+    seed: int
+    agent: Agent
+    env: gym.Env
+    columns: dict[str, list[Any]]
+    wall_seconds: float
+
+
+def _load_checkpoint(job: TrialJob) -> _Checkpoint | None:
+    """The trial's checkpoint if it has a usable one for this condition and seed, else None."""
+    path = job.path(".ckpt.pkl")
+    if not path.exists():
+        return None
+    try:
+        with path.open("rb") as f:
+            ckpt = pickle.load(f)
+    except Exception as exc:  # a checkpoint cut short by a kill, or from another version: start over
+        print(f"timbrel: ignoring checkpoint {path} ({exc!r}); restarting the trial", file=sys.stderr)
+        return None
+    if not isinstance(ckpt, _Checkpoint) or ckpt.fingerprint != job.condition.fingerprint():
+        return None
+    return ckpt if ckpt.seed == job.seed else None
+
+
+def _save_checkpoint(job: TrialJob, ckpt: _Checkpoint, started: float, table: _Table) -> None:
+    path = job.path(".ckpt.pkl")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    ckpt.wall_seconds += time.perf_counter() - started
+    try:
+        with tmp.open("wb") as f:
+            pickle.dump(ckpt, f, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, path)
+    except (pickle.PicklingError, TypeError, AttributeError) as exc:
+        tmp.unlink(missing_ok=True)
+        table.checkpoint = lambda: None
+        print(
+            f"timbrel: {job.key}: agent cannot be checkpointed ({exc!r}); a kill restarts it", file=sys.stderr
         )
-    cond = job.condition
-    spec = tasks.get_spec(cond.task)
-    source = build_source(job)
-    agent = make_agent(cond.agent, spec, job.seed, cond.options, source)
-    env = tasks.make(cond.task, seed=job.seed)
-    table = _Table(job, report)
-    for _ in run_trial(env, agent, cond.episodes, seed=job.seed, hooks=[table]):
-        pass
+    finally:
+        ckpt.wall_seconds -= time.perf_counter() - started
+
+
+def _start(job: TrialJob) -> _Checkpoint:
+    """A checkpoint to continue from, or a fresh agent and task."""
+    ckpt = _load_checkpoint(job) if job.checkpoint_seconds > 0 else None
+    if ckpt is None:
+        cond = job.condition
+        spec = tasks.get_spec(cond.task)
+        agent = make_agent(cond.agent, spec, job.seed, cond.options, build_source(job))
+        env = tasks.make(cond.task, seed=job.seed)
+        ckpt = _Checkpoint(cond.fingerprint(), job.seed, agent, env, {c: [] for c in BASE_COLUMNS}, 0.0)
+    with job.path(".starts").open("a") as f:
+        line = {"started_at": time.time(), "pid": os.getpid(), "host": os.uname().nodename}
+        f.write(json.dumps({**line, "from_episode": len(ckpt.columns["episode"])}) + "\n")
+    return ckpt
+
+
+def run_trial_job(job: TrialJob, report: Callable[[int], None] = lambda n: None) -> TrialOutcome:
+    """Run one trial, from its checkpoint if it has one; `report(n)` hears of every n finished episodes.
+
+    Episodes after the checkpoint are run again: the table, the agent and the
+    task all continue from the same episode boundary, so the trial's table is
+    the one an uninterrupted run writes (seconds aside).
+    """
+    started = time.perf_counter()
+    job.folder.mkdir(parents=True, exist_ok=True)
+    ckpt = _start(job)
+    first = len(ckpt.columns["episode"])
+    table = _Table(job, report, ckpt.columns)
+    table.checkpoint = lambda: _save_checkpoint(job, ckpt, started, table)
+    if first:
+        report(first)
+    for episode in range(first, job.condition.episodes):
+        run_episode(ckpt.env, ckpt.agent, episode, [table], seed=job.seed if episode == 0 else None)
     table.flush()
-    return TrialOutcome(table.columns, time.perf_counter() - start, agent.params())
+    wall = ckpt.wall_seconds + time.perf_counter() - started
+    return TrialOutcome(table.columns, wall, ckpt.agent.params())

@@ -9,9 +9,13 @@ import sys
 import time
 from pathlib import Path
 
+import pyarrow.parquet as pq
 import pytest
 
 from pipeline.agents import AGENTS
+from pipeline.experiments.backends import BackendConfig
+from pipeline.experiments.experiment import ExperimentConfig, run_experiment
+from pipeline.experiments.paper import SMOKE
 
 CMD = [sys.executable, "-m", "pipeline.cli", "experiment"]
 
@@ -50,8 +54,10 @@ def _markers(folder: Path) -> dict[str, int]:
     return {str(p.relative_to(folder)): p.stat().st_mtime_ns for p in folder.rglob("trial-*.json")}
 
 
-def test_killed_experiment_resumes_without_redoing_finished_trials(tmp_path: Path) -> None:
+@pytest.mark.parametrize("checkpoint", ["0", "0.05"])
+def test_killed_experiment_resumes_without_redoing_finished_trials(tmp_path: Path, checkpoint: str) -> None:
     args = ["smoke", "--trials", "3", "--episodes", "40", "--workers", "1", "--out", str(tmp_path)]
+    args += ["--checkpoint-seconds", checkpoint]
     folder = tmp_path / "smoke"
     proc = subprocess.Popen([*CMD, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
@@ -75,3 +81,14 @@ def test_killed_experiment_resumes_without_redoing_finished_trials(tmp_path: Pat
     assert sum(n - 1 for n in starts.values()) <= 1  # at most the trial in progress started twice
     for marker in after:
         assert json.loads((folder / marker).read_text())["episodes"] == 40
+    # The resumed experiment's tables are those of an uninterrupted run.
+    reference = ExperimentConfig(
+        name="smoke", trials=3, episodes=40, out=tmp_path / "ref", backend=BackendConfig(workers=1)
+    )
+    run_experiment(SMOKE, reference)
+    for marker in after:
+        table = marker.replace(".json", ".parquet")
+        ours = pq.read_table(folder / table, columns=["steps", "return"]).to_pydict()
+        assert (
+            ours == pq.read_table(tmp_path / "ref" / "smoke" / table, columns=["steps", "return"]).to_pydict()
+        )

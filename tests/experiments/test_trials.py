@@ -6,10 +6,12 @@ import dataclasses
 import importlib.util
 import json
 from pathlib import Path
+from typing import Any
 
 import pyarrow.parquet as pq
 import pytest
 
+from pipeline.experiments import trials as trials_module
 from pipeline.experiments.backends import BackendConfig
 from pipeline.experiments.experiment import ExperimentConfig, plan, run_experiment
 from pipeline.experiments.paper import SMOKE, Experiment
@@ -104,3 +106,48 @@ def test_ray_backend_on_a_local_ray(tmp_path: Path) -> None:
     report = run_experiment(small, _cfg(tmp_path, backend="ray", workers=1))
     assert len(list((tmp_path / "tiny").rglob("trial-*.json"))) == 3
     assert "| Sarsa | sarsa | mc2d-standard | none | 1 | 3 |" in report.read_text()
+
+
+class _Interrupt(Exception):
+    pass
+
+
+def test_checkpoint_resumes_a_trial_exactly(tmp_path: Path) -> None:
+    cond = Condition(label="Sarsa", task="mc2d-highpower", agent="sarsa", episodes=8)
+    whole = run_trial_job(TrialJob(cond, 0, 0, tmp_path / "a", tmp_path / "s", checkpoint_seconds=0))
+    job = TrialJob(cond, 0, 0, tmp_path / "b", tmp_path / "s", flush_seconds=0.0, checkpoint_seconds=1e-9)
+    seen: list[int] = []
+
+    def report(n: int) -> None:
+        seen.append(n)
+        if sum(seen) >= 3:
+            raise _Interrupt  # as if killed right after episode 3's checkpoint
+
+    with pytest.raises(_Interrupt):
+        run_trial_job(job, report)
+    assert job.path(".ckpt.pkl").exists()
+    resumed = run_trial_job(job)
+    assert len(set(whole.columns["steps"])) > 2  # the curve moves: equality below means something
+    for column in ("episode", "steps", "return", "goal", "epsilon"):
+        assert resumed.columns[column] == whole.columns[column], column
+    starts = [json.loads(line) for line in job.path(".starts").read_text().splitlines()]
+    assert [s["from_episode"] for s in starts] == [0, 3]
+
+
+def test_unpicklable_agent_restarts_instead(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cond = Condition(label="Sarsa", task="mc2d-standard", agent="sarsa", episodes=2)
+    job = TrialJob(cond, 0, 0, tmp_path, tmp_path / "s", checkpoint_seconds=1e-9)
+    real_make = trials_module.make_agent
+
+    def make_unpicklable(*args: Any, **kwargs: Any) -> Any:
+        agent = real_make(*args, **kwargs)
+        agent.hook = lambda: None  # lambdas do not pickle
+        return agent
+
+    monkeypatch.setattr(trials_module, "make_agent", make_unpicklable)
+    outcome = run_trial_job(job)
+    assert outcome.columns["episode"] == [0, 1]
+    assert not job.path(".ckpt.pkl").exists()
+    assert "cannot be checkpointed" in capsys.readouterr().err
