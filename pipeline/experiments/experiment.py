@@ -76,7 +76,7 @@ def plan(
     trials = exp.trials if cfg.trials is None else cfg.trials
     if trials < 1:
         raise ValueError(f"--trials must be >= 1, got {trials}")
-    folder = cfg.out / exp.name
+    folder = cfg.out.resolve() / exp.name  # absolute: Ray workers may run elsewhere
     todo: list[TrialJob] = []
     done: list[TrialJob] = []
     for c in conditions:
@@ -86,7 +86,7 @@ def plan(
                 k,
                 cfg.seed + k,
                 folder / c.slug,
-                cfg.out / "sources",
+                cfg.out.resolve() / "sources",
                 cfg.flush_seconds,
                 cfg.checkpoint_seconds,
             )

@@ -214,7 +214,7 @@ def write_success(results: Results, path: Path) -> None:
 
 def write_wall_times(results: Results, path: Path) -> None:
     rows: list[list[object]] = [
-        [label, seed, r.steps.shape[1] and int(np.sum(~np.isnan(r.steps[i]))), f"{wall:.2f}"]
+        [label, seed, int(np.sum(~np.isnan(r.steps[i]))), f"{wall:.2f}"]
         for label, r in results.items()
         for i, (seed, wall) in enumerate(zip(r.seeds, r.wall_seconds, strict=True))
     ]

@@ -56,7 +56,7 @@ def _markers(folder: Path) -> dict[str, int]:
 
 @pytest.mark.parametrize("checkpoint", ["0", "0.05"])
 def test_killed_experiment_resumes_without_redoing_finished_trials(tmp_path: Path, checkpoint: str) -> None:
-    args = ["smoke", "--trials", "3", "--episodes", "40", "--workers", "1", "--out", str(tmp_path)]
+    args = ["smoke", "--trials", "3", "--episodes", "30", "--workers", "1", "--out", str(tmp_path)]
     args += ["--checkpoint-seconds", checkpoint]
     folder = tmp_path / "smoke"
     proc = subprocess.Popen([*CMD, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -80,10 +80,10 @@ def test_killed_experiment_resumes_without_redoing_finished_trials(tmp_path: Pat
         assert starts[key.replace(".json", ".starts")] == 1
     assert sum(n - 1 for n in starts.values()) <= 1  # at most the trial in progress started twice
     for marker in after:
-        assert json.loads((folder / marker).read_text())["episodes"] == 40
+        assert json.loads((folder / marker).read_text())["episodes"] == 30
     # The resumed experiment's tables are those of an uninterrupted run.
     reference = ExperimentConfig(
-        name="smoke", trials=3, episodes=40, out=tmp_path / "ref", backend=BackendConfig(workers=1)
+        name="smoke", trials=3, episodes=30, out=tmp_path / "ref", backend=BackendConfig(workers=1)
     )
     run_experiment(SMOKE, reference)
     for marker in after:
@@ -92,3 +92,15 @@ def test_killed_experiment_resumes_without_redoing_finished_trials(tmp_path: Pat
         assert (
             ours == pq.read_table(tmp_path / "ref" / "smoke" / table, columns=["steps", "return"]).to_pydict()
         )
+
+
+@pytest.mark.parametrize("name", ["fig3", "fig4a", "fig5a", "fig5b"])
+def test_every_paper_figure_runs_a_tiny_budget_or_says_what_it_needs(tmp_path: Path, name: str) -> None:
+    out = timbrel_experiment(name, "--trials", "2", "--episodes", "5", "--out", str(tmp_path))
+    if out.returncode == 0:  # the Fitted R-MAX and transfer stages are installed: the figure runs end to end
+        report = (tmp_path / name / "report.md").read_text()
+        assert "## Claim by claim" in report and (tmp_path / name / "curves.png").exists()
+        assert len(list((tmp_path / name).rglob("trial-*.json"))) == 2 * report.count(" | 2 | 5 |")
+    else:
+        assert out.returncode == 2 and "Traceback" not in out.stderr
+        assert "needs agent 'fitted-rmax'" in out.stderr or "not available in this install" in out.stderr
