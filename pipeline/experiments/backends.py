@@ -97,14 +97,17 @@ def run_local(jobs: Sequence[TrialJob], cfg: BackendConfig, progress: Progress, 
     with ctx.Manager() as manager, ProcessPoolExecutor(cfg.workers, mp_context=ctx) as pool:
         q = manager.Queue()
         pending: dict[Future[TrialOutcome], TrialJob] = {pool.submit(_queued_job, j, q): j for j in jobs}
-        while pending:
-            finished, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-            _drain(q, progress, reported)
-            for future in finished:
-                job = pending.pop(future)
-                outcome = future.result()
-                on_done(job, outcome)
-                progress.trial_done(job, outcome, reported.get(job.key, 0))
+        try:
+            while pending:
+                finished, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                _drain(q, progress, reported)
+                for future in finished:
+                    job = pending.pop(future)
+                    outcome = future.result()
+                    on_done(job, outcome)
+                    progress.trial_done(job, outcome, reported.get(job.key, 0))
+        finally:  # a failed trial or Ctrl-C: do not start the queued ones
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 def run_ray(jobs: Sequence[TrialJob], cfg: BackendConfig, progress: Progress, on_done: OnDone) -> None:

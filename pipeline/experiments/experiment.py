@@ -115,7 +115,8 @@ def run_experiment(exp: Experiment, cfg: ExperimentConfig) -> Path:
         run_jobs(todo, cfg.backend, progress, _finish)
     finally:
         progress.close()
-    report = analyse(exp, cfg.out / exp.name, conditions)
+    trials = exp.trials if cfg.trials is None else cfg.trials
+    report = analyse(exp, cfg.out / exp.name, conditions, trials)
     print(
         f"{exp.name}: wrote {report.parent}/ (report.md, curves.png, ttests.csv, success.csv, wall_time.csv)"
     )

@@ -46,10 +46,13 @@ class ConditionResults:
         return stats.smooth(self.steps, window) if self.n else np.zeros((0, 0))
 
 
-def load_condition(condition: Condition, folder: Path) -> ConditionResults:
-    """Read every finished trial (one with a done marker) of a condition's folder."""
+def load_condition(condition: Condition, folder: Path, trials: int) -> ConditionResults:
+    """Read the finished trials (those with a done marker) among the first `trials` of a condition."""
     curves, finals, firsts, walls, seeds = [], [], [], [], []
-    for marker_path in sorted(folder.glob("trial-[0-9]*.json")):
+    for k in range(trials):
+        marker_path = folder / f"trial-{k:02d}.json"
+        if not marker_path.exists():
+            continue
         marker = json.loads(marker_path.read_text())
         table = pq.read_table(marker_path.with_suffix(".parquet"), columns=["steps"])
         curves.append(table.column("steps").to_numpy().astype(float))
@@ -290,9 +293,9 @@ def _unique_metrics(exp: Experiment) -> list[Claim]:
     return list(seen.values())
 
 
-def analyse(exp: Experiment, folder: Path, conditions: tuple[Condition, ...]) -> Path:
+def analyse(exp: Experiment, folder: Path, conditions: tuple[Condition, ...], trials: int) -> Path:
     """Write curves.png, ttests.csv, success.csv, wall_time.csv and report.md; returns report.md."""
-    results = {c.label: load_condition(c, folder / c.slug) for c in conditions}
+    results = {c.label: load_condition(c, folder / c.slug, trials) for c in conditions}
     png = plot_curves(
         {label: r.steps for label, r in results.items()},
         folder / "curves.png",

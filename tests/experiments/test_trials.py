@@ -151,3 +151,18 @@ def test_unpicklable_agent_restarts_instead(
     assert outcome.columns["episode"] == [0, 1]
     assert not job.path(".ckpt.pkl").exists()
     assert "cannot be checkpointed" in capsys.readouterr().err
+
+
+def test_report_counts_only_the_trials_asked_for(tmp_path: Path) -> None:
+    run_experiment(TINY, _cfg(tmp_path, workers=1))
+    fewer = dataclasses.replace(_cfg(tmp_path, workers=1), trials=1)
+    report = run_experiment(TINY, fewer).read_text()
+    assert "| Sarsa | sarsa | mc2d-standard | none | 1 | 3 |" in report
+
+
+def test_a_failing_trial_stops_the_experiment_with_its_error(tmp_path: Path) -> None:
+    bad = Condition(label="Bad", task="mc2d-standard", agent="sarsa", episodes=2, options={"alpha": -1.0})
+    exp = Experiment(name="bad", title="t", conditions=(bad,), baseline="Bad", trials=3)
+    with pytest.raises(ValueError, match="alpha must be > 0"):
+        run_experiment(exp, _cfg(tmp_path, workers=2))
+    assert not list((tmp_path / "bad").rglob("trial-*.json"))
