@@ -48,8 +48,8 @@ class SarsaConfig:
     """Discount factor (the tasks are undiscounted)."""
     n_tilings: int = 14
     """Number of CMAC tilings over all scaled state variables (the paper: 14)."""
-    tiles_per_dim: int = 10
-    """Intervals per state variable in one tiling (our choice; the paper does not print it)."""
+    tiles_per_dim: int = 8
+    """Intervals per state variable in one tiling (the paper does not print it; 8 as in Sutton's 2D CMAC)."""
     min_trace: float = 0.01
     """Traces that decay below this are dropped, to keep the active set small (0 keeps every trace)."""
     clear_other_actions: bool = True

@@ -57,7 +57,7 @@ class TileCoder:
     """Number of state variables."""
     n_tilings: int = 14
     """Number of overlapping tilings (the paper: 14)."""
-    tiles_per_dim: int = 10
+    tiles_per_dim: int = 8
     """Intervals per variable of one tiling over [0, 1] (one tile width = 1/tiles_per_dim of the range)."""
     offsets: np.ndarray = field(init=False, repr=False, compare=False)
     """(n_tilings, n_dims) shift of each tiling, in tile widths; derived."""

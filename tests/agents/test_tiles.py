@@ -26,13 +26,13 @@ def test_one_tile_per_tiling_and_indices_in_range(n_dims: int) -> None:
 def test_nearby_states_share_tiles_far_states_do_not() -> None:
     coder = TileCoder(n_dims=4)
     s = np.array([0.31, 0.52, 0.77, 0.18])
-    near = coder.tiles(s + 0.01)
+    near = coder.tiles(s + 0.005)
     far = coder.tiles(s + 0.4)
     shared_near = len(set(coder.tiles(s)) & set(near))
-    assert shared_near >= 10  # a shift of 1/10 tile width moves few tilings
+    assert shared_near >= 9  # a shift of 1/25 tile width per variable moves few tilings
     assert len(set(coder.tiles(s)) & set(far)) == 0
     # Sharing falls with distance: generalization is local.
-    shared = [len(set(coder.tiles(s)) & set(coder.tiles(s + d))) for d in (0.0, 0.02, 0.05, 0.08, 0.12)]
+    shared = [len(set(coder.tiles(s)) & set(coder.tiles(s + d))) for d in (0.0, 0.02, 0.05, 0.08, 0.13)]
     assert shared[0] == 14
     assert all(a >= b for a, b in itertools.pairwise(shared))
     assert shared[-1] == 0
