@@ -57,7 +57,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         raise CliError("--address needs --backend ray")
     cfg = ExperimentConfig(
         name=args.name, trials=args.trials, episodes=args.episodes, out=Path(args.out), seed=args.seed,
-        backend=backend, checkpoint_seconds=args.checkpoint_seconds,
+        backend=backend, checkpoint_seconds=args.checkpoint_seconds, only=tuple(args.only or ()),
     )  # fmt: skip
     main(cfg)
     return 0
@@ -117,6 +117,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", default=None, help="with --backend ray: an existing cluster (e.g. auto)")
     p.add_argument("--out", default="datasets/results", help="results folder (default: datasets/results)")
     p.add_argument("--seed", type=int, default=0, help="trial k uses seed SEED + k (default: 0)")
+    p.add_argument(
+        "--only", action="append", metavar="CONDITION",
+        help="run only this condition (its label or folder name, e.g. sarsa); repeatable; the report "
+        "still lists every condition",
+    )  # fmt: skip
     p.add_argument(
         "--checkpoint-seconds", type=float, default=120.0,
         help="pickle each running trial's agent and task this often, so a rerun continues it after a kill "

@@ -40,6 +40,8 @@ class ExperimentConfig:
     """Where the trials run."""
     flush_seconds: float = 2.0
     """A running trial rewrites its partial table at most this often."""
+    only: tuple[str, ...] = ()
+    """Run only these conditions (labels or folder names); empty: all. The report still shows every one."""
     checkpoint_seconds: float = 120.0
     """A running trial pickles its agent and task at most this often, to resume after a kill (0: never)."""
 
@@ -54,7 +56,7 @@ def _conditions(exp: Experiment, cfg: ExperimentConfig) -> tuple[Condition, ...]
 
 def check_available(exp: Experiment, conditions: tuple[Condition, ...]) -> None:
     """Fail before running anything if an agent or the transfer stage is missing."""
-    names = {*exp.needs, *(c.agent for c in conditions), *(c.source.agent for c in conditions if c.source)}
+    names = {*(c.agent for c in conditions), *(c.source.agent for c in conditions if c.source)}
     missing = sorted(n for n in names if n not in AGENTS)
     if missing:
         raise ValueError(
@@ -68,10 +70,23 @@ def check_available(exp: Experiment, conditions: tuple[Condition, ...]) -> None:
                 hook("record", f"experiment {exp.name}, condition {c.label!r}")
 
 
+def _selected(exp: Experiment, conditions: tuple[Condition, ...], only: tuple[str, ...]) -> list[Condition]:
+    if not only:
+        return list(conditions)
+    wanted = {name.lower() for name in only}
+    known = {c.slug for c in conditions} | {c.label.lower() for c in conditions}
+    if wanted - known:
+        raise ValueError(
+            f"experiment {exp.name} has no condition {', '.join(sorted(wanted - known))}; "
+            f"its conditions are {', '.join(c.slug for c in conditions)}"
+        )
+    return [c for c in conditions if c.slug in wanted or c.label.lower() in wanted]
+
+
 def plan(
     exp: Experiment, cfg: ExperimentConfig
 ) -> tuple[tuple[Condition, ...], list[TrialJob], list[TrialJob]]:
-    """The conditions, the jobs still to run and the finished ones."""
+    """All the conditions, and the jobs of the selected ones still to run and finished."""
     conditions = _conditions(exp, cfg)
     trials = exp.trials if cfg.trials is None else cfg.trials
     if trials < 1:
@@ -79,7 +94,7 @@ def plan(
     folder = cfg.out.resolve() / exp.name  # absolute: Ray workers may run elsewhere
     todo: list[TrialJob] = []
     done: list[TrialJob] = []
-    for c in conditions:
+    for c in _selected(exp, conditions, cfg.only):
         for k in range(trials):
             job = TrialJob(
                 c,
@@ -102,7 +117,7 @@ def run_experiment(exp: Experiment, cfg: ExperimentConfig) -> Path:
     """Run every unfinished trial of `exp`, then write its outputs; returns its report.md."""
     conditions, todo, done = plan(exp, cfg)
     if todo:
-        check_available(exp, conditions)
+        check_available(exp, tuple({j.condition.label: j.condition for j in todo}.values()))
     total = sum(j.condition.episodes for j in (*todo, *done))
     print(
         f"{exp.name}: {len(done)} of {len(todo) + len(done)} trials already finished in "

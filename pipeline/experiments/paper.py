@@ -9,7 +9,7 @@ that measures it on our results; nothing here is a result.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from pipeline.experiments.trials import Condition, SourceRecipe
 
@@ -50,8 +50,6 @@ class Experiment:
     """What the paper reports for this figure."""
     hidden: bool = False
     """Left out of `all` (machinery checks)."""
-    needs: tuple[str, ...] = field(default=())
-    """Agents the experiment needs registered (checked before anything runs)."""
 
 
 NO_TRANSFER = "No transfer"
@@ -78,7 +76,6 @@ FIG3 = Experiment(
         Claim("Fitted R-MAX finds the goal in about 50 episodes", "first_goal", ("Fitted R-MAX",), 50),
         Claim("Sarsa needs about 10,000 episodes to find the goal", "first_goal", ("Sarsa",), 10_000),
     ),
-    needs=("fitted-rmax", "sarsa"),
 )
 
 _T100 = _timbrel("mc2d-standard", 100)
@@ -98,7 +95,6 @@ FIG4A = Experiment(
         Claim("Transfer: 12 of 12 trials find the goal", "success", (_T100.label,), 12 / 12),
         Claim("Transfer takes about twice the wall clock", "wall_ratio", (_T100.label, NO_TRANSFER), 2.0),
     ),
-    needs=("fitted-rmax",),
 )
 
 _SOURCES_5A = tuple(_timbrel("mc2d-standard", n) for n in (5, 10, 20, 100))
@@ -120,7 +116,6 @@ FIG5A = Experiment(
         Claim("5 source episodes help early", "early_better", (_SOURCES_5A[0].label, NO_TRANSFER), 3 / 5),
         Claim("10 source episodes help early", "early_better", (_SOURCES_5A[1].label, NO_TRANSFER), 3 / 5),
     ),
-    needs=("fitted-rmax",),
 )
 
 _NOGOAL, _HIGHPOWER = _timbrel("mc2d-nogoal", 100), _timbrel("mc2d-highpower", 100)
@@ -140,7 +135,6 @@ FIG5B = Experiment(
         Claim("No-goal source: 9 of 12 trials find the goal", "success", (_NOGOAL.label,), 9 / 12),
         Claim("High-power source: 9 of 12 trials find the goal", "success", (_HIGHPOWER.label,), 9 / 12),
     ),
-    needs=("fitted-rmax",),
 )
 
 SMOKE = Experiment(
@@ -162,7 +156,6 @@ SMOKE = Experiment(
         ),
     ),
     hidden=True,
-    needs=("random", "bang-bang", "sarsa"),
 )
 
 EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (FIG3, FIG4A, FIG5A, FIG5B, SMOKE)}

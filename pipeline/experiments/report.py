@@ -248,6 +248,7 @@ def _summary_rows(exp: Experiment, results: Results) -> list[str]:
 
 def _claim_rows(exp: Experiment, results: Results) -> list[str]:
     lines = ["| the paper's claim | paper | ours | agrees |", "|---|---|---|---|"]
+    differ: list[str] = []
     for claim in exp.claims:
         if any(not results[label].n for label in claim.labels):
             ours, agrees = "not measured (a condition has no finished trials)", None
@@ -255,6 +256,14 @@ def _claim_rows(exp: Experiment, results: Results) -> list[str]:
             ours, agrees = METRICS[claim.metric](claim, results, exp.window)
         verdict = {True: "yes", False: "**no**", None: "cannot tell"}[agrees]
         lines.append(f"| {claim.text} | {claim.paper:g} | {ours} | {verdict} |")
+        if agrees is False:
+            differ.append(f"- {claim.text}: the paper {claim.paper:g}, ours {ours}.")
+    if exp.claims:
+        lines += [
+            "",
+            "Where we differ from the paper:" if differ else "No measured claim differs from the paper.",
+        ]
+        lines += differ
     return lines
 
 

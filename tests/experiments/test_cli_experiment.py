@@ -104,3 +104,15 @@ def test_every_paper_figure_runs_a_tiny_budget_or_says_what_it_needs(tmp_path: P
     else:
         assert out.returncode == 2 and "Traceback" not in out.stderr
         assert "needs agent 'fitted-rmax'" in out.stderr or "not available in this install" in out.stderr
+
+
+def test_only_runs_the_chosen_conditions(tmp_path: Path) -> None:
+    args = ["smoke", "--trials", "1", "--episodes", "2", "--workers", "1", "--out", str(tmp_path)]
+    out = timbrel_experiment(*args, "--only", "sarsa", "--only", "Bang-bang")
+    assert out.returncode == 0, out.stderr
+    assert sorted(p.parent.name for p in tmp_path.rglob("trial-*.json")) == ["bang-bang", "sarsa"]
+    report = (tmp_path / "smoke" / "report.md").read_text()
+    assert "| Random | random | mc2d-standard | none | 0 |" in report
+    assert "not measured" in report  # the claim needs Random
+    bad = timbrel_experiment(*args, "--only", "nope")
+    assert bad.returncode == 2 and "has no condition nope" in bad.stderr
