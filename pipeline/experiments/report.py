@@ -107,7 +107,7 @@ def success(claim: Claim, results: Results, window: int) -> tuple[str, bool | No
     """Trials whose last episode reached the goal; agrees within 2 trials in 12 of the paper's fraction."""
     r = results[claim.labels[0]]
     k = stats.successes(r.final_goals)
-    return f"{k}/{r.n} trials", abs(k / max(r.n, 1) - claim.paper) <= 2 / 12 + 1e-9
+    return f"{k}/{r.n} trials", bool(abs(k / max(r.n, 1) - claim.paper) <= 2 / 12 + 1e-9)
 
 
 @metric("better_points")
@@ -122,9 +122,8 @@ def better_points(claim: Claim, results: Results, window: int) -> tuple[str, boo
         if missed
         else ""
     )
-    return f"{int(better.sum())}/{total} points (p < 0.05){note}", better.sum() / max(
-        total, 1
-    ) >= claim.paper - 0.05
+    agrees = bool(better.sum() / max(total, 1) >= claim.paper - 0.05)
+    return f"{int(better.sum())}/{total} points (p < 0.05){note}", agrees
 
 
 @metric("similar")
@@ -132,14 +131,18 @@ def similar(claim: Claim, results: Results, window: int) -> tuple[str, bool | No
     """Points with no significant difference; agrees if at least the paper's fraction (0.8) of them."""
     tests = _tests(claim, results, window)
     same = ~tests.significant
-    return f"no significant difference at {int(same.sum())}/{len(same)} points", same.mean() >= claim.paper
+    return f"no significant difference at {int(same.sum())}/{len(same)} points", bool(
+        same.mean() >= claim.paper
+    )
 
 
 @metric("early_better")
 def early_better(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
     """Significantly better at the first 5 points; agrees if at >= paper x 5 of them."""
     better = _tests(claim, results, window).a_better()[:5]
-    return f"better at {int(better.sum())} of the first {len(better)} points", better.sum() >= claim.paper * 5
+    return f"better at {int(better.sum())} of the first {len(better)} points", bool(
+        better.sum() >= claim.paper * 5
+    )
 
 
 @metric("early_only")
@@ -160,7 +163,8 @@ def wall_ratio(claim: Claim, results: Results, window: int) -> tuple[str, bool |
     """Mean wall time per trial, first condition over second; agrees within [0.7, 1.5] x the paper's."""
     a, b = (float(np.mean(results[label].wall_seconds)) for label in claim.labels[:2])
     ratio = a / b if b else float("nan")
-    return f"{ratio:.2f}x ({a:.0f} s vs {b:.0f} s per trial)", claim.paper * 0.7 <= ratio <= claim.paper * 1.5
+    agrees = bool(claim.paper * 0.7 <= ratio <= claim.paper * 1.5)
+    return f"{ratio:.2f}x ({a:.0f} s vs {b:.0f} s per trial)", agrees
 
 
 # --- files ---------------------------------------------------------------------
@@ -253,7 +257,8 @@ def _claim_rows(exp: Experiment, results: Results) -> list[str]:
         if any(not results[label].n for label in claim.labels):
             ours, agrees = "not measured (a condition has no finished trials)", None
         else:
-            ours, agrees = METRICS[claim.metric](claim, results, exp.window)
+            ours, measured = METRICS[claim.metric](claim, results, exp.window)
+            agrees = None if measured is None else bool(measured)  # numpy bools are not `False`
         verdict = {True: "yes", False: "**no**", None: "cannot tell"}[agrees]
         lines.append(f"| {claim.text} | {claim.paper:g} | {ours} | {verdict} |")
         if agrees is False:

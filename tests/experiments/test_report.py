@@ -1,0 +1,68 @@
+"""Claim metrics and report.md on synthetic trial results."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.experiments.paper import Claim, Experiment
+from pipeline.experiments.report import METRICS, ConditionResults, write_report
+from pipeline.experiments.trials import Condition
+
+
+def _results(label: str, steps: np.ndarray, walls: float = 10.0) -> ConditionResults:
+    goals = steps < 450
+    firsts = tuple(int(np.argmax(g)) + 1 if g.any() else None for g in goals)
+    cond = Condition(label=label, task="mc3d", agent="sarsa", episodes=steps.shape[1])
+    n = steps.shape[0]
+    return ConditionResults(
+        cond, steps, tuple(bool(g[-1]) for g in goals), firsts, (walls,) * n, tuple(range(n))
+    )
+
+
+def _fixture() -> dict[str, ConditionResults]:
+    rng = np.random.default_rng(0)
+    base = np.full((12, 100), 500.0) - rng.uniform(0, 5, (12, 100))
+    base[:, 60:] = 300 + rng.normal(0, 5, (12, 40))  # finds the goal at episode 61
+    early = base.copy()
+    early[:, :20] = 350 + rng.normal(0, 5, (12, 20))  # better for the first 2 points only
+    early[:3, -1] = 500  # 3 trials end without the goal
+    return {"base": _results("base", base), "early": _results("early", early, walls=21.0)}
+
+
+def _measure(metric: str, labels: tuple[str, ...], paper: float) -> tuple[str, bool | None]:
+    return METRICS[metric](Claim("c", metric, labels, paper), _fixture(), 10)
+
+
+def test_metrics_measure_what_they_say() -> None:
+    text, agrees = _measure("first_goal", ("base",), 50)
+    assert text.startswith("median episode 61 (12/12") and agrees
+    assert _measure("first_goal", ("base",), 10_000)[1] is False
+    assert _measure("success", ("early",), 9 / 12) == ("9/12 trials", True)
+    assert _measure("success", ("early",), 12 / 12)[1] is False
+    text, agrees = _measure("better_points", ("early", "base"), 0.98)
+    assert text.startswith("2/10 points") and "not at episodes 30" in text and agrees is False
+    assert _measure("early_better", ("early", "base"), 2 / 5) == ("better at 2 of the first 5 points", True)
+    assert _measure("early_only", ("early", "base"), 2 / 5)[1] is True
+    assert _measure("similar", ("early", "base"), 0.8)[0].startswith("no significant difference at")
+    assert _measure("wall_ratio", ("early", "base"), 2.0) == ("2.10x (21 s vs 10 s per trial)", True)
+
+
+def test_report_lists_claims_and_where_we_differ(tmp_path: Path) -> None:
+    results = _fixture()
+    exp = Experiment(
+        name="x",
+        title="X",
+        conditions=tuple(r.condition for r in results.values()),
+        baseline="base",
+        claims=(
+            Claim("early helps early", "early_better", ("early", "base"), 2 / 5),
+            Claim("early wins everywhere", "better_points", ("early", "base"), 1.0),
+        ),
+    )
+    text = write_report(exp, results, tmp_path, tmp_path / "curves.png").read_text()
+    assert "| early helps early | 0.4 | better at 2 of the first 5 points | yes |" in text
+    assert "| early wins everywhere | 1 | 2/10 points" in text and "| **no** |" in text
+    assert "Where we differ from the paper:\n- early wins everywhere: the paper 1, ours 2/10 points" in text
+    assert "| early | sarsa | mc3d | none | 12 | 100 |" in text
