@@ -222,11 +222,16 @@ class SarsaAgent:
     def _choose(self, state: np.ndarray, feats: np.ndarray) -> int:
         """Epsilon-greedy at `state`; writes its tiles into `feats` and Q into `self._q`."""
         explore = self.rng.random() < self.epsilon
-        greedy = features_and_q(
-            state, self._low, self._span, self.coder.offsets, self.cfg.tiles_per_dim,
-            self.theta, self.coder.size, feats, self._q,
-        )  # fmt: skip
+        greedy = self._tiles(state, feats)
         return int(self.rng.integers(self.task.n_actions)) if explore else greedy
+
+    def _tiles(self, state: np.ndarray, feats: np.ndarray) -> int:
+        return int(
+            features_and_q(
+                state, self._low, self._span, self.coder.offsets, self.cfg.tiles_per_dim,
+                self.theta, self.coder.size, feats, self._q,
+            )
+        )  # fmt: skip
 
     def _is_current(self, state: np.ndarray) -> bool:
         # The runner hands back the very array observe() saw as s'; compare values otherwise.
@@ -240,8 +245,8 @@ class SarsaAgent:
 
     # --- learning -----------------------------------------------------------
     def observe(self, transition: Transition) -> None:
-        if not self._is_current(transition.state):
-            self._choose(np.asarray(transition.state, dtype=np.float64), self._feats)
+        if not self._is_current(transition.state):  # not the state act() saw: its tiles, no random draw
+            self._tiles(np.asarray(transition.state, dtype=np.float64), self._feats)
         target = transition.reward
         next_feats = self._next_feats
         next_action = 0
@@ -281,11 +286,7 @@ class SarsaAgent:
 
     def q(self, state: np.ndarray) -> np.ndarray:
         """Q(state, a) for every action (a copy)."""
-        feats = np.empty_like(self._feats)
-        features_and_q(
-            np.asarray(state, dtype=np.float64), self._low, self._span, self.coder.offsets,
-            self.cfg.tiles_per_dim, self.theta, self.coder.size, feats, self._q,
-        )  # fmt: skip
+        self._tiles(np.asarray(state, dtype=np.float64), np.empty_like(self._feats))
         return self._q.copy()
 
     def params(self) -> dict[str, Any]:
