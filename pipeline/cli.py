@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 
@@ -72,6 +73,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
         agent=args.agent,
         options=options,
         progress=not args.no_progress,
+        record=Path(args.record) if args.record else None,
     )
     if args.trials:
         summary = main_trials(cfg, args.trials)
@@ -84,6 +86,93 @@ def cmd_learn(args: argparse.Namespace) -> int:
     first = f"first goal in episode {goals[0]}" if goals else "goal never reached"
     print(f"{len(results)} episodes, {sum(r.steps for r in results)} steps, {len(goals)} goals, {first}")
     print(f"wrote {cfg.out}/episodes.parquet, config.json, task.json, curve.png")
+    return 0
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from pipeline.store.record import RecordConfig, RecordInterrupted, record
+    from pipeline.store.writer import Mode
+
+    mode: Mode = "append" if args.append else "overwrite" if args.overwrite else "new"
+    formats = ("parquet", "mcap") if args.format == "both" else (args.format,)
+    cfg = RecordConfig(
+        out=args.out,
+        task=args.task,
+        agent=args.agent,
+        episodes=args.episodes,
+        seed=args.seed,
+        mode=mode,
+        formats=formats,
+        progress=not args.quiet,
+    )
+    try:
+        m = record(cfg)
+    except RecordInterrupted as exc:
+        raise CliError(str(exc)) from None
+    print(
+        f"{args.out}: {m.episodes} episodes, {m.transitions} tuples, {m.goals} reached the goal "
+        f"({', '.join(m.files)})"
+    )
+    return 0
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    import json
+
+    from pipeline.store import open_dataset
+    from pipeline.store.inspect import format_summary, plot_coverage, summarize
+
+    ds = open_dataset(args.dir)
+    summary = summarize(ds)
+    print(json.dumps(summary.to_dict(), indent=2) if args.json else format_summary(summary))
+    if args.plot:
+        print(f"coverage plot: {plot_coverage(ds, args.plot)}", file=sys.stderr if args.json else sys.stdout)
+    damaged = [status for status in summary.checksums.values() if status != "ok"]
+    if damaged:
+        raise CliError(damaged[0])  # the summary above came from an intact format
+    return 0
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    from pipeline.store.verify import convert
+
+    m = convert(args.dir, args.to)
+    sizes = ", ".join(f"{name} {entry.bytes:,} bytes" for name, entry in m.files.items())
+    print(f"{args.dir}: rebuilt {args.to} from the other format; files: {sizes}")
+    return 0
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    from pipeline.store.verify import repair, verify
+
+    if args.repair:
+        _, message = repair(args.dir)
+        print(message)
+    checks = verify(args.dir)
+    for check in checks:
+        print(f"{'ok' if check.ok else 'FAIL':<5} {check.what}")
+    problems = [c.problem for c in checks if not c.ok]
+    if problems:
+        raise CliError(
+            problems[0] + (f" (and {len(problems) - 1} more problems)" if len(problems) > 1 else "")
+        )
+    return 0
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from pipeline.experiments.backends import BackendConfig
+    from pipeline.experiments.experiment import ExperimentConfig, main
+
+    backend = BackendConfig(backend=args.backend, workers=args.workers, address=args.address)
+    if args.address and args.backend != "ray":
+        raise CliError("--address needs --backend ray")
+    cfg = ExperimentConfig(
+        name=args.name, trials=args.trials, episodes=args.episodes, out=Path(args.out), seed=args.seed,
+        backend=backend, checkpoint_seconds=args.checkpoint_seconds, only=tuple(args.only or ()),
+    )  # fmt: skip
+    main(cfg)
     return 0
 
 
@@ -143,10 +232,105 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         help="run seeds 0..N-1 into OUT/seed-K and print the paper's summary figures (default: one trial)",
     )
+    p.add_argument(
+        "--record",
+        metavar="DIR",
+        help="also write every observed instance as a dataset (Parquet + MCAP) in DIR "
+        "(with --trials: DIR/seed-K)",
+    )
     p.add_argument("--agent", default="fitted-rmax", help="agent name (default: fitted-rmax)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_learn)
+    _add_store_commands(sub)
+
+    p = sub.add_parser(
+        "experiment",
+        help="reproduce a figure of the paper: resumable trials, plot, t-tests, report.md",
+        description="Run the paper's experiments (Section 6) as sets of independent trials, then write "
+        "per-episode tables, curves.png, ttests.csv, success.csv, wall_time.csv and report.md to OUT/NAME/. "
+        "Rerunning the same command resumes: finished trials are never run again. "
+        "fig3: Fitted R-MAX vs Sarsa on mc3d; fig4a: no transfer vs TIMBREL from 100 mc2d-standard "
+        "episodes; fig5a: sources of 5, 10, 20, 100 episodes; fig5b: sources mc2d-nogoal and "
+        "mc2d-highpower; all: the four; smoke: a small check of the machinery (random, bang-bang, Sarsa).",
+    )
+    p.add_argument("name", help="fig3, fig4a, fig5a, fig5b, all, or smoke")
+    p.add_argument("--trials", type=int, default=None, help="trials per condition (default: the paper's 12)")
+    p.add_argument(
+        "--episodes", type=int, default=None,
+        help="episodes per trial for every condition (default: the paper's: 1000; Sarsa in fig3: 20000)",
+    )  # fmt: skip
+    p.add_argument(
+        "--workers", type=int, default=2, help="trials run at once (default: 2; 1: in this process)"
+    )
+    p.add_argument(
+        "--backend", choices=["local", "ray"], default="local",
+        help="local: worker processes on this machine (default); ray: Ray tasks (pip install 'timbrel[ray]')",
+    )  # fmt: skip
+    p.add_argument("--address", default=None, help="with --backend ray: an existing cluster (e.g. auto)")
+    p.add_argument("--out", default="datasets/results", help="results folder (default: datasets/results)")
+    p.add_argument("--seed", type=int, default=0, help="trial k uses seed SEED + k (default: 0)")
+    p.add_argument(
+        "--only", action="append", metavar="CONDITION",
+        help="run only this condition (its label or folder name, e.g. sarsa); repeatable; the report "
+        "still lists every condition",
+    )  # fmt: skip
+    p.add_argument(
+        "--checkpoint-seconds", type=float, default=120.0,
+        help="pickle each running trial's agent and task this often, so a rerun continues it after a kill "
+        "(default: 120; 0: never, a killed trial restarts)",
+    )  # fmt: skip
+    p.set_defaults(func=cmd_experiment)
     return parser
+
+
+def _add_store_commands(sub: argparse._SubParsersAction) -> None:
+    from pathlib import Path
+
+    from pipeline.agents import AGENTS
+    from pipeline.tasks import SPECS
+
+    p = sub.add_parser(
+        "record",
+        help="run an agent on a task and record its tuples as a dataset",
+        description="Run an agent on a task and write every (s, a, r, s') tuple to a dataset folder: "
+        "manifest.json, tuples.parquet and tuples.mcap. Every finished episode is flushed, so a crash "
+        "loses at most the episode in progress (recover with timbrel verify --repair).",
+    )
+    p.add_argument(
+        "--task", default="mc2d-standard", choices=list(SPECS), help="task id (default: mc2d-standard)"
+    )
+    p.add_argument("--agent", default="random", help=f"agent: {', '.join(sorted(AGENTS))} (default: random)")
+    p.add_argument("--episodes", type=int, default=100, help="episodes to record (default: 100)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the trial: task and agent (default: 0)")
+    p.add_argument("--out", type=Path, required=True, help="dataset folder to create")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--append", action="store_true", help="add episodes to the dataset in --out")
+    mode.add_argument("--overwrite", action="store_true", help="replace the dataset in --out")
+    p.add_argument("--format", choices=["parquet", "mcap", "both"], default="both", help="(default: both)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_record)
+
+    p = sub.add_parser("inspect", help="summarize a dataset; --plot draws its state-space coverage")
+    p.add_argument("dir", type=Path, help="dataset folder")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--plot", type=Path, metavar="FILE.png", help="write a coverage plot (states by action)")
+    p.set_defaults(func=cmd_inspect)
+
+    p = sub.add_parser("convert", help="rebuild one format of a dataset from the other")
+    p.add_argument("dir", type=Path, help="dataset folder")
+    p.add_argument("--to", choices=["parquet", "mcap"], required=True, help="format to (re)build")
+    p.set_defaults(func=cmd_convert)
+
+    p = sub.add_parser(
+        "verify",
+        help="check a dataset's checksums, formats and episodes; --repair recovers a crashed one",
+        description="Check the manifest, each file's SHA-256, the columns and types, that next_state of "
+        "step t equals state of step t+1, that episode lengths match the manifest and that all formats "
+        "agree. --repair first rebuilds every format from the best surviving copy (e.g. after kill -9).",
+    )
+    p.add_argument("dir", type=Path, help="dataset folder")
+    p.add_argument("--repair", action="store_true", help="recover every finished episode, then verify")
+    p.set_defaults(func=cmd_verify)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -159,6 +343,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"timbrel {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # Output piped into `head` and the like: stop quietly, as Unix tools do.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,7 @@ from tqdm import tqdm
 from pipeline import tasks
 from pipeline.agents import make_agent
 from pipeline.agents.instances import InstanceSource
-from pipeline.experiments.runner import EpisodeResult, run_trial
+from pipeline.experiments.runner import EpisodeResult, RunHook, run_trial
 
 COLUMNS = ("known_fraction", "backups", "planning_calls", "source_rows", "source_instances")
 """Agent statistics stored per episode (0 where the agent does not report them)."""
@@ -52,9 +53,12 @@ class LearnConfig:
     """Agent options: config field names and `preset` (e.g. {"preset": "original"})."""
     progress: bool = True
     """Show a tqdm progress bar."""
+    record: Path | None = None
+    """Also write every observed instance as a dataset there (`pipeline.store`); None: don't."""
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
+        self.record = None if self.record is None else Path(self.record)
         if self.episodes < 1:
             raise ValueError(f"episodes must be >= 1, got {self.episodes}")
         tasks.get_spec(self.task)  # a clear error for an unknown task
@@ -67,13 +71,24 @@ def main(cfg: LearnConfig, source: InstanceSource | None = None) -> list[Episode
     env = tasks.make(cfg.task, seed=cfg.seed)
     cfg.out.mkdir(parents=True, exist_ok=True)
     (cfg.out / "task.json").write_text(spec.to_json())
-    config = {"learn": {**asdict(cfg), "out": str(cfg.out)}, "agent": agent.params()}
+    learn = {**asdict(cfg), "out": str(cfg.out), "record": None if cfg.record is None else str(cfg.record)}
+    config = {"learn": learn, "agent": agent.params()}
     (cfg.out / "config.json").write_text(json.dumps(config, indent=2))
     results: list[EpisodeResult] = []
     goals = 0
     bar = tqdm(total=cfg.episodes, desc=f"{cfg.agent} {cfg.task}", unit="ep", disable=not cfg.progress)
-    with bar:
-        for result in run_trial(env, agent, cfg.episodes, cfg.seed):
+    with bar, ExitStack() as stack:
+        hooks: list[RunHook] = []
+        first = 0
+        if cfg.record is not None:
+            from pipeline.store import DatasetWriter, Recorder, RunInfo
+
+            writer = stack.enter_context(
+                DatasetWriter(cfg.record, RunInfo(spec, cfg.agent, agent.params(), cfg.seed))
+            )
+            hooks.append(Recorder(writer))
+            first = writer.first_episode
+        for result in run_trial(env, agent, cfg.episodes, cfg.seed, hooks, first):
             results.append(result)
             goals += result.goal
             bar.set_postfix(steps=result.steps, goals=goals)
@@ -127,7 +142,8 @@ def main_trials(cfg: LearnConfig, trials: int) -> dict[str, Any]:
     steps: list[list[int]] = []
     first: list[int] = []
     for seed in range(trials):
-        results = main(replace(cfg, seed=seed, out=cfg.out / f"seed-{seed}"))
+        record = None if cfg.record is None else cfg.record / f"seed-{seed}"
+        results = main(replace(cfg, seed=seed, out=cfg.out / f"seed-{seed}", record=record))
         steps.append([r.steps for r in results])
         first.append(next((r.episode + 1 for r in results if r.goal), 0))
     summary = summarize(steps, first)

@@ -80,3 +80,16 @@ def test_learn_trials_prints_the_papers_figures(tmp_path: Path) -> None:
     assert summary["trials"] == 2 and len(summary["first goal episode per trial (0: never)"]) == 2
     assert (out / "seed-1" / "episodes.parquet").exists()
     assert "mean steps, last 20 episodes" in done.stdout
+
+
+def test_learn_records_every_instance_as_a_dataset(tmp_path: Path) -> None:
+    out, ds = tmp_path / "run", tmp_path / "ds"
+    done = timbrel(
+        "learn", "--task", "mc2d-standard", "--episodes", "2", "--out", str(out), "--record", str(ds),
+        "--no-progress",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    steps = sum(pq.read_table(out / "episodes.parquet").column("steps").to_pylist())
+    info = timbrel("inspect", str(ds))
+    assert info.returncode == 0, info.stderr
+    assert f"transitions  {steps}" in info.stdout and "fitted-rmax" in info.stdout

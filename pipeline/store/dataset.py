@@ -1,0 +1,135 @@
+"""Reading datasets: `open_dataset(path)` gives the manifest, the episode index and the tuples.
+
+    ds = open_dataset("datasets/random-mc2d")
+    ds.manifest.task.variable_names          # ('x', 'x_dot')
+    t = ds.arrays(action=2, episodes=[0, 1])  # TupleArrays of NumPy arrays
+
+Opening checks the manifest (present, known schema version, complete) and the
+size and SHA-256 of each file before it is read, so a damaged dataset gives a
+`DatasetError` naming the file and the fix, never a wrong answer.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.store.manifest import Manifest, read_manifest, sha256
+from pipeline.store.schema import MANIFEST, DatasetError, EpisodeIndex, TupleArrays, check_finite
+from pipeline.store.storage import get_storage
+
+
+@dataclass
+class Dataset:
+    """An open dataset folder."""
+
+    path: Path
+    """The folder."""
+    manifest: Manifest
+    """Its manifest."""
+    verified: set[str] = field(default_factory=set)
+    """Data files whose checksum has been checked since opening."""
+
+    @property
+    def episodes(self) -> EpisodeIndex:
+        """Episode id, first row, length and goal of every episode."""
+        m = self.manifest
+        return EpisodeIndex.from_lengths(np.array(m.episode_lengths), np.array(m.episode_goals))
+
+    def file(self, fmt: str) -> Path:
+        return self.path / get_storage(fmt).filename
+
+    def default_format(self) -> str:
+        return "parquet" if "parquet" in self.manifest.formats else self.manifest.formats[0]
+
+    def check_file(self, fmt: str) -> Path:
+        """The path of a format's file after checking its size and SHA-256 against the manifest."""
+        path = self._check_size(fmt)
+        self._check_sha256(path)
+        return path
+
+    def _check_size(self, fmt: str) -> Path:
+        if fmt not in self.manifest.formats:
+            raise DatasetError(
+                f"{self.path} holds no {fmt} file (it has {', '.join(self.manifest.formats)}); "
+                f"make one with timbrel convert {self.path} --to {fmt}"
+            )
+        path = self.file(fmt)
+        if not path.is_file():
+            raise DatasetError(f"{path}: missing; rebuild it with timbrel convert {self.path} --to {fmt}")
+        entry = self.manifest.files.get(path.name)
+        if entry is None or path.stat().st_size != entry.bytes:
+            raise DatasetError(
+                f"{path}: size differs from {self.path / MANIFEST} (the file is truncated or was "
+                f"replaced); run timbrel verify --repair {self.path}"
+            )
+        return path
+
+    def _check_sha256(self, path: Path) -> None:
+        if path.name in self.verified:
+            return
+        if sha256(path) != self.manifest.files[path.name].sha256:
+            raise DatasetError(
+                f"{path}: checksum mismatch with {self.path / MANIFEST} (the file changed since it was "
+                f"written); run timbrel verify --repair {self.path}"
+            )
+        self.verified.add(path.name)
+
+    def arrays(
+        self,
+        action: int | None = None,
+        episodes: Sequence[int] | None = None,
+        format: str | None = None,
+    ) -> TupleArrays:
+        """The tuples, optionally only those of one action and/or some episodes.
+
+        With `episodes`, only the part of the file that holds them is read
+        (Parquet row groups, MCAP chunks) and contiguous rows are zero-copy views.
+        """
+        fmt = format or self.default_format()
+        storage = get_storage(fmt)
+        path = self._check_size(fmt)
+        task = self.manifest.task
+        # Hash while the file is decoded (both release the GIL); nothing is returned before it matches.
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            checked = pool.submit(self._check_sha256, path)
+            try:
+                t = storage.read(path, task) if episodes is None else self._read_episodes(episodes, fmt)
+            finally:
+                checked.result()
+        if episodes is None and len(t) != self.manifest.transitions:
+            raise DatasetError(
+                f"{path}: {len(t)} tuples where {self.path / MANIFEST} says {self.manifest.transitions}; "
+                f"run timbrel verify --repair {self.path}"
+            )
+        check_finite(t, path)
+        if action is not None:
+            if not 0 <= action < task.n_actions:
+                raise DatasetError(f"no action {action}: task {task.id} has actions 0..{task.n_actions - 1}")
+            t = t.take(t.action == action)
+        return t
+
+    def _read_episodes(self, episodes: Sequence[int], fmt: str) -> TupleArrays:
+        rows = self.episodes.rows(np.asarray(episodes, dtype=np.int64))
+        lo, hi = (int(rows.min()), int(rows.max()) + 1) if rows.size else (0, 0)
+        t = get_storage(fmt).read_rows(self.file(fmt), self.manifest.task, lo, hi)
+        rows = rows - lo
+        if rows.size == len(t) and np.array_equal(rows, np.arange(len(t))):
+            return t  # contiguous episodes in order: views
+        return t.take(rows)
+
+
+def open_dataset(path: Path | str, check: bool = True) -> Dataset:
+    """Open a dataset folder; with `check`, refuse an incomplete one (see `timbrel verify --repair`)."""
+    folder = Path(path)
+    manifest = read_manifest(folder)
+    if check and not manifest.complete:
+        raise DatasetError(
+            f"{folder}: incomplete dataset (its recording was interrupted or is still running); "
+            f"run timbrel verify --repair {folder} to keep every finished episode"
+        )
+    return Dataset(folder, manifest)

@@ -1,0 +1,168 @@
+"""The trial runner: tables, done markers, resuming, transfer hooks, the local and Ray backends."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import json
+from pathlib import Path
+from typing import Any
+
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline.experiments import trials as trials_module
+from pipeline.experiments.backends import BackendConfig
+from pipeline.experiments.experiment import ExperimentConfig, plan, run_experiment
+from pipeline.experiments.paper import SMOKE, Experiment
+from pipeline.experiments.trials import Condition, SourceRecipe, TrialJob, run_trial_job
+
+TINY = dataclasses.replace(
+    SMOKE,
+    name="tiny",
+    conditions=tuple(dataclasses.replace(c, episodes=3) for c in SMOKE.conditions),
+    trials=2,
+)
+
+
+def _cfg(tmp_path: Path, **backend: object) -> ExperimentConfig:
+    return ExperimentConfig(name="tiny", out=tmp_path, backend=BackendConfig(**backend))  # type: ignore[arg-type]
+
+
+def _starts(folder: Path) -> dict[str, int]:
+    paths = sorted(folder.rglob("*.starts"))
+    return {str(p.relative_to(folder)): len(p.read_text().splitlines()) for p in paths}
+
+
+def test_inline_run_writes_tables_markers_and_outputs(tmp_path: Path) -> None:
+    report = run_experiment(TINY, _cfg(tmp_path, workers=1))
+    folder = tmp_path / "tiny"
+    table = pq.read_table(folder / "sarsa" / "trial-01.parquet")
+    assert table.column_names[:5] == ["episode", "steps", "return", "goal", "seconds"]
+    assert "epsilon" in table.column_names  # the agent's end_episode stats
+    assert table.column("episode").to_pylist() == [0, 1, 2]
+    assert table.column("epsilon").to_pylist()[1] == pytest.approx(0.0999)
+    marker = json.loads((folder / "bang-bang" / "trial-00.json").read_text())
+    assert marker["seed"] == 0 and marker["episodes"] == 3 and marker["final_goal"] is True
+    assert json.loads((folder / "bang-bang" / "trial-01.json").read_text())["seed"] == 1
+    for name in ("curves.png", "ttests.csv", "success.csv", "wall_time.csv", "report.md"):
+        assert (folder / name).stat().st_size > 0
+    text = report.read_text()
+    assert "| Bang-bang | bang-bang | mc2d-standard | none | 2 | 3 |" in text
+    assert "bang-bang beats random at every point | 1 | 1/1 points" in text
+    assert not list(folder.rglob("*.partial.parquet"))
+
+
+def test_rerun_skips_finished_trials_and_redoes_unfinished(tmp_path: Path) -> None:
+    run_experiment(TINY, _cfg(tmp_path, workers=1))
+    folder = tmp_path / "tiny"
+    (folder / "sarsa" / "trial-01.json").unlink()  # as if killed before it finished
+    mtime = (folder / "random" / "trial-00.parquet").stat().st_mtime_ns
+    _, todo, done = plan(TINY, _cfg(tmp_path))
+    assert [j.key for j in todo] == ["sarsa/trial-01"] and len(done) == 5
+    run_experiment(TINY, _cfg(tmp_path, workers=1))
+    starts = _starts(folder)
+    assert starts.pop("sarsa/trial-01.starts") == 2
+    assert set(starts.values()) == {1}  # nothing else ran again
+    assert (folder / "random" / "trial-00.parquet").stat().st_mtime_ns == mtime
+
+
+def test_finished_trials_of_another_run_are_refused(tmp_path: Path) -> None:
+    run_experiment(TINY, _cfg(tmp_path, workers=1))
+    longer = dataclasses.replace(_cfg(tmp_path, workers=1), episodes=4)
+    with pytest.raises(ValueError, match="written by a different run"):
+        run_experiment(TINY, longer)
+
+
+def test_partial_table_is_flushed_while_running(tmp_path: Path) -> None:
+    cond = Condition(label="Sarsa", task="mc2d-standard", agent="sarsa", episodes=2)
+    job = TrialJob(cond, 0, 0, tmp_path, tmp_path / "sources", flush_seconds=0.0)
+    reports: list[int] = []
+    outcome = run_trial_job(job, reports.append)
+    assert sum(reports) == 2
+    partial = pq.read_table(job.path(".partial.parquet"))
+    assert partial.column("episode").to_pylist() == [0, 1] == outcome.columns["episode"]
+
+
+def test_transfer_condition_fails_clearly_until_the_hooks_exist(tmp_path: Path) -> None:
+    cond = Condition(
+        label="TIMBREL", task="mc3d", agent="sarsa", episodes=2, source=SourceRecipe("mc2d-standard", "sarsa")
+    )
+    exp = Experiment(name="transfer", title="t", conditions=(cond,), baseline="TIMBREL", trials=1)
+    with pytest.raises(ValueError, match=r"needs TIMBREL \(pipeline.transfer\).*not available"):
+        run_experiment(exp, _cfg(tmp_path, workers=1))
+    assert not (tmp_path / "transfer" / "timbrel").exists()
+
+
+def test_process_pool_backend(tmp_path: Path) -> None:
+    run_experiment(TINY, _cfg(tmp_path, workers=2))
+    assert len(list((tmp_path / "tiny").rglob("trial-*.json"))) == 6
+    assert set(_starts(tmp_path / "tiny").values()) == {1}
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed (extra 'ray')")
+def test_ray_backend_on_a_local_ray(tmp_path: Path) -> None:
+    small = dataclasses.replace(TINY, trials=1)
+    report = run_experiment(small, _cfg(tmp_path, backend="ray", workers=1))
+    assert len(list((tmp_path / "tiny").rglob("trial-*.json"))) == 3
+    assert "| Sarsa | sarsa | mc2d-standard | none | 1 | 3 |" in report.read_text()
+
+
+class _Interrupt(Exception):
+    pass
+
+
+def test_checkpoint_resumes_a_trial_exactly(tmp_path: Path) -> None:
+    cond = Condition(label="Sarsa", task="mc2d-highpower", agent="sarsa", episodes=8)
+    whole = run_trial_job(TrialJob(cond, 0, 0, tmp_path / "a", tmp_path / "s", checkpoint_seconds=0))
+    job = TrialJob(cond, 0, 0, tmp_path / "b", tmp_path / "s", flush_seconds=0.0, checkpoint_seconds=1e-9)
+    seen: list[int] = []
+
+    def report(n: int) -> None:
+        seen.append(n)
+        if sum(seen) >= 3:
+            raise _Interrupt  # as if killed right after episode 3's checkpoint
+
+    with pytest.raises(_Interrupt):
+        run_trial_job(job, report)
+    assert job.path(".ckpt.pkl").exists()
+    resumed = run_trial_job(job)
+    assert len(set(whole.columns["steps"])) > 2  # the curve moves: equality below means something
+    for column in ("episode", "steps", "return", "goal", "epsilon"):
+        assert resumed.columns[column] == whole.columns[column], column
+    starts = [json.loads(line) for line in job.path(".starts").read_text().splitlines()]
+    assert [s["from_episode"] for s in starts] == [0, 3]
+
+
+def test_unpicklable_agent_restarts_instead(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cond = Condition(label="Sarsa", task="mc2d-standard", agent="sarsa", episodes=2)
+    job = TrialJob(cond, 0, 0, tmp_path, tmp_path / "s", checkpoint_seconds=1e-9)
+    real_make = trials_module.make_agent
+
+    def make_unpicklable(*args: Any, **kwargs: Any) -> Any:
+        agent = real_make(*args, **kwargs)
+        agent.hook = lambda: None  # lambdas do not pickle
+        return agent
+
+    monkeypatch.setattr(trials_module, "make_agent", make_unpicklable)
+    outcome = run_trial_job(job)
+    assert outcome.columns["episode"] == [0, 1]
+    assert not job.path(".ckpt.pkl").exists()
+    assert "cannot be checkpointed" in capsys.readouterr().err
+
+
+def test_report_counts_only_the_trials_asked_for(tmp_path: Path) -> None:
+    run_experiment(TINY, _cfg(tmp_path, workers=1))
+    fewer = dataclasses.replace(_cfg(tmp_path, workers=1), trials=1)
+    report = run_experiment(TINY, fewer).read_text()
+    assert "| Sarsa | sarsa | mc2d-standard | none | 1 | 3 |" in report
+
+
+def test_a_failing_trial_stops_the_experiment_with_its_error(tmp_path: Path) -> None:
+    bad = Condition(label="Bad", task="mc2d-standard", agent="sarsa", episodes=2, options={"alpha": -1.0})
+    exp = Experiment(name="bad", title="t", conditions=(bad,), baseline="Bad", trials=3)
+    with pytest.raises(ValueError, match="alpha must be > 0"):
+        run_experiment(exp, _cfg(tmp_path, workers=2))
+    assert not list((tmp_path / "bad").rglob("trial-*.json"))
