@@ -37,13 +37,15 @@ class AgentCase:
     quick_episodes: int
     naive_steps: int
     note: str = ""
+    in_quick: bool = True
+    """Also run with `--quick` (the 3D original preset allocates 2.7 GiB: not in smoke runs)."""
 
 
 CASES = (
     AgentCase("mc3d", "paper", 20, 1, 3, "goal <= 2 ms/step median"),
     AgentCase("mc2d-standard", "mc2d", 40, 2, 20),
     AgentCase("mc2d-standard", "original", 40, 2, 10, "C++ original ~0.5 ms/step"),
-    AgentCase("mc3d", "original", 4, 1, 1, "C++ original ~12 ms/step, 4 GB"),
+    AgentCase("mc3d", "original", 4, 1, 1, "C++ original ~12 ms/step, 4 GB", in_quick=False),
 )
 
 
@@ -114,5 +116,6 @@ def bench_agent(cfg: BenchConfig) -> list[BenchRow]:
     """Ms per step, backups per step and memory of Fitted R-MAX on mc3d and mc2d-standard."""
     rows: list[BenchRow] = []
     for case in CASES:
-        rows.extend(_run(case, cfg))
+        if case.in_quick or not cfg.quick:
+            rows.extend(_run(case, cfg))
     return rows
