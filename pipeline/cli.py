@@ -46,6 +46,32 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    path = Path(args.path)
+    if path.is_dir():
+        if args.out is None:
+            raise CliError(
+                f"{path} is a dataset folder: say where to write the recording with --out FILE.rrd"
+            )
+        from replay.dataset import dataset_to_recording
+
+        episodes, steps = dataset_to_recording(path, args.out)
+        print(
+            f"wrote {args.out}: {episodes} episodes, {steps} steps; open it with `timbrel replay {args.out}`"
+        )
+        return 0
+    if args.out is not None:
+        raise CliError(f"--out turns a dataset folder into a recording, but {path} is not a folder")
+    from replay import viewer
+
+    if args.summary:
+        print(viewer.format_summary(path, viewer.read_summary(path)))
+        return 0
+    return viewer.open_viewer(path, web=args.web, port=args.port)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="timbrel",
@@ -73,6 +99,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="tiny sizes (a smoke run, numbers not meaningful)")
     p.add_argument("--seed", type=int, default=0, help="seed of the benchmark runs (default: 0)")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser(
+        "replay",
+        help="turn a dataset into a rerun recording, or open a recording in the rerun viewer",
+        description="`timbrel replay DATASET_DIR --out FILE.rrd` draws a recorded dataset's episodes "
+        "(the car on the mountain, its trajectory and actions, steps and return per episode) into a rerun "
+        "recording. "
+        "`timbrel replay FILE.rrd` opens a recording in the rerun viewer; `--web` serves the web viewer on "
+        "localhost instead.",
+    )
+    p.add_argument("path", help="a dataset folder (with --out) or a .rrd recording")
+    p.add_argument("--out", metavar="FILE.rrd", help="write the dataset's recording here (overwritten)")
+    p.add_argument("--web", action="store_true", help="serve the web viewer on http://127.0.0.1:PORT")
+    p.add_argument("--port", type=int, default=9090, help="web viewer port; gRPC uses PORT+1 (default: 9090)")
+    p.add_argument(
+        "--summary", action="store_true", help="print the recording's entities and counts, no viewer"
+    )
+    p.set_defaults(func=cmd_replay)
     return parser
 
 

@@ -53,7 +53,7 @@ BenchFn = Callable[[BenchConfig], list[BenchRow]]
 BENCHES: dict[str, BenchFn] = {}
 """Benchmarks by name; each `bench_*` module registers its own."""
 
-_MODULES: tuple[str, ...] = ()
+_MODULES: tuple[str, ...] = ("pipeline.experiments.bench_replay",)
 """Modules that register benchmarks, imported on demand (they pull in heavy dependencies)."""
 
 

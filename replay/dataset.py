@@ -1,0 +1,113 @@
+"""A recorded dataset turned into a recording after the fact: car motion from the tuples alone.
+
+    timbrel replay DATASET_DIR --out run.rrd
+
+`tuples_to_recording(task, arrays, out)` is the whole conversion; it takes any
+object with the store's tuple columns (`TupleArrays`), so it does not depend on
+how the dataset was stored. `dataset_to_recording(path, out)` opens a dataset
+with `pipeline.store.open_dataset` and calls it.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from tqdm import tqdm
+
+from pipeline.tasks.spec import TaskSpec
+from replay.episode import EpisodeLog
+from replay.logger import LoggerConfig, open_logger
+
+
+class TupleArrays(Protocol):
+    """The tuple columns of a dataset, one row per transition (`pipeline.store` returns these)."""
+
+    @property
+    def episode(self) -> np.ndarray: ...
+    @property
+    def step(self) -> np.ndarray: ...
+    @property
+    def state(self) -> np.ndarray: ...
+    @property
+    def action(self) -> np.ndarray: ...
+    @property
+    def reward(self) -> np.ndarray: ...
+    @property
+    def next_state(self) -> np.ndarray: ...
+    @property
+    def terminated(self) -> np.ndarray: ...
+    @property
+    def truncated(self) -> np.ndarray: ...
+
+
+def check_arrays(task: TaskSpec, arrays: TupleArrays, where: str) -> None:
+    """Raise a `ValueError` naming the column when `arrays` do not fit `task`."""
+    n = len(arrays.episode)
+    for name in ("step", "action", "reward", "terminated", "truncated"):
+        if len(getattr(arrays, name)) != n:
+            raise ValueError(
+                f"{where}: column {name!r} has {len(getattr(arrays, name))} rows, episode has {n}"
+            )
+    for name in ("state", "next_state"):
+        shape = np.shape(getattr(arrays, name))
+        if shape != (n, task.n_dims):
+            raise ValueError(
+                f"{where}: column {name!r} has shape {shape}, "
+                f"expected ({n}, {task.n_dims}) for task {task.id}"
+            )
+    actions = np.asarray(arrays.action)
+    if n and (actions.min() < 0 or actions.max() >= task.n_actions):
+        raise ValueError(f"{where}: column 'action' holds values outside 0..{task.n_actions - 1}")
+
+
+def episodes_from_tuples(arrays: TupleArrays) -> Iterator[EpisodeLog]:
+    """The episodes of a tuple table in (episode, step) order, with global steps counted across them."""
+    order = np.lexsort((np.asarray(arrays.step), np.asarray(arrays.episode)))
+    episode = np.asarray(arrays.episode)[order]
+    bounds = np.flatnonzero(np.diff(episode)) + 1
+    first = 0
+    for rows in np.split(order, bounds):
+        if not len(rows):
+            continue
+        last = rows[-1]
+        yield EpisodeLog(
+            episode=int(arrays.episode[last]),
+            first_step=first,
+            states=np.asarray(arrays.state, dtype=np.float64)[rows],
+            actions=np.asarray(arrays.action, dtype=np.int64)[rows],
+            rewards=np.asarray(arrays.reward, dtype=np.float64)[rows],
+            final_state=np.asarray(arrays.next_state[last], dtype=np.float64),
+            goal=bool(arrays.terminated[last]),
+        )
+        first += len(rows)
+
+
+def tuples_to_recording(
+    task: TaskSpec, arrays: TupleArrays, out: str | Path, config: LoggerConfig | None = None
+) -> tuple[int, int]:
+    """Write the tuples' episodes to the recording `out`; returns (episodes, steps) written."""
+    check_arrays(task, arrays, f"tuples of task {task.id}")
+    episodes = list(episodes_from_tuples(arrays))
+    with open_logger(out, task, config) as logger:
+        for ep in tqdm(episodes, desc=f"replay {Path(out).name}", unit="episode", disable=None):
+            logger.log_episode(ep)
+        return logger.episodes, logger.steps
+
+
+def dataset_to_recording(path: str | Path, out: str | Path) -> tuple[int, int]:
+    """Open the dataset at `path` with the store and write its episodes to the recording `out`."""
+    store = importlib.import_module("pipeline.store")
+    open_dataset = getattr(store, "open_dataset", None)
+    if open_dataset is None:
+        raise ValueError(
+            f"cannot read dataset {path}: this version of timbrel has no dataset store "
+            "(pipeline.store.open_dataset) yet"
+        )
+    dataset = open_dataset(Path(path))
+    task = dataset.manifest.task
+    config = LoggerConfig(description=f"Dataset `{path}`, replayed from its tuples.")
+    return tuples_to_recording(task, dataset.arrays(), out, config)

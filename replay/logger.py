@@ -1,0 +1,181 @@
+"""`RerunLogger`: a runner hook that writes a run to a `.rrd` file, one bulk batch per episode.
+
+    from replay import open_logger
+    with open_logger("run.rrd", task) as logger:
+        for result in run_trial(env, agent, episodes, seed, hooks=[logger]):
+            ...
+
+`on_transition` only appends to lists; `on_episode_end` turns the episode into
+arrays and sends it with `send_columns`, so logging does not dominate the run.
+An agent with a `value_snapshot()` method (`replay.snapshot`) also gets its
+value function and its known / optimistic / source map drawn once per episode.
+"""
+
+from __future__ import annotations
+
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+import rerun as rr
+
+from pipeline.agents.base import Transition
+from pipeline.experiments.runner import EpisodeResult
+from pipeline.tasks.spec import TaskSpec
+from replay import scene
+from replay.blueprint import default_blueprint
+from replay.episode import EpisodeLog, log_episode
+from replay.snapshot import ValueSnapshot, check_snapshot
+from replay.value import log_snapshot
+
+
+@dataclass(frozen=True)
+class LoggerConfig:
+    """How a run is drawn."""
+
+    plane_size: int = 100
+    """Pixels per side of the state-plane images (value function, status maps)."""
+    snapshot_every: int = 1
+    """Draw the agent's value snapshot every this many episodes (1: every episode)."""
+    application_id: str = "timbrel"
+    """Rerun application id: the viewer groups recordings by it."""
+    description: str = ""
+    """Markdown shown under `run/info` (agent, parameters, command line)."""
+
+    def __post_init__(self) -> None:
+        if self.plane_size < 2:
+            raise ValueError(f"plane_size must be >= 2, got {self.plane_size}")
+        if self.snapshot_every < 1:
+            raise ValueError(f"snapshot_every must be >= 1, got {self.snapshot_every}")
+
+
+class _EpisodeBuffer:
+    """The transitions of the episode in progress, as plain lists."""
+
+    def __init__(self) -> None:
+        self.clear()
+
+    def clear(self) -> None:
+        self.states: list[np.ndarray] = []
+        self.actions: list[int] = []
+        self.rewards: list[float] = []
+        self.last: Transition | None = None
+
+    def add(self, transition: Transition) -> None:
+        self.states.append(transition.state)
+        self.actions.append(transition.action)
+        self.rewards.append(transition.reward)
+        self.last = transition
+
+    def take(self, episode: int, first_step: int, stats: dict[str, float]) -> EpisodeLog | None:
+        if self.last is None:
+            return None
+        ep = EpisodeLog(
+            episode=episode,
+            first_step=first_step,
+            states=np.asarray(self.states, dtype=np.float64),
+            actions=np.asarray(self.actions, dtype=np.int64),
+            rewards=np.asarray(self.rewards, dtype=np.float64),
+            final_state=np.asarray(self.last.next_state, dtype=np.float64),
+            goal=self.last.terminated,
+            stats=stats,
+        )
+        self.clear()
+        return ep
+
+
+class RerunLogger:
+    """Writes a run (or a dataset's episodes) to one `.rrd` file; a `RunHook` and a context manager."""
+
+    def __init__(self, path: str | Path, task: TaskSpec, config: LoggerConfig | None = None) -> None:
+        self.path = Path(path)
+        if self.path.suffix != ".rrd":
+            raise ValueError(f"rerun recording {self.path}: the file name must end in .rrd")
+        if not self.path.parent.is_dir():
+            raise FileNotFoundError(f"rerun recording {self.path}: folder {self.path.parent} does not exist")
+        self.task = task
+        self.config = config or LoggerConfig()
+        self.plane = scene.Plane.for_task(task, self.config.plane_size)
+        self.episodes = 0
+        """Episodes written so far."""
+        self.steps = 0
+        """Transitions written so far (the next global step)."""
+        self._buffer = _EpisodeBuffer()
+        self._episode: int | None = None
+        self._closed = False
+        self.rec = rr.RecordingStream(self.config.application_id, recording_id=uuid.uuid4())
+        self.rec.save(self.path, default_blueprint=default_blueprint(task, self.plane))
+        self.rec.set_log_time_enabled(False)
+        self.rec.set_log_tick_enabled(False)
+        self._log_static()
+
+    def _log_static(self) -> None:
+        self.rec.send_recording_name(f"{self.task.id}: {self.path.stem}")
+        scene.log_run_info(self.rec, self.task, self.config.description)
+        scene.log_mountain(self.rec, self.task)
+        scene.log_goal(self.rec, self.task)
+        scene.log_plane_axes(self.rec, self.plane)
+        scene.log_plane_goal(self.rec, self.plane)
+        scene.log_status_legend(self.rec)
+
+    # --- the runner's hook protocol ---------------------------------------
+    def on_transition(self, episode: int, step: int, transition: Transition) -> None:
+        self._episode = episode
+        self._buffer.add(transition)
+
+    def on_episode_end(self, result: EpisodeResult, agent: Any) -> None:
+        ep = self._buffer.take(result.episode, self.steps, dict(result.stats))
+        if ep is not None:
+            self.log_episode(ep, self._snapshot(agent, result.episode))
+
+    def _snapshot(self, agent: Any, episode: int) -> ValueSnapshot | None:
+        provider = getattr(agent, "value_snapshot", None)
+        if provider is None or episode % self.config.snapshot_every:
+            return None
+        snap: ValueSnapshot = provider()
+        check_snapshot(self.task, snap)
+        return snap
+
+    # --- writing ----------------------------------------------------------
+    def log_episode(self, ep: EpisodeLog, snapshot: ValueSnapshot | None = None) -> None:
+        """Write one whole episode (and the value snapshot taken at its end, if any)."""
+        if self._closed:
+            raise RuntimeError(f"rerun recording {self.path} is closed")
+        log_episode(self.rec, self.task, self.plane, ep)
+        if snapshot is not None:
+            log_snapshot(self.rec, self.task, self.plane, snapshot, ep)
+        self.episodes += 1
+        self.steps = max(self.steps, ep.first_step + ep.steps)
+
+    def close(self) -> None:
+        """Write any unfinished episode, flush and finalize the file; idempotent."""
+        if self._closed:
+            return
+        if self._episode is not None:
+            partial = self._buffer.take(self._episode, self.steps, {})
+            if partial is not None:
+                self.log_episode(partial)
+        self._closed = True
+        self.rec.flush()
+        self.rec.disconnect()
+        if not self.path.is_file():
+            raise RuntimeError(
+                f"rerun recording {self.path} was not written: "
+                "is rerun disabled (environment variable RERUN=off)?"
+            )
+
+    def __enter__(self) -> RerunLogger:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+def open_logger(path: str | Path, task: TaskSpec, config: LoggerConfig | None = None) -> RerunLogger:
+    """A `RerunLogger` writing to `path` (a `.rrd` file, overwritten); use it as a context manager."""
+    return RerunLogger(path, task, config)

@@ -1,0 +1,90 @@
+"""A learner's value function, once per episode: one `log_*` function per entity path.
+
+Drawn from the agent's `value_snapshot()` (see `replay.snapshot`) in the state
+plane's pixels, so the car's state and the source instances lie on top of it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import rerun as rr
+
+from pipeline.tasks.spec import TaskSpec
+from replay.episode import EpisodeLog, set_time
+from replay.scene import ACTION_COLORS, CAR_LIFT, Plane, is_3d, on_mountain
+from replay.snapshot import ValueSnapshot, slice_plane
+
+
+def colorize(values: np.ndarray) -> np.ndarray:
+    """(h, w) floats -> (h, w, 3) uint8 on the viridis colormap, scaled to their own range."""
+    from matplotlib import colormaps
+
+    lo, hi = float(np.min(values)), float(np.max(values))
+    unit = (values - lo) / (hi - lo) if hi > lo else np.zeros_like(values)
+    return (colormaps["viridis"](unit)[..., :3] * 255).astype(np.uint8)
+
+
+def log_value(rec: rr.RecordingStream, q: np.ndarray, ep: EpisodeLog) -> None:
+    """`plane/value`: max over actions of Q in the state plane (viridis, low to high)."""
+    set_time(rec, ep.episode, ep.first_step)
+    v = q.max(axis=-1)
+    rec.log("plane/value", rr.Image(colorize(v), draw_order=-10.0))
+    rec.log("plane/value/range", rr.TextDocument(f"V from {v.min():.4g} (dark) to {v.max():.4g} (bright)"))
+
+
+def log_status(rec: rr.RecordingStream, task: TaskSpec, status: np.ndarray, ep: EpisodeLog) -> None:
+    """`status/<action>`: which (x, a) are known, optimistic or filled by source instances."""
+    set_time(rec, ep.episode, ep.first_step)
+    for a, name in enumerate(task.action_names):
+        rec.log(f"status/{name}", rr.SegmentationImage(np.ascontiguousarray(status[..., a])))
+
+
+def log_status_fractions(rec: rr.RecordingStream, snap: ValueSnapshot, ep: EpisodeLog) -> None:
+    """`episode/known_fraction` and `episode/source_fraction`: over the whole grid, every action."""
+    known = np.asarray(snap.known, dtype=bool)
+    source = known & np.asarray(snap.from_source, dtype=bool)
+    indexes = [
+        rr.TimeColumn("episode", sequence=[ep.episode]),
+        rr.TimeColumn("step", sequence=[ep.last_step]),
+    ]
+    for path, value in (("episode/known_fraction", known.mean()), ("episode/source_fraction", source.mean())):
+        rec.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=[float(value)]))
+
+
+def log_plane_sources(rec: rr.RecordingStream, plane: Plane, snap: ValueSnapshot, ep: EpisodeLog) -> None:
+    """`plane/sources`: the source instances used this episode, in the target's state plane."""
+    set_time(rec, ep.episode, ep.first_step)
+    actions = np.asarray(snap.source_actions, dtype=np.int64)
+    points = plane.pixels(snap.source_states) if len(actions) else np.zeros((0, 2))
+    rec.log(
+        "plane/sources",
+        rr.Points2D(points, colors=ACTION_COLORS[actions % len(ACTION_COLORS)], radii=0.8, draw_order=48.0),
+    )
+
+
+def log_mountain_sources(
+    rec: rr.RecordingStream, task: TaskSpec, snap: ValueSnapshot, ep: EpisodeLog
+) -> None:
+    """`mountain/sources`: the source instances used this episode, on the target's mountain."""
+    set_time(rec, ep.episode, ep.first_step)
+    actions = np.asarray(snap.source_actions, dtype=np.int64)
+    colors = ACTION_COLORS[actions % len(ACTION_COLORS)]
+    if is_3d(task):
+        points = on_mountain(task, snap.source_states, lift=CAR_LIFT) if len(actions) else np.zeros((0, 3))
+        rec.log("mountain/sources", rr.Points3D(points, colors=colors, radii=0.015))
+    else:
+        points = on_mountain(task, snap.source_states) if len(actions) else np.zeros((0, 2))
+        rec.log("mountain/sources", rr.Points2D(points, colors=colors, radii=0.015))
+
+
+def log_snapshot(
+    rec: rr.RecordingStream, task: TaskSpec, plane: Plane, snap: ValueSnapshot, ep: EpisodeLog
+) -> None:
+    """Everything the value snapshot shows for one episode."""
+    u_values, v_values = plane.pixel_centres()
+    q, status = slice_plane(snap, plane.u, plane.v, u_values, v_values)
+    log_value(rec, q, ep)
+    log_status(rec, task, status, ep)
+    log_status_fractions(rec, snap, ep)
+    log_plane_sources(rec, plane, snap, ep)
+    log_mountain_sources(rec, task, snap, ep)
