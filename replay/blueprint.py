@@ -8,33 +8,35 @@ from pipeline.tasks.spec import TaskSpec
 from replay.scene import Plane, is_3d
 
 
-def default_blueprint(task: TaskSpec, plane: Plane) -> rrb.Blueprint:
-    """Mountain and per-episode plots on the left; state plane and (x, a) status maps on the right."""
-    mountain: rrb.View = (
-        rrb.Spatial3DView(origin="mountain", name="Mountain (car, action, trajectory, goal)")
-        if is_3d(task)
-        else rrb.Spatial2DView(origin="mountain", name="Mountain (car, action, trajectory, goal)")
+def default_blueprint(task: TaskSpec, plane: Plane, value_views: bool = True) -> rrb.Blueprint:
+    """Mountain and per-episode plots on the left; the state plane (and the status maps) on the right.
+
+    `value_views`: lay out the value function's status map per action (the
+    agent has `value_snapshot()`); without it the state plane shows the car only.
+    """
+    name = "Mountain: car, action, trajectory, goal"
+    mountain: rrb.View = rrb.Spatial2DView(origin="mountain", name=name)
+    if is_3d(task):
+        eye = rrb.EyeControls3D(position=(2.6, -3.4, 3.2), look_target=(-0.3, -0.3, -0.4), eye_up=(0, 0, 1))
+        mountain = rrb.Spatial3DView(origin="mountain", name=name, eye_controls=eye)
+    plane_view = rrb.Spatial2DView(
+        origin="plane",
+        name=f"State plane ({plane.u}, {plane.v})" + (": value, sources" if value_views else ""),
     )
-    status = [
-        rrb.Spatial2DView(origin=f"status/{name}", name=f"{name}: status") for name in task.action_names
-    ]
+    right: rrb.Container | rrb.View = plane_view
+    if value_views:
+        status = [rrb.Spatial2DView(origin=f"status/{a}", name=f"{a}: status") for a in task.action_names]
+        grid = rrb.Grid(*status, grid_columns=min(3, len(status)), name="Known / optimistic / source")
+        right = rrb.Vertical(plane_view, grid, row_shares=[3, 2])
+    left = rrb.Vertical(
+        mountain,
+        rrb.TimeSeriesView(origin="episode", name="Per episode"),
+        rrb.Tabs(rrb.TimeSeriesView(origin="agent", name="Agent"), rrb.TextDocumentView(origin="run")),
+        row_shares=[3, 2, 1],
+    )
     return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(
-                mountain,
-                rrb.TimeSeriesView(origin="episode", name="Per episode"),
-                rrb.Tabs(
-                    rrb.TimeSeriesView(origin="agent", name="Agent"), rrb.TextDocumentView(origin="run")
-                ),
-                row_shares=[3, 2, 1],
-            ),
-            rrb.Vertical(
-                rrb.Spatial2DView(origin="plane", name=f"Value over {plane.u} x {plane.v}"),
-                rrb.Grid(*status, grid_columns=min(3, len(status)), name="Known / optimistic / source"),
-                row_shares=[3, 2],
-            ),
-            column_shares=[1, 1],
-        ),
+        rrb.Horizontal(left, right, column_shares=[1, 1]),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(timeline="step"),
-        collapse_panels=False,
     )

@@ -44,6 +44,8 @@ class LoggerConfig:
     """Rerun application id: the viewer groups recordings by it."""
     description: str = ""
     """Markdown shown under `run/info` (agent, parameters, command line)."""
+    value_views: bool = True
+    """Lay out views for the value snapshot (set it when the agent has `value_snapshot()`)."""
 
     def __post_init__(self) -> None:
         if self.plane_size < 2:
@@ -107,7 +109,9 @@ class RerunLogger:
         self._episode: int | None = None
         self._closed = False
         self.rec = rr.RecordingStream(self.config.application_id, recording_id=uuid.uuid4())
-        self.rec.save(self.path, default_blueprint=default_blueprint(task, self.plane))
+        self.rec.save(
+            self.path, default_blueprint=default_blueprint(task, self.plane, self.config.value_views)
+        )
         self.rec.set_log_time_enabled(False)
         self.rec.set_log_tick_enabled(False)
         self._log_static()

@@ -183,8 +183,8 @@ def log_plane_axes(rec: rr.RecordingStream, plane: Plane) -> None:
     v = plane.task.variables[plane.task.index(plane.v)]
     frame = np.array([[0, 0], [s, 0], [s, s], [0, s], [0, 0]])
     rec.log("plane/axes", rr.LineStrips2D([frame], colors=[(200, 200, 200)], draw_order=35.0), static=True)
-    ticks = np.array([[0, s], [s, s], [0, s], [0, 0]])
-    labels = [f"{u.name}={u.low:g}", f"{u.name}={u.high:g}", f"{v.name}={v.low:g}", f"{v.name}={v.high:g}"]
+    ticks = np.array([[0, s], [s, s], [0, 0]])
+    labels = [f"{u.name}={u.low:g}, {v.name}={v.low:g}", f"{u.name}={u.high:g}", f"{v.name}={v.high:g}"]
     rec.log("plane/axes/ticks", rr.Points2D(ticks, labels=labels, radii=0.5, show_labels=True), static=True)
 
 

@@ -40,14 +40,14 @@ def log_status(rec: rr.RecordingStream, task: TaskSpec, status: np.ndarray, ep: 
 
 
 def log_status_fractions(rec: rr.RecordingStream, snap: ValueSnapshot, ep: EpisodeLog) -> None:
-    """`episode/known_fraction` and `episode/source_fraction`: over the whole grid, every action."""
+    """`agent/known_fraction` and `agent/source_fraction`: over the whole grid, every action."""
     known = np.asarray(snap.known, dtype=bool)
     source = known & np.asarray(snap.from_source, dtype=bool)
     indexes = [
         rr.TimeColumn("episode", sequence=[ep.episode]),
         rr.TimeColumn("step", sequence=[ep.last_step]),
     ]
-    for path, value in (("episode/known_fraction", known.mean()), ("episode/source_fraction", source.mean())):
+    for path, value in (("agent/known_fraction", known.mean()), ("agent/source_fraction", source.mean())):
         rec.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=[float(value)]))
 
 

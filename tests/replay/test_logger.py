@@ -108,7 +108,7 @@ def test_value_snapshot_is_drawn_once_per_episode(rrd: Callable[[str], Path]) ->
         "plane/value",
         "plane/sources",
         "mountain/sources",
-        "episode/known_fraction",
+        "agent/known_fraction",
         "agent/planning_sweeps",
     ):
         assert summary.rows[f"/{entity}"] == 2, entity
@@ -128,7 +128,7 @@ def test_value_snapshot_is_drawn_once_per_episode(rrd: Callable[[str], Path]) ->
     fmt = value["Image:format"][-1][0]
     image = np.array(value["Image:buffer"][-1][0], dtype=np.uint8).reshape(fmt["height"], fmt["width"], 3)
     assert image[:5].mean() > image[-5:].mean() + 50  # Q grows with velocity: bright at the top
-    known = columns(path, "episode/known_fraction")["Scalars:scalars"][-1][0]
+    known = columns(path, "agent/known_fraction")["Scalars:scalars"][-1][0]
     assert known == pytest.approx(np.mean(np.linspace(-1.2, 0.6, 9) >= 0))
     sources = columns(path, "plane/sources")["Points2D:positions"][-1]
     assert len(sources) == 3
