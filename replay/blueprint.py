@@ -8,7 +8,7 @@ from pipeline.tasks.spec import TaskSpec
 from replay.scene import Plane, is_3d
 
 
-def default_blueprint(task: TaskSpec, plane: Plane, value_views: bool = True) -> rrb.Blueprint:
+def default_blueprint(task: TaskSpec, plane: Plane, value_views: bool = False) -> rrb.Blueprint:
     """Mountain and per-episode plots on the left; the state plane (and the status maps) on the right.
 
     `value_views`: lay out the value function's status map per action (the

@@ -91,7 +91,6 @@ def tuples_to_recording(
 ) -> tuple[int, int]:
     """Write the tuples' episodes to the recording `out`; returns (episodes, steps) written."""
     check_arrays(task, arrays, f"tuples of task {task.id}")
-    config = config or LoggerConfig(value_views=False)  # tuples carry no value function
     episodes = list(episodes_from_tuples(arrays))
     with open_logger(out, task, config) as logger:
         for ep in tqdm(episodes, desc=f"replay {Path(out).name}", unit="episode", disable=None):
@@ -110,5 +109,5 @@ def dataset_to_recording(path: str | Path, out: str | Path) -> tuple[int, int]:
         )
     dataset = open_dataset(Path(path))
     task = dataset.manifest.task
-    config = LoggerConfig(description=f"Dataset `{path}`, replayed from its tuples.", value_views=False)
+    config = LoggerConfig(description=f"Dataset `{path}`, replayed from its tuples.")
     return tuples_to_recording(task, dataset.arrays(), out, config)

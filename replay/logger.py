@@ -44,8 +44,6 @@ class LoggerConfig:
     """Rerun application id: the viewer groups recordings by it."""
     description: str = ""
     """Markdown shown under `run/info` (agent, parameters, command line)."""
-    value_views: bool = True
-    """Lay out views for the value snapshot (set it when the agent has `value_snapshot()`)."""
 
     def __post_init__(self) -> None:
         if self.plane_size < 2:
@@ -92,7 +90,9 @@ class _EpisodeBuffer:
 class RerunLogger:
     """Writes a run (or a dataset's episodes) to one `.rrd` file; a `RunHook` and a context manager."""
 
-    def __init__(self, path: str | Path, task: TaskSpec, config: LoggerConfig | None = None) -> None:
+    def __init__(
+        self, path: str | Path, task: TaskSpec, config: LoggerConfig | None = None, value_views: bool = False
+    ) -> None:
         self.path = Path(path)
         if self.path.suffix != ".rrd":
             raise ValueError(f"rerun recording {self.path}: the file name must end in .rrd")
@@ -109,9 +109,7 @@ class RerunLogger:
         self._episode: int | None = None
         self._closed = False
         self.rec = rr.RecordingStream(self.config.application_id, recording_id=uuid.uuid4())
-        self.rec.save(
-            self.path, default_blueprint=default_blueprint(task, self.plane, self.config.value_views)
-        )
+        self.rec.save(self.path, default_blueprint=default_blueprint(task, self.plane, value_views))
         self.rec.set_log_time_enabled(False)
         self.rec.set_log_tick_enabled(False)
         self._log_static()
@@ -180,6 +178,12 @@ class RerunLogger:
         self.close()
 
 
-def open_logger(path: str | Path, task: TaskSpec, config: LoggerConfig | None = None) -> RerunLogger:
-    """A `RerunLogger` writing to `path` (a `.rrd` file, overwritten); use it as a context manager."""
-    return RerunLogger(path, task, config)
+def open_logger(
+    path: str | Path, task: TaskSpec, config: LoggerConfig | None = None, agent: object | None = None
+) -> RerunLogger:
+    """A `RerunLogger` writing to `path` (a `.rrd` file, overwritten); use it as a context manager.
+
+    Pass the `agent` to lay out the value-function views when it has
+    `value_snapshot()`; the snapshots are drawn whenever the agent has one.
+    """
+    return RerunLogger(path, task, config, value_views=callable(getattr(agent, "value_snapshot", None)))

@@ -37,7 +37,7 @@ def columns(path: Path, entity: str) -> dict[str, list]:
 def run(task_id: str, agent, episodes: int, path: Path, config: LoggerConfig | None = None):
     task = pipeline.tasks.get_spec(task_id)
     recorder = TupleRecorder()
-    with open_logger(path, task, config) as logger:
+    with open_logger(path, task, config, agent=agent) as logger:
         results = list(
             run_trial(pipeline.tasks.make(task_id, seed=1), agent, episodes, 1, [recorder, logger])
         )
@@ -132,6 +132,28 @@ def test_value_snapshot_is_drawn_once_per_episode(rrd: Callable[[str], Path]) ->
     assert known == pytest.approx(np.mean(np.linspace(-1.2, 0.6, 9) >= 0))
     sources = columns(path, "plane/sources")["Points2D:positions"][-1]
     assert len(sources) == 3
+
+
+def view_names(path: Path) -> set[str]:
+    """Names of the views in the recording's default blueprint."""
+    reader = RrdReader(path)
+    names: set[str] = set()
+    for chunk in reader.stream(store=reader.blueprints()[0]):
+        batch = chunk.to_record_batch()
+        for column in batch.schema.names:
+            if column.endswith(":display_name"):
+                names.update(str(v[0]) for v in batch.column(column).to_pylist() if v)
+    return names
+
+
+def test_blueprint_lays_out_value_views_only_for_snapshot_agents(rrd: Callable[[str], Path]) -> None:
+    task = pipeline.tasks.get_spec("mc2d-standard")
+    plain, rmax = rrd("plain.rrd"), rrd("rmax.rrd")
+    run("mc2d-standard", BangBangAgent(task), 1, plain)
+    run("mc2d-standard", SnapshotAgent("mc2d-standard"), 1, rmax)
+    assert "Mountain: car, action, trajectory, goal" in view_names(plain)
+    assert not any("status" in n for n in view_names(plain))
+    assert {f"{a}: status" for a in task.action_names} <= view_names(rmax)
 
 
 def test_value_snapshot_in_3d_uses_position_slices(rrd: Callable[[str], Path]) -> None:
