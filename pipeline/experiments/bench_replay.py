@@ -45,12 +45,17 @@ def _logged_run(episodes: int, seed: int, folder: Path) -> float:
 
 @register_bench("replay")
 def bench_replay(cfg: BenchConfig) -> list[BenchRow]:
+    with tempfile.TemporaryDirectory() as folder:
+        return measure(cfg, Path(folder))
+
+
+def measure(cfg: BenchConfig, folder: Path) -> list[BenchRow]:
+    """The benchmark, writing its recording to `folder / "bench.rrd"`."""
     episodes, repeats = (3, 1) if cfg.quick else (100, 3)
     _timed_run(1, cfg.seed, [])  # warm up the task and the agent
-    with tempfile.TemporaryDirectory() as folder:
-        _logged_run(1, cfg.seed, Path(folder))  # warm up rerun (import, first file)
-        plain = min(_timed_run(episodes, cfg.seed, []) for _ in range(repeats))
-        logged = min(_logged_run(episodes, cfg.seed, Path(folder)) for _ in range(repeats))
+    _logged_run(1, cfg.seed, folder)  # warm up rerun (import, first file)
+    plain = min(_timed_run(episodes, cfg.seed, []) for _ in range(repeats))
+    logged = min(_logged_run(episodes, cfg.seed, folder) for _ in range(repeats))
     return [
         BenchRow(
             bench="replay",

@@ -74,10 +74,13 @@ def test_a_run_without_the_logger_never_imports_rerun() -> None:
     assert out.stdout.strip() == "[]"
 
 
-def test_bench_replay_runs_quick() -> None:
-    from pipeline.experiments.bench import main
+def test_bench_replay_runs_quick(rrd: Callable[[str], Path]) -> None:
+    from pipeline.experiments.bench import load_benches
+    from pipeline.experiments.bench_replay import measure
 
-    rows = main(["replay"], BenchConfig(quick=True))
+    assert "replay" in load_benches()
+    path = rrd("bench.rrd")  # the bench's own recording, kept for `rerun rrd verify`
+    rows = measure(BenchConfig(quick=True), path.parent)
     assert [r.bench for r in rows] == ["replay"]
     assert rows[0].ours > 0 and rows[0].baseline > 0
     assert not rows[0].higher_is_better

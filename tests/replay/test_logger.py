@@ -165,14 +165,14 @@ def test_value_snapshot_in_3d_uses_position_slices(rrd: Callable[[str], Path]) -
     assert (status[:, centres_x > 0.2] == 1).all()  # the zero-velocity slice has x_dot = 0: not source
 
 
-def test_bad_snapshot_is_a_clear_error(tmp_path: Path) -> None:
+def test_bad_snapshot_is_a_clear_error(rrd: Callable[[str], Path]) -> None:
     class Wrong(SnapshotAgent):
         def value_snapshot(self):  # type: ignore[override]
             snap = super().value_snapshot()
             return type(snap)(("x", "v"), snap.axes, snap.q, snap.known, snap.from_source)
 
     with pytest.raises(ValueError, match=r"variables \['x', 'v'\] must name each of"):
-        run("mc2d-standard", Wrong("mc2d-standard"), 1, tmp_path / "bad.rrd")
+        run("mc2d-standard", Wrong("mc2d-standard"), 1, rrd("bad.rrd"))
 
 
 def test_close_writes_the_unfinished_episode_and_is_idempotent(rrd: Callable[[str], Path]) -> None:
