@@ -205,3 +205,14 @@ def test_bad_paths_and_configs_are_clear_errors(tmp_path: Path) -> None:
         open_logger(tmp_path / "missing" / "run.rrd", task)
     with pytest.raises(ValueError, match="plane_size"):
         LoggerConfig(plane_size=1)
+
+
+def test_episode_numbers_follow_the_runner_when_appending(rrd: Callable[[str], Path]) -> None:
+    path = rrd("append.rrd")
+    task = pipeline.tasks.get_spec("mc2d-standard")
+    with open_logger(path, task) as logger:
+        env = pipeline.tasks.make(task.id, seed=0)
+        results = list(run_trial(env, BangBangAgent(task), 2, 0, [logger], first_episode=5))
+    steps = columns(path, "episode/steps")
+    assert steps["episode"] == [5, 6]
+    assert steps["step"] == [results[0].steps - 1, results[0].steps + results[1].steps - 1]
