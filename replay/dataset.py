@@ -5,12 +5,11 @@
 `tuples_to_recording(task, arrays, out)` is the whole conversion; it takes any
 object with the store's tuple columns (`TupleArrays`), so it does not depend on
 how the dataset was stored. `dataset_to_recording(path, out)` opens a dataset
-with `pipeline.store.open_dataset` and calls it.
+with `pipeline.store.open_dataset` (which checks it) and calls it.
 """
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Protocol
@@ -18,6 +17,7 @@ from typing import Protocol
 import numpy as np
 from tqdm import tqdm
 
+from pipeline.store import open_dataset
 from pipeline.tasks.spec import TaskSpec
 from replay.episode import EpisodeLog
 from replay.logger import LoggerConfig, open_logger
@@ -100,14 +100,10 @@ def tuples_to_recording(
 
 def dataset_to_recording(path: str | Path, out: str | Path) -> tuple[int, int]:
     """Open the dataset at `path` with the store and write its episodes to the recording `out`."""
-    store = importlib.import_module("pipeline.store")
-    open_dataset = getattr(store, "open_dataset", None)
-    if open_dataset is None:
-        raise ValueError(
-            f"cannot read dataset {path}: this version of timbrel has no dataset store "
-            "(pipeline.store.open_dataset) yet"
-        )
     dataset = open_dataset(Path(path))
-    task = dataset.manifest.task
-    config = LoggerConfig(description=f"Dataset `{path}`, replayed from its tuples.")
-    return tuples_to_recording(task, dataset.arrays(), out, config)
+    manifest = dataset.manifest
+    config = LoggerConfig(
+        description=f"Dataset `{path}`: {manifest.episodes} episodes of agent `{manifest.agent}`, "
+        "replayed from its tuples."
+    )
+    return tuples_to_recording(manifest.task, dataset.arrays(), out, config)

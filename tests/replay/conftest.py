@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rerun.chunk import RrdReader
 
 import pipeline
 from pipeline.agents.base import Transition
@@ -30,6 +31,17 @@ def rrd(tmp_path: Path) -> Iterator[Callable[[str], Path]]:
     assert written, "the test wrote no recording"
     for path in written:
         verify(path)
+
+
+def columns(path: Path, entity: str) -> dict[str, list]:
+    """Every column of an entity's temporal chunks, concatenated (in file order)."""
+    out: dict[str, list] = {}
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path == f"/{entity}":
+            batch = chunk.to_record_batch()
+            for name in batch.schema.names:
+                out.setdefault(name, []).extend(batch.column(name).to_pylist())
+    return out
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -12,10 +14,11 @@ import pytest
 import pipeline
 from pipeline.agents.simple import RandomAgent
 from pipeline.experiments.runner import run_trial
+from pipeline.store import open_dataset
 from replay.dataset import episodes_from_tuples, tuples_to_recording
 from replay.viewer import read_summary
 
-from .conftest import TupleRecorder, Tuples
+from .conftest import TupleRecorder, Tuples, columns
 
 
 def tiny_dataset(episodes: int = 2) -> Tuples:
@@ -62,3 +65,28 @@ def test_tuples_that_do_not_fit_the_task_are_clear_errors(tmp_path: Path) -> Non
     with pytest.raises(ValueError, match=r"column 'action' holds values outside 0\.\.2"):
         tuples_to_recording(pipeline.tasks.get_spec("mc2d-standard"), bad, tmp_path / "x.rrd")
     assert not (tmp_path / "x.rrd").exists()
+
+
+def test_a_recorded_dataset_becomes_a_recording_from_the_command_line(
+    tmp_path: Path, rrd: Callable[[str], Path]
+) -> None:
+    from pipeline.store.record import RecordConfig, record
+
+    manifest = record(
+        RecordConfig(out=tmp_path / "ds", task="mc3d", agent="bang-bang", episodes=2, progress=False)
+    )
+    path = rrd("ds.rrd")
+    out = subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", "replay", str(tmp_path / "ds"), "--out", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+    assert f"2 episodes, {manifest.transitions} steps" in out.stdout
+    summary = read_summary(path)
+    assert (summary.episodes, summary.steps) == (2, manifest.transitions)
+    assert summary.rows["/mountain/car"] == manifest.transitions
+    car = columns(path, "mountain/car")["Points3D:positions"]
+    tuples = open_dataset(tmp_path / "ds").arrays()
+    np.testing.assert_allclose([p[0][0] for p in car], tuples.state[:, 0], atol=1e-6)

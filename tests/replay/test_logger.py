@@ -16,22 +16,11 @@ from pipeline.experiments.runner import run_trial
 from replay import EpisodeLog, LoggerConfig, open_logger
 from replay.viewer import read_summary
 
-from .conftest import SnapshotAgent, TupleRecorder
+from .conftest import SnapshotAgent, TupleRecorder, columns
 
 PER_STEP = ("mountain/car", "mountain/action", "plane/car")
 PER_EPISODE = ("mountain/trajectory", "plane/trajectory", "episode/steps", "episode/return")
 STATIC = ("mountain", "mountain/goal", "plane/axes", "run/info", "status")
-
-
-def columns(path: Path, entity: str) -> dict[str, list]:
-    """Every column of an entity's temporal chunks, concatenated (in file order)."""
-    out: dict[str, list] = {}
-    for chunk in RrdReader(path).stream():
-        if chunk.entity_path == f"/{entity}":
-            batch = chunk.to_record_batch()
-            for name in batch.schema.names:
-                out.setdefault(name, []).extend(batch.column(name).to_pylist())
-    return out
 
 
 def run(task_id: str, agent, episodes: int, path: Path, config: LoggerConfig | None = None):
