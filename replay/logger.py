@@ -6,7 +6,9 @@
             ...
 
 `on_transition` only appends to lists; `on_episode_end` turns the episode into
-arrays and sends it with `send_columns`, so logging does not dominate the run.
+arrays; finished episodes are sent with `send_columns`, one call per entity for
+a batch of episodes (`LoggerConfig.batch_steps`), so logging does not dominate
+the run.
 An agent with a `value_snapshot()` method (`replay.snapshot`) also gets its
 value function and its known / optimistic / source map drawn once per episode.
 """
@@ -27,7 +29,7 @@ from pipeline.experiments.runner import EpisodeResult
 from pipeline.tasks.spec import TaskSpec
 from replay import scene
 from replay.blueprint import default_blueprint
-from replay.episode import EpisodeLog, log_episode
+from replay.episode import EpisodeLog, Episodes, log_episodes
 from replay.snapshot import ValueSnapshot, check_snapshot
 from replay.value import log_snapshot
 
@@ -44,47 +46,33 @@ class LoggerConfig:
     """Rerun application id: the viewer groups recordings by it."""
     description: str = ""
     """Markdown shown under `run/info` (agent, parameters, command line)."""
+    batch_steps: int = 5000
+    """Send finished episodes once they hold this many steps (and at close); 1: after every episode."""
 
     def __post_init__(self) -> None:
         if self.plane_size < 2:
             raise ValueError(f"plane_size must be >= 2, got {self.plane_size}")
         if self.snapshot_every < 1:
             raise ValueError(f"snapshot_every must be >= 1, got {self.snapshot_every}")
+        if self.batch_steps < 1:
+            raise ValueError(f"batch_steps must be >= 1, got {self.batch_steps}")
 
 
-class _EpisodeBuffer:
-    """The transitions of the episode in progress, as plain lists."""
-
-    def __init__(self) -> None:
-        self.clear()
-
-    def clear(self) -> None:
-        self.states: list[np.ndarray] = []
-        self.actions: list[int] = []
-        self.rewards: list[float] = []
-        self.last: Transition | None = None
-
-    def add(self, transition: Transition) -> None:
-        self.states.append(transition.state)
-        self.actions.append(transition.action)
-        self.rewards.append(transition.reward)
-        self.last = transition
-
-    def take(self, episode: int, first_step: int, stats: dict[str, float]) -> EpisodeLog | None:
-        if self.last is None:
-            return None
-        ep = EpisodeLog(
-            episode=episode,
-            first_step=first_step,
-            states=np.asarray(self.states, dtype=np.float64),
-            actions=np.asarray(self.actions, dtype=np.int64),
-            rewards=np.asarray(self.rewards, dtype=np.float64),
-            final_state=np.asarray(self.last.next_state, dtype=np.float64),
-            goal=self.last.terminated,
-            stats=stats,
-        )
-        self.clear()
-        return ep
+def _episode_log(
+    transitions: list[Transition], episode: int, first_step: int, stats: dict[str, float]
+) -> EpisodeLog:
+    """One episode's transitions (at least one) as arrays."""
+    last = transitions[-1]
+    return EpisodeLog(
+        episode=episode,
+        first_step=first_step,
+        states=np.array([t.state for t in transitions], dtype=np.float64),
+        actions=np.array([t.action for t in transitions], dtype=np.int64),
+        rewards=np.array([t.reward for t in transitions], dtype=np.float64),
+        final_state=np.asarray(last.next_state, dtype=np.float64),
+        goal=last.terminated,
+        stats=stats,
+    )
 
 
 class RerunLogger:
@@ -105,7 +93,10 @@ class RerunLogger:
         """Episodes written so far."""
         self.steps = 0
         """Transitions written so far (the next global step)."""
-        self._buffer = _EpisodeBuffer()
+        self._transitions: list[Transition] = []
+        """The episode in progress: one append per step, nothing else."""
+        self._finished: list[EpisodeLog] = []
+        self._finished_steps = 0
         self._episode: int | None = None
         self._closed = False
         self.rec = rr.RecordingStream(self.config.application_id, recording_id=uuid.uuid4())
@@ -121,16 +112,18 @@ class RerunLogger:
         scene.log_goal(self.rec, self.task)
         scene.log_plane_axes(self.rec, self.plane)
         scene.log_plane_goal(self.rec, self.plane)
+        scene.log_styles(self.rec, self.task)
         scene.log_status_legend(self.rec)
 
     # --- the runner's hook protocol ---------------------------------------
     def on_transition(self, episode: int, step: int, transition: Transition) -> None:
         self._episode = episode
-        self._buffer.add(transition)
+        self._transitions.append(transition)
 
     def on_episode_end(self, result: EpisodeResult, agent: Any) -> None:
-        ep = self._buffer.take(result.episode, self.steps, dict(result.stats))
-        if ep is not None:
+        transitions, self._transitions = self._transitions, []
+        if transitions:
+            ep = _episode_log(transitions, result.episode, self.steps, dict(result.stats))
             self.log_episode(ep, self._snapshot(agent, result.episode))
 
     def _snapshot(self, agent: Any, episode: int) -> ValueSnapshot | None:
@@ -143,23 +136,35 @@ class RerunLogger:
 
     # --- writing ----------------------------------------------------------
     def log_episode(self, ep: EpisodeLog, snapshot: ValueSnapshot | None = None) -> None:
-        """Write one whole episode (and the value snapshot taken at its end, if any)."""
+        """Write one whole episode (and the value snapshot taken at its end, if any).
+
+        The episode's motion waits with the other finished episodes until they
+        hold `batch_steps` steps, then all go in one bulk call per entity.
+        """
         if self._closed:
             raise RuntimeError(f"rerun recording {self.path} is closed")
-        log_episode(self.rec, self.task, self.plane, ep)
         if snapshot is not None:
             log_snapshot(self.rec, self.task, self.plane, snapshot, ep)
+        self._finished.append(ep)
+        self._finished_steps += ep.steps
         self.episodes += 1
         self.steps = max(self.steps, ep.first_step + ep.steps)
+        if self._finished_steps >= self.config.batch_steps:
+            self.flush()
+
+    def flush(self) -> None:
+        """Send the finished episodes that wait for their batch."""
+        log_episodes(self.rec, self.task, self.plane, Episodes(self._finished))
+        self._finished, self._finished_steps = [], 0
 
     def close(self) -> None:
         """Write any unfinished episode, flush and finalize the file; idempotent."""
         if self._closed:
             return
-        if self._episode is not None:
-            partial = self._buffer.take(self._episode, self.steps, {})
-            if partial is not None:
-                self.log_episode(partial)
+        if self._episode is not None and self._transitions:
+            self.log_episode(_episode_log(self._transitions, self._episode, self.steps, {}))
+            self._transitions = []
+        self.flush()
         self._closed = True
         self.rec.flush()
         self.rec.disconnect()

@@ -188,6 +188,24 @@ def log_plane_axes(rec: rr.RecordingStream, plane: Plane) -> None:
     rec.log("plane/axes/ticks", rr.Points2D(ticks, labels=labels, radii=0.5, show_labels=True), static=True)
 
 
+def log_styles(rec: rr.RecordingStream, task: TaskSpec) -> None:
+    """The look of the per-step entities, static, so that each step sends only its positions.
+
+    `mountain/car` and `plane/car` get their radius; `mountain/action` gets an
+    annotation context with every action's name and colour (class id = action index).
+    """
+    points = rr.Points3D if is_3d(task) else rr.Points2D
+    rec.log("mountain/car", points.from_fields(radii=[CAR_RADIUS]), static=True)
+    rec.log("plane/car", rr.Points2D.from_fields(radii=[1.5], draw_order=50.0), static=True)
+    classes = [
+        (i, name, tuple(int(c) for c in ACTION_COLORS[i % len(ACTION_COLORS)]))
+        for i, name in enumerate(task.action_names)
+    ]
+    arrows = rr.Arrows3D if is_3d(task) else rr.Arrows2D
+    rec.log("mountain/action", rr.AnnotationContext(classes), static=True)
+    rec.log("mountain/action", arrows.from_fields(show_labels=True), static=True)
+
+
 def log_status_legend(rec: rr.RecordingStream) -> None:
     """`status`: the classes of the known / optimistic / source map, for every action under it."""
     rec.log("status", rr.AnnotationContext(list(STATUS_CLASSES)), static=True)

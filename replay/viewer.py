@@ -78,7 +78,7 @@ class RecordingSummary:
     application_id: str
     """The application id the recording was written with."""
     rows: dict[str, int]
-    """Number of logged rows per entity path (static rows included)."""
+    """Number of rows logged on a timeline, per entity path (0: static data only)."""
     episodes: int
     """Distinct values of the `episode` timeline."""
     steps: int
@@ -96,7 +96,7 @@ def read_summary(path: str | Path) -> RecordingSummary:
     rows: Counter[str] = Counter()
     times: dict[str, set[int]] = {"episode": set(), "step": set()}
     for chunk in reader.stream(store=recordings[0]):
-        rows[chunk.entity_path] += chunk.num_rows
+        rows[chunk.entity_path] += 0 if chunk.is_static else chunk.num_rows
         batch = chunk.to_record_batch()
         for timeline, seen in times.items():
             if timeline in chunk.timeline_names:
@@ -109,6 +109,9 @@ def read_summary(path: str | Path) -> RecordingSummary:
 def format_summary(path: str | Path, summary: RecordingSummary) -> str:
     lines = [
         f"{path}: application {summary.application_id!r}, {summary.episodes} episodes, {summary.steps} steps",
-        *(f"  {entity:<32} {n:>8} rows" for entity, n in sorted(summary.rows.items())),
+        *(
+            f"  {entity:<32} {n:>8} rows" if n else f"  {entity:<32}   static"
+            for entity, n in sorted(summary.rows.items())
+        ),
     ]
     return "\n".join(lines)

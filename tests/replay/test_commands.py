@@ -81,7 +81,7 @@ def test_bench_replay_runs_quick(rrd: Callable[[str], Path]) -> None:
     assert "replay" in load_benches()
     path = rrd("bench.rrd")  # the bench's own recording, kept for `rerun rrd verify`
     rows = measure(BenchConfig(quick=True), path.parent)
-    assert [r.bench for r in rows] == ["replay"]
+    assert [r.bench for r in rows] == ["replay", "replay"]
     assert rows[0].ours > 0 and rows[0].baseline > 0
     assert not rows[0].higher_is_better
 

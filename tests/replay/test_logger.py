@@ -33,10 +33,12 @@ def run(task_id: str, agent, episodes: int, path: Path, config: LoggerConfig | N
     return results, recorder
 
 
-def test_2d_run_reads_back_with_every_step_and_episode(rrd: Callable[[str], Path]) -> None:
+@pytest.mark.parametrize("batch_steps", [1, 300, 5000])
+def test_2d_run_reads_back_with_every_step_and_episode(rrd: Callable[[str], Path], batch_steps: int) -> None:
     path = rrd("run.rrd")
     task = pipeline.tasks.get_spec("mc2d-standard")
-    results, recorder = run("mc2d-standard", BangBangAgent(task), 3, path)
+    config = LoggerConfig(batch_steps=batch_steps)  # every episode alone, in pairs, all at close
+    results, recorder = run("mc2d-standard", BangBangAgent(task), 3, path, config)
     total = sum(r.steps for r in results)
     summary = read_summary(path)
     assert summary.application_id == "timbrel"
@@ -58,8 +60,8 @@ def test_2d_run_reads_back_with_every_step_and_episode(rrd: Callable[[str], Path
     steps = columns(path, "episode/steps")
     assert steps["episode"] == [0, 1, 2]
     assert [s[0] for s in steps["Scalars:scalars"]] == [r.steps for r in results]
-    labels = columns(path, "mountain/action")["Arrows2D:labels"]
-    assert {lab[0] for lab in labels} <= set(task.action_names)
+    classes = columns(path, "mountain/action")["Arrows2D:class_ids"]
+    assert [c[0] for c in classes] == [t.action for _, _, t in recorder.rows]
 
 
 def test_3d_run_draws_the_surface_and_the_car_on_it(rrd: Callable[[str], Path]) -> None:
