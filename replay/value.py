@@ -29,6 +29,12 @@ def log_value(rec: rr.RecordingStream, q: np.ndarray, ep: EpisodeLog) -> None:
     set_time(rec, ep.episode, ep.first_step)
     v = q.max(axis=-1)
     rec.log("plane/value", rr.Image(colorize(v), draw_order=-10.0))
+
+
+def log_value_range(rec: rr.RecordingStream, q: np.ndarray, ep: EpisodeLog) -> None:
+    """`plane/value/range`: what the image's darkest and brightest colours stand for."""
+    set_time(rec, ep.episode, ep.first_step)
+    v = q.max(axis=-1)
     rec.log("plane/value/range", rr.TextDocument(f"V from {v.min():.4g} (dark) to {v.max():.4g} (bright)"))
 
 
@@ -84,6 +90,7 @@ def log_snapshot(
     u_values, v_values = plane.pixel_centres()
     q, status = slice_plane(snap, plane.u, plane.v, u_values, v_values)
     log_value(rec, q, ep)
+    log_value_range(rec, q, ep)
     log_status(rec, task, status, ep)
     log_status_fractions(rec, snap, ep)
     log_plane_sources(rec, plane, snap, ep)
