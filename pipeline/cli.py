@@ -34,9 +34,19 @@ def cmd_tasks(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from pipeline.experiments.demo import DemoConfig, main
 
-    main(DemoConfig(seed=args.seed))
+    cfg = DemoConfig(
+        out=Path(args.out),
+        source_episodes=args.source_episodes,
+        target_episodes=args.target_episodes,
+        seeds=tuple(range(args.seed, args.seed + args.trials)),
+        rerun=not args.no_rerun,
+        progress=not args.no_progress,
+    )
+    main(cfg)
     return 0
 
 
@@ -74,6 +84,8 @@ def cmd_learn(args: argparse.Namespace) -> int:
         options=options,
         progress=not args.no_progress,
         record=Path(args.record) if args.record else None,
+        source=Path(args.source) if args.source else None,
+        mapping=Path(args.mapping) if args.mapping else None,
     )
     if args.trials:
         summary = main_trials(cfg, args.trials)
@@ -214,8 +226,19 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("tasks", help="list the Mountain Car tasks, their variables, actions and physics")
     p.set_defaults(func=cmd_tasks)
 
-    p = sub.add_parser("demo", help="run the main job end to end in a few minutes")
-    p.add_argument("--seed", type=int, default=0, help="seed of the run (default: 0)")
+    p = sub.add_parser(
+        "demo",
+        help="record a source task, transfer to the target, compare, plot and replay (a few minutes)",
+        description="Record mc2d-standard with Fitted R-MAX, learn mc3d with and without TIMBREL on the same "
+        "seeds, print a comparison table, save OUT/comparison.png and write OUT/timbrel.rrd.",
+    )
+    p.add_argument("--out", default="demo-out", help="output folder, overwritten (default: demo-out)")
+    p.add_argument("--source-episodes", type=int, default=100, help="source episodes (default: 100)")
+    p.add_argument("--target-episodes", type=int, default=30, help="target episodes per trial (default: 30)")
+    p.add_argument("--trials", type=int, default=2, help="target trials per condition (default: 2)")
+    p.add_argument("--seed", type=int, default=0, help="first seed; trials use SEED.. (default: 0)")
+    p.add_argument("--no-rerun", action="store_true", help="do not write the rerun recording")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser(
@@ -263,6 +286,17 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="also write every observed instance as a dataset (Parquet + MCAP) in DIR "
         "(with --trials: DIR/seed-K)",
+    )
+    p.add_argument(
+        "--source",
+        metavar="DIR",
+        help="TIMBREL: a recorded source-task dataset (timbrel record); its translated instances fill in "
+        "the models of (x, a) that the target's own data cannot yet estimate",
+    )
+    p.add_argument(
+        "--mapping",
+        metavar="FILE",
+        help="inter-task mapping TOML for --source (default: the built-in mapping for the two tasks)",
     )
     p.add_argument("--agent", default="fitted-rmax", help="agent name (default: fitted-rmax)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -26,7 +26,7 @@ SourceBuilder = Callable[[TaskSpec, Path, Path | None], InstanceSource]
 HOOKS: dict[str, Callable[..., Any]] = {}
 """`record` -> SourceRecorder, `build` -> SourceBuilder, once the modules providing them are merged."""
 
-_MODULES: tuple[str, ...] = ()
+_MODULES: tuple[str, ...] = ("pipeline.experiments.sources",)
 """Modules that register hooks here (the store's recorder, the transfer stage)."""
 
 

@@ -55,10 +55,20 @@ class LearnConfig:
     """Show a tqdm progress bar."""
     record: Path | None = None
     """Also write every observed instance as a dataset there (`pipeline.store`); None: don't."""
+    source: Path | None = None
+    """TIMBREL: a source-task dataset whose translated instances fill in where own data fall short."""
+    mapping: Path | None = None
+    """Inter-task mapping file for `source`; None: the built-in one for the two tasks."""
+    rerun: Path | None = None
+    """Also log the run to this rerun recording (.rrd); None: rerun is never imported."""
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
         self.record = None if self.record is None else Path(self.record)
+        self.source = None if self.source is None else Path(self.source)
+        self.mapping = None if self.mapping is None else Path(self.mapping)
+        if self.mapping is not None and self.source is None:
+            raise ValueError("a mapping file needs a source dataset (--source DIR)")
         if self.episodes < 1:
             raise ValueError(f"episodes must be >= 1, got {self.episodes}")
         tasks.get_spec(self.task)  # a clear error for an unknown task
@@ -67,13 +77,16 @@ class LearnConfig:
 def main(cfg: LearnConfig, source: InstanceSource | None = None) -> list[EpisodeResult]:
     """Run the trial, write the run folder, and return the episode results."""
     spec = tasks.get_spec(cfg.task)
+    if source is None and cfg.source is not None:
+        from pipeline.transfer import index_dataset
+
+        source = index_dataset(cfg.source, spec, cfg.mapping)
     agent = make_agent(cfg.agent, spec, cfg.seed, cfg.options, source)
     env = tasks.make(cfg.task, seed=cfg.seed)
     cfg.out.mkdir(parents=True, exist_ok=True)
     (cfg.out / "task.json").write_text(spec.to_json())
-    learn = {**asdict(cfg), "out": str(cfg.out), "record": None if cfg.record is None else str(cfg.record)}
-    config = {"learn": learn, "agent": agent.params()}
-    (cfg.out / "config.json").write_text(json.dumps(config, indent=2))
+    config = {"learn": asdict(cfg), "agent": agent.params()}
+    (cfg.out / "config.json").write_text(json.dumps(config, indent=2, default=str))  # paths as strings
     results: list[EpisodeResult] = []
     goals = 0
     bar = tqdm(total=cfg.episodes, desc=f"{cfg.agent} {cfg.task}", unit="ep", disable=not cfg.progress)
@@ -88,6 +101,10 @@ def main(cfg: LearnConfig, source: InstanceSource | None = None) -> list[Episode
             )
             hooks.append(Recorder(writer))
             first = writer.first_episode
+        if cfg.rerun is not None:
+            from replay import open_logger  # the optional logging hook; `pipeline` never imports it otherwise
+
+            hooks.append(stack.enter_context(open_logger(cfg.rerun, spec, agent=agent)))
         for result in run_trial(env, agent, cfg.episodes, cfg.seed, hooks, first):
             results.append(result)
             goals += result.goal

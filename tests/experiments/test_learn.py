@@ -93,3 +93,26 @@ def test_learn_records_every_instance_as_a_dataset(tmp_path: Path) -> None:
     info = timbrel("inspect", str(ds))
     assert info.returncode == 0, info.stderr
     assert f"transitions  {steps}" in info.stdout and "fitted-rmax" in info.stdout
+
+
+def test_learn_with_a_source_uses_translated_instances(tmp_path: Path) -> None:
+    source = tmp_path / "source"
+    done = timbrel(
+        "record", "--task", "mc2d-standard", "--agent", "fitted-rmax", "--episodes", "2", "--out", str(source)
+    )
+    assert done.returncode == 0, done.stderr
+    out = tmp_path / "run"
+    done = timbrel("learn", "--task", "mc3d", "--episodes", "1", "--source", str(source), "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    row = pq.read_table(out / "episodes.parquet").to_pylist()[0]
+    assert row["source_rows"] > 0 and row["source_instances"] >= row["source_rows"]
+    assert json.loads((out / "config.json").read_text())["learn"]["source"] == str(source)
+    # A source whose task has no mapping to the target, and a mapping without a source: one-line errors.
+    for args, message in [
+        (("--task", "mc2d-highpower", "--source", str(source)), "mapping"),
+        (("--task", "mc3d", "--mapping", str(tmp_path / "m.toml")), "needs a source dataset"),
+        (("--task", "mc3d", "--source", str(tmp_path / "nowhere")), "nowhere"),
+    ]:
+        bad = timbrel("learn", "--episodes", "1", "--out", str(tmp_path / "bad"), *args)
+        assert bad.returncode == 2, bad.stdout
+        assert message in bad.stderr and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
