@@ -209,6 +209,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     cfg = ExperimentConfig(
         name=args.name, trials=args.trials, episodes=args.episodes, out=Path(args.out), seed=args.seed,
         backend=backend, checkpoint_seconds=args.checkpoint_seconds, only=tuple(args.only or ()),
+        rmax_options=_parse_options(args.set),
     )  # fmt: skip
     main(cfg)
     return 0
@@ -357,6 +358,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--checkpoint-seconds", type=float, default=120.0,
         help="pickle each running trial's agent and task this often, so a rerun continues it after a kill "
         "(default: 120; 0: never, a killed trial restarts)",
+    )  # fmt: skip
+    p.add_argument(
+        "--set", action="append", default=[], metavar="NAME=VALUE",
+        help="override a Fitted R-MAX config field in every target Fitted R-MAX condition, e.g. "
+        "--set breadth=0.3 (repeatable; sources keep their defaults); results differ: use a new --out",
     )  # fmt: skip
     p.set_defaults(func=cmd_experiment)
     return parser

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from pipeline.agents import AGENTS
 from pipeline.experiments.backends import BackendConfig, Progress, run_jobs
@@ -44,14 +45,20 @@ class ExperimentConfig:
     """Run only these conditions (labels or folder names); empty: all. The report still shows every one."""
     checkpoint_seconds: float = 120.0
     """A running trial pickles its agent and task at most this often, to resume after a kill (0: never)."""
+    rmax_options: dict[str, Any] = field(default_factory=dict)
+    """Fitted R-MAX config fields overriding those of every target Fitted R-MAX condition (not sources)."""
 
 
 def _conditions(exp: Experiment, cfg: ExperimentConfig) -> tuple[Condition, ...]:
+    conditions = tuple(
+        dataclasses.replace(c, options={**c.options, **cfg.rmax_options}) if c.agent == "fitted-rmax" else c
+        for c in exp.conditions
+    )
     if cfg.episodes is None:
-        return exp.conditions
+        return conditions
     if cfg.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {cfg.episodes}")
-    return tuple(dataclasses.replace(c, episodes=cfg.episodes) for c in exp.conditions)
+    return tuple(dataclasses.replace(c, episodes=cfg.episodes) for c in conditions)
 
 
 def check_available(exp: Experiment, conditions: tuple[Condition, ...]) -> None:

@@ -96,7 +96,9 @@ def test_killed_experiment_resumes_without_redoing_finished_trials(tmp_path: Pat
 
 @pytest.mark.parametrize("name", ["fig3", "fig4a", "fig5a", "fig5b"])
 def test_every_paper_figure_runs_a_tiny_budget_or_says_what_it_needs(tmp_path: Path, name: str) -> None:
-    out = timbrel_experiment(name, "--trials", "2", "--episodes", "5", "--out", str(tmp_path))
+    # A coarse 3^4 target grid keeps the paper's conditions (and their real 100-episode sources) cheap.
+    coarse = ("--set", "position_points=3", "--set", "velocity_points=3")
+    out = timbrel_experiment(name, "--trials", "2", "--episodes", "5", "--out", str(tmp_path), *coarse)
     if out.returncode == 0:  # the Fitted R-MAX and transfer stages are installed: the figure runs end to end
         report = (tmp_path / name / "report.md").read_text()
         assert "## Claim by claim" in report and (tmp_path / name / "curves.png").exists()

@@ -84,14 +84,19 @@ def test_partial_table_is_flushed_while_running(tmp_path: Path) -> None:
     assert partial.column("episode").to_pylist() == [0, 1] == outcome.columns["episode"]
 
 
-def test_transfer_condition_fails_clearly_until_the_hooks_exist(tmp_path: Path) -> None:
+def test_transfer_condition_with_an_agent_that_cannot_transfer_fails_clearly(tmp_path: Path) -> None:
     cond = Condition(
-        label="TIMBREL", task="mc3d", agent="sarsa", episodes=2, source=SourceRecipe("mc2d-standard", "sarsa")
+        label="TIMBREL",
+        task="mc3d",
+        agent="sarsa",
+        episodes=2,
+        source=SourceRecipe("mc2d-standard", "random", 2),
     )
     exp = Experiment(name="transfer", title="t", conditions=(cond,), baseline="TIMBREL", trials=1)
-    with pytest.raises(ValueError, match=r"needs TIMBREL \(pipeline.transfer\).*not available"):
+    with pytest.raises(ValueError, match=r"'sarsa' cannot use source instances"):
         run_experiment(exp, _cfg(tmp_path, workers=1))
-    assert not (tmp_path / "transfer" / "timbrel").exists()
+    assert not (tmp_path / "transfer" / "timbrel" / "trial-00.json").exists()
+    assert (tmp_path / "sources").exists()  # the source was recorded once, for the next try
 
 
 def test_process_pool_backend(tmp_path: Path) -> None:
