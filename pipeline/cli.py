@@ -74,6 +74,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
         options=options,
         progress=not args.no_progress,
         record=Path(args.record) if args.record else None,
+        rerun=Path(args.rerun) if args.rerun else None,
     )
     if args.trials:
         summary = main_trials(cfg, args.trials)
@@ -86,6 +87,8 @@ def cmd_learn(args: argparse.Namespace) -> int:
     first = f"first goal in episode {goals[0]}" if goals else "goal never reached"
     print(f"{len(results)} episodes, {sum(r.steps for r in results)} steps, {len(goals)} goals, {first}")
     print(f"wrote {cfg.out}/episodes.parquet, config.json, task.json, curve.png")
+    if cfg.rerun is not None:
+        print(f"wrote {cfg.rerun}; open it with `timbrel replay {cfg.rerun}`")
     return 0
 
 
@@ -130,6 +133,7 @@ def cmd_record(args: argparse.Namespace) -> int:
         mode=mode,
         formats=formats,
         progress=not args.quiet,
+        rerun=args.rerun,
     )
     try:
         m = record(cfg)
@@ -139,6 +143,8 @@ def cmd_record(args: argparse.Namespace) -> int:
         f"{args.out}: {m.episodes} episodes, {m.transitions} tuples, {m.goals} reached the goal "
         f"({', '.join(m.files)})"
     )
+    if cfg.rerun is not None:
+        print(f"wrote {cfg.rerun}; open it with `timbrel replay {cfg.rerun}`")
     return 0
 
 
@@ -266,6 +272,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--agent", default="fitted-rmax", help="agent name (default: fitted-rmax)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--rerun", metavar="FILE.rrd",
+        help="also log the run to a rerun recording (overwritten; with --trials: FILE-seed-K.rrd); "
+        "open it with `timbrel replay FILE.rrd`",
+    )  # fmt: skip
     p.set_defaults(func=cmd_learn)
 
     p = sub.add_parser(
@@ -353,6 +364,10 @@ def _add_store_commands(sub: argparse._SubParsersAction) -> None:
     mode.add_argument("--overwrite", action="store_true", help="replace the dataset in --out")
     p.add_argument("--format", choices=["parquet", "mcap", "both"], default="both", help="(default: both)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--rerun", type=Path, metavar="FILE.rrd",
+        help="also log the run to a rerun recording (overwritten); open it with `timbrel replay FILE.rrd`",
+    )  # fmt: skip
     p.set_defaults(func=cmd_record)
 
     p = sub.add_parser("inspect", help="summarize a dataset; --plot draws its state-space coverage")

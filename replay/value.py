@@ -46,14 +46,21 @@ def log_status(rec: rr.RecordingStream, task: TaskSpec, status: np.ndarray, ep: 
 
 
 def log_status_fractions(rec: rr.RecordingStream, snap: ValueSnapshot, ep: EpisodeLog) -> None:
-    """`agent/known_fraction` and `agent/source_fraction`: over the whole grid, every action."""
+    """`agent/known_fraction` and `agent/source_fraction`: over the whole grid, every action.
+
+    A fraction the agent already reports in its episode statistics (Fitted R-MAX's
+    `known_fraction`) is logged by `episode.log_stats` only, not twice.
+    """
     known = np.asarray(snap.known, dtype=bool)
     source = known & np.asarray(snap.from_source, dtype=bool)
     indexes = [
         rr.TimeColumn("episode", sequence=[ep.episode]),
         rr.TimeColumn("step", sequence=[ep.last_step]),
     ]
-    for path, value in (("agent/known_fraction", known.mean()), ("agent/source_fraction", source.mean())):
+    for name, value in (("known_fraction", known.mean()), ("source_fraction", source.mean())):
+        if name in ep.stats:
+            continue
+        path = f"agent/{name}"
         rec.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=[float(value)]))
 
 

@@ -20,6 +20,7 @@ from pipeline.agents.instances import InstanceSource
 from pipeline.agents.model import FittedModel
 from pipeline.agents.planner import bellman_residual, exact_sums, plan_worklist, value_iteration
 from pipeline.agents.rmax_config import FittedRMaxConfig, resolve_config
+from pipeline.agents.value_grid import ValueGrid, value_grid
 from pipeline.tasks.spec import TaskSpec
 
 
@@ -44,6 +45,8 @@ class FittedRMaxAgent:
         self._dirty: list[np.ndarray] = []
         self._steps = 0
         self._episode = {"backups": 0.0, "planning_calls": 0.0, "capped": 0.0}
+        # Source instances per row at the start of the episode running / just ended (for value_snapshot).
+        self._src_start = self._src_episode = self.model.nsrc.copy()
         if source is not None:  # rows filled from source data before any own instance
             self._dirty.append(np.flatnonzero(self.model.known.any(axis=0)))
             self.plan()
@@ -64,10 +67,23 @@ class FittedRMaxAgent:
     def end_episode(self) -> dict[str, float]:
         stats = {**self._episode, **self.model.stats()}
         self._episode = dict.fromkeys(self._episode, 0.0)
+        self._src_episode, self._src_start = self._src_start, self.model.nsrc.copy()
         return stats
 
     def params(self) -> dict[str, Any]:
         return {"preset": self.preset, "seed": self.seed, **self.cfg.to_dict()}
+
+    def value_snapshot(self) -> ValueGrid:
+        """Q, known and source flags over the grid as of the last planning call (drawn by `replay`).
+
+        Q(x, a) = C[x, a] + p_self V(x) is the planner's own value of the row (V_max where
+        unknown). The source instances reported are those the rows held at the start of the
+        last episode that ended (or of the one running, before any ended): own data only
+        ever displace them, so that is every one used in the episode.
+        """
+        m = self.model
+        q = np.where(m.qknown, self.C + m.pself * self.V[:, None], self.cfg.v_max)
+        return value_grid(m, q, self._src_episode)
 
     # --- planning -------------------------------------------------------------
     def plan(self) -> int:

@@ -29,6 +29,7 @@ from tqdm import tqdm
 from pipeline import tasks
 from pipeline.agents import make_agent
 from pipeline.agents.instances import InstanceSource
+from pipeline.experiments.rerun_hook import check_rerun_path, rerun_hooks
 from pipeline.experiments.runner import EpisodeResult, RunHook, run_trial
 
 COLUMNS = ("known_fraction", "backups", "planning_calls", "source_rows", "source_instances")
@@ -55,10 +56,13 @@ class LearnConfig:
     """Show a tqdm progress bar."""
     record: Path | None = None
     """Also write every observed instance as a dataset there (`pipeline.store`); None: don't."""
+    rerun: Path | None = None
+    """Also log the run to this rerun recording (`.rrd`, overwritten; `replay`); None: don't."""
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
         self.record = None if self.record is None else Path(self.record)
+        self.rerun = check_rerun_path(self.rerun)
         if self.episodes < 1:
             raise ValueError(f"episodes must be >= 1, got {self.episodes}")
         tasks.get_spec(self.task)  # a clear error for an unknown task
@@ -72,13 +76,14 @@ def main(cfg: LearnConfig, source: InstanceSource | None = None) -> list[Episode
     cfg.out.mkdir(parents=True, exist_ok=True)
     (cfg.out / "task.json").write_text(spec.to_json())
     learn = {**asdict(cfg), "out": str(cfg.out), "record": None if cfg.record is None else str(cfg.record)}
+    learn["rerun"] = None if cfg.rerun is None else str(cfg.rerun)
     config = {"learn": learn, "agent": agent.params()}
     (cfg.out / "config.json").write_text(json.dumps(config, indent=2))
     results: list[EpisodeResult] = []
     goals = 0
     bar = tqdm(total=cfg.episodes, desc=f"{cfg.agent} {cfg.task}", unit="ep", disable=not cfg.progress)
     with bar, ExitStack() as stack:
-        hooks: list[RunHook] = []
+        hooks: list[RunHook] = rerun_hooks(stack, cfg.rerun, spec, agent, cfg.agent, cfg.seed)
         first = 0
         if cfg.record is not None:
             from pipeline.store import DatasetWriter, Recorder, RunInfo
@@ -143,7 +148,8 @@ def main_trials(cfg: LearnConfig, trials: int) -> dict[str, Any]:
     first: list[int] = []
     for seed in range(trials):
         record = None if cfg.record is None else cfg.record / f"seed-{seed}"
-        results = main(replace(cfg, seed=seed, out=cfg.out / f"seed-{seed}", record=record))
+        rerun = None if cfg.rerun is None else cfg.rerun.with_name(f"{cfg.rerun.stem}-seed-{seed}.rrd")
+        results = main(replace(cfg, seed=seed, out=cfg.out / f"seed-{seed}", record=record, rerun=rerun))
         steps.append([r.steps for r in results])
         first.append(next((r.episode + 1 for r in results if r.goal), 0))
     summary = summarize(steps, first)

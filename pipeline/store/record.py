@@ -5,6 +5,7 @@ timbrel record --task mc2d-standard --agent random --episodes 100 --seed 0 --out
 
 from __future__ import annotations
 
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -12,7 +13,8 @@ from tqdm import tqdm
 
 from pipeline import tasks
 from pipeline.agents import make_agent
-from pipeline.experiments.runner import run_trial
+from pipeline.experiments.rerun_hook import check_rerun_path, rerun_hooks
+from pipeline.experiments.runner import RunHook, run_trial
 from pipeline.store.manifest import Manifest
 from pipeline.store.writer import FORMATS, DatasetWriter, Mode, Recorder, RunInfo
 
@@ -39,8 +41,11 @@ class RecordConfig:
     """Show a progress bar."""
     options: dict[str, object] = field(default_factory=dict)
     """Agent options (its config fields by name)."""
+    rerun: Path | None = None
+    """Also log the run to this rerun recording (`.rrd`, overwritten; `replay`); None: don't."""
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "rerun", check_rerun_path(self.rerun))
         if self.episodes < 1:
             raise ValueError(f"--episodes must be at least 1, got {self.episodes}")
 
@@ -55,10 +60,14 @@ def record(cfg: RecordConfig) -> Manifest:
     env = tasks.make(cfg.task)
     agent = make_agent(cfg.agent, spec, cfg.seed, cfg.options or None)
     run = RunInfo(spec, cfg.agent, agent.params(), cfg.seed)
-    with DatasetWriter(cfg.out, run, formats=cfg.formats, mode=cfg.mode) as writer:
+    with DatasetWriter(cfg.out, run, formats=cfg.formats, mode=cfg.mode) as writer, ExitStack() as stack:
+        hooks: list[RunHook] = [
+            Recorder(writer),
+            *rerun_hooks(stack, cfg.rerun, spec, agent, cfg.agent, cfg.seed),
+        ]
         bar = tqdm(total=cfg.episodes, unit="episode", disable=not cfg.progress, desc=f"record {cfg.task}")
         try:
-            trial = run_trial(env, agent, cfg.episodes, cfg.seed, [Recorder(writer)], writer.first_episode)
+            trial = run_trial(env, agent, cfg.episodes, cfg.seed, hooks, writer.first_episode)
             for result in trial:
                 bar.update()
                 bar.set_postfix(steps=result.steps, goal=result.goal)
