@@ -31,7 +31,7 @@ from replay import scene
 from replay.blueprint import default_blueprint
 from replay.episode import EpisodeLog, Episodes, log_episodes
 from replay.snapshot import ValueSnapshot, check_snapshot
-from replay.value import log_snapshot
+from replay.value import PlaneImages, log_plane_images, log_snapshot
 
 
 @dataclass(frozen=True)
@@ -96,6 +96,8 @@ class RerunLogger:
         self._transitions: list[Transition] = []
         """The episode in progress: one append per step, nothing else."""
         self._finished: list[EpisodeLog] = []
+        self._images: list[PlaneImages] = []
+        """Value images and status maps of the finished episodes, sent with their batch."""
         self._finished_steps = 0
         self._episode: int | None = None
         self._closed = False
@@ -144,7 +146,7 @@ class RerunLogger:
         if self._closed:
             raise RuntimeError(f"rerun recording {self.path} is closed")
         if snapshot is not None:
-            log_snapshot(self.rec, self.task, self.plane, snapshot, ep)
+            self._images.append(log_snapshot(self.rec, self.task, self.plane, snapshot, ep))
         self._finished.append(ep)
         self._finished_steps += ep.steps
         self.episodes += 1
@@ -155,7 +157,8 @@ class RerunLogger:
     def flush(self) -> None:
         """Send the finished episodes that wait for their batch."""
         log_episodes(self.rec, self.task, self.plane, Episodes(self._finished))
-        self._finished, self._finished_steps = [], 0
+        log_plane_images(self.rec, self.task, self._images)
+        self._finished, self._finished_steps, self._images = [], 0, []
 
     def close(self) -> None:
         """Write any unfinished episode, flush and finalize the file; idempotent."""

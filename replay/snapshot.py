@@ -118,11 +118,13 @@ def nearest(points: np.ndarray, values: np.ndarray) -> np.ndarray:
 def slice_plane(
     snap: ValueSnapshot, u: str, v: str, u_values: np.ndarray, v_values: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Q and status sampled at plane pixels (nearest grid point), other variables at zero.
+    """V = max_a Q and the status sampled at plane pixels (nearest grid point), other variables at zero.
 
-    Returns `q` (len(v_values), len(u_values), n_actions) and the status class
-    ids of the same shape (`OPTIMISTIC`, `KNOWN`, `SOURCE`). Zero is the
-    velocity slice of the 3D tasks' position plane.
+    Returns V (len(v_values), len(u_values)) and the status class ids
+    (len(v_values), len(u_values), n_actions) (`OPTIMISTIC`, `KNOWN`,
+    `SOURCE`). Zero is the velocity slice of the 3D tasks' position plane.
+    Both are computed on the grid first and then sampled: the grid is much
+    smaller than the image.
     """
     index: list[np.ndarray | int] = []
     for name, axis in zip(snap.variables, snap.axes, strict=True):
@@ -133,8 +135,8 @@ def slice_plane(
         else:
             index.append(int(nearest(axis, np.zeros(1))[0]))
     where = tuple(index)
-    q = np.asarray(snap.q)[where]
-    known = np.asarray(snap.known, dtype=bool)[where]
-    source = np.asarray(snap.from_source, dtype=bool)[where]
+    value = np.asarray(snap.q).max(axis=-1)[where]
+    known = np.asarray(snap.known, dtype=bool)
+    source = np.asarray(snap.from_source, dtype=bool)
     status = np.where(known, np.where(source, SOURCE, KNOWN), OPTIMISTIC).astype(np.uint8)
-    return q, status
+    return value, status[where]

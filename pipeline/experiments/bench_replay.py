@@ -1,29 +1,49 @@
-"""`timbrel bench replay`: the cost of logging a run to rerun.
+"""`timbrel bench replay`: the cost of logging a run to rerun (`--rerun FILE.rrd`).
 
-The same fixed agent runs the same episodes in this process, without hooks
-and with a `replay.RerunLogger` writing a `.rrd` file, interleaved, best of 5;
-the rows are the wall time and the CPU time (all threads) of both and their
-ratio (goal: logging costs at most 1.2x, i.e. the printed speed is >= 0.83x).
+The same agent runs the same episodes in this process, without hooks and with
+a `replay.RerunLogger` writing a `.rrd` file, interleaved, best of 5; the rows
+are the wall time and the CPU time (all threads) of both and their ratio
+(goal: logging costs at most 1.2x, i.e. the printed speed is >= 0.83x).
 
-For now the agent is the bang-bang policy, whose steps cost almost nothing, so
-this is a worst case for the logger's share; once Fitted R-MAX is merged it
-should replace it (the issue's goal is about learning time).
+Two agents: Fitted R-MAX learning from scratch (the issue's goal is about
+learning time; its value function and status maps are drawn every episode),
+and the bang-bang policy, whose steps cost almost nothing: the worst case for
+the logger's share.
 """
 
 from __future__ import annotations
 
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import gymnasium as gym
+
 from pipeline import tasks
-from pipeline.agents.simple import BangBangAgent
+from pipeline.agents import make_agent
+from pipeline.agents.base import Agent
 from pipeline.experiments.bench import BenchConfig, BenchRow, register_bench
 from pipeline.experiments.runner import RunHook, run_trial
 
 TASK = "mc2d-standard"
+
+
+@dataclass(frozen=True)
+class Case:
+    """One agent of the benchmark."""
+
+    agent: str
+    """Agent name in `pipeline.agents.AGENTS` (made fresh, with its task defaults, for every run)."""
+    episodes: int
+    """Episodes per run."""
+    quick_episodes: int
+    """Episodes per run with `--quick`."""
+
+
+CASES: tuple[Case, ...] = (Case("fitted-rmax", 20, 1), Case("bang-bang", 100, 3))
+"""The agents measured, Fitted R-MAX first (the row the goal is about)."""
 
 
 @dataclass(frozen=True)
@@ -34,23 +54,24 @@ class Timing:
     cpu: float
 
 
-def _run(episodes: int, seed: int, hooks: Sequence[RunHook]) -> None:
-    spec = tasks.get_spec(TASK)
-    for _ in run_trial(tasks.make(TASK, seed=seed), BangBangAgent(spec), episodes, seed, hooks):
-        pass
-
-
-def _timed(episodes: int, seed: int, folder: Path | None) -> Timing:
-    """A run without hooks, or (with a folder) logged to `folder / "bench.rrd"`, file closed included."""
+def _timed(make: Callable[[], Agent], episodes: int, seed: int, path: Path | None) -> Timing:
+    """A fresh agent run without hooks, or logged to `path` (file closed included); agent made untimed."""
     from replay import open_logger
 
+    spec = tasks.get_spec(TASK)
+    agent, env = make(), tasks.make(TASK, seed=seed)
     wall, cpu = time.perf_counter(), time.process_time()
-    if folder is None:
-        _run(episodes, seed, [])
+    if path is None:
+        _run(env, agent, episodes, seed, [])
     else:
-        with open_logger(folder / "bench.rrd", tasks.get_spec(TASK)) as logger:
-            _run(episodes, seed, [logger])
+        with open_logger(path, spec, agent=agent) as logger:
+            _run(env, agent, episodes, seed, [logger])
     return Timing(time.perf_counter() - wall, time.process_time() - cpu)
+
+
+def _run(env: gym.Env, agent: Agent, episodes: int, seed: int, hooks: Sequence[RunHook]) -> None:
+    for _ in run_trial(env, agent, episodes, seed, hooks):
+        pass
 
 
 @register_bench("replay")
@@ -60,15 +81,23 @@ def bench_replay(cfg: BenchConfig) -> list[BenchRow]:
 
 
 def measure(cfg: BenchConfig, folder: Path) -> list[BenchRow]:
-    """The benchmark, writing its recording to `folder / "bench.rrd"`."""
-    episodes, repeats = (3, 1) if cfg.quick else (100, 5)
-    _timed(1, cfg.seed, folder)  # warm up the task, the agent and rerun (import, first file)
+    """The benchmark, writing its recordings to `folder / "bench-<agent>.rrd"`."""
+    return [row for case in CASES for row in _measure_case(cfg, case, folder / f"bench-{case.agent}.rrd")]
+
+
+def _measure_case(cfg: BenchConfig, case: Case, path: Path) -> list[BenchRow]:
+    episodes, repeats = (case.quick_episodes, 1) if cfg.quick else (case.episodes, 5)
+    spec = tasks.get_spec(TASK)
+
+    def make() -> Agent:
+        return make_agent(case.agent, spec, cfg.seed)
+
+    _timed(make, 1, cfg.seed, path)  # warm up the task, the agent (numba) and rerun (import, first file)
     plain, logged = [], []
     for _ in range(repeats):  # interleaved, best of each: the machine's load drifts
-        plain.append(_timed(episodes, cfg.seed, None))
-        logged.append(_timed(episodes, cfg.seed, folder))
-    what = f"{TASK} bang-bang, {episodes} episodes"
-    note = "goal: with/without <= 1.2x (speed >= 0.83x); bang-bang until Fitted R-MAX lands"
+        plain.append(_timed(make, episodes, cfg.seed, None))
+        logged.append(_timed(make, episodes, cfg.seed, path))
+    what = f"{TASK} {case.agent}, {episodes} episodes"
     return [
         BenchRow(
             "replay",
@@ -78,7 +107,7 @@ def measure(cfg: BenchConfig, folder: Path) -> list[BenchRow]:
             "s",
             "the same run without --rerun",
             higher_is_better=False,
-            note=note,
+            note="goal: with/without <= 1.2x (speed >= 0.83x)",
         ),
         BenchRow(
             "replay",

@@ -14,7 +14,7 @@ from pipeline.agents.simple import BangBangAgent
 from pipeline.experiments.bench import BenchConfig
 from pipeline.experiments.runner import run_trial
 from replay import open_logger
-from replay.viewer import viewer_command
+from replay.viewer import read_summary, viewer_command
 
 
 def timbrel(*args: str) -> subprocess.CompletedProcess[str]:
@@ -79,11 +79,13 @@ def test_bench_replay_runs_quick(rrd: Callable[[str], Path]) -> None:
     from pipeline.experiments.bench_replay import measure
 
     assert "replay" in load_benches()
-    path = rrd("bench.rrd")  # the bench's own recording, kept for `rerun rrd verify`
-    rows = measure(BenchConfig(quick=True), path.parent)
-    assert [r.bench for r in rows] == ["replay", "replay"]
-    assert rows[0].ours > 0 and rows[0].baseline > 0
-    assert not rows[0].higher_is_better
+    paths = [rrd("bench-fitted-rmax.rrd"), rrd("bench-bang-bang.rrd")]  # kept for `rerun rrd verify`
+    rows = measure(BenchConfig(quick=True), paths[0].parent)
+    assert [r.bench for r in rows] == ["replay"] * 4
+    assert "fitted-rmax" in rows[0].what and "bang-bang" in rows[2].what
+    assert all(r.ours > 0 and r.baseline > 0 and not r.higher_is_better for r in rows)
+    assert all(p.is_file() for p in paths)
+    assert "/plane/value" in read_summary(paths[0]).rows  # Fitted R-MAX's value view is logged
 
 
 @pytest.mark.parametrize("task_id", ["mc2d-nogoal", "mc2d-highpower"])
