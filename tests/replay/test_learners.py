@@ -164,3 +164,17 @@ def test_value_snapshot_fits_the_3d_task() -> None:
     assert snap.variables == spec.variable_names  # x, x_dot, y, y_dot
     assert snap.q.shape == (3, 2, 3, 2, spec.n_actions)
     assert not snap.known.any() and np.all(snap.q == 0.0)
+
+
+def test_learn_trials_write_one_recording_per_seed(tmp_path: Path, rrd: Callable[[str], Path]) -> None:
+    from pipeline.experiments.learn import LearnConfig, main_trials
+
+    paths = [rrd("run-seed-0.rrd"), rrd("run-seed-1.rrd")]
+    cfg = LearnConfig(
+        task="mc2d-standard", episodes=1, out=tmp_path / "runs", options=TINY, progress=False,
+        rerun=tmp_path / "run.rrd",
+    )  # fmt: skip
+    main_trials(cfg, 2)
+    assert not (tmp_path / "run.rrd").exists()
+    for path in paths:
+        assert read_summary(path).episodes == 1
