@@ -29,6 +29,7 @@ from tqdm import tqdm
 from pipeline import tasks
 from pipeline.agents import make_agent
 from pipeline.agents.instances import InstanceSource
+from pipeline.experiments.rerun_hook import check_rerun_path, rerun_hooks
 from pipeline.experiments.runner import EpisodeResult, RunHook, run_trial
 
 COLUMNS = ("known_fraction", "backups", "planning_calls", "source_rows", "source_instances")
@@ -60,7 +61,7 @@ class LearnConfig:
     mapping: Path | None = None
     """Inter-task mapping file for `source`; None: the built-in one for the two tasks."""
     rerun: Path | None = None
-    """Also log the run to this rerun recording (.rrd); None: rerun is never imported."""
+    """Also log the run to this rerun recording (`.rrd`, overwritten); None: rerun is never imported."""
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
@@ -69,6 +70,7 @@ class LearnConfig:
         self.mapping = None if self.mapping is None else Path(self.mapping)
         if self.mapping is not None and self.source is None:
             raise ValueError("a mapping file needs a source dataset (--source DIR)")
+        self.rerun = check_rerun_path(self.rerun)
         if self.episodes < 1:
             raise ValueError(f"episodes must be >= 1, got {self.episodes}")
         tasks.get_spec(self.task)  # a clear error for an unknown task
@@ -91,7 +93,7 @@ def main(cfg: LearnConfig, source: InstanceSource | None = None) -> list[Episode
     goals = 0
     bar = tqdm(total=cfg.episodes, desc=f"{cfg.agent} {cfg.task}", unit="ep", disable=not cfg.progress)
     with bar, ExitStack() as stack:
-        hooks: list[RunHook] = []
+        hooks: list[RunHook] = rerun_hooks(stack, cfg.rerun, spec, agent, cfg.agent, cfg.seed)
         first = 0
         if cfg.record is not None:
             from pipeline.store import DatasetWriter, Recorder, RunInfo
@@ -101,10 +103,6 @@ def main(cfg: LearnConfig, source: InstanceSource | None = None) -> list[Episode
             )
             hooks.append(Recorder(writer))
             first = writer.first_episode
-        if cfg.rerun is not None:
-            from replay import open_logger  # the optional logging hook; `pipeline` never imports it otherwise
-
-            hooks.append(stack.enter_context(open_logger(cfg.rerun, spec, agent=agent)))
         for result in run_trial(env, agent, cfg.episodes, cfg.seed, hooks, first):
             results.append(result)
             goals += result.goal
@@ -160,7 +158,8 @@ def main_trials(cfg: LearnConfig, trials: int) -> dict[str, Any]:
     first: list[int] = []
     for seed in range(trials):
         record = None if cfg.record is None else cfg.record / f"seed-{seed}"
-        results = main(replace(cfg, seed=seed, out=cfg.out / f"seed-{seed}", record=record))
+        rerun = None if cfg.rerun is None else cfg.rerun.with_name(f"{cfg.rerun.stem}-seed-{seed}.rrd")
+        results = main(replace(cfg, seed=seed, out=cfg.out / f"seed-{seed}", record=record, rerun=rerun))
         steps.append([r.steps for r in results])
         first.append(next((r.episode + 1 for r in results if r.goal), 0))
     summary = summarize(steps, first)
