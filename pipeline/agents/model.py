@@ -202,13 +202,18 @@ class FittedModel:
         q = (state - self._low) / self._span
         out = np.empty(self.task.n_actions)
         c, g = self.cfg, self.grid
+        params = (self.b2, c.min_fraction, c.min_weight, c.threshold, c.v_max)
         for a, d in enumerate(self.data):
-            src = self._source_at(state, a) if self.source is not None else _NO_SOURCE
-            out[a] = _q_at(
-                q, (d.state, d.delta, d.reward, d.term, d.head, d.next, d.cells), src, V, g.points, g.strides,
-                (self.b2, c.min_fraction, c.min_weight, c.threshold, c.v_max), c.max_source_instances,
-                c.max_included,
-            )  # fmt: skip
+            data = (d.state, d.delta, d.reward, d.term, d.head, d.next, d.cells)
+            value, short = _q_at(q, data, _NO_SOURCE, V, g.points, g.strides, params, 0, c.max_included)
+            if short and self.source is not None and c.max_source_instances > 0:
+                # Own weight is short of the threshold: only now ask the source (the same answer as
+                # asking first, without a k-d tree query per action and step once own data suffice).
+                src = self._source_at(state, a)
+                value = _q_at(
+                    q, data, src, V, g.points, g.strides, params, c.max_source_instances, c.max_included
+                )[0]
+            out[a] = value
         return out
 
     def _source_at(self, state: np.ndarray, a: int) -> tuple[np.ndarray, ...]:
@@ -273,7 +278,8 @@ def _q_at(q, data, src, V, points, strides, params, max_src, k_cap):
     """Q(s, a) at the scaled continuous state q from own instances (and source ones below threshold).
 
     data = (states, deltas, rewards, terminated, bucket head, bucket next, cells);
-    params = (b^2, min_fraction, min_weight, threshold, V_max).
+    params = (b^2, min_fraction, min_weight, threshold, V_max). Returns (Q, whether the own instances
+    alone weigh less than the threshold).
     """
     states, deltas, rewards, terms, head, nxt, cells = data
     b2, min_fraction, min_weight, threshold, v_max = params
@@ -282,14 +288,15 @@ def _q_at(q, data, src, V, points, strides, params, max_src, k_cap):
     inc, total = bucket_nearest_first(q, states, head, nxt, cells, b2, min_fraction, min_weight, idx, dist)
     s_state, s_delta, s_reward, s_term = src
     n_src = 0
-    if total < threshold:
+    short = total < threshold
+    if short:
         for j in range(min(s_state.shape[0], max_src)):
             total += weight(np.sqrt(np.sum((s_state[j] - q) ** 2)), b2)
             n_src = j + 1
             if total >= threshold:
                 break
     if total < threshold:
-        return v_max
+        return v_max, short
     y = np.empty(q.shape[0])
     value = 0.0
     for j in range(inc + n_src):
@@ -300,4 +307,4 @@ def _q_at(q, data, src, V, points, strides, params, max_src, k_cap):
         if not (terms[i] if own else s_term[i]):
             y[:] = q + (deltas[i] if own else s_delta[i])
             value += p * interpolate(V, y, points, strides)
-    return value
+    return value, short

@@ -177,6 +177,7 @@ class SourceIndex:
         self._trees: dict[tuple[int, tuple[int, ...]], _Tree] = {}
         self._queries = 0
         self._translated = 0
+        self._last: dict[tuple[int, int], tuple[bytes, Neighbours, int]] = {}
         self._projections = tuple(_Projection.of(alt, mapping.source) for alt in mapping.alternatives)
         self._chi_a = tuple(mapping.source_action(a) for a in range(mapping.target.n_actions))
         self._warn_missing()
@@ -277,15 +278,24 @@ class SourceIndex:
         source_action = self._chi_a[action]
         if self.counts[source_action] == 0 or m == 0:
             return _empty(xs, k)
+        key = xs.tobytes() if m == 1 else b""
+        last = self._last.get((source_action, k))
+        if key and last is not None and last[0] == key:
+            # Target actions mapped onto one source action get the same answer at one state (a
+            # learner acting asks every action in turn): reuse it, the source never changes.
+            self._translated += last[2]
+            return last[1]
         dist, rows, alt_no, rank = self._candidates(xs, source_action, k)
         if len(self._projections) == 1:  # one tree's answer is already nearest first
             chosen_alt, chosen_rows = alt_no[None, :].repeat(m, axis=0), rows
         else:
             order = MERGES[self.config.merge](dist, rank)[:, :k]
             chosen_alt, chosen_rows = alt_no[order], np.take_along_axis(rows, order, 1)
-        neighbours = self._translate(xs, chosen_alt, chosen_rows)
+        neighbours = _pad(self._translate(xs, chosen_alt, chosen_rows), k)
         self._translated += chosen_rows.size
-        return _pad(neighbours, k)
+        if key:
+            self._last[(source_action, k)] = (key, neighbours, chosen_rows.size)
+        return neighbours
 
     def _translate(self, xs: np.ndarray, alt_no: np.ndarray, rows: np.ndarray) -> Neighbours:
         """χ^-1 of the chosen source rows, unmapped variables held at x_T (state and next state)."""

@@ -75,3 +75,14 @@ def test_source_instances_drop_out_as_own_data_arrive() -> None:
     assert np.all(own_w[partial] + 0.3 * used >= 1 - 1e-9)
     assert np.all(own_w[partial] + 0.3 * (used - 1) < 1)
     assert source.calls == [9, 9, 9]
+
+
+def test_acting_asks_the_source_only_for_actions_short_of_the_threshold() -> None:
+    source = StubSource(w=0.3)
+    agent = _agent(source)
+    raw = SPEC.unscale(agent.model.grid.states[4])
+    agent.observe(Transition(raw, 2, -1.0, raw + np.array([0.001, 0.0]), False, False))
+    source.calls.clear()
+    q = agent.model.evaluate(raw, agent.V)  # action 2's own instance weighs 1 here: no source needed
+    assert source.calls == [1, 1]  # actions 0 and 1 only
+    assert np.all(q < 0)

@@ -296,3 +296,21 @@ def test_terminal_flags(y: float, as_recorded: bool, at_target_goal: bool) -> No
     np.testing.assert_allclose(got.next_states[0, 0], [0.51, 0.021, y, 0.0])
     assert recorded.terminated[0, 0] == as_recorded
     assert got.terminated[0, 0] == at_target_goal
+
+
+def test_actions_sharing_a_source_action_get_the_same_answer_at_one_state() -> None:
+    index = SourceIndex(find_mapping(MC2D, MC3D), big_source())
+    x, other = np.array([[-0.5, 0.01, 0.2, -0.02]]), np.array([[0.3, -0.03, -0.9, 0.05]])
+    east = index.neighbours(x, MC3D.action_index("east"), 20)
+    north = index.neighbours(x, MC3D.action_index("north"), 20)  # both map onto Right: reused
+    assert north is east
+    assert index.stats.instances_translated == 2 * 20
+    moved = index.neighbours(other, MC3D.action_index("north"), 20)
+    fresh = SourceIndex(find_mapping(MC2D, MC3D), big_source()).neighbours(
+        other, MC3D.action_index("north"), 20
+    )
+    np.testing.assert_array_equal(moved.states, fresh.states)
+    np.testing.assert_array_equal(moved.next_states, fresh.next_states)
+    assert not np.array_equal(moved.states, east.states)
+    west = index.neighbours(x, MC3D.action_index("west"), 20)  # another source action: its own answer
+    assert west is not east and not np.array_equal(west.states, east.states)
