@@ -3,7 +3,7 @@
     timbrel replay DATASET_DIR --out run.rrd
 
 `tuples_to_recording(task, arrays, out)` is the whole conversion; it takes any
-object with the store's tuple columns (`TupleArrays`), so it does not depend on
+object with the store's tuple columns (`pipeline.store.TupleArrays`), so it does not depend on
 how the dataset was stored. `dataset_to_recording(path, out)` opens a dataset
 with `pipeline.store.open_dataset` (which checks it) and calls it.
 """
@@ -12,36 +12,14 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 from tqdm import tqdm
 
-from pipeline.store import open_dataset
+from pipeline.store import TupleArrays, open_dataset
 from pipeline.tasks.spec import TaskSpec
 from replay.episode import EpisodeLog
 from replay.logger import LoggerConfig, open_logger
-
-
-class TupleArrays(Protocol):
-    """The tuple columns of a dataset, one row per transition (`pipeline.store` returns these)."""
-
-    @property
-    def episode(self) -> np.ndarray: ...
-    @property
-    def step(self) -> np.ndarray: ...
-    @property
-    def state(self) -> np.ndarray: ...
-    @property
-    def action(self) -> np.ndarray: ...
-    @property
-    def reward(self) -> np.ndarray: ...
-    @property
-    def next_state(self) -> np.ndarray: ...
-    @property
-    def terminated(self) -> np.ndarray: ...
-    @property
-    def truncated(self) -> np.ndarray: ...
 
 
 def check_arrays(task: TaskSpec, arrays: TupleArrays, where: str) -> None:

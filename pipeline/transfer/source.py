@@ -8,26 +8,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 
+from pipeline.store.schema import TupleArrays
 from pipeline.tasks.spec import TaskSpec
-
-
-class TupleColumns(Protocol):
-    """The columns of the store's `TupleArrays` that the mapping stage reads."""
-
-    @property
-    def state(self) -> np.ndarray: ...
-    @property
-    def action(self) -> np.ndarray: ...
-    @property
-    def reward(self) -> np.ndarray: ...
-    @property
-    def next_state(self) -> np.ndarray: ...
-    @property
-    def terminated(self) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -71,7 +56,7 @@ class SourceInstances:
             )
 
     @classmethod
-    def of(cls, task: TaskSpec, arrays: TupleColumns, origin: str = "the source") -> SourceInstances:
+    def of(cls, task: TaskSpec, arrays: TupleArrays, origin: str = "the source") -> SourceInstances:
         """From the store's `TupleArrays` (or anything with the same columns), holding its arrays."""
         return cls(
             task, arrays.state, arrays.action, arrays.reward, arrays.next_state, arrays.terminated, origin
