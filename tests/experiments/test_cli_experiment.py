@@ -12,7 +12,6 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.agents import AGENTS
 from pipeline.experiments.backends import BackendConfig
 from pipeline.experiments.experiment import ExperimentConfig, run_experiment
 from pipeline.experiments.paper import SMOKE
@@ -33,14 +32,6 @@ def test_smoke_experiment_end_to_end(tmp_path: Path) -> None:
     assert "## Claim by claim" in report and "Bang-bang" in report
     again = timbrel_experiment(*args)
     assert again.returncode == 0 and "6 of 6 trials already finished" in again.stdout
-
-
-@pytest.mark.skipif("fitted-rmax" in AGENTS, reason="fitted-rmax is registered: fig3 really runs")
-def test_fig3_needs_fitted_rmax(tmp_path: Path) -> None:
-    out = timbrel_experiment("fig3", "--trials", "2", "--episodes", "5", "--out", str(tmp_path))
-    assert out.returncode == 2
-    assert "needs agent 'fitted-rmax'" in out.stderr and "Traceback" not in out.stderr
-    assert len(out.stderr.strip().splitlines()) == 1
 
 
 def test_bad_arguments_fail_in_one_line(tmp_path: Path) -> None:
