@@ -5,7 +5,10 @@ trial's per-episode table (`trial-k.parquet`, done marker `trial-k.json`),
 `curves.png`, `ttests.csv`, `success.csv`, `wall_time.csv` and `report.md`.
 Recorded source datasets go to `out/sources/`, shared by the experiments.
 Rerunning the same command resumes: finished trials are skipped, a trial that
-was running continues from its last checkpoint (or from its start).
+was running continues from its last checkpoint (or from its start). A trial
+another experiment in the same results folder already finished (same
+condition but for its label, same seed) is copied, not run again
+(`reuse.py`): Figure 3's Fitted R-MAX is the "No transfer" of 4a, 5a and 5b.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from pipeline.experiments.backends import BackendConfig, Progress, run_jobs
 from pipeline.experiments.hooks import hook
 from pipeline.experiments.paper import Experiment, resolve
 from pipeline.experiments.report import analyse
+from pipeline.experiments.reuse import reuse_twin
 from pipeline.experiments.trials import Condition, TrialJob, TrialOutcome, done_marker, finish
 
 
@@ -101,6 +105,7 @@ def plan(
     folder = cfg.out.resolve() / exp.name  # absolute: Ray workers may run elsewhere
     todo: list[TrialJob] = []
     done: list[TrialJob] = []
+    reused = 0
     for c in _selected(exp, conditions, cfg.only):
         for k in range(trials):
             job = TrialJob(
@@ -112,7 +117,12 @@ def plan(
                 cfg.flush_seconds,
                 cfg.checkpoint_seconds,
             )
-            (done if done_marker(job) is not None else todo).append(job)
+            finished = done_marker(job) is not None
+            if not finished and reuse_twin(job):
+                finished, reused = True, reused + 1
+            (done if finished else todo).append(job)
+    if reused:
+        print(f"{exp.name}: reused {reused} finished trial(s) of the same condition and seed from {cfg.out}")
     return conditions, todo, done
 
 

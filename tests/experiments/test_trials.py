@@ -171,3 +171,34 @@ def test_a_failing_trial_stops_the_experiment_with_its_error(tmp_path: Path) -> 
     with pytest.raises(ValueError, match="alpha must be > 0"):
         run_experiment(exp, _cfg(tmp_path, workers=2))
     assert not list((tmp_path / "bad").rglob("trial-*.json"))
+
+
+def test_a_trial_finished_by_another_experiment_is_reused_not_rerun(tmp_path: Path) -> None:
+    run_experiment(TINY, _cfg(tmp_path, workers=1))
+    bang = TINY.conditions[1]
+    other = Experiment(
+        name="other",
+        title="t",
+        conditions=(
+            dataclasses.replace(bang, label="Bang-bang again"),
+            dataclasses.replace(SMOKE.conditions[0]),
+        ),
+        baseline="Bang-bang again",
+        trials=2,
+    )
+    cfg = dataclasses.replace(_cfg(tmp_path, workers=1), name="other")
+    _, todo, done = plan(other, cfg)
+    # Bang-bang (3 episodes) is the same recipe: reused; Random has 20 episodes here, another recipe.
+    assert sorted(j.key for j in done) == ["bang-bang-again/trial-00", "bang-bang-again/trial-01"]
+    assert sorted(j.key for j in todo) == ["random/trial-00", "random/trial-01"]
+    folder = tmp_path / "other" / "bang-bang-again"
+    marker = json.loads((folder / "trial-01.json").read_text())
+    assert marker["reused_from"] == "tiny/bang-bang" and marker["seed"] == 1
+    assert marker["condition"]["label"] == "Bang-bang again"
+    original = pq.read_table(tmp_path / "tiny" / "bang-bang" / "trial-01.parquet")
+    assert pq.read_table(folder / "trial-01.parquet").column("steps").equals(original.column("steps"))
+    assert not (folder / "trial-01.starts").exists()  # never run here
+    # A twin with another seed is not a twin.
+    shifted = dataclasses.replace(cfg, seed=5)
+    _, todo, _ = plan(dataclasses.replace(other, name="third"), shifted)
+    assert {j.key for j in todo} >= {"bang-bang-again/trial-00", "bang-bang-again/trial-01"}
