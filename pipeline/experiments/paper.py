@@ -91,6 +91,12 @@ FIG4A = Experiment(
             (_T100.label, NO_TRANSFER),
             99 / 100,
         ),
+        Claim(
+            "Transfer takes fewer steps per episode over episodes 1-20 (the issue's test of Figure 4a)",
+            "early_mean",
+            (_T100.label, NO_TRANSFER),
+            20,
+        ),
         Claim("No transfer: 10 of 12 trials find the goal", "success", (NO_TRANSFER,), 10 / 12),
         Claim("Transfer: 12 of 12 trials find the goal", "success", (_T100.label,), 12 / 12),
         Claim("Transfer takes about twice the wall clock", "wall_ratio", (_T100.label, NO_TRANSFER), 2.0),

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
+import scipy.stats
 
 from pipeline.experiments import stats
 from pipeline.experiments.paper import Claim, Experiment
@@ -156,6 +157,18 @@ def early_only(claim: Claim, results: Results, window: int) -> tuple[str, bool |
         f"better at {int(better[:5].sum())} of the first 5 points, {int(late.sum())}/{len(late)} later points"
     )
     return text, bool(early_ok and late_share <= 0.1)
+
+
+@metric("early_mean")
+def early_mean(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
+    """Per-trial mean steps over the first `paper` episodes, Welch t-test; agrees if lower with p < 0.05."""
+    n = int(claim.paper)
+    a, b = (np.nanmean(results[label].steps[:, :n], axis=1) for label in claim.labels[:2])
+    if len(a) < 2 or len(b) < 2:
+        return f"needs 2 trials of each ({len(a)} and {len(b)})", None
+    test = scipy.stats.ttest_ind(a, b, equal_var=False)
+    text = f"{a.mean():.1f} vs {b.mean():.1f} steps per episode (Welch p = {test.pvalue:.3g})"
+    return text, bool(a.mean() < b.mean() and test.pvalue < 0.05)
 
 
 @metric("wall_ratio")

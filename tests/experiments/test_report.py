@@ -47,6 +47,11 @@ def test_metrics_measure_what_they_say() -> None:
     assert _measure("early_only", ("early", "base"), 2 / 5)[1] is True
     assert _measure("similar", ("early", "base"), 0.8)[0].startswith("no significant difference at")
     assert _measure("wall_ratio", ("early", "base"), 2.0) == ("2.10x (21 s vs 10 s per trial)", True)
+    text, agrees = _measure("early_mean", ("early", "base"), 20)
+    assert text.startswith("349.") and " vs 497.5 " in text and agrees is True
+    assert _measure("early_mean", ("base", "early"), 20)[1] is False  # higher, however significant
+    # Over episodes 1-60 the first 20 still differ, 21-60 do not: the means say so with a smaller gap.
+    assert _measure("early_mean", ("early", "base"), 60)[0].startswith("448.")
 
 
 def test_report_lists_claims_and_where_we_differ(tmp_path: Path) -> None:
