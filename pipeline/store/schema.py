@@ -148,19 +148,26 @@ class EpisodeIndex:
 
 def episode_bounds(t: TupleArrays, where: Path, first_episode: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """(first_row, length) of each run of equal `episode` values; ids must count up from `first_episode`."""
-    if len(t) == 0:
+    n = len(t)
+    if n == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    change = np.flatnonzero(np.diff(t.episode)) + 1
-    first = np.concatenate([[0], change]).astype(np.int64)
-    ids = t.episode[first]
+    ep = t.episode
+    change = np.flatnonzero(ep[1:] != ep[:-1])
+    first = np.empty(len(change) + 1, np.int64)
+    first[0] = 0
+    first[1:] = change + 1
+    ids = ep[first]
     expected = np.arange(first_episode, first_episode + len(first))
-    if not np.array_equal(ids, expected):
+    if (ids != expected).any():
         bad = int(np.flatnonzero(ids != expected)[0])
         raise DatasetError(
             f"{where}: episode ids must count up by one in row order, found episode {int(ids[bad])} "
             f"at row {int(first[bad])} where episode {int(expected[bad])} was expected; re-record the dataset"
         )
-    return first, np.diff(np.concatenate([first, [len(t)]])).astype(np.int64)
+    length = np.empty_like(first)
+    length[:-1] = first[1:] - first[:-1]
+    length[-1] = n - first[-1]
+    return first, length
 
 
 def check_finite(t: TupleArrays, where: Path) -> None:
@@ -180,10 +187,29 @@ def check_finite(t: TupleArrays, where: Path) -> None:
         )
 
 
-def _rows(a: np.ndarray) -> np.ndarray:
-    """Each row of a 2-D array as one opaque value: comparing rows compares their bytes, in one pass."""
-    a = np.ascontiguousarray(a)
-    return a.view(np.dtype((np.void, a.itemsize * a.shape[1]))).reshape(len(a))
+def _chain_breaks(t: TupleArrays, ends: np.ndarray) -> np.ndarray:
+    """(n,) bool: `next_state` of the row differs from `state` of the next row of its episode.
+
+    Compared as bytes (int64 views of the float64 values), flat, so one pass
+    over the arrays; episode ends are cleared afterwards on the few rows they are.
+    """
+    n, d = t.state.shape
+    a = np.ascontiguousarray(t.next_state).view(np.int64)[:-1]
+    b = np.ascontiguousarray(t.state).view(np.int64)[1:]
+    differs = (a != b).reshape(max(n - 1, 0), d)
+    differs[ends[:-1]] = False  # the last row of an episode has no next step to match
+    bad = np.zeros(n, dtype=bool)
+    if differs.any():
+        bad[:-1] = differs.any(axis=1)
+    return bad
+
+
+def _step_breaks(step: np.ndarray, first: np.ndarray, last: np.ndarray) -> np.ndarray:
+    """(n,) bool: the step is not 0 at an episode's first row, or not the previous step + 1 elsewhere."""
+    bad = np.zeros(len(step), dtype=bool)
+    bad[1:] = (step[1:] != step[:-1] + 1) & ~last[:-1]
+    bad[first] = step[first] != 0
+    return bad
 
 
 def check_structure(t: TupleArrays, where: Path, first_episode: int = 0) -> EpisodeIndex:
@@ -191,39 +217,32 @@ def check_structure(t: TupleArrays, where: Path, first_episode: int = 0) -> Epis
 
     Steps run 0..len-1; only the last transition of an episode is terminated or
     truncated, and it is one of them; `next_state` of step t equals `state` of
-    step t+1; states and rewards are finite.
+    step t+1; states and rewards are finite. Runs once per recorded episode, so
+    it keeps to a few whole-array operations.
     """
     check_finite(t, where)
     first, length = episode_bounds(t, where, first_episode)
-    n = len(t)
-    start, last = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
-    start[first] = True
-    last[first + length - 1] = True
-    counts_up = np.ones(n, dtype=bool)
-    counts_up[1:] = np.diff(t.step) == 1
+    ends = first + length - 1
+    last = np.zeros(len(t), dtype=bool)
+    last[ends] = True
     problems = (
+        (lambda: _step_breaks(t.step, first, last), "step does not count 0, 1, 2, ... within its episode"),
         (
-            np.where(start, t.step != 0, ~counts_up),
-            "step does not count 0, 1, 2, ... within its episode",
-        ),
-        (
-            (t.terminated | t.truncated) != last,
+            lambda: (t.terminated | t.truncated) != last,
             "terminated/truncated is set on a row that is not its episode's last",
         ),
-        (
-            ~last[:-1] & (_rows(t.next_state)[:-1] != _rows(t.state)[1:]),
-            "next_state differs from the state of the next step",
-        ),
+        (lambda: _chain_breaks(t, ends), "next_state differs from the state of the next step"),
     )
-    for bad, what in problems:
+    for find, what in problems:
+        bad = find()
         if bad.any():
-            row = int(np.flatnonzero(bad)[0])
+            row = int(np.argmax(bad))
             raise DatasetError(
                 f"{where}: {what} at row {row} (episode {int(t.episode[row])}, step {int(t.step[row])}); "
                 "the file is corrupt: run timbrel verify --repair on the dataset or re-record it"
             )
     ids = np.arange(first_episode, first_episode + len(first), dtype=np.int32)
-    return EpisodeIndex(ids, first, length, t.terminated[first + length - 1].copy())
+    return EpisodeIndex(ids, first, length, t.terminated[ends])
 
 
 def as_episodes(t: TupleArrays, first_episode: int, where: Path) -> tuple[TupleArrays, EpisodeIndex]:
@@ -234,7 +253,8 @@ def as_episodes(t: TupleArrays, first_episode: int, where: Path) -> tuple[TupleA
     if len(t) == 0:
         raise DatasetError(f"{where}: no transitions to write")
     cols = {k: np.ascontiguousarray(v, dtype=DTYPES[k]) for k, v in t.columns().items()}
-    starts = np.flatnonzero(np.diff(cols["episode"])) + 1
+    ep = cols["episode"]
+    starts = np.flatnonzero(ep[1:] != ep[:-1]) + 1
     if starts.size == 0:  # one episode, as when recording
         cols["episode"] = np.full(len(t), first_episode, dtype=np.int32)
     else:
