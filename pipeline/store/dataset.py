@@ -4,21 +4,25 @@
     ds.manifest.task.variable_names          # ('x', 'x_dot')
     t = ds.arrays(action=2, episodes=[0, 1])  # TupleArrays of NumPy arrays
 
-Opening checks the manifest (present, known schema version, complete) and the
-size and SHA-256 of each file before it is read, so a damaged dataset gives a
-`DatasetError` naming the file and the fix, never a wrong answer.
+Opening checks the manifest (present, known schema version, complete); every
+read checks the file's size, and its SHA-256 before anything is returned, so a
+damaged dataset gives a `DatasetError` naming the file and the fix, never a
+wrong answer. The SHA-256 is computed once per file version in a process and
+then trusted while the file's stamp (size, mtime, ctime, inode) is unchanged
+(`checksums.py`); `timbrel verify` hashes every file every time.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from pipeline.store.manifest import Manifest, read_manifest, sha256
+from pipeline.store import checksums
+from pipeline.store.manifest import Manifest, read_manifest
 from pipeline.store.schema import MANIFEST, DatasetError, EpisodeIndex, TupleArrays, check_finite
 from pipeline.store.storage import get_storage
 
@@ -31,8 +35,8 @@ class Dataset:
     """The folder."""
     manifest: Manifest
     """Its manifest."""
-    verified: set[str] = field(default_factory=set)
-    """Data files whose checksum has been checked since opening."""
+    rehash: bool = False
+    """Hash a file at every read (`timbrel verify`), not once per file version and process."""
 
     @property
     def episodes(self) -> EpisodeIndex:
@@ -70,14 +74,14 @@ class Dataset:
         return path
 
     def _check_sha256(self, path: Path) -> None:
-        if path.name in self.verified:
-            return
-        if sha256(path) != self.manifest.files[path.name].sha256:
+        if not checksums.matches(path, self.manifest.files[path.name].sha256, self.rehash):
             raise DatasetError(
                 f"{path}: checksum mismatch with {self.path / MANIFEST} (the file changed since it was "
                 f"written); run timbrel verify --repair {self.path}"
             )
-        self.verified.add(path.name)
+
+    def _hash_needed(self, path: Path) -> bool:
+        return self.rehash or not checksums.is_remembered(path, self.manifest.files[path.name].sha256)
 
     def arrays(
         self,
@@ -94,13 +98,20 @@ class Dataset:
         storage = get_storage(fmt)
         path = self._check_size(fmt)
         task = self.manifest.task
-        # Hash while the file is decoded (both release the GIL); nothing is returned before it matches.
-        with ThreadPoolExecutor(max_workers=1) as pool:
-            checked = pool.submit(self._check_sha256, path)
-            try:
-                t = storage.read(path, task) if episodes is None else self._read_episodes(episodes, fmt)
-            finally:
-                checked.result()
+        read = (
+            (lambda: storage.read(path, task))
+            if episodes is None
+            else lambda: self._read_episodes(episodes, fmt)
+        )
+        if not self._hash_needed(path):
+            t = read()
+        else:  # hash while the file is decoded (both release the GIL); nothing is returned before it matches
+            with ThreadPoolExecutor(max_workers=1) as pool:
+                checked = pool.submit(self._check_sha256, path)
+                try:
+                    t = read()
+                finally:
+                    checked.result()
         if episodes is None and len(t) != self.manifest.transitions:
             raise DatasetError(
                 f"{path}: {len(t)} tuples where {self.path / MANIFEST} says {self.manifest.transitions}; "
@@ -123,8 +134,11 @@ class Dataset:
         return t.take(rows)
 
 
-def open_dataset(path: Path | str, check: bool = True) -> Dataset:
-    """Open a dataset folder; with `check`, refuse an incomplete one (see `timbrel verify --repair`)."""
+def open_dataset(path: Path | str, check: bool = True, rehash: bool = False) -> Dataset:
+    """Open a dataset folder; with `check`, refuse an incomplete one (see `timbrel verify --repair`).
+
+    With `rehash`, every read hashes its file again instead of trusting an earlier check of it.
+    """
     folder = Path(path)
     manifest = read_manifest(folder)
     if check and not manifest.complete:
@@ -132,4 +146,4 @@ def open_dataset(path: Path | str, check: bool = True) -> Dataset:
             f"{folder}: incomplete dataset (its recording was interrupted or is still running); "
             f"run timbrel verify --repair {folder} to keep every finished episode"
         )
-    return Dataset(folder, manifest)
+    return Dataset(folder, manifest, rehash=rehash)

@@ -33,6 +33,7 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
 
 from pipeline.store import proto
+from pipeline.store.manifest import FileEntry, sha256
 from pipeline.store.mcap_chunks import read_transitions
 from pipeline.store.schema import DatasetError, EpisodeIndex, TupleArrays, empty_tuples
 from pipeline.store.storage import FileInfo, register_storage
@@ -59,8 +60,8 @@ _READ_ERRORS = (
 class McapJournalWriter:
     """Streams one chunk per episode: its transitions, then its `/episodes` message."""
 
-    def __init__(self, folder: Path, task: TaskSpec, filename: str, journal: str) -> None:
-        self.task = task
+    def __init__(self, folder: Path, info: FileInfo, filename: str, journal: str) -> None:
+        self.task = task = info.task
         self.final = folder / filename
         self.path = folder / journal
         self.file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115  (closed by close/abort)
@@ -104,12 +105,12 @@ class McapJournalWriter:
         if not self.file.closed:
             self.file.close()
 
-    def close(self, info: FileInfo) -> Path:
+    def close(self, info: FileInfo) -> FileEntry:
         self.writer.add_metadata("timbrel.manifest", {k: json.dumps(v) for k, v in info.extra.items()})
         self.writer.finish()
         self.file.close()
         os.replace(self.path, self.final)
-        return self.final
+        return FileEntry("mcap", self.final.stat().st_size, sha256(self.final))
 
 
 def task_metadata(task: TaskSpec) -> dict[str, str]:
@@ -134,8 +135,8 @@ class McapStorage:
     filename = "tuples.mcap"
     journal = "tuples.mcap.journal"
 
-    def writer(self, folder: Path, task: TaskSpec) -> McapJournalWriter:
-        return McapJournalWriter(folder, task, self.filename, self.journal)
+    def writer(self, folder: Path, info: FileInfo) -> McapJournalWriter:
+        return McapJournalWriter(folder, info, self.filename, self.journal)
 
     def read(self, path: Path, task: TaskSpec) -> TupleArrays:
         return self._read(path, task, None, None)

@@ -2,18 +2,26 @@
 
 Columns: `episode` int32, `step` int32, `state` fixed_size_list<double>[d],
 `action` int8, `reward` double, `next_state` fixed_size_list<double>[d],
-`terminated` bool, `truncated` bool; the task, its variable and action names
-go into the key-value metadata.
+`terminated` bool, `truncated` bool. The task, its variable and action names
+and the agent are in the Arrow schema's metadata (`pq.read_schema(path).metadata`);
+the manifest summary, known only at close, is in the file's key-value metadata
+(`pq.read_metadata(path).metadata`, DuckDB's `parquet_kv_metadata`).
 
 Crash safety. A Parquet footer is only written when the file is closed, so a
 Parquet file cut by `kill -9` is unreadable. While recording, the writer
 therefore streams each finished episode as one record batch into an Arrow IPC
 stream, `tuples.parquet.journal`, and flushes it to the OS; a killed stream is
-readable up to its last whole batch. `close()` writes `tuples.parquet` from the
-journal in one pass (atomically, via a temporary name) and deletes the
-journal; `timbrel verify --repair` does the same for the journal a crash left.
-Each `write_episodes` call (one episode when recording) is one batch, so a
-batch is either whole on disk or dropped by the recovery.
+readable up to its last whole batch, and `timbrel verify --repair` rebuilds
+the dataset from it. Each `write_episodes` call (one episode when recording)
+is one batch, so a batch is either whole on disk or dropped by the recovery.
+
+The Parquet file itself is written alongside, as `tuples.parquet.tmp`: the
+episodes are buffered into row groups of `ROW_GROUP_ROWS` rows, each encoded
+on a worker thread (`row_groups.py`) as soon as it fills, so that `close()`
+only encodes the last group, writes the footer and renames the file; the
+SHA-256 is computed from the bytes as they are written. A crash leaves the
+`.tmp` file without a footer; nothing reads it, the journal is the copy that
+counts.
 """
 
 from __future__ import annotations
@@ -22,19 +30,29 @@ import json
 import os
 from functools import cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from pipeline.store.manifest import FileEntry
+from pipeline.store.row_groups import RowGroupWriter
 from pipeline.store.schema import COLUMNS, DatasetError, EpisodeIndex, TupleArrays, empty_tuples
 from pipeline.store.storage import FileInfo, register_storage
 from pipeline.tasks.spec import TaskSpec
 
-ROW_GROUP_ROWS = 1 << 20
-"""Rows per row group: one group up to a million tuples, so a full read is zero-copy."""
-_DICTIONARY = ["episode", "step", "action", "reward"]
-"""Columns worth dictionary encoding (states are nearly all distinct)."""
+ROW_GROUP_ROWS = 1 << 17
+"""Rows per row group (131,072: 6.7 MB of a 2-D task). Small enough that recording encodes groups as it
+goes and `read_rows` reads little; large enough that a full read is a few groups (one copy to join them)."""
+WRITE_OPTIONS: dict[str, Any] = {
+    "compression": "snappy",
+    "use_dictionary": ["episode", "step", "action", "reward"],
+    "write_statistics": True,
+}
+"""`pq.ParquetWriter` options (pyarrow's defaults, except that the states, nearly all distinct, are not
+dictionary encoded: pyarrow would try and fall back to plain). `timbrel bench store` gives its raw
+`write_table` baseline the same options and row group size."""
 
 
 @cache
@@ -93,46 +111,83 @@ def file_metadata(info: FileInfo) -> dict[str, str]:
         "timbrel.variables": json.dumps(list(info.task.variable_names)),
         "timbrel.actions": json.dumps(list(info.task.action_names)),
         "timbrel.agent": info.agent,
-        **{f"timbrel.{k}": json.dumps(v) for k, v in info.extra.items()},
+        **extra_metadata(info),
     }
 
 
-class ParquetJournalWriter:
-    """Streams episodes into the Arrow IPC journal; `close` writes the Parquet file."""
+def extra_metadata(info: FileInfo) -> dict[str, str]:
+    return {f"timbrel.{k}": json.dumps(v) for k, v in info.extra.items()}
 
-    def __init__(self, folder: Path, task: TaskSpec, filename: str, journal: str) -> None:
-        self.task = task
+
+class ParquetJournalWriter:
+    """Streams episodes into the Arrow IPC journal and, in row groups, into the Parquet file."""
+
+    def __init__(self, folder: Path, info: FileInfo, filename: str, journal: str) -> None:
         self.final = folder / filename
         self.path = folder / journal
         # Buffered, so that a batch reaches the OS in one write at its flush, not one per buffer.
         self.sink = pa.BufferedOutputStream(pa.OSFile(str(self.path), "wb"), buffer_size=1 << 20)
-        self.schema = arrow_schema(task.n_dims)
+        self.n_dims = info.task.n_dims
+        self.schema = arrow_schema(self.n_dims)
         self.stream = pa.ipc.new_stream(self.sink, self.schema)
+        self.groups = RowGroupWriter(
+            folder / (filename + ".tmp"),
+            self.schema.with_metadata(file_metadata(info)),
+            WRITE_OPTIONS,
+            ROW_GROUP_ROWS,
+        )
+        self.buffered: list[pa.RecordBatch] = []
+        self.rows = 0
+        self.closed = False
 
     def write_episodes(self, tuples: TupleArrays, index: EpisodeIndex) -> None:
-        self.stream.write_batch(to_batch(tuples))  # one batch: whole on disk or dropped by the recovery
-        self.sink.flush()
+        """Journal the tuples as one batch and buffer them for the Parquet file.
 
-    def abort(self) -> None:
+        Nothing kept refers to the caller's arrays once this returns (they may be reused): a
+        small call (an episode) is copied; a large one (a bulk write) has its whole row groups
+        encoded before returning, while its journal batch is written, and only the rest copied.
+        """
+        large = len(tuples) >= ROW_GROUP_ROWS
+        batch = to_batch(tuples if large else tuples.copy())
+        self.buffered.append(batch)
+        self.rows += batch.num_rows
+        if self.rows >= ROW_GROUP_ROWS:
+            self._submit_groups(final=False)  # encodes on a worker thread while the journal is written
+        self.stream.write_batch(batch)  # one batch: whole on disk or dropped by the recovery
+        self.sink.flush()
+        if large:
+            self.groups.wait()
+            rest = pa.Table.from_batches(self.buffered, self.schema)
+            self.buffered = [to_batch(from_table(rest, self.n_dims).copy())]
+
+    def _submit_groups(self, final: bool) -> None:
+        """Hand the buffered whole row groups (all rows, if `final`) to the encoder; keep the rest."""
+        table = pa.Table.from_batches(self.buffered, self.schema)
+        ready = len(table) if final else len(table) - len(table) % ROW_GROUP_ROWS
+        if ready:
+            self.groups.submit(table.slice(0, ready))
+        rest = table.slice(ready)
+        self.buffered, self.rows = rest.to_batches(), len(rest)
+
+    def _close_journal(self) -> None:
         if not self.sink.closed:
             self.stream.close()
             self.sink.close()
 
-    def close(self, info: FileInfo) -> Path:
-        self.abort()
-        with pa.memory_map(str(self.path)) as source:
-            table = pa.ipc.open_stream(source).read_all()
-        write_parquet(table, info, self.final)
+    def abort(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self._close_journal()
+            self.groups.abort()
+
+    def close(self, info: FileInfo) -> FileEntry:
+        self.closed = True
+        self._close_journal()
+        self._submit_groups(final=True)
+        size, digest = self.groups.finish(extra_metadata(info))
+        os.replace(self.groups.path, self.final)
         self.path.unlink()
-        return self.final
-
-
-def write_parquet(table: pa.Table, info: FileInfo, path: Path) -> None:
-    """Write atomically: a temporary file renamed over `path`."""
-    table = table.replace_schema_metadata(file_metadata(info))
-    tmp = path.with_name(path.name + ".tmp")
-    pq.write_table(table, tmp, row_group_size=ROW_GROUP_ROWS, use_dictionary=_DICTIONARY)
-    os.replace(tmp, path)
+        return FileEntry("parquet", size, digest)
 
 
 def _open(path: Path) -> pq.ParquetFile:
@@ -153,8 +208,8 @@ class ParquetStorage:
     filename = "tuples.parquet"
     journal = "tuples.parquet.journal"
 
-    def writer(self, folder: Path, task: TaskSpec) -> ParquetJournalWriter:
-        return ParquetJournalWriter(folder, task, self.filename, self.journal)
+    def writer(self, folder: Path, info: FileInfo) -> ParquetJournalWriter:
+        return ParquetJournalWriter(folder, info, self.filename, self.journal)
 
     def read(self, path: Path, task: TaskSpec) -> TupleArrays:
         pf = _open(path)
@@ -188,7 +243,9 @@ class ParquetStorage:
                 return empty_tuples(task.n_dims)
         batches = []
         try:
-            with pa.memory_map(str(path)) as source:
+            # Read into memory, not mapped: repair rewrites this very journal, and pages of a mapped
+            # file that is truncated under them raise SIGBUS when the tuples are used.
+            with pa.OSFile(str(path)) as source:
                 reader = pa.ipc.open_stream(source)
                 if not reader.schema.equals(arrow_schema(task.n_dims)):
                     return empty_tuples(task.n_dims)

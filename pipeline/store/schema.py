@@ -82,6 +82,10 @@ class TupleArrays:
         """Rows `start:stop` (views, no copy)."""
         return TupleArrays(**{k: v[start:stop] for k, v in self.columns().items()})
 
+    def copy(self) -> TupleArrays:
+        """The rows in new arrays of their own."""
+        return TupleArrays(**{k: v.copy() for k, v in self.columns().items()})
+
     def take(self, rows: np.ndarray) -> TupleArrays:
         """Rows selected by a boolean mask or an index array (copies)."""
         return TupleArrays(**{k: v[rows] for k, v in self.columns().items()})
@@ -248,7 +252,8 @@ def check_structure(t: TupleArrays, where: Path, first_episode: int = 0) -> Epis
 def as_episodes(t: TupleArrays, first_episode: int, where: Path) -> tuple[TupleArrays, EpisodeIndex]:
     """Coerce whole episodes to the schema dtypes, renumbered from `first_episode`, after checking them.
 
-    The rows' own `episode` values only say where one episode ends and the next begins.
+    The rows' own `episode` values only say where one episode ends and the next begins. The
+    columns are not copied when they already have the right dtype and layout.
     """
     if len(t) == 0:
         raise DatasetError(f"{where}: no transitions to write")

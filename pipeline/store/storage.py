@@ -3,7 +3,8 @@
 The dataset writer and reader depend only on this interface (Minari's
 `_storages` layout). A format writes one file per dataset; while recording it
 streams to a journal that survives `kill -9` with every finished episode, and
-`close()` turns the journal into the final file.
+`close()` turns the journal (or what was written alongside it) into the final
+file.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+from pipeline.store.manifest import FileEntry
 from pipeline.store.schema import EpisodeIndex, TupleArrays
 from pipeline.tasks.spec import TaskSpec
 
@@ -28,6 +30,10 @@ class FileInfo:
     extra: dict[str, Any]
     """More JSON-serializable facts (e.g. the manifest without checksums), stored as file metadata."""
 
+    def start(self) -> FileInfo:
+        """What a writer knows when it starts: the task and the agent, not the final counts."""
+        return FileInfo(self.task, self.agent, {})
+
 
 class FormatWriter(Protocol):
     """Streams episodes into one format's journal."""
@@ -36,8 +42,8 @@ class FormatWriter(Protocol):
         """Append whole, checked episodes (`index` says where each lies) and flush them to the OS."""
         ...
 
-    def close(self, info: FileInfo) -> Path:
-        """Write the final file from the journal (atomically) and return its path."""
+    def close(self, info: FileInfo) -> FileEntry:
+        """Finish the final file (atomically, under its final name); returns its size and SHA-256."""
         ...
 
     def abort(self) -> None:
@@ -55,8 +61,11 @@ class Storage(Protocol):
     journal: str
     """Name of the journal the writer streams into while recording."""
 
-    def writer(self, folder: Path, task: TaskSpec) -> FormatWriter:
-        """A writer streaming into `folder / journal` (replacing any old journal)."""
+    def writer(self, folder: Path, info: FileInfo) -> FormatWriter:
+        """A writer streaming into `folder / journal` (replacing any old journal).
+
+        `info` is what is known when writing starts (`extra` may be empty); `close` gets the final one.
+        """
         ...
 
     def read(self, path: Path, task: TaskSpec) -> TupleArrays:

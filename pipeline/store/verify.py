@@ -1,7 +1,8 @@
 """`timbrel verify`, `verify --repair` and `timbrel convert`.
 
 verify: the manifest is complete and of a known schema version; every data
-file matches its size and SHA-256; every format reads with the right columns
+file matches its size and SHA-256 (hashed again, whatever this process checked
+before); every format reads with the right columns
 and types; within every episode steps count up, `next_state` of step t equals
 `state` of step t+1, only the last step ends the episode; the episode lengths
 and goals equal the manifest's; all formats hold identical tuples.
@@ -66,7 +67,7 @@ def _check_format(ds: Dataset, fmt: str) -> tuple[Check, TupleArrays | None]:
 
 def verify(path: Path) -> list[Check]:
     """Every check, in order; stops early only when the manifest itself is unusable."""
-    ds = open_dataset(path)
+    ds = open_dataset(path, rehash=True)  # a verify hashes every file, trusting no earlier check
     checks = [Check(f"manifest: schema version {ds.manifest.schema_version}, complete")]
     read: dict[str, TupleArrays] = {}
     for fmt in ds.manifest.formats:
@@ -106,7 +107,7 @@ class _Candidate:
 def _candidates(folder: Path, m: Manifest) -> list[_Candidate]:
     """Whole, valid episodes from every file a format may have left (final file or journal)."""
     found = []
-    ds = Dataset(folder, m)
+    ds = Dataset(folder, m, rehash=True)
     for fmt in m.formats:
         storage = get_storage(fmt)
         for name, trust in ((storage.filename, 2), (storage.journal, 1)):

@@ -20,7 +20,7 @@ import numpy as np
 
 import pipeline
 from pipeline.store.dataset import open_dataset
-from pipeline.store.manifest import FileEntry, Manifest, Session, now, sha256, write_manifest
+from pipeline.store.manifest import Manifest, Session, now, write_manifest
 from pipeline.store.schema import MANIFEST, DatasetError, TupleArrays, as_episodes, check_structure
 from pipeline.store.storage import STORAGES, FileInfo, FormatWriter, get_storage
 from pipeline.tasks.spec import TaskSpec
@@ -76,7 +76,8 @@ class DatasetWriter:
             notes=previous.notes if previous else (),
         ).with_counts(self.lengths, self.goals)
         write_manifest(self.path, self.manifest)  # complete: false from here on
-        self.writers: list[FormatWriter] = [s.writer(self.path, run.task) for s in self.storages]
+        start = FileInfo(run.task, run.agent, {})
+        self.writers: list[FormatWriter] = [s.writer(self.path, start) for s in self.storages]
         self._closed = False
         self._buffer: list[Transition] = []
         if previous is not None:
@@ -185,8 +186,7 @@ class DatasetWriter:
         info = FileInfo(manifest.task, manifest.agent, {"manifest": manifest_summary(manifest)})
         files = {}
         for storage, w in zip(self.storages, self.writers, strict=True):
-            path = w.close(info)
-            files[storage.filename] = FileEntry(storage.name, path.stat().st_size, sha256(path))
+            files[storage.filename] = w.close(info)
         self.manifest = replace(manifest, files=files, complete=True)
         write_manifest(self.path, self.manifest)
         return self.manifest
@@ -240,10 +240,9 @@ def rewrite(folder: Path, manifest: Manifest, tuples: TupleArrays, formats: tupl
     files = dict(manifest.files)
     for fmt in formats:
         storage = get_storage(fmt)
-        w = storage.writer(folder, manifest.task)
+        w = storage.writer(folder, info.start())
         w.write_episodes(tuples, index)
-        path = w.close(info)
-        files[storage.filename] = FileEntry(storage.name, path.stat().st_size, sha256(path))
+        files[storage.filename] = w.close(info)
     formats_now = tuple(f for f in FORMATS if f in set(manifest.formats) | set(formats))
     manifest = replace(
         manifest, files=files, formats=formats_now, complete=True, tool_version=pipeline.__version__

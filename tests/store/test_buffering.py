@@ -1,0 +1,110 @@
+"""The Parquet file is written in row groups of many episodes while the journal keeps each episode."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline.store import DatasetWriter, RunInfo, open_dataset, parquet_storage
+from pipeline.store.manifest import sha256
+from pipeline.store.record import RecordConfig, record
+from pipeline.tasks import get_spec
+
+from .conftest import timbrel
+from .test_crash import finished_episodes
+from .test_roundtrip import _tuples
+
+RUN = RunInfo(get_spec("mc2d-standard"), "random", {}, 0)
+
+
+def test_episodes_are_buffered_into_whole_row_groups(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(parquet_storage, "ROW_GROUP_ROWS", 50)
+    t = _tuples(7, 30, 2, seed=0)
+    with DatasetWriter(tmp_path / "ds", RUN, formats=("parquet",)) as w:
+        for e in range(7):
+            w.write_episode(t.slice(30 * e, 30 * (e + 1)))
+            assert finished_episodes(tmp_path / "ds") == {"parquet": e + 1}  # the journal has each one
+    ds = open_dataset(tmp_path / "ds")
+    meta = pq.ParquetFile(ds.file("parquet")).metadata
+    assert [meta.row_group(i).num_rows for i in range(meta.num_row_groups)] == [50, 50, 50, 50, 10]
+    assert ds.arrays().equals(t)
+    assert ds.manifest.files["tuples.parquet"].sha256 == sha256(ds.file("parquet"))  # hashed while written
+    assert sorted(p.name for p in (tmp_path / "ds").iterdir()) == ["manifest.json", "tuples.parquet"]
+
+
+@pytest.mark.parametrize("rows", [1000, 50], ids=["buffered", "encoded-then-rest-buffered"])
+def test_the_caller_may_reuse_its_arrays_at_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, rows: int
+) -> None:
+    monkeypatch.setattr(parquet_storage, "ROW_GROUP_ROWS", rows)
+    t = _tuples(3, 40, 2, seed=1)  # 120 rows: below 1000, above 2 x 50
+    expected = t.copy()
+    with DatasetWriter(tmp_path / "ds", RUN, formats=("parquet",)) as w:
+        w.write_episodes(t)
+        for column in t.columns().values():  # the caller's buffer, reused
+            column[...] = column[::-1].copy()
+    assert open_dataset(tmp_path / "ds").arrays().equals(expected)
+
+
+def test_an_error_mid_recording_keeps_the_journal_and_drops_the_unfinished_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(parquet_storage, "ROW_GROUP_ROWS", 50)
+    t = _tuples(5, 30, 2, seed=2)
+    with pytest.raises(RuntimeError), DatasetWriter(tmp_path / "ds", RUN, formats=("parquet",)) as w:
+        w.write_episodes(t)  # 150 rows: three row groups already encoded
+        raise RuntimeError("the agent crashed")
+    names = sorted(p.name for p in (tmp_path / "ds").iterdir())
+    assert names == ["manifest.json", "tuples.parquet.journal"]
+    assert timbrel("verify", "--repair", tmp_path / "ds").returncode == 0
+    assert open_dataset(tmp_path / "ds").arrays().equals(t)
+
+
+CHILD = """
+import sys
+from pathlib import Path
+from pipeline.store import parquet_storage
+from pipeline.store.record import RecordConfig, record
+parquet_storage.ROW_GROUP_ROWS = 700  # a row group every 1.4 episodes, so some are on disk at the kill
+record(RecordConfig(out=Path(sys.argv[1]), task="mc2d-nogoal", episodes=100000, seed=3,
+                    formats=("parquet",), progress=False))
+"""
+
+
+def test_kill_9_after_row_groups_were_written_loses_only_the_episode_in_progress(tmp_path: Path) -> None:
+    out = tmp_path / "crashed"
+    proc = subprocess.Popen([sys.executable, "-c", CHILD, str(out)], stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120
+        while finished_episodes(out).get("parquet", 0) < 4:
+            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+            assert time.monotonic() < deadline, "no 4 finished episodes after 120 s"
+            time.sleep(0.02)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    unfinished = out / "tuples.parquet.tmp"
+    assert unfinished.stat().st_size > 1000  # row groups were encoded before the kill
+    with pytest.raises(Exception):  # noqa: B017  (no footer: pyarrow cannot open it)
+        pq.ParquetFile(unfinished)
+    n = finished_episodes(out)["parquet"]
+    assert timbrel("verify", "--repair", out).returncode == 0
+    ds = open_dataset(out)
+    assert ds.manifest.episodes == n and sorted(p.name for p in out.iterdir()) == [
+        "manifest.json",
+        "tuples.parquet",
+    ]
+    ref = record(
+        RecordConfig(
+            out=tmp_path / "ref", task="mc2d-nogoal", episodes=n, seed=3, formats=("parquet",), progress=False
+        )
+    )
+    assert ref.transitions == ds.manifest.transitions
+    assert ds.arrays().equals(open_dataset(tmp_path / "ref").arrays())
