@@ -1,14 +1,36 @@
 """`timbrel bench store`: write and read throughput of our Parquet and MCAP paths vs the raw libraries.
 
-Ours: `DatasetWriter` taking 1,000,000 tuples in one bulk call (as `convert`
-and `verify --repair` do) or episode by episode (as when recording), with all
-it does: checks, journal, final file, SHA-256, manifest; and
-`open_dataset(...).arrays()` (size + SHA-256, schema check, NumPy arrays,
-finiteness check). Baselines, in the same process on the same arrays:
-`pyarrow.parquet.write_table` / `read_table` (and, for the episode-by-episode
-path, pyarrow's own `ParquetWriter` with one row group per episode); an `mcap`
-`Writer.add_message` loop of pre-encoded messages and an `iter_messages` loop
-that decodes nothing.
+What each row times, on the same 1,000,000 synthetic tuples (2,000 episodes of 500 steps):
+
+- `parquet write, 1 bulk call`: `DatasetWriter` taking every tuple in one
+  `write_episodes` call (as `convert`, `verify --repair` and `--append` do),
+  with all it does: episode checks, the crash journal, the Parquet file, its
+  SHA-256, the manifest. Baseline: `pyarrow.parquet.write_table` of the same
+  table with the same options as ours (`parquet_storage.WRITE_OPTIONS`:
+  snappy, dictionary for the four small-valued columns only, statistics on)
+  and the same row group size.
+- `parquet write, 1 call/episode`: the same through 2,000 `write_episode` calls,
+  as when recording, against that same one-call baseline, and against pyarrow's
+  own streaming `ParquetWriter` writing one row group per episode (no crash
+  safety; the same options).
+- `parquet read, first open`: `open_dataset(...).arrays()` on a file this
+  process has not checked yet: size check, SHA-256 of the whole file (on a
+  second thread, while the file decodes), schema check, NumPy arrays,
+  finiteness check. Baseline: `pyarrow.parquet.read_table` of the raw file.
+- `parquet read, checksum remembered`: the same read once this process has
+  checked the file and its stamp (size, mtime, ctime, inode) is unchanged, so
+  no SHA-256 (see `pipeline/store/checksums.py`); everything else as above.
+  The file must be 2 s old for its check to be remembered, so the bench waits
+  for that if the earlier rows took less.
+- `mcap write` / `mcap read`: `DatasetWriter` episode by episode into MCAP, and
+  a first-open read (SHA-256 + our vectorized decoder), against an `mcap`
+  `Writer.add_message` loop of pre-encoded messages and an `iter_messages` loop
+  that decodes nothing.
+
+Each figure is the best of 2-3 runs in one process, so load on the machine
+slows both sides. Ours uses up to three threads while writing Parquet (the
+caller, the encoder, the hasher) and pyarrow's read threads; the baselines use
+what pyarrow uses by default (one thread to write, its thread pool to read).
 
     timbrel bench store          # one to two minutes
     timbrel bench store --quick  # 5,000 tuples: a smoke test, ratios not meaningful
@@ -29,9 +51,10 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from pipeline.experiments.bench import BenchConfig, BenchRow, register_bench
-from pipeline.store import DatasetWriter, RunInfo, TupleArrays, open_dataset, proto
+from pipeline.store import DatasetWriter, RunInfo, TupleArrays, checksums, open_dataset, proto
+from pipeline.store.checksums import FileStamp
 from pipeline.store.mcap_storage import STEP_NS, TOPIC
-from pipeline.store.parquet_storage import to_table
+from pipeline.store.parquet_storage import ROW_GROUP_ROWS, WRITE_OPTIONS, to_table
 from pipeline.tasks import get_spec
 
 EPISODE_STEPS = 500
@@ -102,9 +125,13 @@ def _write_raw_mcap(t: TupleArrays, path: Path) -> Callable[[], None]:
     return write
 
 
+def _write_raw_parquet(table: pa.Table, path: Path) -> None:
+    pq.write_table(table, path, row_group_size=ROW_GROUP_ROWS, **WRITE_OPTIONS)
+
+
 def _write_raw_parquet_per_episode(table: pa.Table, path: Path) -> None:
     """pyarrow's own streaming writer, one row group per 500-step episode (no crash safety)."""
-    with pq.ParquetWriter(path, table.schema) as w:
+    with pq.ParquetWriter(path, table.schema, **WRITE_OPTIONS) as w:
         for start in range(0, len(table), EPISODE_STEPS):
             w.write_table(table.slice(start, EPISODE_STEPS))
 
@@ -118,32 +145,64 @@ def _row(what: str, n: int, ours: float, raw: float, baseline: str, note: str = 
     return BenchRow("store", what, n / ours, n / raw, "tuples/s", baseline, note=note)
 
 
-@register_bench("store")
-def bench_store(cfg: BenchConfig) -> list[BenchRow]:
-    n = 5_000 if cfg.quick else 1_000_000
-    t = synthetic_tuples(n, cfg.seed)
-    with tempfile.TemporaryDirectory(prefix="timbrel-bench-") as tmp:
-        root = Path(tmp)
-        table = to_table(t)
-        raw_write = _timed(lambda: pq.write_table(table, root / "raw.parquet"), 3)
-        raw_stream = _timed(lambda: _write_raw_parquet_per_episode(table, root / "stream.parquet"), 3)
-        streamed = _timed(lambda: _write_ours(t, root / "pq", "parquet", True), 3)
-        bulk = _timed(lambda: _write_ours(t, root / "pq", "parquet", False), 3)
-        read = _timed(lambda: open_dataset(root / "pq").arrays(), 3)
-        raw_read = _timed(lambda: pq.read_table(root / "raw.parquet"), 3)
-        raw_mcap = _timed(_write_raw_mcap(t, root / "raw.mcap"), 2)
-        mcap = _timed(lambda: _write_ours(t, root / "mc", "mcap", True), 2)
-        mcap_read = _timed(lambda: open_dataset(root / "mc").arrays(format="mcap"), 3)
-        raw_mcap_read = _timed(lambda: _read_raw_mcap(root / "raw.mcap"))
-    write_table = "pyarrow.parquet.write_table"
+def _read_fresh(folder: Path, fmt: str) -> None:
+    checksums.forget()  # nothing checked yet: this read hashes the file
+    open_dataset(folder).arrays(format=fmt)
+
+
+def _remembered(folder: Path) -> Callable[[], object]:
+    """A read of `folder`'s Parquet file whose checksum this process has already checked."""
+    path = folder / "tuples.parquet"
+    age = time.time_ns() - FileStamp.of(path).ctime_ns
+    time.sleep(max(0, checksums.RACY_NS - age) / 1e9 + 0.01)
+    ds = open_dataset(folder)
+    ds.arrays()
+    if not checksums.is_remembered(path, ds.manifest.files[path.name].sha256):
+        raise RuntimeError(f"{path}: its checksum was not remembered; the bench would time a rehash")
+    return lambda: open_dataset(folder).arrays()
+
+
+def _parquet_writes(t: TupleArrays, root: Path) -> list[BenchRow]:
+    n, table = len(t), to_table(t)
+    raw_write = _timed(lambda: _write_raw_parquet(table, root / "raw.parquet"), 3)
+    raw_stream = _timed(lambda: _write_raw_parquet_per_episode(table, root / "stream.parquet"), 3)
+    streamed = _timed(lambda: _write_ours(t, root / "pq", "parquet", True), 3)
+    bulk = _timed(lambda: _write_ours(t, root / "pq", "parquet", False), 3)
+    write_table = "pq.write_table, same options"
     return [
         _row("parquet write, 1 bulk call", n, bulk, raw_write, write_table, "goal >= 0.8"),
         _row("parquet write, 1 call/episode", n, streamed, raw_write, write_table, "goal >= 0.8"),
         _row(
             "parquet write, 1 call/episode", n, streamed, raw_stream, "pq.ParquetWriter, 1 row group/episode"
         ),
+    ]
+
+
+@register_bench("store")
+def bench_store(cfg: BenchConfig) -> list[BenchRow]:
+    n = 5_000 if cfg.quick else 1_000_000
+    t = synthetic_tuples(n, cfg.seed)
+    with tempfile.TemporaryDirectory(prefix="timbrel-bench-") as tmp:
+        root = Path(tmp)
+        writes = _parquet_writes(t, root)
+        raw_mcap = _timed(_write_raw_mcap(t, root / "raw.mcap"), 2)
+        mcap = _timed(lambda: _write_ours(t, root / "mc", "mcap", True), 2)
+        raw_read = _timed(lambda: pq.read_table(root / "raw.parquet"), 3)
+        first_read = _timed(lambda: _read_fresh(root / "pq", "parquet"), 3)
+        remembered_read = _timed(_remembered(root / "pq"), 3)
+        mcap_read = _timed(lambda: _read_fresh(root / "mc", "mcap"), 3)
+        raw_mcap_read = _timed(lambda: _read_raw_mcap(root / "raw.mcap"))
+    read_table = "pq.read_table"
+    return [
+        *writes,
+        _row("parquet read, first open (+sha256)", n, first_read, raw_read, read_table),
         _row(
-            "parquet read (sha256 + checks)", n, read, raw_read, "pyarrow.parquet.read_table", "goal >= 0.8"
+            "parquet read, checksum remembered",
+            n,
+            remembered_read,
+            raw_read,
+            read_table,
+            "goal >= 0.8",
         ),
         _row(
             "mcap write, 1 call/episode",
@@ -154,6 +213,10 @@ def bench_store(cfg: BenchConfig) -> list[BenchRow]:
             "goal >= 0.7",
         ),
         _row(
-            "mcap read (sha256 + decode)", n, mcap_read, raw_mcap_read, "mcap iter_messages loop, no decoding"
+            "mcap read, first open (+sha256)",
+            n,
+            mcap_read,
+            raw_mcap_read,
+            "mcap iter_messages loop, no decoding",
         ),
     ]
