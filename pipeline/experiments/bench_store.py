@@ -3,12 +3,16 @@
 What each row times, on the same 1,000,000 synthetic tuples (2,000 episodes of 500 steps):
 
 - `parquet write, 1 bulk call`: `DatasetWriter` taking every tuple in one
-  `write_episodes` call (as `convert`, `verify --repair` and `--append` do),
-  with all it does: episode checks, the crash journal, the Parquet file, its
-  SHA-256, the manifest. Baseline: `pyarrow.parquet.write_table` of the same
-  table with the same options as ours (`parquet_storage.WRITE_OPTIONS`:
-  snappy, dictionary for the four small-valued columns only, statistics on)
-  and the same row group size.
+  `write_episodes` call (as `--append` does with the old episodes), with all
+  it does: episode checks, the crash journal, the Parquet file, its SHA-256,
+  the manifest.
+- `parquet write, convert/repair`: `writer.rewrite`, the path of `timbrel
+  convert` and `verify --repair`: the same but without a journal, since the
+  copy it rewrites from stays on disk until the new file replaces the old.
+  Baseline of both: `pyarrow.parquet.write_table` of the same table with the
+  same options as ours (`parquet_storage.WRITE_OPTIONS`: snappy, dictionary
+  for the four small-valued columns only, statistics on) and the same row
+  group size.
 - `parquet write, 1 call/episode`: the same through 2,000 `write_episode` calls,
   as when recording, against that same one-call baseline, and against pyarrow's
   own streaming `ParquetWriter` writing one row group per episode (no crash
@@ -53,8 +57,10 @@ from mcap.writer import Writer
 from pipeline.experiments.bench import BenchConfig, BenchRow, register_bench
 from pipeline.store import DatasetWriter, RunInfo, TupleArrays, checksums, open_dataset, proto
 from pipeline.store.checksums import FileStamp
+from pipeline.store.manifest import read_manifest
 from pipeline.store.mcap_storage import STEP_NS, TOPIC
 from pipeline.store.parquet_storage import ROW_GROUP_ROWS, WRITE_OPTIONS, to_table
+from pipeline.store.writer import rewrite
 from pipeline.tasks import get_spec
 
 EPISODE_STEPS = 500
@@ -103,6 +109,11 @@ def _write_ours(t: TupleArrays, folder: Path, fmt: str, per_episode: bool) -> No
         bounds = np.flatnonzero(np.diff(t.episode, prepend=-1, append=-1))
         for a, b in itertools.pairwise(bounds):
             w.write_episode(t.slice(int(a), int(b)))
+
+
+def _rewrite(t: TupleArrays, folder: Path) -> None:
+    """What `timbrel convert` does once it has read the source format: `rewrite` to Parquet."""
+    rewrite(folder, read_manifest(folder), t, ("parquet",))
 
 
 def _write_raw_mcap(t: TupleArrays, path: Path) -> Callable[[], None]:
@@ -167,10 +178,12 @@ def _parquet_writes(t: TupleArrays, root: Path) -> list[BenchRow]:
     raw_write = _timed(lambda: _write_raw_parquet(table, root / "raw.parquet"), 3)
     raw_stream = _timed(lambda: _write_raw_parquet_per_episode(table, root / "stream.parquet"), 3)
     streamed = _timed(lambda: _write_ours(t, root / "pq", "parquet", True), 3)
+    rewritten = _timed(lambda: _rewrite(t, root / "pq"), 3)
     bulk = _timed(lambda: _write_ours(t, root / "pq", "parquet", False), 3)
     write_table = "pq.write_table, same options"
     return [
         _row("parquet write, 1 bulk call", n, bulk, raw_write, write_table, "goal >= 0.8"),
+        _row("parquet write, convert/repair", n, rewritten, raw_write, write_table, "goal >= 0.8"),
         _row("parquet write, 1 call/episode", n, streamed, raw_write, write_table, "goal >= 0.8"),
         _row(
             "parquet write, 1 call/episode", n, streamed, raw_stream, "pq.ParquetWriter, 1 row group/episode"

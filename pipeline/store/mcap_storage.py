@@ -60,10 +60,10 @@ _READ_ERRORS = (
 class McapJournalWriter:
     """Streams one chunk per episode: its transitions, then its `/episodes` message."""
 
-    def __init__(self, folder: Path, info: FileInfo, filename: str, journal: str) -> None:
+    def __init__(self, folder: Path, info: FileInfo, filename: str, journal: str | None) -> None:
         self.task = task = info.task
         self.final = folder / filename
-        self.path = folder / journal
+        self.path = folder / (journal or filename + ".tmp")  # without a journal: a plain temporary file
         self.file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115  (closed by close/abort)
         # A chunk never fills up on its own: each episode's flush() ends it.
         self.writer = Writer(self.file, chunk_size=1 << 40, compression=CompressionType.ZSTD)
@@ -135,8 +135,8 @@ class McapStorage:
     filename = "tuples.mcap"
     journal = "tuples.mcap.journal"
 
-    def writer(self, folder: Path, info: FileInfo) -> McapJournalWriter:
-        return McapJournalWriter(folder, info, self.filename, self.journal)
+    def writer(self, folder: Path, info: FileInfo, journal: bool = True) -> McapJournalWriter:
+        return McapJournalWriter(folder, info, self.filename, self.journal if journal else None)
 
     def read(self, path: Path, task: TaskSpec) -> TupleArrays:
         return self._read(path, task, None, None)

@@ -119,17 +119,33 @@ def extra_metadata(info: FileInfo) -> dict[str, str]:
     return {f"timbrel.{k}": json.dumps(v) for k, v in info.extra.items()}
 
 
+class IpcJournal:
+    """The crash journal: one Arrow IPC record batch per write call, flushed to the OS at once."""
+
+    def __init__(self, path: Path, schema: pa.Schema) -> None:
+        self.path = path
+        # Buffered, so that a batch reaches the OS in one write at its flush, not one per buffer.
+        self.sink = pa.BufferedOutputStream(pa.OSFile(str(path), "wb"), buffer_size=1 << 20)
+        self.stream = pa.ipc.new_stream(self.sink, schema)
+
+    def append(self, batch: pa.RecordBatch) -> None:
+        self.stream.write_batch(batch)  # one batch: whole on disk or dropped by the recovery
+        self.sink.flush()
+
+    def close(self) -> None:
+        if not self.sink.closed:
+            self.stream.close()
+            self.sink.close()
+
+
 class ParquetJournalWriter:
     """Streams episodes into the Arrow IPC journal and, in row groups, into the Parquet file."""
 
-    def __init__(self, folder: Path, info: FileInfo, filename: str, journal: str) -> None:
+    def __init__(self, folder: Path, info: FileInfo, filename: str, journal: str | None) -> None:
         self.final = folder / filename
-        self.path = folder / journal
-        # Buffered, so that a batch reaches the OS in one write at its flush, not one per buffer.
-        self.sink = pa.BufferedOutputStream(pa.OSFile(str(self.path), "wb"), buffer_size=1 << 20)
         self.n_dims = info.task.n_dims
         self.schema = arrow_schema(self.n_dims)
-        self.stream = pa.ipc.new_stream(self.sink, self.schema)
+        self.journal = None if journal is None else IpcJournal(folder / journal, self.schema)
         self.groups = RowGroupWriter(
             folder / (filename + ".tmp"),
             self.schema.with_metadata(file_metadata(info)),
@@ -153,8 +169,8 @@ class ParquetJournalWriter:
         self.rows += batch.num_rows
         if self.rows >= ROW_GROUP_ROWS:
             self._submit_groups(final=False)  # encodes on a worker thread while the journal is written
-        self.stream.write_batch(batch)  # one batch: whole on disk or dropped by the recovery
-        self.sink.flush()
+        if self.journal is not None:
+            self.journal.append(batch)
         if large:
             self.groups.wait()
             rest = pa.Table.from_batches(self.buffered, self.schema)
@@ -169,24 +185,22 @@ class ParquetJournalWriter:
         rest = table.slice(ready)
         self.buffered, self.rows = rest.to_batches(), len(rest)
 
-    def _close_journal(self) -> None:
-        if not self.sink.closed:
-            self.stream.close()
-            self.sink.close()
-
     def abort(self) -> None:
         if not self.closed:
             self.closed = True
-            self._close_journal()
+            if self.journal is not None:
+                self.journal.close()
             self.groups.abort()
 
     def close(self, info: FileInfo) -> FileEntry:
         self.closed = True
-        self._close_journal()
+        if self.journal is not None:
+            self.journal.close()
         self._submit_groups(final=True)
         size, digest = self.groups.finish(extra_metadata(info))
         os.replace(self.groups.path, self.final)
-        self.path.unlink()
+        if self.journal is not None:
+            self.journal.path.unlink()
         return FileEntry("parquet", size, digest)
 
 
@@ -208,8 +222,8 @@ class ParquetStorage:
     filename = "tuples.parquet"
     journal = "tuples.parquet.journal"
 
-    def writer(self, folder: Path, info: FileInfo) -> ParquetJournalWriter:
-        return ParquetJournalWriter(folder, info, self.filename, self.journal)
+    def writer(self, folder: Path, info: FileInfo, journal: bool = True) -> ParquetJournalWriter:
+        return ParquetJournalWriter(folder, info, self.filename, self.journal if journal else None)
 
     def read(self, path: Path, task: TaskSpec) -> TupleArrays:
         pf = _open(path)

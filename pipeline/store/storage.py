@@ -61,10 +61,13 @@ class Storage(Protocol):
     journal: str
     """Name of the journal the writer streams into while recording."""
 
-    def writer(self, folder: Path, info: FileInfo) -> FormatWriter:
+    def writer(self, folder: Path, info: FileInfo, journal: bool = True) -> FormatWriter:
         """A writer streaming into `folder / journal` (replacing any old journal).
 
-        `info` is what is known when writing starts (`extra` may be empty); `close` gets the final one.
+        `info` is what is known when writing starts (`extra` may be empty); `close` gets the final
+        one. Without `journal` nothing survives a crash but the files already there: for rewriting
+        a dataset from a copy that stays on disk until the new file replaces the old (convert,
+        repair), which must not overwrite the journal it may be reading from.
         """
         ...
 

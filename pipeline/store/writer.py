@@ -231,7 +231,10 @@ def rewrite(folder: Path, manifest: Manifest, tuples: TupleArrays, formats: tupl
     """Write `tuples` (whole, checked episodes) as the files of `formats`; returns the complete manifest.
 
     The manifest is marked incomplete while the files are rewritten, so a crash
-    here is caught like a crash while recording.
+    here is caught like a crash while recording; the writers keep no journal
+    (the tuples come from a file, or a journal, that stays until its
+    replacement is renamed into place), so a crash leaves the source for the
+    next `verify --repair`.
     """
     index = check_structure(tuples, folder)
     manifest = manifest.with_counts([int(n) for n in index.length], [bool(g) for g in index.goal])
@@ -240,7 +243,7 @@ def rewrite(folder: Path, manifest: Manifest, tuples: TupleArrays, formats: tupl
     files = dict(manifest.files)
     for fmt in formats:
         storage = get_storage(fmt)
-        w = storage.writer(folder, info.start())
+        w = storage.writer(folder, info.start(), journal=False)  # the source stays until the rename
         w.write_episodes(tuples, index)
         files[storage.filename] = w.close(info)
     formats_now = tuple(f for f in FORMATS if f in set(manifest.formats) | set(formats))

@@ -108,3 +108,30 @@ def test_kill_9_after_row_groups_were_written_loses_only_the_episode_in_progress
     )
     assert ref.transitions == ds.manifest.transitions
     assert ds.arrays().equals(open_dataset(tmp_path / "ref").arrays())
+
+
+def test_a_repair_that_dies_keeps_the_journal_it_reads(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from pipeline.store import row_groups
+    from pipeline.store.verify import repair
+
+    t = _tuples(4, 30, 2, seed=4)
+    w = DatasetWriter(tmp_path / "ds", RUN, formats=("parquet",))
+    for e in range(4):
+        w.write_episode(t.slice(30 * e, 30 * (e + 1)))
+    w.close(complete=False)  # as after a crash: the journal holds the 4 episodes
+    journal = tmp_path / "ds" / "tuples.parquet.journal"
+    before = journal.read_bytes()
+
+    def die(self: object, metadata: dict[str, str]) -> tuple[int, str]:
+        raise OSError("disk full")
+
+    with monkeypatch.context() as m:
+        m.setattr(row_groups.RowGroupWriter, "finish", die)
+        with pytest.raises(OSError, match="disk full"):
+            repair(tmp_path / "ds")
+    assert journal.read_bytes() == before  # the rewrite wrote elsewhere
+    repair(tmp_path / "ds")
+    assert open_dataset(tmp_path / "ds").arrays().equals(t)
+    assert not journal.exists()
