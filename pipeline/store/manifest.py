@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import mmap
 import os
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
@@ -152,10 +153,12 @@ def now() -> str:
 
 
 def sha256(path: Path) -> str:
+    """Hex SHA-256 of a file, hashed through a read-only map (no copy into Python buffers)."""
     digest = hashlib.sha256()
     with open(path, "rb") as f:
-        while chunk := f.read(1 << 22):
-            digest.update(chunk)
+        if os.fstat(f.fileno()).st_size:
+            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m, memoryview(m) as view:
+                digest.update(view)
     return digest.hexdigest()
 
 

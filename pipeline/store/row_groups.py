@@ -12,15 +12,13 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import mmap
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
-
-HASH_BLOCK = 1 << 22
-"""Bytes hashed per read (4 MiB)."""
 
 
 class GrowingFileHash:
@@ -39,12 +37,14 @@ class GrowingFileHash:
         self.jobs.append(self.pool.submit(self._hash, size))
 
     def _hash(self, size: int) -> None:
-        while self.done < size:
-            block = self.file.read(min(HASH_BLOCK, size - self.done))
-            if not block:
-                raise OSError(f"{self.path}: ended at byte {self.done} while hashing up to {size}")
-            self.digest.update(block)  # releases the GIL for blocks this large
-            self.done += len(block)
+        """Hash bytes `done:size` through a read-only map (no copy; the map must start page-aligned)."""
+        if size <= self.done:
+            return
+        start = self.done - self.done % mmap.ALLOCATIONGRANULARITY
+        region = mmap.mmap(self.file.fileno(), size - start, offset=start, access=mmap.ACCESS_READ)
+        with region, memoryview(region) as view:
+            self.digest.update(view[self.done - start :])  # releases the GIL
+        self.done = size
 
     def hexdigest(self, size: int) -> str:
         """The SHA-256 of the first `size` bytes (the whole file, once it is finished)."""
