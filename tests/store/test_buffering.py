@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -36,6 +37,8 @@ def test_episodes_are_buffered_into_whole_row_groups(tmp_path: Path, monkeypatch
     assert [meta.row_group(i).num_rows for i in range(meta.num_row_groups)] == [50, 50, 50, 50, 10]
     assert ds.arrays().equals(t)
     assert ds.manifest.files["tuples.parquet"].sha256 == sha256(ds.file("parquet"))  # hashed while written
+    summary = json.loads(meta.metadata[b"timbrel.manifest"])  # added at close, after the row groups
+    assert summary["counts"] == {"episodes": 7, "transitions": 210, "goals": 4}
     assert sorted(p.name for p in (tmp_path / "ds").iterdir()) == ["manifest.json", "tuples.parquet"]
 
 
