@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
 from pipeline import tasks
 from pipeline.agents import AGENTS, make_agent
 from pipeline.agents.fitted_rmax import FittedRMaxAgent
-from pipeline.agents.rmax_config import PRESETS, FittedRMaxConfig, episode_floor, resolve_config
+from pipeline.agents.rmax_config import PRESETS, FittedRMaxConfig, resolve_config
 from pipeline.experiments.runner import run_trial
 
 MC2D = tasks.get_spec("mc2d-standard")
@@ -28,7 +26,7 @@ def test_registered_with_the_papers_defaults() -> None:
     assert (cfg.position_points, cfg.velocity_points, cfg.breadth) == (8, 9, 0.4)
     assert (cfg.min_fraction, cfg.threshold, cfg.v_max) == (0.1, 1.0, 0.0)
     mc3d, preset = resolve_config(tasks.get_spec("mc3d"))
-    assert preset == "paper" and mc3d == dataclasses.replace(cfg, value_floor=-500.0)  # the episode floor
+    assert preset == "paper" and mc3d == cfg
     assert mc3d.points(tasks.get_spec("mc3d")) == (8, 9, 8, 9)
     original, _ = resolve_config(MC2D, {"preset": "original"})
     assert original.breadth == 1 / 16 and original.position_points == 17
@@ -51,16 +49,6 @@ def test_registered_with_the_papers_defaults() -> None:
 def test_bad_config_is_a_clear_error(options: dict[str, object], message: str) -> None:
     with pytest.raises(ValueError, match=message):
         make_agent("fitted-rmax", MC2D, 0, options)
-
-
-def test_values_are_clipped_at_the_lowest_episode_return() -> None:
-    assert episode_floor(tasks.get_spec("mc3d")) == -500.0 == resolve_config(MC2D)[0].value_floor
-    assert resolve_config(MC2D, {"value_floor": -800})[0].value_floor == -800.0  # an option still wins
-    # No goal, so no exit: once the visited models are known, values sink, and stop at -500.
-    agent = _agent("mc2d-nogoal", breadth=0.5, threshold=1.0)
-    _steps(agent, 3, task="mc2d-nogoal")
-    assert agent.model.known.all()
-    assert agent.V.min() == -500.0 and agent.residual() <= agent.cfg.residual
 
 
 def test_unknown_task_is_a_clear_error() -> None:
