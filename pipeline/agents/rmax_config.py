@@ -38,8 +38,7 @@ class FittedRMaxConfig:
     residual: float = 0.01
     """Plan after every step until the Bellman residual is at most this."""
     value_floor: float = -1.0e4
-    """Lower bound on V: keeps undiscounted planning finite where the model has closed loops. Configs made by
-    `resolve_config` use the task's lowest episode return instead (-500 in Mountain Car; `episode_floor`)."""
+    """Lower bound on V: keeps undiscounted planning finite where the model has closed loops."""
     max_source_instances: int = 20
     """At most this many source (TIMBREL) instances per (x, a) (paper, Section 5: 20)."""
     max_backups: int = 50_000_000
@@ -125,21 +124,6 @@ PRESETS: dict[str, Preset] = {
 DEFAULT_PRESET: Callable[[TaskSpec], str] = lambda task: "mc2d" if task.n_dims == 2 else "paper"  # noqa: E731
 
 
-def episode_floor(task: TaskSpec) -> float:
-    """The lowest return an episode of `task` can have: its step limit times its (negative) step reward.
-
-    No state's true value lies below it, so V is clipped there. Where the model
-    has no way out (every (x, a) known, no goal in reach: TIMBREL's source can
-    make every model known at once), undiscounted values otherwise sink step
-    by step to any lower bound, at a planning cost that grows with its depth
-    (a 200-episode mc3d transfer trial spent 300 s per episode sinking
-    towards -10,000).
-    """
-    if task.reward >= 0:
-        return FittedRMaxConfig.value_floor
-    return float(task.max_episode_steps) * task.reward
-
-
 def resolve_config(task: TaskSpec, options: Mapping[str, Any] | None = None) -> tuple[FittedRMaxConfig, str]:
     """Config for `task` from options (config field names and `preset`), and the preset name used."""
     opts = dict(options or {})
@@ -153,7 +137,7 @@ def resolve_config(task: TaskSpec, options: Mapping[str, Any] | None = None) -> 
             f"unknown Fitted R-MAX option {', '.join(unknown)}; valid: preset, {', '.join(sorted(names))}"
         )
     types = {f.name: type(getattr(FittedRMaxConfig(), f.name)) for f in dataclasses.fields(FittedRMaxConfig)}
-    values = {"value_floor": episode_floor(task), **PRESETS[preset_name].values, **opts}
+    values = {**PRESETS[preset_name].values, **opts}
     try:
         typed = {k: types[k](v) for k, v in values.items()}
     except (TypeError, ValueError):
