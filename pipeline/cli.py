@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import os
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -435,6 +437,8 @@ def _add_store_commands(sub: argparse._SubParsersAction) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if hasattr(signal, "SIGUSR1"):  # `kill -USR1 PID` prints every thread's stack: for a run that hangs
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
     try:
         return int(args.func(args))
     except (CliError, ValueError, FileNotFoundError) as exc:

@@ -96,7 +96,15 @@ def test_ctrl_c_leaves_an_incomplete_dataset_and_says_how_to_repair(tmp_path: Pa
         assert proc.poll() is None and time.monotonic() < deadline
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    try:
+        _, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:  # a hang: fail with every thread's stack (faulthandler in cli.py)
+        alive = proc.poll() is None  # False: it exited, and something else holds its pipes open
+        proc.send_signal(signal.SIGUSR1)
+        time.sleep(2)
+        proc.kill()
+        _, err = proc.communicate(timeout=10)
+        raise AssertionError(f"no exit after SIGINT (running: {alive}); stderr, threads:\n{err}") from None
     assert proc.returncode == 2
     assert err.strip().count("\n") == 0 and "Traceback" not in err, err
     assert "recording interrupted" in err and f"timbrel verify --repair {out}" in err
