@@ -90,6 +90,9 @@ def test_ctrl_c_leaves_an_incomplete_dataset_and_says_how_to_repair(tmp_path: Pa
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # A shell running the suite in the background (`make test &`, nohup) ignores SIGINT, and the
+        # child would inherit that and never see the Ctrl-C: give it the default disposition back.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.monotonic() + 120
     while min(finished_episodes(out).values(), default=0) < 2:
