@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import functools
 import multiprocessing
+import os
 import queue
+import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -71,7 +73,27 @@ def _drain(q: Any, progress: Progress, reported: dict[str, int]) -> None:
 
 
 def _queued_job(job: TrialJob, q: Any) -> TrialOutcome:
-    return run_trial_job(job, lambda n: q.put((job.key, n)))
+    return run_trial_job(job, _reporter(job, q, os.getppid()))
+
+
+def _reporter(job: TrialJob, q: Any, driver: int) -> Callable[[int], None]:
+    """The worker's `report`, which also ends an orphaned worker.
+
+    A local worker is a child of the driver. If the driver is killed (kill -9,
+    a closed terminal), the worker would otherwise run its trial and the trials
+    queued for it to the end, for nobody: only the driver writes done markers.
+    So at every report (every couple of seconds) a worker whose parent has
+    changed exits at once, leaving its partial table and last checkpoint for
+    the rerun to continue from.
+    """
+
+    def report(n: int) -> None:
+        if os.getppid() != driver:
+            print(f"timbrel: {job.key}: the experiment driver is gone; stopping this worker", file=sys.stderr)
+            os._exit(3)
+        q.put((job.key, n))
+
+    return report
 
 
 def run_inline(jobs: Sequence[TrialJob], cfg: BackendConfig, progress: Progress, on_done: OnDone) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -202,3 +203,29 @@ def test_a_trial_finished_by_another_experiment_is_reused_not_rerun(tmp_path: Pa
     shifted = dataclasses.replace(cfg, seed=5)
     _, todo, _ = plan(dataclasses.replace(other, name="third"), shifted)
     assert {j.key for j in todo} >= {"bang-bang-again/trial-00", "bang-bang-again/trial-01"}
+
+
+def test_a_local_worker_whose_driver_died_stops_at_its_next_report(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from pipeline.experiments import backends
+
+    job = TrialJob(TINY.conditions[0], 0, 0, tmp_path / "random", tmp_path / "sources")
+    sent: list[tuple[str, int]] = []
+
+    class Queue:
+        def put(self, item: tuple[str, int]) -> None:
+            sent.append(item)
+
+    report = backends._reporter(job, Queue(), driver=os.getppid())
+    report(2)
+    assert sent == [(job.key, 2)]
+
+    def exit_(code: int) -> None:
+        raise SystemExit(code)
+
+    monkeypatch.setattr(backends.os, "_exit", exit_)
+    orphaned = backends._reporter(job, Queue(), driver=os.getppid() + 1)  # as if re-parented
+    with pytest.raises(SystemExit) as stopped:
+        orphaned(1)
+    assert stopped.value.code == 3 and sent == [(job.key, 2)]
