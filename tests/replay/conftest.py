@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +12,7 @@ from rerun.chunk import RrdReader
 import pipeline
 from pipeline.agents.base import Transition
 from pipeline.experiments.runner import EpisodeResult
+from pipeline.store.schema import TupleArrays
 from replay.snapshot import Snapshot
 from replay.viewer import verify
 
@@ -44,22 +44,8 @@ def columns(path: Path, entity: str) -> dict[str, list]:
     return out
 
 
-@dataclass(frozen=True)
-class Tuples:
-    """A tuple table with the store's column names (what `pipeline.store` datasets return)."""
-
-    episode: np.ndarray
-    step: np.ndarray
-    state: np.ndarray
-    action: np.ndarray
-    reward: np.ndarray
-    next_state: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
-
-
 class TupleRecorder:
-    """A runner hook that keeps every transition, to build `Tuples` and to compare with recordings."""
+    """A runner hook that keeps every transition, to build `TupleArrays` and to compare with recordings."""
 
     def __init__(self) -> None:
         self.rows: list[tuple[int, int, Transition]] = []
@@ -70,9 +56,9 @@ class TupleRecorder:
     def on_episode_end(self, result: EpisodeResult, agent: object) -> None:
         pass
 
-    def tuples(self) -> Tuples:
+    def tuples(self) -> TupleArrays:
         ts = [t for _, _, t in self.rows]
-        return Tuples(
+        return TupleArrays(
             episode=np.array([e for e, _, _ in self.rows]),
             step=np.array([s for _, s, _ in self.rows]),
             state=np.array([t.state for t in ts]),

@@ -15,13 +15,14 @@ import pipeline
 from pipeline.agents.simple import RandomAgent
 from pipeline.experiments.runner import run_trial
 from pipeline.store import open_dataset
+from pipeline.store.schema import TupleArrays
 from replay.dataset import episodes_from_tuples, tuples_to_recording
 from replay.viewer import read_summary
 
-from .conftest import TupleRecorder, Tuples, columns
+from .conftest import TupleRecorder, columns
 
 
-def tiny_dataset(episodes: int = 2) -> Tuples:
+def tiny_dataset(episodes: int = 2) -> TupleArrays:
     task = pipeline.tasks.get_spec("mc2d-standard")
     recorder = TupleRecorder()
     env = pipeline.tasks.make("mc2d-standard", seed=3)
@@ -30,9 +31,9 @@ def tiny_dataset(episodes: int = 2) -> Tuples:
     return recorder.tuples()
 
 
-def shuffled(t: Tuples, seed: int = 0) -> Tuples:
+def shuffled(t: TupleArrays, seed: int = 0) -> TupleArrays:
     order = np.random.default_rng(seed).permutation(len(t.episode))
-    return Tuples(**{f.name: getattr(t, f.name)[order] for f in dataclasses.fields(t)})
+    return TupleArrays(**{f.name: getattr(t, f.name)[order] for f in dataclasses.fields(t)})
 
 
 def test_episodes_come_back_in_order_from_shuffled_rows() -> None:

@@ -13,23 +13,12 @@ import numpy as np
 import pytest
 
 import pipeline.store
+from pipeline.store.schema import TupleArrays
 from pipeline.tasks import TaskSpec, get_spec
 from pipeline.transfer import SourceIndex, from_dataset, index_dataset
 from pipeline.transfer.mapping import builtin_path
 
 MC2D, MC3D = get_spec("mc2d-standard"), get_spec("mc3d")
-
-
-@dataclass(frozen=True)
-class Arrays:
-    episode: np.ndarray
-    step: np.ndarray
-    state: np.ndarray
-    action: np.ndarray
-    reward: np.ndarray
-    next_state: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -40,16 +29,16 @@ class Manifest:
 @dataclass(frozen=True)
 class Dataset:
     manifest: Manifest
-    tuples: Arrays
+    tuples: TupleArrays
 
-    def arrays(self, action: int | None = None, episodes: object = None) -> Arrays:
+    def arrays(self, action: int | None = None, episodes: object = None) -> TupleArrays:
         return self.tuples
 
 
-def stand_in(monkeypatch: pytest.MonkeyPatch, task: TaskSpec, n: int) -> Arrays:
+def stand_in(monkeypatch: pytest.MonkeyPatch, task: TaskSpec, n: int) -> TupleArrays:
     rng = np.random.default_rng(0)
     state = rng.uniform(task.low, task.high, (n, task.n_dims))
-    arrays = Arrays(
+    arrays = TupleArrays(
         np.zeros(n, np.int64),
         np.arange(n),
         state,
