@@ -18,7 +18,7 @@ import numpy as np
 from pipeline.agents.base import Transition, register_agent
 from pipeline.agents.instances import InstanceSource
 from pipeline.agents.model import FittedModel
-from pipeline.agents.planner import bellman_residual, exact_sums, plan_worklist, value_iteration
+from pipeline.agents.planner import bellman_residual, exact_sums, plan_with_jumps, value_iteration
 from pipeline.agents.rmax_config import FittedRMaxConfig, resolve_config
 from pipeline.agents.value_grid import ValueGrid, value_grid
 from pipeline.tasks.spec import TaskSpec
@@ -44,7 +44,7 @@ class FittedRMaxAgent:
         self.C = np.zeros((self.model.grid.size, task.n_actions))  # warm sums, see planner.py
         self._dirty: list[np.ndarray] = []
         self._steps = 0
-        self._episode = {"backups": 0.0, "planning_calls": 0.0, "capped": 0.0}
+        self._episode = {"backups": 0.0, "planning_calls": 0.0, "capped": 0.0, "jumps": 0.0}
         # Source instances per row at the start of the episode running / just ended (for value_snapshot).
         self._src_start = self._src_episode = self.model.nsrc.copy()
         if source is not None:  # rows filled from source data before any own instance
@@ -91,14 +91,15 @@ class FittedRMaxAgent:
         seeds = np.unique(np.concatenate(self._dirty)) if self._dirty else np.zeros(0, dtype=np.int64)
         self._dirty.clear()
         m, c = self.model, self.cfg
-        backups = plan_worklist(
+        backups, jumps = plan_with_jumps(
             self.V, self.C, seeds.astype(np.int64), m.mdp(), m.grid.center, c.v_max, c.value_floor,
-            c.residual, c.max_backups,
+            c.residual, c.max_backups, int(c.jump_sweeps * m.grid.size * self.task.n_actions),
         )  # fmt: skip
         self._episode["backups"] += backups
         self._episode["planning_calls"] += 1
         self._episode["capped"] += float(backups >= c.max_backups)
-        return int(backups)
+        self._episode["jumps"] += jumps
+        return backups
 
     def residual(self) -> float:
         """The current Bellman residual of V on the model (for tests and checks)."""

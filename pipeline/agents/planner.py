@@ -19,12 +19,25 @@ queue is empty every Bellman residual is at most the budget.
 
 `mdp` below is the tuple `(nbr, row_idx, row_p, row_n, pself, rew, known,
 rinfl, rev_code, rev_p, rev_n)` built by `FittedModel.mdp()` (`compact.py`).
+
+Where exits are rare, V converges slowly: undiscounted, a region that leaves
+with probability p per step is worth about -1/p, and plain backups approach
+that at rate 1 - p (a TIMBREL trial whose own data had overruled most of its
+translated goals spent 1.5e9 backups, 300 s, per episode). The agent then
+jumps (`plan_with_jumps`): `policy_system` gives the linear system of
+the greedy policy of V, whose exact solution (a sparse solve) replaces V, and
+the worklist goes on from there: modified policy iteration, the same fixed
+point and the same residual test. A policy that loops with no exit at some
+states would make that system singular; there it quits at the floor instead
+(`no_exit_states`), which is what the floored values are.
 """
 
 from __future__ import annotations
 
 import numba as nb
 import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
 
 
 @nb.njit(cache=True)
@@ -209,3 +222,148 @@ def value_iteration(
         if bellman_residual(V, mdp, center, v_max, floor) <= theta:
             return sweep + 1
     return max_sweeps
+
+
+@nb.njit(cache=True)
+def no_exit_states(mdp: tuple, policy: np.ndarray, exit_mass: float = 1e-9) -> np.ndarray:
+    """States from which the allowed actions can never reach an exit: a closed loop with no way out.
+
+    `policy[x]` is the one action allowed at x, -1 for "x is an exit itself" (it quits), or -2 for
+    every action. An exit is an unknown action (worth V_max) or a row with terminal mass. Backward
+    breadth-first search from the exits over the rows' positive entries.
+    """
+    row_idx, row_p, row_n, pself, known = mdp[1], mdp[2], mdp[3], mdp[4], mdp[6]
+    n, n_actions = known.shape
+    count = np.zeros(n + 1, dtype=np.int64)  # predecessor lists (CSR) over the allowed actions
+    for x in range(n):
+        for a in range(n_actions):
+            if (policy[x] == -2 or policy[x] == a) and known[x, a]:
+                for j in range(row_n[x, a]):
+                    if row_p[x, a, j] > 0.0:
+                        count[row_idx[x, a, j] + 1] += 1
+    start = np.cumsum(count)
+    fill = start[:-1].copy()
+    preds = np.empty(start[-1], dtype=np.int64)
+    reach = np.zeros(n, dtype=np.bool_)
+    queue = np.empty(n, dtype=np.int64)
+    tail = 0
+    for x in range(n):
+        reach[x] = policy[x] == -1
+        for a in range(n_actions):
+            if not (policy[x] == -2 or policy[x] == a):
+                continue
+            if not known[x, a]:
+                reach[x] = True
+                continue
+            mass = pself[x, a]
+            for j in range(row_n[x, a]):
+                if row_p[x, a, j] > 0.0:
+                    y = row_idx[x, a, j]
+                    preds[fill[y]] = x
+                    fill[y] += 1
+                    mass += row_p[x, a, j]
+            if 1.0 - mass > exit_mass:
+                reach[x] = True
+        if reach[x]:
+            queue[tail] = x
+            tail += 1
+    head = 0
+    while head < tail:
+        y = queue[head]
+        head += 1
+        for k in range(start[y], start[y + 1]):
+            x = preds[k]
+            if not reach[x]:
+                reach[x] = True
+                queue[tail] = x
+                tail += 1
+    return ~reach
+
+
+@nb.njit(cache=True)
+def greedy_policy(V: np.ndarray, mdp: tuple, center: int, v_max: float, floor: float) -> np.ndarray:
+    """argmax_a of the local values at every state (-1 where the floor binds: the state quits)."""
+    policy = np.empty(V.shape[0], dtype=np.int64)
+    for x in range(V.shape[0]):
+        policy[x] = local_value(x, V, mdp, center, v_max, floor)[1]
+    return policy
+
+
+@nb.njit(cache=True)
+def policy_system(
+    policy: np.ndarray, mdp: tuple, v_max: float, floor: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(I - P_pi) V = R_pi for `policy` as COO triplets (rows, cols, values) and the right-hand side.
+
+    A quitting state (-1) is worth the floor and a state whose action is unknown V_max: identity rows.
+    The caller makes the policy proper first (states of a closed loop quit), so the system is regular.
+    """
+    row_idx, row_p, row_n, pself, rew, known = mdp[1], mdp[2], mdp[3], mdp[4], mdp[5], mdp[6]
+    n = policy.shape[0]
+    size = n
+    for x in range(n):
+        a = policy[x]
+        if a >= 0 and known[x, a]:
+            size += row_n[x, a]
+    rows = np.empty(size, dtype=np.int64)
+    cols = np.empty(size, dtype=np.int64)
+    vals = np.empty(size)
+    rhs = np.empty(n)
+    k = 0
+    for x in range(n):
+        a = policy[x]
+        rows[k], cols[k] = x, x
+        if a < 0 or not known[x, a]:
+            vals[k], rhs[x] = 1.0, floor if a < 0 else v_max
+            k += 1
+            continue
+        vals[k], rhs[x] = 1.0 - pself[x, a], rew[x, a]
+        k += 1
+        for j in range(row_n[x, a]):
+            rows[k], cols[k], vals[k] = x, row_idx[x, a, j], -row_p[x, a, j]
+            k += 1
+    return rows, cols, vals, rhs
+
+
+def plan_with_jumps(
+    V: np.ndarray,
+    C: np.ndarray,
+    seeds: np.ndarray,
+    mdp: tuple,
+    center: int,
+    v_max: float,
+    floor: float,
+    theta: float,
+    max_backups: int,
+    jump_backups: int,
+) -> tuple[int, int]:
+    """`plan_worklist` in slices of `jump_backups`; after a slice that did not converge, jump to the
+    exact value of the greedy policy. Returns (state-action backups, jumps)."""
+    backups = jumps = 0
+    while True:
+        budget = min(max(1, jump_backups), max_backups - backups)
+        done = plan_worklist(V, C, seeds, mdp, center, v_max, floor, theta, budget)
+        backups += done
+        if done < budget or backups >= max_backups:
+            return backups, jumps
+        jump_to_policy_value(V, C, mdp, center, v_max, floor)
+        jumps += 1
+        seeds = np.zeros(0, dtype=np.int64)
+
+
+def jump_to_policy_value(
+    V: np.ndarray, C: np.ndarray, mdp: tuple, center: int, v_max: float, floor: float
+) -> None:
+    """V <- the exact value of V's greedy policy, made proper (closed loops quit at the floor), floored;
+    the warm sums C are recomputed."""
+    policy = greedy_policy(V, mdp, center, v_max, floor)
+    policy[no_exit_states(mdp, policy)] = -1
+    rows, cols, vals, rhs = policy_system(policy, mdp, v_max, floor)
+    n = V.shape[0]
+    system = scipy.sparse.csr_matrix((vals, (rows, cols)), shape=(n, n))
+    # BiCGSTAB from the current V: about 30 ms on mc3d where a direct solve takes 0.6 s.
+    value, info = scipy.sparse.linalg.bicgstab(system, rhs, x0=V.copy(), rtol=1e-12, maxiter=2000)
+    if info != 0 or not np.all(np.isfinite(value)):
+        value = scipy.sparse.linalg.spsolve(system.tocsc(), rhs)
+    V[:] = np.clip(value, floor, v_max)
+    exact_sums(np.arange(n), V, C, mdp, center)

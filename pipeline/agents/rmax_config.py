@@ -43,6 +43,9 @@ class FittedRMaxConfig:
     """At most this many source (TIMBREL) instances per (x, a) (paper, Section 5: 20)."""
     max_backups: int = 50_000_000
     """Safety cap on state-action backups per planning call (a run that hits it says so in its stats)."""
+    jump_sweeps: float = 50.0
+    """A planning call that has not converged after this many sweeps' worth of backups jumps to the
+    greedy policy's exact value (a sparse solve) and goes on: same fixed point, reached sooner."""
     plan_every: int = 1
     """Plan after every `plan_every` steps (1: Algorithm 1, after every step)."""
 
@@ -58,6 +61,7 @@ class FittedRMaxConfig:
             (self.value_floor < self.v_max, "value_floor must be below v_max"),
             (self.max_source_instances >= 0, "max_source_instances must be >= 0"),
             (self.max_backups > 0, "max_backups must be positive"),
+            (self.jump_sweeps > 0, "jump_sweeps must be positive"),
             (self.plan_every >= 1, "plan_every must be >= 1"),
         ]
         for ok, message in checks:
