@@ -51,6 +51,11 @@ class FittedRMaxAgent:
             self._dirty.append(np.flatnonzero(self.model.known.any(axis=0)))
             self.plan()
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Unpickle, also a checkpoint from before the per-episode `jumps` count existed."""
+        self.__dict__.update(state)
+        self._episode.setdefault("jumps", 0.0)
+
     # --- Agent protocol -------------------------------------------------------
     def act(self, state: np.ndarray) -> int:
         """argmax_a Q(s, a) at the actual state (first index on ties)."""

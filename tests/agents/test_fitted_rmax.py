@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+
 import numpy as np
 import pytest
 
@@ -64,6 +66,21 @@ def test_a_seeded_run_is_deterministic() -> None:
     a, b = _agent(), _agent()
     assert _steps(a, 3, seed=5) == _steps(b, 3, seed=5)
     assert np.array_equal(a.V, b.V)
+
+
+def test_a_checkpoint_from_before_the_jump_count_resumes_the_same_run() -> None:
+    a, b = _agent(), _agent()
+    _steps(a, 2, seed=5)
+    _steps(b, 2, seed=5)
+    del b._episode["jumps"]  # as pickled by the code before plan_with_jumps
+    old = pickle.loads(pickle.dumps(b))
+    env_a, env_b = tasks.make("mc2d-standard", seed=5), tasks.make("mc2d-standard", seed=5)
+    env_a.reset(seed=5)
+    env_b.reset(seed=5)
+    assert [r.steps for r in run_trial(env_a, a, 2, 5, first_episode=2)] == [
+        r.steps for r in run_trial(env_b, old, 2, 5, first_episode=2)
+    ]
+    assert np.array_equal(a.V, old.V) and old.end_episode()["jumps"] == 0.0
 
 
 def test_short_mc2d_run_reaches_the_goal() -> None:
