@@ -25,7 +25,13 @@ class Claim:
     labels: tuple[str, ...]
     """Condition labels the metric looks at (first: the one the claim is about)."""
     paper: float
-    """The paper's figure for it (episodes, a fraction of trials or points, a ratio)."""
+    """The paper's figure for it (episodes, a fraction of trials or points, a ratio) as the metric uses it."""
+    shown: str = ""
+    """How the report's "paper" column writes it (default: the number)."""
+
+    @property
+    def paper_text(self) -> str:
+        return self.shown or f"{self.paper:g}"
 
 
 @dataclass(frozen=True)
@@ -73,8 +79,20 @@ FIG3 = Experiment(
     baseline="Sarsa",
     log_x=True,
     claims=(
-        Claim("Fitted R-MAX finds the goal in about 50 episodes", "first_goal", ("Fitted R-MAX",), 50),
-        Claim("Sarsa needs about 10,000 episodes to find the goal", "first_goal", ("Sarsa",), 10_000),
+        Claim(
+            "Fitted R-MAX finds the goal in about 50 episodes",
+            "first_goal",
+            ("Fitted R-MAX",),
+            50,
+            "episode ~50",
+        ),
+        Claim(
+            "Sarsa needs about 10,000 episodes to find the goal",
+            "first_goal",
+            ("Sarsa",),
+            10_000,
+            "episode ~10,000",
+        ),
     ),
 )
 
@@ -90,16 +108,20 @@ FIG4A = Experiment(
             "better_points",
             (_T100.label, NO_TRANSFER),
             99 / 100,
+            "99/100 points",
         ),
         Claim(
             "Transfer takes fewer steps per episode over episodes 1-20 (the issue's test of Figure 4a)",
             "early_mean",
             (_T100.label, NO_TRANSFER),
             20,
+            "lower, p < 0.05",
         ),
-        Claim("No transfer: 10 of 12 trials find the goal", "success", (NO_TRANSFER,), 10 / 12),
-        Claim("Transfer: 12 of 12 trials find the goal", "success", (_T100.label,), 12 / 12),
-        Claim("Transfer takes about twice the wall clock", "wall_ratio", (_T100.label, NO_TRANSFER), 2.0),
+        Claim("No transfer: 10 of 12 trials find the goal", "success", (NO_TRANSFER,), 10 / 12, "10/12"),
+        Claim("Transfer: 12 of 12 trials find the goal", "success", (_T100.label,), 12 / 12, "12/12"),
+        Claim(
+            "Transfer takes about twice the wall clock", "wall_ratio", (_T100.label, NO_TRANSFER), 2.0, "~2x"
+        ),
     ),
 )
 
@@ -111,16 +133,33 @@ FIG5A = Experiment(
     baseline=NO_TRANSFER,
     claims=(
         Claim(
-            "20 source episodes are about as good as 100", "similar", (_SOURCES_5A[2].label, _T100.label), 0.8
+            "20 source episodes are about as good as 100",
+            "similar",
+            (_SOURCES_5A[2].label, _T100.label),
+            0.8,
+            "similar",
         ),
         Claim(
             "20 source episodes beat no transfer at 98 of 100 points",
             "better_points",
             (_SOURCES_5A[2].label, NO_TRANSFER),
             98 / 100,
+            "98/100 points",
         ),
-        Claim("5 source episodes help early", "early_better", (_SOURCES_5A[0].label, NO_TRANSFER), 3 / 5),
-        Claim("10 source episodes help early", "early_better", (_SOURCES_5A[1].label, NO_TRANSFER), 3 / 5),
+        Claim(
+            "5 source episodes help early",
+            "early_better",
+            (_SOURCES_5A[0].label, NO_TRANSFER),
+            3 / 5,
+            "early",
+        ),
+        Claim(
+            "10 source episodes help early",
+            "early_better",
+            (_SOURCES_5A[1].label, NO_TRANSFER),
+            3 / 5,
+            "early",
+        ),
     ),
 )
 
@@ -136,10 +175,19 @@ FIG5B = Experiment(
             "early_only",
             (_NOGOAL.label, NO_TRANSFER),
             4 / 5,
+            "4 of the first 5 points",
         ),
-        Claim("The high-power source helps early only", "early_only", (_HIGHPOWER.label, NO_TRANSFER), 3 / 5),
-        Claim("No-goal source: 9 of 12 trials find the goal", "success", (_NOGOAL.label,), 9 / 12),
-        Claim("High-power source: 9 of 12 trials find the goal", "success", (_HIGHPOWER.label,), 9 / 12),
+        Claim(
+            "The high-power source helps early only",
+            "early_only",
+            (_HIGHPOWER.label, NO_TRANSFER),
+            3 / 5,
+            "early only",
+        ),
+        Claim("No-goal source: 9 of 12 trials find the goal", "success", (_NOGOAL.label,), 9 / 12, "9/12"),
+        Claim(
+            "High-power source: 9 of 12 trials find the goal", "success", (_HIGHPOWER.label,), 9 / 12, "9/12"
+        ),
     ),
 )
 

@@ -273,9 +273,9 @@ def _claim_rows(exp: Experiment, results: Results) -> list[str]:
             ours, measured = METRICS[claim.metric](claim, results, exp.window)
             agrees = None if measured is None else bool(measured)  # numpy bools are not `False`
         verdict = {True: "yes", False: "**no**", None: "cannot tell"}[agrees]
-        lines.append(f"| {claim.text} | {claim.paper:g} | {ours} | {verdict} |")
+        lines.append(f"| {claim.text} | {claim.paper_text} | {ours} | {verdict} |")
         if agrees is False:
-            differ.append(f"- {claim.text}: the paper {claim.paper:g}, ours {ours}.")
+            differ.append(f"- {claim.text}: the paper {claim.paper_text}, ours {ours}.")
     if exp.claims:
         lines += [
             "",
