@@ -3,7 +3,7 @@
     timbrel learn --task mc3d --episodes 200 --seed 0 --out runs/mc3d-s0
 
 writes to the output folder `episodes.parquet` (episode, steps, return,
-goal, wall seconds, fraction of (x, a) known, planning backups, source
+goal, wall seconds, fraction of (x, a) known, planning backups and jumps, source
 statistics), `config.json` (this config and the agent's parameters),
 `task.json` (the TaskSpec) and `curve.png`. With `--trials N` it runs seeds
 0..N-1 into `OUT/seed-K` and prints (and writes to `OUT/summary.json`) the
@@ -32,7 +32,7 @@ from pipeline.agents.instances import InstanceSource
 from pipeline.experiments.rerun_hook import check_rerun_path, rerun_hooks
 from pipeline.experiments.runner import EpisodeResult, RunHook, run_trial
 
-COLUMNS = ("known_fraction", "backups", "planning_calls", "source_rows", "source_instances")
+COLUMNS = ("known_fraction", "backups", "planning_calls", "jumps", "source_rows", "source_instances")
 """Agent statistics stored per episode (0 where the agent does not report them)."""
 
 
