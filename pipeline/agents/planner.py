@@ -230,40 +230,24 @@ def no_exit_states(mdp: tuple, policy: np.ndarray, exit_mass: float = 1e-9) -> n
 
     `policy[x]` is the one action allowed at x, -1 for "x is an exit itself" (it quits), or -2 for
     every action. An exit is an unknown action (worth V_max) or a row with terminal mass. Backward
-    breadth-first search from the exits over the rows' positive entries.
+    breadth-first search from the exits over the reverse indexes `plan_worklist` propagates along.
     """
-    row_idx, row_p, row_n, pself, known = mdp[1], mdp[2], mdp[3], mdp[4], mdp[6]
+    nbr, row_p, row_n, pself, known = mdp[0], mdp[2], mdp[3], mdp[4], mdp[6]
+    rinfl, rev_code, rev_n = mdp[7], mdp[8], mdp[10]
     n, n_actions = known.shape
-    count = np.zeros(n + 1, dtype=np.int64)  # predecessor lists (CSR) over the allowed actions
-    for x in range(n):
-        for a in range(n_actions):
-            if (policy[x] == -2 or policy[x] == a) and known[x, a]:
-                for j in range(row_n[x, a]):
-                    if row_p[x, a, j] > 0.0:
-                        count[row_idx[x, a, j] + 1] += 1
-    start = np.cumsum(count)
-    fill = start[:-1].copy()
-    preds = np.empty(start[-1], dtype=np.int64)
+    width = nbr.shape[1]
     reach = np.zeros(n, dtype=np.bool_)
     queue = np.empty(n, dtype=np.int64)
     tail = 0
     for x in range(n):
         reach[x] = policy[x] == -1
         for a in range(n_actions):
-            if not (policy[x] == -2 or policy[x] == a):
-                continue
-            if not known[x, a]:
-                reach[x] = True
-                continue
-            mass = pself[x, a]
-            for j in range(row_n[x, a]):
-                if row_p[x, a, j] > 0.0:
-                    y = row_idx[x, a, j]
-                    preds[fill[y]] = x
-                    fill[y] += 1
+            if policy[x] == -2 or policy[x] == a:
+                mass = pself[x, a]
+                for j in range(row_n[x, a]):
                     mass += row_p[x, a, j]
-            if 1.0 - mass > exit_mass:
-                reach[x] = True
+                if not known[x, a] or 1.0 - mass > exit_mass:
+                    reach[x] = True
         if reach[x]:
             queue[tail] = x
             tail += 1
@@ -271,9 +255,17 @@ def no_exit_states(mdp: tuple, policy: np.ndarray, exit_mass: float = 1e-9) -> n
     while head < tail:
         y = queue[head]
         head += 1
-        for k in range(start[y], start[y + 1]):
-            x = preds[k]
-            if not reach[x]:
+        for e in range(width + rev_n[y]):
+            if e < width:
+                if rinfl[y, e, n_actions] == 0.0:
+                    continue
+                x = nbr[y, width - 1 - e]
+                allowed = policy[x] == -2 or (policy[x] >= 0 and rinfl[y, e, policy[x]] > 0.0)
+            else:
+                code = rev_code[y, e - width]
+                x = code // n_actions
+                allowed = policy[x] == -2 or policy[x] == code % n_actions
+            if allowed and not reach[x]:
                 reach[x] = True
                 queue[tail] = x
                 tail += 1

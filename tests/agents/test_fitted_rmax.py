@@ -75,8 +75,6 @@ def test_a_checkpoint_from_before_the_jump_count_resumes_the_same_run() -> None:
     del b._episode["jumps"]  # as pickled by the code before plan_with_jumps
     old = pickle.loads(pickle.dumps(b))
     env_a, env_b = tasks.make("mc2d-standard", seed=5), tasks.make("mc2d-standard", seed=5)
-    env_a.reset(seed=5)
-    env_b.reset(seed=5)
     assert [r.steps for r in run_trial(env_a, a, 2, 5, first_episode=2)] == [
         r.steps for r in run_trial(env_b, old, 2, 5, first_episode=2)
     ]
