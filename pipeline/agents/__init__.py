@@ -1,8 +1,13 @@
 """Agents: Fitted R-MAX, Sarsa(lambda)/CMAC and simple fixed policies, behind one interface."""
 
-from pipeline.agents import fitted_rmax as _fitted_rmax  # noqa: F401  (registers its agent)
-from pipeline.agents import sarsa as _sarsa  # noqa: F401  (registers its agents)
-from pipeline.agents import simple as _simple  # noqa: F401  (registers its agents)
+from pipeline.agents.kernel_cache import keyed_numba_cache
+
+with keyed_numba_cache():  # every module with kernels is imported here, before any other can be
+    from pipeline.agents import buckets, compact, farindex, grid, planner, rows, tiles  # noqa: F401
+    from pipeline.agents import fitted_rmax as _fitted_rmax  # noqa: F401  (registers its agent)
+    from pipeline.agents import sarsa as _sarsa  # noqa: F401  (registers its agents)
+    from pipeline.agents import simple as _simple  # noqa: F401  (registers its agents)
+
 from pipeline.agents.base import AGENTS, Agent, Transition, make_agent, register_agent
 
 __all__ = ["AGENTS", "Agent", "Transition", "make_agent", "register_agent"]

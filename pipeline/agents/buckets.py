@@ -58,6 +58,33 @@ def _offer(i: int, d: float, idx: np.ndarray, dist: np.ndarray, m_: int) -> int:
 
 
 @nb.njit(cache=True)
+def _radius(out_dist: np.ndarray, count: int, spread: float, max_d: float) -> float:
+    """How far an instance can lie and still be included, given the `count` nearest found so far."""
+    if count == 0:
+        return max_d
+    radius = min(np.sqrt(out_dist[0] ** 2 + spread), max_d)
+    if count == out_dist.shape[0]:
+        radius = min(radius, out_dist[count - 1])
+    return radius
+
+
+@nb.njit(cache=True)
+def _cell_gap2(q: np.ndarray, qc: np.ndarray, off: np.ndarray, m: int, h: float) -> float:
+    """Squared distance from q to the cell at offset `off` from q's cell (edge cells reach to infinity)."""
+    g2 = 0.0
+    for d in range(q.shape[0]):
+        cd = qc[d] + off[d]
+        gap = 0.0
+        if off[d] > 0:
+            gap = cd * h - q[d]
+        elif off[d] < 0 and cd < m - 1:
+            gap = q[d] - (cd + 1) * h
+        if gap > 0.0:
+            g2 += gap * gap
+    return g2
+
+
+@nb.njit(cache=True)
 def bucket_nearest_first(
     q: np.ndarray,
     states: np.ndarray,
@@ -70,7 +97,11 @@ def bucket_nearest_first(
     out_idx: np.ndarray,
     out_dist: np.ndarray,
 ) -> tuple[int, float]:
-    """The included instances at q, nearest first, and their total weight (same answer as the brute force)."""
+    """The included instances at q, nearest first, and their total weight (same answer as the brute force).
+
+    Cells whose box, and instances whose distance, lie beyond the current radius (with a margin far
+    above rounding) are skipped: the radius only shrinks, so they could never be included.
+    """
     k = q.shape[0]
     h = 1.0 / m
     qc = np.empty(k, dtype=np.int64)
@@ -81,14 +112,9 @@ def bucket_nearest_first(
     count = 0
     off = np.empty(k, dtype=np.int64)
     for r in range(m):
+        radius = _radius(out_dist, count, spread, max_d)
         lower = (r - 1) * h if r > 0 else 0.0
-        if count > 0:
-            radius = min(np.sqrt(out_dist[0] ** 2 + spread), max_d)
-            if count == out_idx.shape[0]:
-                radius = min(radius, out_dist[count - 1])
-            if lower > radius:
-                break
-        elif lower > max_d:
+        if lower > radius:
             break
         side = 2 * r + 1
         total_cells = side**k
@@ -110,14 +136,19 @@ def bucket_nearest_first(
                 c = c * m + cd
             if not inside or not (ring or r == 0):
                 continue
+            radius = _radius(out_dist, count, spread, max_d)
+            reach = radius * (1.0 + 1e-9) + 1e-12
+            if _cell_gap2(q, qc, off, m, h) > reach * reach:
+                continue
             i = head[c]
             while i >= 0:
                 d2 = 0.0
                 for d in range(k):
                     diff = states[i, d] - q[d]
                     d2 += diff * diff
-                dist = np.sqrt(d2)
-                if np.exp(-d2 / b2) >= min_weight:
-                    count = _offer(i, dist, out_idx, out_dist, count)
+                if d2 <= reach * reach and np.exp(-d2 / b2) >= min_weight:
+                    count = _offer(i, np.sqrt(d2), out_idx, out_dist, count)
+                    if count == out_idx.shape[0]:
+                        reach = min(reach, out_dist[count - 1] * (1.0 + 1e-9) + 1e-12)
                 i = nxt[i]
     return cutoff(out_dist, count, b2, min_fraction)

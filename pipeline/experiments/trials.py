@@ -18,10 +18,12 @@ Checkpoints are pickles: load results folders you trust only.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import pickle
 import re
+import subprocess
 import sys
 import time
 from collections.abc import Callable, Mapping
@@ -180,6 +182,25 @@ def done_marker(job: TrialJob) -> dict[str, Any] | None:
     return dict(marker)
 
 
+@functools.cache
+def source_commit() -> str | None:
+    """The git commit of the source tree this runs from (None if it is not a checkout, e.g. a wheel).
+
+    Recorded in each done marker, so a results folder says which code ran each trial (trials of one
+    experiment can span several commits when it is resumed).
+    """
+    root = Path(pipeline.__file__).resolve().parents[1]
+    if not (root / "pyproject.toml").is_file():
+        return None
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10
+        )
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
 def finish(job: TrialJob, outcome: TrialOutcome) -> dict[str, Any]:
     """Write a finished trial's table, then its done marker; returns the marker."""
     goals = outcome.columns["goal"]
@@ -194,6 +215,7 @@ def finish(job: TrialJob, outcome: TrialOutcome) -> dict[str, Any]:
         "agent_params": outcome.agent_params,
         "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "timbrel": pipeline.__version__,
+        "commit": source_commit(),
     }
     write_table(outcome.columns, job.path(".parquet"), {"timbrel.trial": json.dumps(marker, default=str)})
     write_json(marker, job.path(".json"))

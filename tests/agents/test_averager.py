@@ -109,3 +109,38 @@ def test_bucket_query_equals_brute_force(dims: int, b: float, mf: float, mw: flo
         inc, total = bucket_nearest_first(q, states, head, nxt, cells, b * b, mf, mw, idx, dist)
         assert idx[:inc].tolist() == want[0]
         assert np.isclose(total, want[1])
+
+
+@pytest.mark.parametrize(
+    ("dims", "b", "mf", "mw"), [(4, 0.4, 0.1, 0.0), (2, 1 / 16, 0.01, 0.01), (3, 0.2, 0.1, 0.0)]
+)
+def test_bucket_query_skips_far_cells_without_changing_the_answer(
+    dims: int, b: float, mf: float, mw: float
+) -> None:
+    # Dense clusters (as along a learned trajectory: the cells near q hold far more than K instances,
+    # so most neighbouring cells are skipped), exact duplicates, and states beyond [0, 1] (edge cells).
+    rng = np.random.default_rng(7 + dims)
+    cells = BUCKET_CELLS[dims]
+    centres = rng.random((6, dims))
+    dense = np.concatenate([c + rng.normal(0, 0.02, (600, dims)) for c in centres])
+    outside = rng.uniform(-0.2, 1.2, (200, dims))
+    states = np.concatenate([dense, outside, np.repeat(dense[:3], 15, axis=0)])
+    head, nxt = np.full(cells**dims, -1, dtype=np.int64), np.full(len(states), -1, dtype=np.int64)
+    for i, s in enumerate(states):
+        bucket_add(head, nxt, s, i, cells)
+    on_faces = np.round(rng.random((10, dims)) * cells) / cells  # exactly on cell boundaries
+    queries = np.concatenate(
+        [centres + rng.normal(0, 0.01, centres.shape), states[:3], states[-5:], on_faces, outside[:5]]
+    )
+    k = int(np.floor(1 / mf)) + 2
+    for q in queries:
+        idx, dist = np.zeros(k, dtype=np.int64), np.full(k, np.inf)
+        inc, total = nearest_first(q, states, len(states), b * b, mf, mw, idx, dist)
+        bidx, bdist = np.zeros(k, dtype=np.int64), np.full(k, np.inf)
+        binc, btotal = bucket_nearest_first(q, states, head, nxt, cells, b * b, mf, mw, bidx, bdist)
+        assert (binc, bidx[:binc].tolist(), bdist[:binc].tolist()) == (
+            inc,
+            idx[:inc].tolist(),
+            dist[:inc].tolist(),
+        )
+        assert btotal == total  # the same weights summed in the same order

@@ -6,12 +6,14 @@ import dataclasses
 import importlib.util
 import json
 import os
+import subprocess
 from pathlib import Path
 from typing import Any
 
 import pyarrow.parquet as pq
 import pytest
 
+import pipeline
 from pipeline.experiments import trials as trials_module
 from pipeline.experiments.backends import BackendConfig
 from pipeline.experiments.experiment import ExperimentConfig, plan, run_experiment
@@ -45,6 +47,10 @@ def test_inline_run_writes_tables_markers_and_outputs(tmp_path: Path) -> None:
     assert table.column("epsilon").to_pylist()[1] == pytest.approx(0.0999)
     marker = json.loads((folder / "bang-bang" / "trial-00.json").read_text())
     assert marker["seed"] == 0 and marker["episodes"] == 3 and marker["final_goal"] is True
+    root = Path(pipeline.__file__).resolve().parents[1]
+    if (root / ".git").exists():  # the code that ran the trial, as git names it
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True)
+        assert marker["commit"] == head.stdout.strip() and len(marker["commit"]) == 40
     assert json.loads((folder / "bang-bang" / "trial-01.json").read_text())["seed"] == 1
     for name in ("curves.png", "ttests.csv", "success.csv", "wall_time.csv", "report.md"):
         assert (folder / name).stat().st_size > 0
