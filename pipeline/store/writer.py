@@ -20,6 +20,7 @@ import numpy as np
 
 import pipeline
 from pipeline.store.dataset import open_dataset
+from pipeline.store.lock import FolderLock
 from pipeline.store.manifest import Manifest, Session, now, write_manifest
 from pipeline.store.schema import MANIFEST, DatasetError, TupleArrays, as_episodes, check_structure
 from pipeline.store.storage import STORAGES, FileInfo, FormatWriter, get_storage
@@ -63,6 +64,14 @@ class DatasetWriter:
     ) -> None:
         self.path = Path(path)
         self.storages = [get_storage(f) for f in formats]
+        self._lock = FolderLock(self.path, "record into it").acquire()  # before any file is touched
+        try:
+            self._open(run, formats, mode)
+        except BaseException:
+            self._lock.release()
+            raise
+
+    def _open(self, run: RunInfo, formats: tuple[str, ...], mode: Mode) -> None:
         previous = self._prepare(run, tuple(formats), mode)
         session = Session(run.seed, dict(run.params), len(self.lengths), now())
         sessions = (previous.sessions if previous else ()) + (session,)
@@ -178,18 +187,21 @@ class DatasetWriter:
         if self._closed:
             return self.manifest
         self._closed = True
-        if not complete:
-            for w in self.writers:
-                w.abort()
+        try:
+            if not complete:
+                for w in self.writers:
+                    w.abort()
+                return self.manifest
+            manifest = self.manifest.with_counts(self.lengths, self.goals)
+            info = FileInfo(manifest.task, manifest.agent, {"manifest": manifest_summary(manifest)})
+            files = {}
+            for storage, w in zip(self.storages, self.writers, strict=True):
+                files[storage.filename] = w.close(info)
+            self.manifest = replace(manifest, files=files, complete=True)
+            write_manifest(self.path, self.manifest)
             return self.manifest
-        manifest = self.manifest.with_counts(self.lengths, self.goals)
-        info = FileInfo(manifest.task, manifest.agent, {"manifest": manifest_summary(manifest)})
-        files = {}
-        for storage, w in zip(self.storages, self.writers, strict=True):
-            files[storage.filename] = w.close(info)
-        self.manifest = replace(manifest, files=files, complete=True)
-        write_manifest(self.path, self.manifest)
-        return self.manifest
+        finally:
+            self._lock.release()
 
     def __enter__(self) -> DatasetWriter:
         return self
@@ -236,6 +248,11 @@ def rewrite(folder: Path, manifest: Manifest, tuples: TupleArrays, formats: tupl
     replacement is renamed into place), so a crash leaves the source for the
     next `verify --repair`.
     """
+    with FolderLock(folder, "rewrite its files"):
+        return _rewrite(folder, manifest, tuples, formats)
+
+
+def _rewrite(folder: Path, manifest: Manifest, tuples: TupleArrays, formats: tuple[str, ...]) -> Manifest:
     index = check_structure(tuples, folder)
     manifest = manifest.with_counts([int(n) for n in index.length], [bool(g) for g in index.goal])
     write_manifest(folder, replace(manifest, complete=False))
