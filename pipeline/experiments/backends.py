@@ -76,6 +76,19 @@ def _queued_job(job: TrialJob, q: Any) -> TrialOutcome:
     return run_trial_job(job, _reporter(job, q, os.getppid()))
 
 
+_WORKER_QUEUE: Any = None
+"""A local worker's progress queue, handed over when the worker starts (`_start_worker`)."""
+
+
+def _start_worker(q: Any) -> None:
+    global _WORKER_QUEUE
+    _WORKER_QUEUE = q
+
+
+def _local_job(job: TrialJob) -> TrialOutcome:
+    return _queued_job(job, _WORKER_QUEUE)
+
+
 def _reporter(job: TrialJob, q: Any, driver: int) -> Callable[[int], None]:
     """The worker's `report`, which also ends an orphaned worker.
 
@@ -116,9 +129,11 @@ def run_local(jobs: Sequence[TrialJob], cfg: BackendConfig, progress: Progress, 
         return
     ctx = multiprocessing.get_context("spawn")
     reported: dict[str, int] = {}
-    with ctx.Manager() as manager, ProcessPoolExecutor(cfg.workers, mp_context=ctx) as pool:
-        q = manager.Queue()
-        pending: dict[Future[TrialOutcome], TrialJob] = {pool.submit(_queued_job, j, q): j for j in jobs}
+    # A plain queue, inherited by each worker at its start: no Manager process, which a killed
+    # driver would leave behind (the workers themselves stop, see `_reporter`).
+    q = ctx.Queue()
+    with ProcessPoolExecutor(cfg.workers, mp_context=ctx, initializer=_start_worker, initargs=(q,)) as pool:
+        pending: dict[Future[TrialOutcome], TrialJob] = {pool.submit(_local_job, j): j for j in jobs}
         try:
             while pending:
                 finished, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)

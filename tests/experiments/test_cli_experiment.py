@@ -85,6 +85,50 @@ def test_killed_experiment_resumes_without_redoing_finished_trials(tmp_path: Pat
         )
 
 
+def _alive_descendants(root: int) -> set[int]:
+    """Processes below `root` (Linux /proc), zombies excluded."""
+    parents: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[0] != "Z":
+            parents.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    found, todo = set(), [root]
+    while todo:
+        for child in parents.get(todo.pop(), []):
+            found.add(child)
+            todo.append(child)
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc to find the workers")
+def test_a_killed_driver_leaves_no_process_behind(tmp_path: Path) -> None:
+    args = ["smoke", "--trials", "4", "--episodes", "400", "--workers", "2", "--out", str(tmp_path)]
+    proc = subprocess.Popen([*CMD, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while not list(tmp_path.rglob("*.partial.parquet")):  # the workers are in their trials
+        assert proc.poll() is None and time.monotonic() < deadline, "no trial started"
+        time.sleep(0.05)
+    below = _alive_descendants(proc.pid)
+    assert len(below) >= 2  # two workers (and multiprocessing's resource tracker)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    deadline = time.monotonic() + 60
+    while (left := {pid for pid in below if _alive(pid)}) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not left, f"still running after the driver was killed: {left}"
+
+
 @pytest.mark.parametrize("name", ["fig3", "fig4a", "fig5a", "fig5b"])
 def test_every_paper_figure_runs_a_tiny_budget_or_says_what_it_needs(tmp_path: Path, name: str) -> None:
     # A coarse 3^4 target grid keeps the paper's conditions (and their real 100-episode sources) cheap.
