@@ -60,7 +60,7 @@ def _prune(base: Path, keep: Path) -> None:
 
 
 @contextlib.contextmanager
-def keyed_numba_cache(sources: Path | None = None) -> Iterator[Path]:
+def keyed_numba_cache(sources: Path | None = None) -> Iterator[Path | None]:
     """Kernels defined inside this block cache in the folder of this version of `sources` (default: here).
 
     Numba picks a kernel's cache folder when the kernel is defined, so the
@@ -69,8 +69,12 @@ def keyed_numba_cache(sources: Path | None = None) -> Iterator[Path]:
     """
     base = _base()
     folder = base / f"numba-{sources_digest(sources or Path(__file__).parent)}"
-    folder.mkdir(parents=True, exist_ok=True)
-    os.utime(folder)  # marks it used, for _prune
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        os.utime(folder)  # marks it used, for _prune
+    except OSError:  # nowhere to write: numba's own choice (it caches where it can, or not at all)
+        yield None
+        return
     _prune(base, folder)
     config: Any = numba.config  # its settings are set at run time: mypy does not see them
     before = config.CACHE_DIR

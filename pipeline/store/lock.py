@@ -36,8 +36,15 @@ class FolderLock:
     def acquire(self) -> FolderLock:
         if self._fd is not None:
             return self
-        self.folder.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.folder, os.O_RDONLY)
+        if self.folder.exists() and not self.folder.is_dir():
+            raise DatasetError(f"{self.folder}: exists and is not a folder; choose another folder")
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.folder, os.O_RDONLY)
+        except OSError as exc:
+            raise DatasetError(
+                f"{self.folder}: cannot {self.doing} ({exc.strerror}); choose another folder"
+            ) from None
         if fcntl is not None:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

@@ -201,3 +201,11 @@ def test_repair_prefers_the_copy_that_still_matches_its_checksum(
     assert cli.main(["verify", "--repair", str(ds)]) == 0
     assert "from mcap tuples.mcap" in capsys.readouterr().out
     assert open_dataset(ds).arrays(format="parquet").equals(original)
+
+
+def test_output_path_that_is_a_file(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    target = tmp_path / "notes.txt"
+    target.write_text("mine")
+    err = fails(capsys, "record", "--episodes", "1", "--quiet", "--out", str(target))
+    assert f"{target}: exists and is not a folder" in err
+    assert target.read_text() == "mine"
