@@ -22,8 +22,11 @@ import numpy as np
 
 from pipeline import tasks
 from pipeline.agents import make_agent
+from pipeline.agents.averager import nearest_first
 from pipeline.agents.base import Transition
+from pipeline.agents.buckets import bucket_add, bucket_nearest_first
 from pipeline.agents.fitted_rmax import FittedRMaxAgent
+from pipeline.agents.model import BUCKET_CELLS
 from pipeline.experiments.bench import BenchConfig, BenchRow, register_bench
 
 
@@ -111,10 +114,51 @@ def _run(case: AgentCase, cfg: BenchConfig) -> list[BenchRow]:
     ]  # fmt: skip
 
 
+def _act_query_row(cfg: BenchConfig) -> BenchRow:
+    """The nearest-first query at a continuous state (acting), bucket index vs brute force.
+
+    Late in a run acting dominates a step: one query per action over that action's instances.
+    Synthetic mc3d-like data: `n` instances in tight clusters along random paths in the scaled 4D
+    state (as a learned trajectory revisits its states), queried near them, with the paper's
+    b = 0.4 and minFraction 0.1; both give the same answer (tested).
+    """
+    n, queries = (2_000, 20) if cfg.quick else (40_000, 300)
+    rng = np.random.default_rng(cfg.seed)
+    paths = np.cumsum(rng.normal(0, 0.01, (40, n // 40, 4)), axis=1) + rng.random((40, 1, 4))
+    states = np.clip(paths.reshape(-1, 4), 0.0, 1.0)
+    m = BUCKET_CELLS[4]
+    head, nxt = np.full(m**4, -1, dtype=np.int64), np.full(len(states), -1, dtype=np.int64)
+    for i, x in enumerate(states):
+        bucket_add(head, nxt, x, i, m)
+    qs = states[rng.integers(0, len(states), queries)] + rng.normal(0, 0.005, (queries, 4))
+    b2, mf, k = 0.4**2, 0.1, 12
+    idx, dist = np.zeros(k, dtype=np.int64), np.full(k, np.inf)
+
+    def bucket() -> None:
+        for q in qs:
+            dist[:] = np.inf
+            bucket_nearest_first(q, states, head, nxt, m, b2, mf, 0.0, idx, dist)
+
+    def brute() -> None:
+        for q in qs:
+            dist[:] = np.inf
+            nearest_first(q, states, len(states), b2, mf, 0.0, idx, dist)
+
+    bucket()  # compile both
+    brute()
+    times = {}
+    for name, fn in (("bucket", bucket), ("brute", brute)):
+        start = time.process_time()
+        fn()
+        times[name] = 1e6 * (time.process_time() - start) / queries
+    return BenchRow("agent", f"act query, {n} instances (4D)", times["bucket"], times["brute"], "us/query",
+                    "brute-force nearest first", False, "one action; a step asks one per action")  # fmt: skip
+
+
 @register_bench("agent")
 def bench_agent(cfg: BenchConfig) -> list[BenchRow]:
     """Ms per step, backups per step and memory of Fitted R-MAX on mc3d and mc2d-standard."""
-    rows: list[BenchRow] = []
+    rows: list[BenchRow] = [_act_query_row(cfg)]
     for case in CASES:
         if case.in_quick or not cfg.quick:
             rows.extend(_run(case, cfg))

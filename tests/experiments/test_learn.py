@@ -10,7 +10,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 from pipeline.experiments.bench import BenchConfig
-from pipeline.experiments.bench_agent import AgentCase, _run
+from pipeline.experiments.bench_agent import AgentCase, _act_query_row, _run
 
 
 def timbrel(*args: str) -> subprocess.CompletedProcess[str]:
@@ -67,6 +67,12 @@ def test_agent_benchmark_runs() -> None:
     rows = _run(AgentCase("mc2d-standard", "mc2d", 1, 1, 2), BenchConfig(quick=True))
     assert [r.unit for r in rows] == ["ms/step", "ms/step", "backups/step", "MiB"]
     assert all(r.ours > 0 and r.baseline > 0 for r in rows)
+
+
+def test_act_query_benchmark_times_the_bucket_index_against_brute_force() -> None:
+    row = _act_query_row(BenchConfig(quick=True))
+    assert row.unit == "us/query" and row.baseline_name == "brute-force nearest first"
+    assert row.ours > 0 and row.baseline > 0 and "2000 instances" in row.what
 
 
 def test_learn_trials_prints_the_papers_figures(tmp_path: Path) -> None:
