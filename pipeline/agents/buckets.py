@@ -11,7 +11,15 @@ bound exceeds that radius or the K-th best so far. Ties are broken by
 instance index, exactly as the brute force does.
 
 Cells: `m` per variable over [0, 1] (states outside are clamped to the edge
-cells); each cell is an append-only linked list (`head`, `next`).
+cells); each cell is an append-only linked list (`head`, `next`). A cell
+that fills up with `SPLIT` instances (late in a run, along the path the
+agent keeps taking) is split into `SUB` sub-cells per variable, each its own
+list, so that a query scans only the sub-cells within its radius. The answer
+does not depend on which list an instance sits in: the top-K buffer is
+sorted by (distance, index) whatever the order it is offered in.
+
+The index is the tuple `(head, next, count, sub_of, sub_head)` that
+`BucketIndex` owns and grows.
 """
 
 from __future__ import annotations
@@ -31,12 +39,94 @@ def cell_of(s: np.ndarray, m: int) -> int:
     return c
 
 
+SUB = 4
+"""Sub-cells per variable of a split cell."""
+SPLIT = 512
+"""A cell is split once it holds this many instances."""
+
+
 @nb.njit(cache=True)
-def bucket_add(head: np.ndarray, nxt: np.ndarray, s: np.ndarray, i: int, m: int) -> None:
-    """Add instance i at scaled state s (nxt must have room for index i)."""
+def sub_of_state(s: np.ndarray, m: int) -> int:
+    """Which of its cell's SUB^k sub-cells the scaled state s falls in (clamped like `cell_of`)."""
+    u = 0
+    for d in range(s.shape[0]):
+        t = s[d] * m
+        cd = min(max(int(t), 0), m - 1)
+        v = min(max(int((t - cd) * SUB), 0), SUB - 1)
+        u = u * SUB + v
+    return u
+
+
+@nb.njit(cache=True)
+def bucket_add(index: tuple, s: np.ndarray, i: int, m: int) -> int:
+    """Add instance i at scaled state s (next must have room for index i).
+
+    Returns the cell if it has just reached SPLIT instances and is not split yet (the owner then
+    makes room in sub_head and calls `split_cell`), else -1.
+    """
+    head, nxt, count, sub_of, sub_head = index
     c = cell_of(s, m)
-    nxt[i] = head[c]
-    head[c] = i
+    k = sub_of[c]
+    if k < 0:
+        nxt[i] = head[c]
+        head[c] = i
+    else:
+        u = sub_of_state(s, m)
+        nxt[i] = sub_head[k, u]
+        sub_head[k, u] = i
+    count[c] += 1
+    return c if k < 0 and count[c] >= SPLIT else -1
+
+
+@nb.njit(cache=True)
+def split_cell(index: tuple, states: np.ndarray, c: int, slot: int, m: int) -> None:
+    """Move cell c's list into the sub-cell lists of sub_head[slot]."""
+    head, nxt, _count, sub_of, sub_head = index
+    i = head[c]
+    while i >= 0:
+        after = nxt[i]
+        u = sub_of_state(states[i], m)
+        nxt[i] = sub_head[slot, u]
+        sub_head[slot, u] = i
+        i = after
+    head[c] = -1
+    sub_of[c] = slot
+
+
+class BucketIndex:
+    """One action's bucket index: the arrays the kernels take, grown here as instances arrive."""
+
+    def __init__(self, dims: int, m: int, capacity: int = 64) -> None:
+        self.m, self.dims, self.splits = m, dims, 0
+        self.head = np.full(m**dims, -1, dtype=np.int64)
+        self.next = np.full(capacity, -1, dtype=np.int64)
+        self.count = np.zeros(m**dims, dtype=np.int64)
+        self.sub_of = np.full(m**dims, -1, dtype=np.int64)
+        self.sub_head = np.full((4, SUB**dims), -1, dtype=np.int64)
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        return self.head, self.next, self.count, self.sub_of, self.sub_head
+
+    def add(self, states: np.ndarray, i: int) -> None:
+        """Index instance i, whose scaled state is states[i]."""
+        if i >= len(self.next):
+            self.next = np.concatenate(
+                [self.next, np.full(max(i + 1, 2 * len(self.next)) - len(self.next), -1)]
+            )
+        c = bucket_add(self.arrays(), states[i], i, self.m)
+        if c >= 0:
+            if self.splits == len(self.sub_head):
+                self.sub_head = np.concatenate([self.sub_head, np.full_like(self.sub_head, -1)])
+            split_cell(self.arrays(), states, c, self.splits, self.m)
+            self.splits += 1
+
+    @classmethod
+    def of(cls, states: np.ndarray, n: int, m: int) -> BucketIndex:
+        """The index of states[:n], added in order."""
+        index = cls(states.shape[1], m, max(64, len(states)))
+        for i in range(n):
+            index.add(states, i)
+        return index
 
 
 @nb.njit(cache=True)
@@ -85,11 +175,51 @@ def _cell_gap2(q: np.ndarray, qc: np.ndarray, off: np.ndarray, m: int, h: float)
 
 
 @nb.njit(cache=True)
+def _scan(
+    i: int, q: np.ndarray, states: np.ndarray, nxt: np.ndarray, b2: float, min_weight: float,
+    out_idx: np.ndarray, out_dist: np.ndarray, count: int, reach: float,
+) -> tuple[int, float]:  # fmt: skip
+    """Offer every instance of the list starting at i that lies within `reach`; returns (count, reach)."""
+    k = q.shape[0]
+    while i >= 0:
+        d2 = 0.0
+        for d in range(k):
+            diff = states[i, d] - q[d]
+            d2 += diff * diff
+        if d2 <= reach * reach and np.exp(-d2 / b2) >= min_weight:
+            count = _offer(i, np.sqrt(d2), out_idx, out_dist, count)
+            if count == out_idx.shape[0]:
+                reach = min(reach, out_dist[count - 1] * (1.0 + 1e-9) + 1e-12)
+        i = nxt[i]
+    return count, reach
+
+
+@nb.njit(cache=True)
+def _sub_gap2(q: np.ndarray, qc: np.ndarray, off: np.ndarray, u: int, m: int) -> float:
+    """Squared distance from q to sub-cell u of the cell at offset `off` (edge ones reach to infinity)."""
+    k = q.shape[0]
+    hs = 1.0 / (m * SUB)
+    g2 = 0.0
+    for d in range(k - 1, -1, -1):  # u's digits, last variable first
+        v = u % SUB
+        u //= SUB
+        cd = qc[d] + off[d]
+        lo = (cd * SUB + v) * hs
+        hi = (cd * SUB + v + 1) * hs
+        gap = 0.0
+        if q[d] < lo and not (cd == 0 and v == 0):
+            gap = lo - q[d]
+        elif q[d] > hi and not (cd == m - 1 and v == SUB - 1):
+            gap = q[d] - hi
+        g2 += gap * gap
+    return g2
+
+
+@nb.njit(cache=True)
 def bucket_nearest_first(
     q: np.ndarray,
     states: np.ndarray,
-    head: np.ndarray,
-    nxt: np.ndarray,
+    index: tuple,
     m: int,
     b2: float,
     min_fraction: float,
@@ -99,9 +229,10 @@ def bucket_nearest_first(
 ) -> tuple[int, float]:
     """The included instances at q, nearest first, and their total weight (same answer as the brute force).
 
-    Cells whose box, and instances whose distance, lie beyond the current radius (with a margin far
-    above rounding) are skipped: the radius only shrinks, so they could never be included.
+    Cells and sub-cells whose box, and instances whose distance, lie beyond the current radius (with
+    a margin far above rounding) are skipped: the radius only shrinks, so they could never be included.
     """
+    head, nxt, _count, sub_of, sub_head = index
     k = q.shape[0]
     h = 1.0 / m
     qc = np.empty(k, dtype=np.int64)
@@ -111,6 +242,8 @@ def bucket_nearest_first(
     max_d = np.sqrt(-b2 * np.log(min_weight)) if min_weight > 0 else np.inf
     count = 0
     off = np.empty(k, dtype=np.int64)
+    lo_v = np.empty(k, dtype=np.int64)
+    hi_v = np.empty(k, dtype=np.int64)
     for r in range(m):
         radius = _radius(out_dist, count, spread, max_d)
         lower = (r - 1) * h if r > 0 else 0.0
@@ -140,15 +273,36 @@ def bucket_nearest_first(
             reach = radius * (1.0 + 1e-9) + 1e-12
             if _cell_gap2(q, qc, off, m, h) > reach * reach:
                 continue
-            i = head[c]
-            while i >= 0:
-                d2 = 0.0
+            slot = sub_of[c]
+            if slot < 0:
+                count, reach = _scan(head[c], q, states, nxt, b2, min_weight, out_idx, out_dist, count, reach)
+                continue
+            # q's own sub-cell first (its instances are the likeliest nearest: the reach shrinks
+            # early), then the box of sub-cells that overlaps [q - reach, q + reach], each checked
+            # against the reach as it shrinks.
+            own = sub_of_state(q, m) if r == 0 else -1
+            if own >= 0 and sub_head[slot, own] >= 0:
+                count, reach = _scan(
+                    sub_head[slot, own], q, states, nxt, b2, min_weight, out_idx, out_dist, count, reach
+                )
+                reach = min(reach, _radius(out_dist, count, spread, max_d) * (1.0 + 1e-9) + 1e-12)
+            total = 1
+            for d in range(k):
+                base = (qc[d] + off[d]) * SUB
+                if reach == np.inf:
+                    lo_v[d], hi_v[d] = 0, SUB - 1
+                else:
+                    lo_v[d] = min(max(int(np.floor((q[d] - reach) * m * SUB)) - base, 0), SUB - 1)
+                    hi_v[d] = min(max(int(np.floor((q[d] + reach) * m * SUB)) - base, 0), SUB - 1)
+                total *= hi_v[d] - lo_v[d] + 1
+            for t in range(total):
+                u = 0
+                rest = t
                 for d in range(k):
-                    diff = states[i, d] - q[d]
-                    d2 += diff * diff
-                if d2 <= reach * reach and np.exp(-d2 / b2) >= min_weight:
-                    count = _offer(i, np.sqrt(d2), out_idx, out_dist, count)
-                    if count == out_idx.shape[0]:
-                        reach = min(reach, out_dist[count - 1] * (1.0 + 1e-9) + 1e-12)
-                i = nxt[i]
+                    span = hi_v[d] - lo_v[d] + 1
+                    u = u * SUB + lo_v[d] + rest % span
+                    rest //= span
+                i = sub_head[slot, u]
+                if i >= 0 and u != own and _sub_gap2(q, qc, off, u, m) <= reach * reach:
+                    count, reach = _scan(i, q, states, nxt, b2, min_weight, out_idx, out_dist, count, reach)
     return cutoff(out_dist, count, b2, min_fraction)

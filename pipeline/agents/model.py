@@ -15,12 +15,14 @@ data never change) and drop out by themselves as own weight grows.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numba as nb
 import numpy as np
 
 from pipeline.agents import farindex
 from pipeline.agents.averager import insert_instance, nearest_first, weight
-from pipeline.agents.buckets import bucket_add, bucket_nearest_first
+from pipeline.agents.buckets import BucketIndex, bucket_nearest_first
 from pipeline.agents.compact import compact_rows, update_influence
 from pipeline.agents.grid import StateGrid, interpolate
 from pipeline.agents.instances import InstanceSource
@@ -39,8 +41,14 @@ class _Instances:
         self.reward = np.zeros(64)
         self.term = np.zeros(64, dtype=np.bool_)
         self.cells = BUCKET_CELLS.get(dims, 4)
-        self.head = np.full(self.cells**dims, -1, dtype=np.int64)
-        self.next = np.full(64, -1, dtype=np.int64)
+        self.index = BucketIndex(dims, self.cells)
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Unpickle, also a checkpoint from before the index could split cells (plain lists then)."""
+        self.__dict__.update(state)
+        if "index" not in state:
+            del self.__dict__["head"], self.__dict__["next"]
+            self.index = BucketIndex.of(self.state, self.n, self.cells)
 
     def append(self, s: np.ndarray, delta: np.ndarray, r: float, term: bool) -> int:
         if self.n == len(self.reward):
@@ -49,10 +57,9 @@ class _Instances:
             self.delta = np.concatenate([self.delta, np.zeros_like(self.delta[:grow])])
             self.reward = np.concatenate([self.reward, np.zeros(grow)])
             self.term = np.concatenate([self.term, np.zeros(grow, dtype=np.bool_)])
-            self.next = np.concatenate([self.next, np.full(grow, -1, dtype=np.int64)])
         i = self.n
         self.state[i], self.delta[i], self.reward[i], self.term[i] = s, delta, r, term
-        bucket_add(self.head, self.next, s, i, self.cells)
+        self.index.add(self.state, i)
         self.n += 1
         return i
 
@@ -204,7 +211,7 @@ class FittedModel:
         c, g = self.cfg, self.grid
         params = (self.b2, c.min_fraction, c.min_weight, c.threshold, c.v_max)
         for a, d in enumerate(self.data):
-            data = (d.state, d.delta, d.reward, d.term, d.head, d.next, d.cells)
+            data = (d.state, d.delta, d.reward, d.term, d.index.arrays(), d.cells)
             value, short = _q_at(q, data, _NO_SOURCE, V, g.points, g.strides, params, 0, c.max_included)
             if short and self.source is not None and c.max_source_instances > 0:
                 # Own weight is short of the threshold: only now ask the source (the same answer as
@@ -277,15 +284,15 @@ _NO_SOURCE = (np.zeros((0, 1)), np.zeros((0, 1)), np.zeros(0), np.zeros(0, dtype
 def _q_at(q, data, src, V, points, strides, params, max_src, k_cap):
     """Q(s, a) at the scaled continuous state q from own instances (and source ones below threshold).
 
-    data = (states, deltas, rewards, terminated, bucket head, bucket next, cells);
+    data = (states, deltas, rewards, terminated, bucket index arrays, cells);
     params = (b^2, min_fraction, min_weight, threshold, V_max). Returns (Q, whether the own instances
     alone weigh less than the threshold).
     """
-    states, deltas, rewards, terms, head, nxt, cells = data
+    states, deltas, rewards, terms, index, cells = data
     b2, min_fraction, min_weight, threshold, v_max = params
     idx = np.zeros(k_cap, dtype=np.int64)
     dist = np.full(k_cap, np.inf)
-    inc, total = bucket_nearest_first(q, states, head, nxt, cells, b2, min_fraction, min_weight, idx, dist)
+    inc, total = bucket_nearest_first(q, states, index, cells, b2, min_fraction, min_weight, idx, dist)
     s_state, s_delta, s_reward, s_term = src
     n_src = 0
     short = total < threshold

@@ -24,7 +24,7 @@ from pipeline import tasks
 from pipeline.agents import make_agent
 from pipeline.agents.averager import nearest_first
 from pipeline.agents.base import Transition
-from pipeline.agents.buckets import bucket_add, bucket_nearest_first
+from pipeline.agents.buckets import BucketIndex, bucket_nearest_first
 from pipeline.agents.fitted_rmax import FittedRMaxAgent
 from pipeline.agents.model import BUCKET_CELLS
 from pipeline.experiments.bench import BenchConfig, BenchRow, register_bench
@@ -127,9 +127,7 @@ def _act_query_row(cfg: BenchConfig) -> BenchRow:
     paths = np.cumsum(rng.normal(0, 0.01, (40, n // 40, 4)), axis=1) + rng.random((40, 1, 4))
     states = np.clip(paths.reshape(-1, 4), 0.0, 1.0)
     m = BUCKET_CELLS[4]
-    head, nxt = np.full(m**4, -1, dtype=np.int64), np.full(len(states), -1, dtype=np.int64)
-    for i, x in enumerate(states):
-        bucket_add(head, nxt, x, i, m)
+    index = BucketIndex.of(states, len(states), m).arrays()
     qs = states[rng.integers(0, len(states), queries)] + rng.normal(0, 0.005, (queries, 4))
     b2, mf, k = 0.4**2, 0.1, 12
     idx, dist = np.zeros(k, dtype=np.int64), np.full(k, np.inf)
@@ -137,7 +135,7 @@ def _act_query_row(cfg: BenchConfig) -> BenchRow:
     def bucket() -> None:
         for q in qs:
             dist[:] = np.inf
-            bucket_nearest_first(q, states, head, nxt, m, b2, mf, 0.0, idx, dist)
+            bucket_nearest_first(q, states, index, m, b2, mf, 0.0, idx, dist)
 
     def brute() -> None:
         for q in qs:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pipeline.agents.averager import cutoff, insert_instance, nearest_first
-from pipeline.agents.buckets import bucket_add, bucket_nearest_first
+from pipeline.agents.buckets import SUB, BucketIndex, bucket_nearest_first
 from pipeline.agents.model import BUCKET_CELLS
 
 
@@ -99,14 +99,12 @@ def test_bucket_query_equals_brute_force(dims: int, b: float, mf: float, mw: flo
     rng = np.random.default_rng(dims)
     cells = BUCKET_CELLS[dims]
     states = np.concatenate([rng.random((400, dims)) * 0.5, np.repeat(rng.random((5, dims)), 4, axis=0)])
-    head, nxt = np.full(cells**dims, -1, dtype=np.int64), np.full(len(states), -1, dtype=np.int64)
-    for i, s in enumerate(states):
-        bucket_add(head, nxt, s, i, cells)
+    index = BucketIndex.of(states, len(states), cells)
     k = int(np.floor(1 / mf)) + 2
     for q in np.concatenate([rng.random((30, dims)), states[-20:]]):
         want = _brute(q, states, b, mf, mw)
         idx, dist = np.zeros(k, dtype=np.int64), np.full(k, np.inf)
-        inc, total = bucket_nearest_first(q, states, head, nxt, cells, b * b, mf, mw, idx, dist)
+        inc, total = bucket_nearest_first(q, states, index.arrays(), cells, b * b, mf, mw, idx, dist)
         assert idx[:inc].tolist() == want[0]
         assert np.isclose(total, want[1])
 
@@ -118,26 +116,32 @@ def test_bucket_query_skips_far_cells_without_changing_the_answer(
     dims: int, b: float, mf: float, mw: float
 ) -> None:
     # Dense clusters (as along a learned trajectory: the cells near q hold far more than K instances,
-    # so most neighbouring cells are skipped), exact duplicates, and states beyond [0, 1] (edge cells).
+    # so most neighbouring cells are skipped), some so dense that their cells are split, one of them
+    # in a corner (split edge cells reach beyond [0, 1]), exact duplicates, states beyond [0, 1].
     rng = np.random.default_rng(7 + dims)
     cells = BUCKET_CELLS[dims]
-    centres = rng.random((6, dims))
-    dense = np.concatenate([c + rng.normal(0, 0.02, (600, dims)) for c in centres])
+    centres = np.concatenate([rng.random((6, dims)), np.full((1, dims), 0.999)])
+    spread = [0.02] * 4 + [0.002] * 3
+    pairs = zip(centres, spread, strict=True)
+    dense = np.concatenate([c + rng.normal(0, sd, (700, dims)) for c, sd in pairs])
     outside = rng.uniform(-0.2, 1.2, (200, dims))
-    states = np.concatenate([dense, outside, np.repeat(dense[:3], 15, axis=0)])
-    head, nxt = np.full(cells**dims, -1, dtype=np.int64), np.full(len(states), -1, dtype=np.int64)
-    for i, s in enumerate(states):
-        bucket_add(head, nxt, s, i, cells)
+    states = np.concatenate([dense, outside, np.repeat(dense[:3], 15, axis=0), dense[-300:] + 0.003])
+    index = BucketIndex.of(states, len(states), cells)
+    assert index.splits >= 2  # the tight clusters' cells are split, and the split is what is tested
     on_faces = np.round(rng.random((10, dims)) * cells) / cells  # exactly on cell boundaries
+    fine = cells * SUB  # sub-cell faces next to the tight clusters, and just either side of them
+    faces = np.round(centres[-3:] * fine) / fine
+    sub_faces = np.concatenate([faces + e for e in (0.0, 1e-4, -1e-4, 0.0015, -0.0015)])
     queries = np.concatenate(
-        [centres + rng.normal(0, 0.01, centres.shape), states[:3], states[-5:], on_faces, outside[:5]]
-    )
+        [centres + rng.normal(0, 0.001, centres.shape), centres + rng.normal(0, 0.01, centres.shape),
+         states[:3], states[-5:], on_faces, sub_faces, outside[:5], np.full((1, dims), 1.05)]
+    )  # fmt: skip
     k = int(np.floor(1 / mf)) + 2
     for q in queries:
         idx, dist = np.zeros(k, dtype=np.int64), np.full(k, np.inf)
         inc, total = nearest_first(q, states, len(states), b * b, mf, mw, idx, dist)
         bidx, bdist = np.zeros(k, dtype=np.int64), np.full(k, np.inf)
-        binc, btotal = bucket_nearest_first(q, states, head, nxt, cells, b * b, mf, mw, bidx, bdist)
+        binc, btotal = bucket_nearest_first(q, states, index.arrays(), cells, b * b, mf, mw, bidx, bdist)
         assert (binc, bidx[:binc].tolist(), bdist[:binc].tolist()) == (
             inc,
             idx[:inc].tolist(),

@@ -81,6 +81,22 @@ def test_a_checkpoint_from_before_the_jump_count_resumes_the_same_run() -> None:
     assert np.array_equal(a.V, old.V) and old.end_episode()["jumps"] == 0.0
 
 
+def test_a_checkpoint_from_before_cells_could_split_acts_the_same() -> None:
+    a = _agent()
+    _steps(a, 2, seed=6)
+    old = pickle.loads(pickle.dumps(a))
+    for d in old.model.data:  # as pickled before `BucketIndex`: plain per-cell lists
+        d.__dict__["head"], d.__dict__["next"] = d.index.head, d.index.next
+        del d.__dict__["index"]
+    old = pickle.loads(pickle.dumps(old))
+    assert all(not hasattr(d, "head") and d.index.count.sum() == d.n for d in old.model.data)
+    env_a, env_b = tasks.make("mc2d-standard", seed=6), tasks.make("mc2d-standard", seed=6)
+    assert [r.steps for r in run_trial(env_a, a, 2, 6, first_episode=2)] == [
+        r.steps for r in run_trial(env_b, old, 2, 6, first_episode=2)
+    ]
+    assert np.array_equal(a.V, old.V)
+
+
 def test_short_mc2d_run_reaches_the_goal() -> None:
     results = list(run_trial(tasks.make("mc2d-standard", seed=0), _agent(), 6, 0))
     assert any(r.goal for r in results)
