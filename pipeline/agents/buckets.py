@@ -110,9 +110,8 @@ class BucketIndex:
     def add(self, states: np.ndarray, i: int) -> None:
         """Index instance i, whose scaled state is states[i]."""
         if i >= len(self.next):
-            self.next = np.concatenate(
-                [self.next, np.full(max(i + 1, 2 * len(self.next)) - len(self.next), -1)]
-            )
+            grow = max(i + 1, 2 * len(self.next)) - len(self.next)
+            self.next = np.concatenate([self.next, np.full(grow, -1, dtype=np.int64)])
         c = bucket_add(self.arrays(), states[i], i, self.m)
         if c >= 0:
             if self.splits == len(self.sub_head):
