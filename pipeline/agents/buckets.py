@@ -97,7 +97,7 @@ class BucketIndex:
     """One action's bucket index: the arrays the kernels take, grown here as instances arrive."""
 
     def __init__(self, dims: int, m: int, capacity: int = 64) -> None:
-        self.m, self.dims, self.splits = m, dims, 0
+        self.m, self.splits = m, 0
         self.head = np.full(m**dims, -1, dtype=np.int64)
         self.next = np.full(capacity, -1, dtype=np.int64)
         self.count = np.zeros(m**dims, dtype=np.int64)

@@ -111,8 +111,7 @@ class DatasetWriter:
             )
         for f in existing:
             f.unlink()
-        self.path.mkdir(parents=True, exist_ok=True)
-        return None
+        return None  # the folder exists: the lock made it
 
     def _check_append(self, run: RunInfo, formats: tuple[str, ...]) -> Manifest:
         dataset = open_dataset(self.path)

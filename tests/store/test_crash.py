@@ -30,14 +30,19 @@ def finished_episodes(folder: Path) -> dict[str, int]:
     return counts
 
 
-def test_kill_9_mid_recording_loses_only_the_episode_in_progress(tmp_path: Path) -> None:
-    out = tmp_path / "crashed"
+def start_long_recording(out: Path) -> subprocess.Popen[bytes]:
+    """A real `timbrel record` of 100,000 random mc2d-nogoal episodes (seed 3) into `out`, to be killed."""
     args = ["record", "--task", "mc2d-nogoal", "--agent", "random", "--episodes", "100000", "--seed", "3"]
-    proc = subprocess.Popen(
+    return subprocess.Popen(
         [sys.executable, "-m", "pipeline.cli", *args, "--out", str(out), "--quiet"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
+
+
+def test_kill_9_mid_recording_loses_only_the_episode_in_progress(tmp_path: Path) -> None:
+    out = tmp_path / "crashed"
+    proc = start_long_recording(out)
     try:
         deadline = time.monotonic() + 120
         seen: dict[str, int] = {}

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -19,7 +17,7 @@ from pipeline.store.writer import rewrite
 from pipeline.tasks import get_spec
 
 from .conftest import timbrel
-from .test_crash import finished_episodes
+from .test_crash import finished_episodes, start_long_recording
 
 RUN = RunInfo(get_spec("mc2d-standard"), "random", {}, 0)
 
@@ -54,12 +52,7 @@ def test_a_refused_writer_leaves_the_lock_free(tmp_path: Path) -> None:
 
 def test_cli_refuses_a_second_recording_and_a_repair_while_one_runs(tmp_path: Path) -> None:
     out = tmp_path / "busy"
-    args = ["record", "--task", "mc2d-nogoal", "--agent", "random", "--episodes", "100000", "--seed", "3"]
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "pipeline.cli", *args, "--out", str(out), "--quiet"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    proc = start_long_recording(out)
     try:
         deadline = time.monotonic() + 120
         while min(finished_episodes(out).values(), default=0) < 2:
