@@ -138,3 +138,21 @@ def test_a_repair_that_dies_keeps_the_journal_it_reads(
     repair(tmp_path / "ds")
     assert open_dataset(tmp_path / "ds").arrays().equals(t)
     assert not journal.exists()
+
+
+def test_the_growing_hash_equals_the_whole_files_across_appends(tmp_path: Path) -> None:
+    """Appends of odd sizes, each hashed from an offset that is not page-aligned."""
+    import hashlib
+
+    from pipeline.store import row_groups
+
+    path = tmp_path / "growing.bin"
+    data = os.urandom(3 * 4096 + 1234)
+    with open(path, "wb", buffering=0) as f:
+        growing = row_groups.GrowingFileHash(path)
+        for cut in (1, 4095, 4097, 9000, len(data)):
+            f.write(data[f.tell() : cut])
+            growing.upto(cut)
+        got = growing.hexdigest(len(data))
+    assert got == hashlib.sha256(data).hexdigest()
+    assert got == sha256(path)
