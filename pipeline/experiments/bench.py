@@ -57,7 +57,6 @@ _MODULES: tuple[str, ...] = (
     "pipeline.experiments.bench_agent",
     "pipeline.experiments.bench_store",
     "pipeline.experiments.bench_transfer",
-    "pipeline.experiments.bench_sarsa",
     "pipeline.experiments.bench_replay",
 )
 """Modules that register benchmarks, imported on demand (they pull in heavy dependencies)."""

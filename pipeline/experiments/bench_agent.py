@@ -28,6 +28,7 @@ from pipeline.agents.buckets import BucketIndex, bucket_nearest_first
 from pipeline.agents.fitted_rmax import FittedRMaxAgent
 from pipeline.agents.model import BUCKET_CELLS
 from pipeline.experiments.bench import BenchConfig, BenchRow, register_bench
+from pipeline.experiments.bench_sarsa import sarsa_rows
 
 
 @dataclass(frozen=True)
@@ -155,9 +156,10 @@ def _act_query_row(cfg: BenchConfig) -> BenchRow:
 
 @register_bench("agent")
 def bench_agent(cfg: BenchConfig) -> list[BenchRow]:
-    """Ms per step, backups per step and memory of Fitted R-MAX on mc3d and mc2d-standard."""
+    """Ms per step, backups per step and memory of Fitted R-MAX on mc3d and mc2d-standard; then
+    microseconds per step of the Sarsa(lambda)/CMAC baseline (`bench_sarsa.py`)."""
     rows: list[BenchRow] = [_act_query_row(cfg)]
     for case in CASES:
         if case.in_quick or not cfg.quick:
             rows.extend(_run(case, cfg))
-    return rows
+    return rows + sarsa_rows(cfg)

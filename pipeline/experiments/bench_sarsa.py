@@ -1,4 +1,4 @@
-"""`timbrel bench sarsa`: microseconds per step of Sarsa(lambda)/CMAC against a naive NumPy version.
+"""The Sarsa rows of `timbrel bench agent`: us per step of Sarsa(lambda)/CMAC vs a naive NumPy version.
 
 The baseline is the same algorithm written the obvious way: tiles computed
 with NumPy, a dense trace vector over every weight, decayed and applied in
@@ -18,7 +18,7 @@ import pipeline
 from pipeline.agents.base import Agent, Transition
 from pipeline.agents.sarsa import SarsaAgent, SarsaConfig
 from pipeline.agents.tiles import TileCoder
-from pipeline.experiments.bench import BenchConfig, BenchRow, register_bench
+from pipeline.experiments.bench import BenchConfig, BenchRow
 from pipeline.tasks.spec import TaskSpec
 
 
@@ -100,8 +100,7 @@ def _us_per_step(agent: Agent, task_id: str, seed: int, steps: int) -> float:
     return spent / steps * 1e6
 
 
-@register_bench("sarsa")
-def bench_sarsa(cfg: BenchConfig) -> list[BenchRow]:
+def sarsa_rows(cfg: BenchConfig) -> list[BenchRow]:
     rows = []
     for task_id in ("mc3d", "mc2d-standard"):
         spec = pipeline.tasks.get_spec(task_id)
@@ -111,7 +110,7 @@ def bench_sarsa(cfg: BenchConfig) -> list[BenchRow]:
         naive = _us_per_step(NaiveSarsa(spec, cfg.seed), task_id, cfg.seed, naive_steps)
         rows.append(
             BenchRow(
-                bench="sarsa",
+                bench="agent",
                 what=f"sarsa act+observe {task_id}",
                 ours=ours,
                 baseline=naive,

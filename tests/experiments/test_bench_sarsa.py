@@ -6,8 +6,8 @@ import numpy as np
 
 import pipeline
 from pipeline.agents.sarsa import SarsaAgent, SarsaConfig
-from pipeline.experiments.bench import BenchConfig, load_benches
-from pipeline.experiments.bench_sarsa import NaiveSarsa
+from pipeline.experiments.bench import BenchConfig
+from pipeline.experiments.bench_sarsa import NaiveSarsa, sarsa_rows
 from pipeline.experiments.runner import run_trial
 
 
@@ -25,6 +25,6 @@ def test_fast_agent_matches_the_dense_textbook_update() -> None:
 
 
 def test_bench_sarsa_quick_rows() -> None:
-    rows = load_benches()["sarsa"](BenchConfig(quick=True))
+    rows = sarsa_rows(BenchConfig(quick=True))
     assert {r.what for r in rows} == {"sarsa act+observe mc3d", "sarsa act+observe mc2d-standard"}
     assert all(r.ours > 0 and r.baseline > 0 and r.unit == "us/step" for r in rows)
