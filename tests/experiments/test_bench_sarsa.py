@@ -6,7 +6,7 @@ import numpy as np
 
 import pipeline
 from pipeline.agents.sarsa import SarsaAgent, SarsaConfig
-from pipeline.experiments.bench import BenchConfig
+from pipeline.experiments.bench import BenchConfig, load_benches
 from pipeline.experiments.bench_sarsa import NaiveSarsa, sarsa_rows
 from pipeline.experiments.runner import run_trial
 
@@ -28,3 +28,9 @@ def test_bench_sarsa_quick_rows() -> None:
     rows = sarsa_rows(BenchConfig(quick=True))
     assert {r.what for r in rows} == {"sarsa act+observe mc3d", "sarsa act+observe mc2d-standard"}
     assert all(r.ours > 0 and r.baseline > 0 and r.unit == "us/step" for r in rows)
+
+
+def test_bench_agent_ends_with_the_sarsa_rows() -> None:
+    rows = load_benches()["agent"](BenchConfig(quick=True))
+    assert [r.what for r in rows[-2:]] == ["sarsa act+observe mc3d", "sarsa act+observe mc2d-standard"]
+    assert any(r.what.startswith("act query") for r in rows)  # and the Fitted R-MAX rows before them

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import signal
@@ -13,7 +14,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.store import DatasetWriter, RunInfo, open_dataset, parquet_storage
+from pipeline.store import DatasetWriter, RunInfo, open_dataset, parquet_storage, row_groups
 from pipeline.store.manifest import sha256
 from pipeline.store.record import RecordConfig, record
 from pipeline.tasks import get_spec
@@ -116,7 +117,6 @@ def test_kill_9_after_row_groups_were_written_loses_only_the_episode_in_progress
 def test_a_repair_that_dies_keeps_the_journal_it_reads(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from pipeline.store import row_groups
     from pipeline.store.verify import repair
 
     t = _tuples(4, 30, 2, seed=4)
@@ -142,10 +142,6 @@ def test_a_repair_that_dies_keeps_the_journal_it_reads(
 
 def test_the_growing_hash_equals_the_whole_files_across_appends(tmp_path: Path) -> None:
     """Appends of odd sizes, each hashed from an offset that is not page-aligned."""
-    import hashlib
-
-    from pipeline.store import row_groups
-
     path = tmp_path / "growing.bin"
     data = os.urandom(3 * 4096 + 1234)
     with open(path, "wb", buffering=0) as f:
