@@ -86,6 +86,12 @@ def _tests(claim: Claim, results: Results, window: int) -> stats.PointTests:
     return stats.welch(a, b)
 
 
+def _worse(tests: stats.PointTests) -> str:
+    """ "; worse at k/n points" where the first condition takes significantly more steps, else ""."""
+    worse = tests.b_better()
+    return f"; **worse** at {int(worse.sum())}/{len(worse)} points" if worse.any() else ""
+
+
 @metric("first_goal")
 def first_goal(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
     """Median first goal episode over the trials that found it; agrees within a factor of 3."""
@@ -124,7 +130,7 @@ def better_points(claim: Claim, results: Results, window: int) -> tuple[str, boo
         else ""
     )
     agrees = bool(better.sum() / max(total, 1) >= claim.paper - 0.05)
-    return f"{int(better.sum())}/{total} points (p < 0.05){note}", agrees
+    return f"{int(better.sum())}/{total} points (p < 0.05){note}{_worse(tests)}", agrees
 
 
 @metric("similar")
@@ -140,8 +146,9 @@ def similar(claim: Claim, results: Results, window: int) -> tuple[str, bool | No
 @metric("early_better")
 def early_better(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
     """Significantly better at the first 5 points; agrees if at >= paper x 5 of them."""
-    better = _tests(claim, results, window).a_better()[:5]
-    return f"better at {int(better.sum())} of the first {len(better)} points", bool(
+    tests = _tests(claim, results, window)
+    better = tests.a_better()[:5]
+    return f"better at {int(better.sum())} of the first {len(better)} points{_worse(tests)}", bool(
         better.sum() >= claim.paper * 5
     )
 
@@ -149,12 +156,14 @@ def early_better(claim: Claim, results: Results, window: int) -> tuple[str, bool
 @metric("early_only")
 def early_only(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
     """Better early (>= paper x 5 of the first 5 points) and at <= 10% of the points after the first 20%."""
-    better = _tests(claim, results, window).a_better()
+    tests = _tests(claim, results, window)
+    better = tests.a_better()
     late = better[max(5, len(better) // 5) :]
     early_ok = better[:5].sum() >= claim.paper * 5
     late_share = late.mean() if len(late) else 0.0
     text = (
         f"better at {int(better[:5].sum())} of the first 5 points, {int(late.sum())}/{len(late)} later points"
+        f"{_worse(tests)}"
     )
     return text, bool(early_ok and late_share <= 0.1)
 

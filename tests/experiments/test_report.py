@@ -45,6 +45,12 @@ def test_metrics_measure_what_they_say() -> None:
     assert text.startswith("2/10 points") and "not at episodes 30" in text and agrees is False
     assert _measure("early_better", ("early", "base"), 2 / 5) == ("better at 2 of the first 5 points", True)
     assert _measure("early_only", ("early", "base"), 2 / 5)[1] is True
+    # The other way round, the first condition is significantly worse at those 2 points: said so.
+    assert _measure("early_only", ("base", "early"), 2 / 5) == (
+        "better at 0 of the first 5 points, 0/5 later points; **worse** at 2/10 points",
+        False,
+    )
+    assert _measure("better_points", ("base", "early"), 0.98)[0].endswith("; **worse** at 2/10 points")
     assert _measure("similar", ("early", "base"), 0.8)[0].startswith("no significant difference at")
     assert _measure("wall_ratio", ("early", "base"), 2.0) == ("2.10x (21 s vs 10 s per trial)", True)
     text, agrees = _measure("early_mean", ("early", "base"), 20)
