@@ -12,13 +12,16 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import mmap
+import os
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
+
+CHUNK = 1 << 20
+"""Bytes read per hash update."""
 
 
 class GrowingFileHash:
@@ -29,6 +32,7 @@ class GrowingFileHash:
         self.file = open(path, "rb", buffering=0)  # noqa: SIM115  (closed by hexdigest/close)
         self.digest = hashlib.sha256()
         self.done = 0
+        self.view = memoryview(bytearray(CHUNK))
         self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="timbrel-sha256")
         self.jobs: list[Future[None]] = []
 
@@ -37,14 +41,20 @@ class GrowingFileHash:
         self.jobs.append(self.pool.submit(self._hash, size))
 
     def _hash(self, size: int) -> None:
-        """Hash bytes `done:size` through a read-only map (no copy; the map must start page-aligned)."""
-        if size <= self.done:
-            return
-        start = self.done - self.done % mmap.ALLOCATIONGRANULARITY
-        region = mmap.mmap(self.file.fileno(), size - start, offset=start, access=mmap.ACCESS_READ)
-        with region, memoryview(region) as view:
-            self.digest.update(view[self.done - start :])  # releases the GIL
-        self.done = size
+        """Hash bytes `done:size`, read in chunks into one reused buffer.
+
+        Reading (a copy out of the page cache, GIL released) beats hashing through a map of the
+        file, which page-faults every page of a just-written range and unmaps it again while the
+        encoder runs on the other core: `convert` of 1M tuples went from 0.80x and 0.74x of a raw
+        `write_table` to 0.88x and 0.83x (medians of 12 paired rounds, two runs).
+        """
+        fd = self.file.fileno()
+        while self.done < size:
+            n = os.preadv(fd, [self.view[: min(len(self.view), size - self.done)]], self.done)
+            if n <= 0:
+                raise OSError(f"{self.path}: ended at byte {self.done}, {size} were written")
+            self.digest.update(self.view[:n])  # releases the GIL
+            self.done += n
 
     def hexdigest(self, size: int) -> str:
         """The SHA-256 of the first `size` bytes (the whole file, once it is finished)."""
