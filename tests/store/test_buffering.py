@@ -140,8 +140,11 @@ def test_a_repair_that_dies_keeps_the_journal_it_reads(
     assert not journal.exists()
 
 
-def test_the_growing_hash_equals_the_whole_files_across_appends(tmp_path: Path) -> None:
-    """Appends of odd sizes, each hashed from an offset that is not page-aligned."""
+def test_the_growing_hash_equals_the_whole_files_across_appends(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Appends of odd sizes, each hashed from an unaligned offset, in reads shorter and longer than them."""
+    monkeypatch.setattr(row_groups, "CHUNK", 4096)
     path = tmp_path / "growing.bin"
     data = os.urandom(3 * 4096 + 1234)
     with open(path, "wb", buffering=0) as f:
