@@ -236,34 +236,18 @@ def bench_store(cfg: BenchConfig) -> list[BenchRow]:
             },
             rounds,
         )
-    raw_read, raw_mcap, raw_mcap_read = reads["raw parquet"], writes["raw mcap"], reads["raw mcap"]
-    first_read, remembered_read = reads["ours, first open"], reads["ours, remembered"]
-    mcap, mcap_read = writes["ours, mcap"], reads["ours, mcap"]
-    read_table = "pq.read_table"
+    return [*_parquet_write_rows(n, writes), *_other_rows(n, writes, reads)]
+
+
+def _other_rows(n: int, writes: dict[str, float], reads: dict[str, float]) -> list[BenchRow]:
+    """The Parquet read rows and the MCAP rows."""
+    raw_read, read_table = reads["raw parquet"], "pq.read_table"
     return [
-        *_parquet_write_rows(n, writes),
-        _row("parquet read, first open (+sha256)", n, first_read, raw_read, read_table),
-        _row(
-            "parquet read, checksum remembered",
-            n,
-            remembered_read,
-            raw_read,
-            read_table,
-            "goal >= 0.8",
-        ),
-        _row(
-            "mcap write, 1 call/episode",
-            n,
-            mcap,
-            raw_mcap,
-            "mcap add_message loop, pre-encoded",
-            "goal >= 0.7",
-        ),
-        _row(
-            "mcap read, first open (+sha256)",
-            n,
-            mcap_read,
-            raw_mcap_read,
-            "mcap iter_messages loop, no decoding",
-        ),
-    ]
+        _row("parquet read, first open (+sha256)", n, reads["ours, first open"], raw_read, read_table),
+        _row("parquet read, checksum remembered", n, reads["ours, remembered"], raw_read, read_table,
+             "goal >= 0.8"),
+        _row("mcap write, 1 call/episode", n, writes["ours, mcap"], writes["raw mcap"],
+             "mcap add_message loop, pre-encoded", "goal >= 0.7"),
+        _row("mcap read, first open (+sha256)", n, reads["ours, mcap"], reads["raw mcap"],
+             "mcap iter_messages loop, no decoding"),
+    ]  # fmt: skip
