@@ -158,6 +158,12 @@ def _radius(out_dist: np.ndarray, count: int, spread: float, max_d: float) -> fl
 
 
 @nb.njit(cache=True)
+def _reach(radius: float) -> float:
+    """The radius with a margin far above rounding: what lies beyond it can never be included."""
+    return radius * (1.0 + 1e-9) + 1e-12
+
+
+@nb.njit(cache=True)
 def _cell_gap2(q: np.ndarray, qc: np.ndarray, off: np.ndarray, m: int, h: float) -> float:
     """Squared distance from q to the cell at offset `off` from q's cell (edge cells reach to infinity)."""
     g2 = 0.0
@@ -188,7 +194,7 @@ def _scan(
         if d2 <= reach * reach and np.exp(-d2 / b2) >= min_weight:
             count = _offer(i, np.sqrt(d2), out_idx, out_dist, count)
             if count == out_idx.shape[0]:
-                reach = min(reach, out_dist[count - 1] * (1.0 + 1e-9) + 1e-12)
+                reach = min(reach, _reach(out_dist[count - 1]))
         i = nxt[i]
     return count, reach
 
@@ -268,8 +274,7 @@ def bucket_nearest_first(
                 c = c * m + cd
             if not inside or not (ring or r == 0):
                 continue
-            radius = _radius(out_dist, count, spread, max_d)
-            reach = radius * (1.0 + 1e-9) + 1e-12
+            reach = _reach(_radius(out_dist, count, spread, max_d))
             if _cell_gap2(q, qc, off, m, h) > reach * reach:
                 continue
             slot = sub_of[c]
@@ -284,7 +289,7 @@ def bucket_nearest_first(
                 count, reach = _scan(
                     sub_head[slot, own], q, states, nxt, b2, min_weight, out_idx, out_dist, count, reach
                 )
-                reach = min(reach, _radius(out_dist, count, spread, max_d) * (1.0 + 1e-9) + 1e-12)
+                reach = min(reach, _reach(_radius(out_dist, count, spread, max_d)))
             total = 1
             for d in range(k):
                 base = (qc[d] + off[d]) * SUB
