@@ -8,7 +8,7 @@ What each row times, on the same 1,000,000 synthetic tuples (2,000 episodes of 5
   the manifest.
 - `parquet write, convert/repair`: `writer.rewrite`, the path of `timbrel
   convert` and `verify --repair`: the same but without a journal, since the
-  copy it rewrites from stays on disk until the new file replaces the old.
+  copy it rewrites from stays on disk until the new file is whole.
   Baseline of both: `pyarrow.parquet.write_table` of the same table with the
   same options as ours (`parquet_storage.WRITE_OPTIONS`: snappy, dictionary
   for the four small-valued columns only, statistics on) and the same row

@@ -19,7 +19,6 @@ episode in progress is dropped).
 from __future__ import annotations
 
 import json
-import os
 import struct
 from pathlib import Path
 from typing import IO, Any
@@ -37,6 +36,7 @@ from pipeline.store.manifest import FileEntry, sha256
 from pipeline.store.mcap_chunks import read_transitions
 from pipeline.store.schema import DatasetError, EpisodeIndex, TupleArrays, empty_tuples
 from pipeline.store.storage import FileInfo, register_storage
+from pipeline.store.unlink import replace_file
 from pipeline.tasks.spec import TaskSpec
 
 TOPIC = "/transitions"
@@ -109,7 +109,7 @@ class McapJournalWriter:
         self.writer.add_metadata("timbrel.manifest", {k: json.dumps(v) for k, v in info.extra.items()})
         self.writer.finish()
         self.file.close()
-        os.replace(self.path, self.final)
+        replace_file(self.path, self.final)
         return FileEntry("mcap", self.final.stat().st_size, sha256(self.final))
 
 

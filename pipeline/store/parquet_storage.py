@@ -20,14 +20,14 @@ episodes are buffered into row groups of `ROW_GROUP_ROWS` rows, each encoded
 on a worker thread (`row_groups.py`) as soon as it fills, so that `close()`
 only encodes the last group, writes the footer and renames the file; the
 SHA-256 is computed from the bytes as they are written. A crash leaves the
-`.tmp` file without a footer; nothing reads it, the journal is the copy that
-counts.
+`.tmp` file without a footer, and the journal is the copy that counts; a
+`.tmp` file with its footer is whole, and `verify --repair` reads it too (the
+old final file is removed just before the rename, `unlink.replace_file`).
 """
 
 from __future__ import annotations
 
 import json
-import os
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -40,6 +40,7 @@ from pipeline.store.manifest import FileEntry
 from pipeline.store.row_groups import RowGroupWriter
 from pipeline.store.schema import COLUMNS, DatasetError, EpisodeIndex, TupleArrays, empty_tuples
 from pipeline.store.storage import FileInfo, register_storage
+from pipeline.store.unlink import replace_file, unlink_later
 from pipeline.tasks.spec import TaskSpec
 
 ROW_GROUP_ROWS = 1 << 17
@@ -198,9 +199,9 @@ class ParquetJournalWriter:
             self.journal.close()
         self._submit_groups(final=True)
         size, digest = self.groups.finish(extra_metadata(info))
-        os.replace(self.groups.path, self.final)
+        replace_file(self.groups.path, self.final)
         if self.journal is not None:
-            self.journal.path.unlink()
+            unlink_later(self.journal.path)
         return FileEntry("parquet", size, digest)
 
 
@@ -249,8 +250,8 @@ class ParquetStorage:
         return from_table(table.slice(start - offset, stop - start), task.n_dims)
 
     def recover(self, path: Path, task: TaskSpec) -> TupleArrays:
-        """The whole batches of a journal, or all of a readable final file."""
-        if path.name == self.filename:
+        """The whole batches of a journal, or all of a readable final or finished `.tmp` file."""
+        if path.name in (self.filename, self.filename + ".tmp"):
             try:
                 return self.read(path, task)
             except DatasetError:

@@ -97,7 +97,8 @@ class _Candidate:
     tuples: TupleArrays
     """Its whole, valid episodes."""
     trust: int
-    """2: a final file matching its checksum; 1: a journal; 0: a final file that no longer matches."""
+    """2: a final file matching its checksum; 1: a journal or `.tmp` file; 0: a final file that no longer
+    matches."""
 
     def rank(self) -> tuple[bool, int, int, bool]:
         """Unaltered copies first, then the most tuples, then the most trusted, then Parquet."""
@@ -105,12 +106,14 @@ class _Candidate:
 
 
 def _candidates(folder: Path, m: Manifest) -> list[_Candidate]:
-    """Whole, valid episodes from every file a format may have left (final file or journal)."""
+    """Whole, valid episodes from every file a format may have left (final, journal, `.tmp`)."""
     found = []
     ds = Dataset(folder, m, rehash=True)
     for fmt in m.formats:
         storage = get_storage(fmt)
-        for name, trust in ((storage.filename, 2), (storage.journal, 1)):
+        # A `.tmp` file is the copy being finalized; `unlink.replace_file` may have removed the
+        # final file it replaces just before a crash.
+        for name, trust in ((storage.filename, 2), (storage.journal, 1), (storage.filename + ".tmp", 1)):
             path = folder / name
             if not path.is_file():
                 continue

@@ -24,6 +24,7 @@ from pipeline.store.lock import FolderLock
 from pipeline.store.manifest import Manifest, Session, now, write_manifest
 from pipeline.store.schema import MANIFEST, DatasetError, TupleArrays, as_episodes, check_structure
 from pipeline.store.storage import STORAGES, FileInfo, FormatWriter, get_storage
+from pipeline.store.unlink import unlink_later
 from pipeline.tasks.spec import TaskSpec
 
 if TYPE_CHECKING:
@@ -110,7 +111,7 @@ class DatasetWriter:
                 "to replace it (or choose another --out)"
             )
         for f in existing:
-            f.unlink()
+            unlink_later(f)
         return None  # the folder exists: the lock made it
 
     def _check_append(self, run: RunInfo, formats: tuple[str, ...]) -> Manifest:
@@ -244,8 +245,9 @@ def rewrite(folder: Path, manifest: Manifest, tuples: TupleArrays, formats: tupl
     The manifest is marked incomplete while the files are rewritten, so a crash
     here is caught like a crash while recording; the writers keep no journal
     (the tuples come from a file, or a journal, that stays until its
-    replacement is renamed into place), so a crash leaves the source for the
-    next `verify --repair`.
+    replacement is whole: `unlink.replace_file` removes it just before the
+    rename), so a crash leaves the source, or its whole `.tmp` replacement,
+    for the next `verify --repair`.
     """
     with FolderLock(folder, "rewrite its files"):
         return _rewrite(folder, manifest, tuples, formats)

@@ -7,11 +7,15 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+
+import pytest
 
 from pipeline.store import STORAGES, open_dataset
 from pipeline.store.manifest import read_manifest
 from pipeline.store.record import RecordConfig, record
+from pipeline.store.verify import repair, verify
 
 from .conftest import timbrel
 
@@ -119,3 +123,35 @@ def test_ctrl_c_leaves_an_incomplete_dataset_and_says_how_to_repair(tmp_path: Pa
     assert not read_manifest(out).complete
     assert timbrel("verify", "--repair", out).returncode == 0
     assert open_dataset(out).manifest.episodes >= 2
+
+
+def test_a_crash_between_removing_a_file_and_renaming_its_replacement_loses_nothing(
+    copy: Callable[[str], Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`replace_file` removes the old final file before it renames the new one over it.
+
+    A repair that rewrites the Parquet file from itself (the MCAP file is the damaged one) dies in
+    that moment: the only whole copy is then `tuples.parquet.tmp`, and the next repair must use it.
+    """
+    folder = copy("random2d")
+    before = open_dataset(folder).arrays()
+    mcap = folder / "tuples.mcap"
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 3])
+
+    real = os.replace
+
+    def crash(src: Path, dst: Path) -> None:
+        if Path(dst).name == "tuples.parquet":
+            raise KeyboardInterrupt  # after `replace_file` removed the old one
+        real(src, dst)
+
+    monkeypatch.setattr(os, "replace", crash)
+    with pytest.raises(KeyboardInterrupt):
+        repair(folder)
+    monkeypatch.undo()
+    assert not (folder / "tuples.parquet").exists()
+    assert (folder / "tuples.parquet.tmp").is_file()
+    _, what = repair(folder)
+    assert "parquet tuples.parquet.tmp" in what
+    assert open_dataset(folder).arrays().equals(before)
+    assert all(c.ok for c in verify(folder))
