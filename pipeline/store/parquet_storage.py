@@ -161,21 +161,20 @@ class ParquetJournalWriter:
         """Journal the tuples as one batch and buffer them for the Parquet file.
 
         Nothing kept refers to the caller's arrays once this returns (they may be reused): a
-        small call (an episode) is copied; a large one (a bulk write) has its whole row groups
-        encoded before returning, while its journal batch is written, and only the rest copied.
+        small call (an episode) is copied; a large one (a bulk write) is encoded whole before
+        returning, while its journal batch is written, its last row group shorter (as
+        `write_table` leaves it), so that `close()` has nothing left to encode.
         """
         large = len(tuples) >= ROW_GROUP_ROWS
         batch = to_batch(tuples if large else tuples.copy())
         self.buffered.append(batch)
         self.rows += batch.num_rows
-        if self.rows >= ROW_GROUP_ROWS:
-            self._submit_groups(final=False)  # encodes on a worker thread while the journal is written
+        if large or self.rows >= ROW_GROUP_ROWS:
+            self._submit_groups(final=large)  # encodes on a worker thread while the journal is written
         if self.journal is not None:
             self.journal.append(batch)
         if large:
             self.groups.wait()
-            rest = pa.Table.from_batches(self.buffered, self.schema)
-            self.buffered = [to_batch(from_table(rest, self.n_dims).copy())]
 
     def _submit_groups(self, final: bool) -> None:
         """Hand the buffered whole row groups (all rows, if `final`) to the encoder; keep the rest."""

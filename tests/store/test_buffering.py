@@ -43,7 +43,25 @@ def test_episodes_are_buffered_into_whole_row_groups(tmp_path: Path, monkeypatch
     assert sorted(p.name for p in (tmp_path / "ds").iterdir()) == ["manifest.json", "tuples.parquet"]
 
 
-@pytest.mark.parametrize("rows", [1000, 50], ids=["buffered", "encoded-then-rest-buffered"])
+def test_a_bulk_call_is_encoded_whole_with_what_was_buffered(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """As `--append` writes: the old episodes in one call, then new ones; nothing is left to close."""
+    monkeypatch.setattr(parquet_storage, "ROW_GROUP_ROWS", 50)
+    t = _tuples(7, 30, 2, seed=2)
+    with DatasetWriter(tmp_path / "ds", RUN, formats=("parquet",)) as w:
+        w.write_episode(t.slice(0, 30))  # buffered
+        w.write_episodes(t.slice(30, 150))  # 4 episodes: with the buffered one, 150 rows in 3 groups
+        writer = w.writers[0]
+        assert isinstance(writer, parquet_storage.ParquetJournalWriter)
+        assert writer.rows == 0  # all encoded before the call returned
+        w.write_episodes(t.slice(150, 210))  # 2 episodes, 60 rows: larger than a group
+    meta = pq.ParquetFile(open_dataset(tmp_path / "ds").file("parquet")).metadata
+    assert [meta.row_group(i).num_rows for i in range(meta.num_row_groups)] == [50, 50, 50, 50, 10]
+    assert open_dataset(tmp_path / "ds").arrays().equals(t)
+
+
+@pytest.mark.parametrize("rows", [1000, 50], ids=["buffered", "encoded-whole"])
 def test_the_caller_may_reuse_its_arrays_at_once(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, rows: int
 ) -> None:
