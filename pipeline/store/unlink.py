@@ -15,17 +15,24 @@ import os
 import threading
 from pathlib import Path
 
+SMALL = 1 << 20
+"""Files below this size (a manifest) are freed on the spot: a thread would cost more."""
+
 
 def _hold(path: Path) -> int | None:
     """A descriptor of `path` that keeps its storage alive, or None if it cannot be opened."""
     try:
-        return os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+        return os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
     except OSError:  # missing, unreadable, a symlink
         return None
 
 
 def _close_later(fd: int | None) -> None:
-    if fd is not None:
+    if fd is None:
+        return
+    if os.fstat(fd).st_size < SMALL:
+        os.close(fd)
+    else:
         threading.Thread(target=os.close, args=(fd,), name="timbrel-unlink", daemon=True).start()
 
 

@@ -7,6 +7,7 @@ import threading
 import time
 from pathlib import Path
 
+from pipeline.store import unlink
 from pipeline.store.unlink import replace_file, unlink_later
 
 
@@ -37,7 +38,7 @@ def _held(path: Path) -> list[str]:
 
 def test_unlink_later_frees_the_name_at_once_and_the_file_after(tmp_path: Path) -> None:
     path = tmp_path / "tuples.parquet"
-    path.write_bytes(b"x" * 100_000)
+    path.write_bytes(b"x" * 2 * unlink.SMALL)  # freed on a thread
     unlink_later(path)
     assert not path.exists()
     path.write_bytes(b"new")  # the name is free for the next file at once
@@ -49,7 +50,7 @@ def test_unlink_later_frees_the_name_at_once_and_the_file_after(tmp_path: Path) 
 def test_replace_file_is_a_replace_that_closes_what_it_held(tmp_path: Path) -> None:
     src, dst = tmp_path / "tuples.parquet.tmp", tmp_path / "tuples.parquet"
     src.write_bytes(b"new")
-    dst.write_bytes(b"old" * 10_000)
+    dst.write_bytes(b"old" * unlink.SMALL)
     old_inode = dst.stat().st_ino
     replace_file(src, dst)
     assert not src.exists()
