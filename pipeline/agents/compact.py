@@ -6,13 +6,20 @@ lists instead: per (a, x) the successors other than x itself (stencil and
 far entries together), their probabilities, and the self-probability apart,
 so that a backup can solve the self-loop exactly.
 
-`rinfl[y, o, a] = P(y | x, a)` for the predecessor `x = y - o`, and
-`rinfl[y, o, A] = max_a P(y | x, a)`: read contiguously when V(y) changes.
+When V(y) changes, the planner pushes the change to y's predecessors: the
+states x = y - o of the stencil whose rows give y some probability. Per y
+they are kept as a short list (`inf_n[y]` entries, about 31 of 81 offsets on
+`mc3d`): the predecessor `inf_x[y, k]`, its offset `inf_o[y, k]` and
+`inf_p[y, k, a] = P(y | x, a)`, sorted by offset. A backup reads one short
+contiguous block instead of the whole dense stencil: on 47 planning calls
+captured from an `mc3d` transfer run, 7.7 ms per call instead of 12.4, the
+same values to the bit.
 """
 
 from __future__ import annotations
 
 import numba as nb
+import numpy as np
 
 
 @nb.njit(cache=True)
@@ -61,21 +68,89 @@ def compact_rows(a, xs, P, far_idx, far_p, rew, known, nbr, center, rows) -> int
 
 
 @nb.njit(cache=True)
-def update_influence(xs, a, row_idx, row_p, row_off, row_n, rinfl, clear) -> None:
-    """Write (or, with `clear`, zero) rinfl[y, o, a] for the stencil entries of rows (x, a), and the max.
+def update_influence(
+    xs, a, row_idx, row_p, row_off, row_n, inf_p, inf_x, inf_o, inf_n, inf_pos, dirty, clear
+) -> None:
+    """Write (or, with `clear`, zero) P(y | x, a) in y's predecessor list for the stencil entries of (x, a).
 
     Called with `clear` on the old compact rows before they are rewritten, then on the new ones, so
-    only the entries that were or become non-zero are touched.
+    only the entries that were or become non-zero are touched. `inf_pos[y, o]` is the slot of offset
+    o in y's list (-1: none). A new predecessor is inserted in offset order; clearing only zeroes, and
+    appends y to `dirty` (`dirty[0]` counts, `dirty[1 + y]` flags) for `prune_influence`.
     """
-    n_actions = rinfl.shape[2] - 1
+    n_states = inf_n.shape[0]
     for x in xs:
         for j in range(row_n[x, a]):
             o = row_off[x, a, j]
             if o < 0:
                 continue
             y = row_idx[x, a, j]
-            rinfl[y, o, a] = 0.0 if clear else row_p[x, a, j]
-            m = 0.0
+            k = inf_pos[y, o]
+            if clear:
+                if k >= 0:
+                    inf_p[y, k, a] = 0.0
+                    if not dirty[1 + y]:
+                        dirty[1 + y] = 1
+                        dirty[1 + n_states + dirty[0]] = y
+                        dirty[0] += 1
+                continue
+            if k < 0:
+                n = inf_n[y]
+                k = n
+                while k > 0 and inf_o[y, k - 1] > o:
+                    inf_p[y, k] = inf_p[y, k - 1]
+                    inf_x[y, k], inf_o[y, k] = inf_x[y, k - 1], inf_o[y, k - 1]
+                    inf_pos[y, inf_o[y, k]] = k
+                    k -= 1
+                inf_p[y, k] = 0.0
+                inf_x[y, k], inf_o[y, k] = x, o
+                inf_pos[y, o] = k
+                inf_n[y] = n + 1
+            inf_p[y, k, a] = row_p[x, a, j]
+
+
+@nb.njit(cache=True)
+def prune_influence(inf_p, inf_x, inf_o, inf_n, inf_pos, dirty) -> None:
+    """Drop the predecessors whose every action went to zero from the lists of the `dirty` states."""
+    n_states, n_actions = inf_n.shape[0], inf_p.shape[2]
+    for i in range(dirty[0]):
+        y = dirty[1 + n_states + i]
+        dirty[1 + y] = 0
+        kept = 0
+        for k in range(inf_n[y]):
+            empty = True
             for b in range(n_actions):
-                m = max(m, rinfl[y, o, b])
-            rinfl[y, o, n_actions] = m
+                empty &= inf_p[y, k, b] == 0.0
+            if empty:
+                inf_pos[y, inf_o[y, k]] = -1
+                continue
+            if kept != k:
+                inf_p[y, kept] = inf_p[y, k]
+                inf_x[y, kept], inf_o[y, kept] = inf_x[y, k], inf_o[y, k]
+                inf_pos[y, inf_o[y, kept]] = kept
+            kept += 1
+        inf_n[y] = kept
+    dirty[0] = 0
+
+
+def empty_influence(n: int, width: int, n_actions: int) -> tuple[np.ndarray, ...]:
+    """Empty predecessor lists (inf_p, inf_x, inf_o, inf_n, inf_pos) and the `dirty` buffer."""
+    return (
+        np.zeros((n, width, n_actions)), np.zeros((n, width), dtype=np.int32),
+        np.zeros((n, width), dtype=np.int32), np.zeros(n, dtype=np.int64),
+        np.full((n, width), -1, dtype=np.int16), np.zeros(1 + 2 * n, dtype=np.int64),
+    )  # fmt: skip
+
+
+def pack_influence(rinfl: np.ndarray, neighbours: np.ndarray) -> tuple[np.ndarray, ...]:
+    """`empty_influence` filled from a dense `rinfl[y, o, a]` (+ a max column), as old checkpoints hold it."""
+    n, width, na1 = rinfl.shape
+    inf = empty_influence(n, width, na1 - 1)
+    inf_p, inf_x, inf_o, inf_n, inf_pos = inf[:5]
+    for y in range(n):
+        offsets = np.flatnonzero(rinfl[y, :, -1])
+        k = len(offsets)
+        inf_p[y, :k], inf_o[y, :k], inf_n[y] = rinfl[y, offsets, :-1], offsets, k
+        inf_x[y, :k] = neighbours[y, width - 1 - offsets]
+        inf_pos[y, offsets] = np.arange(k)
+    return inf

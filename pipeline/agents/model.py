@@ -23,7 +23,13 @@ import numpy as np
 from pipeline.agents import farindex
 from pipeline.agents.averager import insert_instance, nearest_first, weight
 from pipeline.agents.buckets import BucketIndex, bucket_nearest_first
-from pipeline.agents.compact import compact_rows, update_influence
+from pipeline.agents.compact import (
+    compact_rows,
+    empty_influence,
+    pack_influence,
+    prune_influence,
+    update_influence,
+)
 from pipeline.agents.grid import StateGrid, interpolate
 from pipeline.agents.instances import InstanceSource
 from pipeline.agents.rmax_config import FittedRMaxConfig
@@ -94,7 +100,8 @@ class FittedModel:
         self.rew = np.zeros((na, n))
         self.known = np.zeros((na, n), dtype=np.bool_)
         self.nsrc = np.zeros((na, n), dtype=np.int64)
-        self.rinfl = np.zeros((n, self.grid.width, na + 1))
+        inf = empty_influence(n, self.grid.width, na)
+        self.inf_p, self.inf_x, self.inf_o, self.inf_n, self.inf_pos, self._dirty = inf
         self.row_idx = np.zeros((n, na, 2 << task.n_dims), dtype=np.int32)  # grows on demand
         self.row_p = np.zeros((n, na, 2 << task.n_dims))
         self.row_off = np.zeros((n, na, 2 << task.n_dims), dtype=np.int32)
@@ -114,6 +121,14 @@ class FittedModel:
         if source is not None:
             for a in range(na):
                 self._rebuild(a, np.arange(n, dtype=np.int64))
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Unpickle, also a checkpoint from before the predecessor lists (a dense `rinfl` then)."""
+        self.__dict__.update(state)
+        if "rinfl" in state:
+            rinfl = self.__dict__.pop("rinfl")
+            inf = pack_influence(rinfl, self.grid.neighbours)
+            self.inf_p, self.inf_x, self.inf_o, self.inf_n, self.inf_pos, self._dirty = inf
 
     # --- learning ------------------------------------------------------------
     def add(
@@ -156,10 +171,11 @@ class FittedModel:
             self.rev_p = np.pad(self.rev_p, ((0, 0), (0, grow)))
         changed = xs[self._replan[xs]]
         rows = (self.row_idx, self.row_p, self.row_off, self.row_n)
-        update_influence(changed, a, *rows, self.rinfl, True)
+        update_influence(changed, a, *rows, *self._influence(), True)
         self._compact(a, xs)
         rows = (self.row_idx, self.row_p, self.row_off, self.row_n)
-        update_influence(changed, a, *rows, self.rinfl, False)
+        update_influence(changed, a, *rows, *self._influence(), False)
+        prune_influence(*self._influence())
         return changed
 
     def _compact(self, a: int, xs: np.ndarray) -> None:
@@ -174,6 +190,9 @@ class FittedModel:
             self.row_p = np.pad(self.row_p, ((0, 0), (0, 0), (0, grow)))
             self.row_off = np.pad(self.row_off, ((0, 0), (0, 0), (0, grow)))
 
+    def _influence(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        return self.inf_p, self.inf_x, self.inf_o, self.inf_n, self.inf_pos, self._dirty
+
     def _rev(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self.rev_code, self.rev_p, self.rev_n
 
@@ -181,7 +200,7 @@ class FittedModel:
         """The arrays the planner reads (see `planner.py`)."""
         return (
             self.grid.neighbours, self.row_idx, self.row_p, self.row_n, self.pself, self.qrew, self.qknown,
-            self.rinfl, self.rev_code, self.rev_p, self.rev_n,
+            self.inf_p, self.inf_x, self.inf_n, self.rev_code, self.rev_p, self.rev_n,
         )  # fmt: skip
 
     def _fetch_source(self, a: int, xs: np.ndarray) -> None:

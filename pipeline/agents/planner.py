@@ -11,14 +11,15 @@ own Bellman residual is 0.
 
 Incremental planning keeps V and the sums `C[x, a] = c_a` warm. When V(y)
 changes by delta, every predecessor row gets `C[x, a] += P(y | x, a) delta`
-(stencil predecessors x = y - o from `rinfl`, `compact.py`; far ones from the
+(stencil predecessors from the lists `inf_*`, `compact.py`; far ones from the
 reverse index, `farindex.py`), and x is queued if its Bellman residual
 `|max_a (C[x, a] + p_a V(x)) - V(x)|`, exact and O(|A|), now exceeds the
 budget. Rows that changed have their sums recomputed exactly first. When the
 queue is empty every Bellman residual is at most the budget.
 
 `mdp` below is the tuple `(nbr, row_idx, row_p, row_n, pself, rew, known,
-rinfl, rev_code, rev_p, rev_n)` built by `FittedModel.mdp()` (`compact.py`).
+inf_p, inf_x, inf_n, rev_code, rev_p, rev_n)` built by `FittedModel.mdp()`
+(`compact.py`).
 
 Where exits are rare, V converges slowly: undiscounted, a region that leaves
 with probability p per step is worth about -1/p, and plain backups approach
@@ -147,10 +148,10 @@ def plan_worklist(
     a capped call leaves nothing behind. Two FIFO queues: gaps >= `hot` first, a queued state is
     never moved (cheap, roughly prioritized).
     """
-    nbr, rinfl, rev_code, rev_p, rev_n = mdp[0], mdp[7], mdp[8], mdp[9], mdp[10]
+    inf_p, inf_x, inf_n = mdp[7], mdp[8], mdp[9]
+    rev_code, rev_p, rev_n = mdp[10], mdp[11], mdp[12]
     n_actions = C.shape[1]
     n = V.shape[0]
-    width = nbr.shape[1]
     queues = np.empty((2, n + 1), dtype=np.int64)
     heads = np.zeros(2, dtype=np.int64)
     tails = np.zeros(2, dtype=np.int64)
@@ -176,17 +177,16 @@ def plan_worklist(
         V[x] = new
         if change == 0.0:
             continue
-        for e in range(width + rev_n[x]):
-            if e < width:
-                if rinfl[x, e, n_actions] == 0.0:
-                    continue
-                xp = nbr[x, width - 1 - e]
+        m = inf_n[x]
+        for e in range(m + rev_n[x]):
+            if e < m:
+                xp = inf_x[x, e]
                 for a in range(n_actions):
-                    C[xp, a] += rinfl[x, e, a] * change
+                    C[xp, a] += inf_p[x, e, a] * change
             else:
-                code = rev_code[x, e - width]
+                code = rev_code[x, e - m]
                 xp = code // n_actions
-                C[xp, code % n_actions] += rev_p[x, e - width] * change
+                C[xp, code % n_actions] += rev_p[x, e - m] * change
             if not inq[xp]:
                 gap = _residual_at(xp, V, C, mdp, v_max, floor)
                 if gap > theta:
@@ -232,10 +232,9 @@ def no_exit_states(mdp: tuple, policy: np.ndarray, exit_mass: float = 1e-9) -> n
     every action. An exit is an unknown action (worth V_max) or a row with terminal mass. Backward
     breadth-first search from the exits over the reverse indexes `plan_worklist` propagates along.
     """
-    nbr, row_p, row_n, pself, known = mdp[0], mdp[2], mdp[3], mdp[4], mdp[6]
-    rinfl, rev_code, rev_n = mdp[7], mdp[8], mdp[10]
+    row_p, row_n, pself, known = mdp[2], mdp[3], mdp[4], mdp[6]
+    inf_p, inf_x, inf_n, rev_code, rev_n = mdp[7], mdp[8], mdp[9], mdp[10], mdp[12]
     n, n_actions = known.shape
-    width = nbr.shape[1]
     reach = np.zeros(n, dtype=np.bool_)
     queue = np.empty(n, dtype=np.int64)
     tail = 0
@@ -255,14 +254,13 @@ def no_exit_states(mdp: tuple, policy: np.ndarray, exit_mass: float = 1e-9) -> n
     while head < tail:
         y = queue[head]
         head += 1
-        for e in range(width + rev_n[y]):
-            if e < width:
-                if rinfl[y, e, n_actions] == 0.0:
-                    continue
-                x = nbr[y, width - 1 - e]
-                allowed = policy[x] == -2 or (policy[x] >= 0 and rinfl[y, e, policy[x]] > 0.0)
+        m = inf_n[y]
+        for e in range(m + rev_n[y]):
+            if e < m:
+                x = inf_x[y, e]
+                allowed = policy[x] == -2 or (policy[x] >= 0 and inf_p[y, e, policy[x]] > 0.0)
             else:
-                code = rev_code[y, e - width]
+                code = rev_code[y, e - m]
                 x = code // n_actions
                 allowed = policy[x] == -2 or policy[x] == code % n_actions
             if allowed and not reach[x]:

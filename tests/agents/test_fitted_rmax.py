@@ -9,7 +9,9 @@ import pytest
 
 from pipeline import tasks
 from pipeline.agents import AGENTS, make_agent
+from pipeline.agents.compact import pack_influence
 from pipeline.agents.fitted_rmax import FittedRMaxAgent
+from pipeline.agents.model import FittedModel
 from pipeline.agents.rmax_config import PRESETS, FittedRMaxConfig, resolve_config
 from pipeline.experiments.runner import run_trial
 
@@ -93,6 +95,51 @@ def test_a_checkpoint_from_before_cells_could_split_acts_the_same() -> None:
     env_a, env_b = tasks.make("mc2d-standard", seed=6), tasks.make("mc2d-standard", seed=6)
     assert [r.steps for r in run_trial(env_a, a, 2, 6, first_episode=2)] == [
         r.steps for r in run_trial(env_b, old, 2, 6, first_episode=2)
+    ]
+    assert np.array_equal(a.V, old.V)
+
+
+def _dense_influence(m: FittedModel) -> np.ndarray:
+    """rinfl[y, o, a] = P(y | x, a) for the stencil predecessor x of y at offset o, straight from the rows."""
+    na = m.task.n_actions
+    rinfl = np.zeros((m.grid.size, m.grid.width, na + 1))
+    for x in range(m.grid.size):
+        for a in range(na):
+            for j in range(m.row_n[x, a]):
+                if m.row_off[x, a, j] >= 0:
+                    rinfl[m.row_idx[x, a, j], m.row_off[x, a, j], a] = m.row_p[x, a, j]
+    rinfl[:, :, na] = rinfl[:, :, :na].max(axis=2)
+    return rinfl
+
+
+@pytest.mark.parametrize("task", ["mc2d-standard", "mc3d"])
+def test_the_predecessor_lists_match_the_rows_after_many_row_changes(task: str) -> None:
+    agent = _agent(task)
+    _steps(agent, 2 if task == "mc3d" else 4, seed=3, task=task)
+    m = agent.model
+    want_p, want_x, want_o, want_n, want_pos, _ = pack_influence(_dense_influence(m), m.grid.neighbours)
+    assert np.array_equal(m.inf_n, want_n) and want_n.max() > 1
+    assert np.array_equal(m.inf_pos, want_pos)
+    for y in range(m.grid.size):
+        k = want_n[y]
+        assert np.array_equal(m.inf_o[y, :k], want_o[y, :k]), y
+        assert np.array_equal(m.inf_x[y, :k], want_x[y, :k]), y
+        assert np.array_equal(m.inf_p[y, :k], want_p[y, :k]), y
+
+
+def test_a_checkpoint_from_before_the_predecessor_lists_acts_the_same() -> None:
+    a = _agent()
+    _steps(a, 2, seed=7)
+    old = pickle.loads(pickle.dumps(a))
+    m = old.model
+    m.__dict__["rinfl"] = _dense_influence(m)  # as pickled before: a dense stencil per state
+    for name in ("inf_p", "inf_x", "inf_o", "inf_n", "inf_pos", "_dirty"):
+        del m.__dict__[name]
+    old = pickle.loads(pickle.dumps(old))
+    assert not hasattr(old.model, "rinfl") and np.array_equal(old.model.inf_n, a.model.inf_n)
+    env_a, env_b = tasks.make("mc2d-standard", seed=7), tasks.make("mc2d-standard", seed=7)
+    assert [r.steps for r in run_trial(env_a, a, 2, 7, first_episode=2)] == [
+        r.steps for r in run_trial(env_b, old, 2, 7, first_episode=2)
     ]
     assert np.array_equal(a.V, old.V)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.agents.compact import compact_rows, update_influence
+from pipeline.agents.compact import compact_rows, empty_influence, update_influence
 from pipeline.agents.grid import StateGrid
 from pipeline.agents.planner import (
     bellman_residual,
@@ -65,12 +65,12 @@ def build_mdp(grid: StateGrid, P: np.ndarray, known: np.ndarray) -> tuple[np.nda
             )
             == 0
         )
-    rinfl = np.zeros((n, w, na + 1))
+    inf = empty_influence(n, w, na)
     for a in range(na):
-        update_influence(xs, a, rows[0], rows[1], rows[2], rows[3], rinfl, False)
+        update_influence(xs, a, rows[0], rows[1], rows[2], rows[3], *inf, False)
     rev = (np.zeros((n, 1), dtype=np.int64), np.zeros((n, 1)), np.zeros(n, dtype=np.int64))
     row_idx, row_p, _, row_n, pself, rew_c, known_c = rows
-    return (grid.neighbours, row_idx, row_p, row_n, pself, rew_c, known_c, rinfl, *rev)
+    return (grid.neighbours, row_idx, row_p, row_n, pself, rew_c, known_c, inf[0], inf[1], inf[3], *rev)
 
 
 _SUMS: dict[int, np.ndarray] = {}
