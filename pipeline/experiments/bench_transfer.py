@@ -10,7 +10,10 @@ Rows, all measured in this process on the same synthetic source:
   on the plain tree (the cost of action filtering, merging and translating),
   and against a brute-force NumPy search over one action's instances.
 - per step, with and without transfer (`per_step_rows`): Fitted R-MAX on mc3d
-  with a source recorded by Fitted R-MAX on mc2d-standard. It runs once the
+  with a source recorded by Fitted R-MAX on mc2d-standard, one run of a whole
+  1000-episode trial each (as Figure 4a), timed over its first 10 episodes
+  (where the source is used most: the worst case) and over the whole trial
+  (what the paper's "about 2x" wall clock compares). It runs once the
   agent is registered as `FITTED_RMAX` by `FITTED_RMAX_MODULE`; until then
   it prints why it is skipped. `--quick` skips it (one Fitted R-MAX episode
   alone takes tens of seconds).
@@ -63,7 +66,9 @@ class Sizes:
     source_episodes: int = 100
     """Per-step rows: source episodes recorded by Fitted R-MAX."""
     target_episodes: int = 10
-    """Per-step rows: mc3d episodes with and without transfer."""
+    """Per-step rows: the first mc3d episodes with and without transfer, where the source is used most."""
+    trial_episodes: int = 1000
+    """Per-step rows: a whole trial of Figure 4a (what the paper's "about 2x" wall clock compares)."""
     per_step: bool = True
     """Run the per-step rows (a Fitted R-MAX episode takes tens of seconds even when tiny)."""
 
@@ -76,6 +81,7 @@ QUICK = Sizes(
     repeats=1,
     source_episodes=1,
     target_episodes=1,
+    trial_episodes=1,
     per_step=False,
 )
 
@@ -199,12 +205,15 @@ def query_rows(source: SourceInstances, sizes: Sizes, seed: int) -> list[BenchRo
     few = xs[rng.choice(len(xs), sizes.brute_queries, replace=False)]
     t_brute = _best(lambda: _brute_force(source, index.mapping.alternatives, few, k), 1)
     t_few = _best(lambda: index.neighbours(few, 0, k), sizes.repeats)
-    one, calls = xs[:1], 50 * sizes.brute_queries
+    # One state per call, a new one every call: the index reuses its last answer for the same state
+    # (target actions sharing a source action), which would time a dictionary lookup.
+    calls = min(50 * sizes.brute_queries, len(xs))
+    ones = [xs[c : c + 1] for c in range(calls)]
     t_one = _best(
-        lambda: [index.neighbours(one, c % target.n_actions, k) for c in range(calls)], sizes.repeats
+        lambda: [index.neighbours(ones[c], c % target.n_actions, k) for c in range(calls)], sizes.repeats
     )
-    plain_one = [target.scale(one)[:, alt.target_columns] for alt in alternatives]
-    t_one_raw = _best(lambda: [plain.query(q, k=k) for _ in range(calls) for q in plain_one], sizes.repeats)
+    plain_one = [target.scale(one)[:, alt.target_columns] for one in ones for alt in alternatives]
+    t_one_raw = _best(lambda: [plain.query(q, k=k) for q in plain_one], sizes.repeats)
     return [
         BenchRow(
             "transfer",
@@ -283,12 +292,16 @@ def record(task_id: str, agent: str, episodes: int, seed: int) -> SourceInstance
     return hook.instances(task_id)
 
 
-def _ms_per_step(source: InstanceSource | None, episodes: int, seed: int) -> float:
+def _ms_per_step(source: InstanceSource | None, episodes: int, seed: int, first: int) -> tuple[float, float]:
+    """Wall ms per step of one mc3d run of `episodes` episodes: over its first `first`, and over all."""
     agent = make_agent(FITTED_RMAX, get_spec(TARGET_TASK), seed, None, source)
-    results = list(
-        tqdm(run_trial(make(TARGET_TASK), agent, episodes, seed), total=episodes, desc=TARGET_TASK)
-    )
-    return 1e3 * sum(r.seconds for r in results) / sum(r.steps for r in results)
+    desc = f"{TARGET_TASK}, {'with' if source is not None else 'without'} transfer"
+    results = list(tqdm(run_trial(make(TARGET_TASK), agent, episodes, seed), total=episodes, desc=desc))
+
+    def rate(rs: list[EpisodeResult]) -> float:
+        return 1e3 * sum(r.seconds for r in rs) / sum(r.steps for r in rs)
+
+    return rate(results[:first]), rate(results)
 
 
 def per_step_rows(sizes: Sizes, seed: int) -> list[BenchRow]:
@@ -307,20 +320,37 @@ def per_step_rows(sizes: Sizes, seed: int) -> list[BenchRow]:
         return []
     source = record(SOURCE_TASK, FITTED_RMAX, sizes.source_episodes, seed)
     index: InstanceSource = SourceIndex(find_mapping(source.task, get_spec(TARGET_TASK)), source)
-    with_transfer = _ms_per_step(index, sizes.target_episodes, seed)
-    without = _ms_per_step(None, sizes.target_episodes, seed)
-    return [
+    episodes = max(sizes.target_episodes, sizes.trial_episodes)
+    first, whole = _ms_per_step(index, episodes, seed, sizes.target_episodes)
+    first_without, whole_without = _ms_per_step(None, episodes, seed, sizes.target_episodes)
+    rows = [
         BenchRow(
             "transfer",
-            f"mc3d, {sizes.target_episodes} episodes, with transfer",
-            with_transfer,
-            without,
+            f"mc3d transfer, first {sizes.target_episodes} episodes",
+            first,
+            first_without,
             "ms/step",
             "Fitted R-MAX without transfer",
             higher_is_better=False,
-            note=f"source {sizes.source_episodes} episodes; goal: cost <= 1.3x (speed >= 0.77x)",
+            note=f"source {sizes.source_episodes} episodes; where the source is used most; "
+            "goal: cost <= 1.3x (speed >= 0.77x)",
         ),
     ]
+    if episodes > sizes.target_episodes:
+        rows.append(
+            BenchRow(
+                "transfer",
+                f"mc3d transfer, {episodes}-episode trial",
+                whole,
+                whole_without,
+                "ms/step",
+                "Fitted R-MAX without transfer",
+                higher_is_better=False,
+                note="the same runs; what the paper's 'about 2x' wall clock compares; "
+                "goal: cost <= 1.3x (speed >= 0.77x)",
+            )
+        )
+    return rows
 
 
 @register_bench("transfer")

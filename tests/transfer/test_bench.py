@@ -93,3 +93,13 @@ def test_per_step_hook_runs_with_a_registered_learner(monkeypatch: pytest.Monkey
     # source recording, then mc3d with the index, then mc3d without
     assert [m.source is not None for m in made] == [False, True, False]
     assert made[1].asked > 0
+    # A longer trial adds its whole-run row, from the same two runs.
+    made.clear()
+    sizes = replace(bench_transfer.QUICK, per_step=True, target_episodes=1, trial_episodes=3)
+    rows = bench_transfer.per_step_rows(sizes, seed=0)
+    assert [r.what for r in rows] == [
+        "mc3d transfer, first 1 episodes",
+        "mc3d transfer, 3-episode trial",
+    ]
+    assert [m.source is not None for m in made] == [False, True, False]
+    assert all(r.ours > 0 and r.baseline > 0 for r in rows)
