@@ -43,6 +43,7 @@ class FittedRMaxAgent:
         self.V = np.full(self.model.grid.size, self.cfg.v_max)
         self.C = np.zeros((self.model.grid.size, task.n_actions))  # warm sums, see planner.py
         self._dirty: list[np.ndarray] = []
+        self._converged = False  # the last planning call converged: the next scans its seeds only
         self._steps = 0
         self._episode = {"backups": 0.0, "planning_calls": 0.0, "capped": 0.0, "jumps": 0.0}
         # Source instances per row at the start of the episode running / just ended (for value_snapshot).
@@ -55,6 +56,7 @@ class FittedRMaxAgent:
         """Unpickle, also a checkpoint from before the per-episode `jumps` count existed."""
         self.__dict__.update(state)
         self._episode.setdefault("jumps", 0.0)
+        self.__dict__.setdefault("_converged", False)
 
     # --- Agent protocol -------------------------------------------------------
     def act(self, state: np.ndarray) -> int:
@@ -99,7 +101,9 @@ class FittedRMaxAgent:
         backups, jumps = plan_with_jumps(
             self.V, self.C, seeds.astype(np.int64), m.mdp(), m.grid.center, c.v_max, c.value_floor,
             c.residual, c.max_backups, int(c.jump_sweeps * m.grid.size * self.task.n_actions),
+            not self._converged,
         )  # fmt: skip
+        self._converged = backups < c.max_backups
         self._episode["backups"] += backups
         self._episode["planning_calls"] += 1
         self._episode["capped"] += float(backups >= c.max_backups)
@@ -118,6 +122,7 @@ class FittedRMaxAgent:
         """
         m, c = self.model, self.cfg
         m.rebuild_from_scratch()
+        self._converged = False  # V and C change everywhere: the next call scans all states
         sweeps = value_iteration(
             self.V, m.mdp(), m.grid.center, c.v_max, c.value_floor, c.residual, max_sweeps
         )
@@ -128,6 +133,7 @@ class FittedRMaxAgent:
         """Naive reference: rebuild every row and run full value iteration from V = V_max."""
         m, c = self.model, self.cfg
         m.rebuild_from_scratch()
+        self._converged = False
         V = np.full(m.grid.size, c.v_max)
         value_iteration(
             V,

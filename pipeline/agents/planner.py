@@ -141,12 +141,16 @@ def plan_worklist(
     theta: float,
     max_backups: int,
     hot: float = 1.0,
+    scan_all: bool = True,
 ) -> int:
     """Plan from the warm V and C until every Bellman residual is <= theta; return state-action backups.
 
-    `seeds` are the states whose rows changed. Every state's gap is checked first (O(|X| |A|)), so
-    a capped call leaves nothing behind. Two FIFO queues: gaps >= `hot` first, a queued state is
-    never moved (cheap, roughly prioritized).
+    `seeds` are the states whose rows changed (sorted, unique). With `scan_all`, every state's gap
+    is checked first (O(|X| |A|)), so what a capped call or a jump left behind is found. Without, only
+    the seeds are: right when the last call converged and nothing but the seeds' rows changed since,
+    for then no other state's residual can exceed theta, and the queue starts in the same order as
+    with the full scan. Two FIFO queues: gaps >= `hot` first, a queued state is never moved (cheap,
+    roughly prioritized).
     """
     inf_p, inf_x, inf_n = mdp[7], mdp[8], mdp[9]
     rev_code, rev_p, rev_n = mdp[10], mdp[11], mdp[12]
@@ -157,9 +161,10 @@ def plan_worklist(
     tails = np.zeros(2, dtype=np.int64)
     inq = np.zeros(n, dtype=np.bool_)
     exact_sums(seeds, V, C, mdp, center)
-    for x in range(n):
+    for i in range(n if scan_all else seeds.shape[0]):
+        x = i if scan_all else seeds[i]
         gap = _residual_at(x, V, C, mdp, v_max, floor)
-        if gap > theta:
+        if gap > theta and not inq[x]:
             q = 0 if gap >= hot else 1
             tails[q] = _push(queues[q], tails[q], x)
             inq[x] = True
@@ -326,13 +331,17 @@ def plan_with_jumps(
     theta: float,
     max_backups: int,
     jump_backups: int,
+    scan_all: bool = True,
 ) -> tuple[int, int]:
     """`plan_worklist` in slices of `jump_backups`; after a slice that did not converge, jump to the
-    exact value of the greedy policy. Returns (state-action backups, jumps)."""
+    exact value of the greedy policy. Returns (state-action backups, jumps); the call converged iff
+    backups < max_backups. `scan_all=False` is for a call after one that converged (see
+    `plan_worklist`); every slice after the first scans all states."""
     backups = jumps = 0
     while True:
         budget = min(max(1, jump_backups), max_backups - backups)
-        done = plan_worklist(V, C, seeds, mdp, center, v_max, floor, theta, budget)
+        done = plan_worklist(V, C, seeds, mdp, center, v_max, floor, theta, budget, 1.0, scan_all)
+        scan_all = True
         backups += done
         if done < budget or backups >= max_backups:
             return backups, jumps

@@ -144,6 +144,27 @@ def test_a_checkpoint_from_before_the_predecessor_lists_acts_the_same() -> None:
     assert np.array_equal(a.V, old.V)
 
 
+@pytest.mark.parametrize("task", ["mc2d-standard", "mc3d"])
+def test_planning_from_the_seeds_alone_after_a_converged_call_changes_nothing(task: str) -> None:
+    seeds_only, full = _agent(task), _agent(task)
+    scans = []
+
+    def plan_scanning_all() -> int:
+        full._converged = False
+        return FittedRMaxAgent.plan(full)
+
+    def plan_counting() -> int:
+        scans.append(not seeds_only._converged)
+        return FittedRMaxAgent.plan(seeds_only)
+
+    full.plan, seeds_only.plan = plan_scanning_all, plan_counting  # type: ignore[method-assign]
+    episodes = 1 if task == "mc3d" else 3
+    assert _steps(seeds_only, episodes, seed=4, task=task) == _steps(full, episodes, seed=4, task=task)
+    assert np.array_equal(seeds_only.V, full.V) and np.array_equal(seeds_only.C, full.C)
+    assert scans[0] and not any(scans[1:])  # only the first call scanned every state
+    assert seeds_only.residual() <= seeds_only.cfg.residual + 1e-12
+
+
 def test_short_mc2d_run_reaches_the_goal() -> None:
     results = list(run_trial(tasks.make("mc2d-standard", seed=0), _agent(), 6, 0))
     assert any(r.goal for r in results)
