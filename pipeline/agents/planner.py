@@ -164,7 +164,7 @@ def plan_worklist(
     for i in range(n if scan_all else seeds.shape[0]):
         x = i if scan_all else seeds[i]
         gap = _residual_at(x, V, C, mdp, v_max, floor)
-        if gap > theta and not inq[x]:
+        if gap > theta:
             q = 0 if gap >= hot else 1
             tails[q] = _push(queues[q], tails[q], x)
             inq[x] = True

@@ -323,33 +323,18 @@ def per_step_rows(sizes: Sizes, seed: int) -> list[BenchRow]:
     episodes = max(sizes.target_episodes, sizes.trial_episodes)
     first, whole = _ms_per_step(index, episodes, seed, sizes.target_episodes)
     first_without, whole_without = _ms_per_step(None, episodes, seed, sizes.target_episodes)
-    rows = [
-        BenchRow(
-            "transfer",
-            f"mc3d transfer, first {sizes.target_episodes} episodes",
-            first,
-            first_without,
-            "ms/step",
-            "Fitted R-MAX without transfer",
-            higher_is_better=False,
-            note=f"source {sizes.source_episodes} episodes; where the source is used most; "
-            "goal: cost <= 1.3x (speed >= 0.77x)",
-        ),
-    ]
+
+    def row(what: str, ours: float, baseline: float, note: str) -> BenchRow:
+        return BenchRow(
+            "transfer", what, ours, baseline, "ms/step", "Fitted R-MAX without transfer",
+            higher_is_better=False, note=f"{note}; goal: cost <= 1.3x (speed >= 0.77x)",
+        )  # fmt: skip
+
+    first_note = f"source {sizes.source_episodes} episodes; where the source is used most"
+    rows = [row(f"mc3d transfer, first {sizes.target_episodes} episodes", first, first_without, first_note)]
     if episodes > sizes.target_episodes:
-        rows.append(
-            BenchRow(
-                "transfer",
-                f"mc3d transfer, {episodes}-episode trial",
-                whole,
-                whole_without,
-                "ms/step",
-                "Fitted R-MAX without transfer",
-                higher_is_better=False,
-                note="the same runs; what the paper's 'about 2x' wall clock compares; "
-                "goal: cost <= 1.3x (speed >= 0.77x)",
-            )
-        )
+        whole_note = "the same runs; what the paper's 'about 2x' wall clock compares"
+        rows.append(row(f"mc3d transfer, {episodes}-episode trial", whole, whole_without, whole_note))
     return rows
 
 
