@@ -8,6 +8,7 @@ table is meaningful on any machine. Tests never assert wall times.
 from __future__ import annotations
 
 import importlib
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -76,6 +77,11 @@ def load_benches() -> dict[str, BenchFn]:
     return BENCHES
 
 
+def _speed(ratio: float) -> str:
+    """`1.23x`, or `n/a` where the ratio is undefined (a zero or unmeasurable figure)."""
+    return f"{ratio:>6.2f}x" if math.isfinite(ratio) else f"{'n/a':>7}"
+
+
 def format_table(rows: list[BenchRow]) -> str:
     header = (
         f"{'bench':<9} {'what':<34} {'ours':>14} {'baseline':>14} {'unit':<10} {'speed':>7}  baseline / note"
@@ -84,7 +90,7 @@ def format_table(rows: list[BenchRow]) -> str:
     for r in rows:
         lines.append(
             f"{r.bench:<9} {r.what:<34} {r.ours:>14,.4g} {r.baseline:>14,.4g} {r.unit:<10} "
-            f"{r.ratio:>6.2f}x  {r.baseline_name}{'; ' + r.note if r.note else ''}"
+            f"{_speed(r.ratio)}  {r.baseline_name}{'; ' + r.note if r.note else ''}"
         )
     lines.append("speed: above 1.00x means ours is faster than the baseline measured in the same run.")
     return "\n".join(lines)

@@ -156,6 +156,13 @@ def _query_states(grid: int) -> np.ndarray:
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, target.n_dims)
 
 
+def _memory_note(source: SourceInstances, *added_mb: float) -> str:
+    note = f"source states {2 * source.state.nbytes / 1e6:.0f} MB"
+    if not any(added_mb):
+        note += "; too small to show in resident memory (whole pages): try without --quick"
+    return note
+
+
 def build_rows(source: SourceInstances, sizes: Sizes) -> list[BenchRow]:
     ours = _best(lambda: _ready_index(source), sizes.repeats)
     plain = _best(lambda: _plain_tree(source), sizes.repeats)
@@ -180,7 +187,7 @@ def build_rows(source: SourceInstances, sizes: Sizes) -> list[BenchRow]:
             "MB",
             "one cKDTree over all states",
             higher_is_better=False,
-            note=f"source states {2 * source.state.nbytes / 1e6:.0f} MB",
+            note=_memory_note(source, mem_ours, mem_plain),
         ),
     ]
 

@@ -13,6 +13,7 @@ import pytest
 from pipeline.agents.base import AGENTS, Transition
 from pipeline.agents.instances import InstanceSource
 from pipeline.experiments import bench_transfer
+from pipeline.experiments.bench import BenchRow, format_table
 from pipeline.experiments.bench_transfer import record, synthetic_source
 from pipeline.tasks import TaskSpec, get_spec
 from pipeline.transfer import SourceIndex, find_mapping
@@ -103,3 +104,13 @@ def test_per_step_hook_runs_with_a_registered_learner(monkeypatch: pytest.Monkey
     ]
     assert [m.source is not None for m in made] == [False, True, False]
     assert all(r.ours > 0 and r.baseline > 0 for r in rows)
+
+
+def test_table_says_n_a_where_a_ratio_is_undefined() -> None:
+    rows = [
+        BenchRow("transfer", "index memory", 0.0, 0.0, "MB", higher_is_better=False),
+        BenchRow("transfer", "index ready", 1.0, 2.0, "s", higher_is_better=False),
+    ]
+    memory, ready = format_table(rows).splitlines()[2:4]
+    assert "n/a" in memory and "nan" not in memory
+    assert "2.00x" in ready
