@@ -89,6 +89,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
         record=Path(args.record) if args.record else None,
         source=Path(args.source) if args.source else None,
         mapping=Path(args.mapping) if args.mapping else None,
+        merge=args.merge,
         rerun=Path(args.rerun) if args.rerun else None,
     )
     if args.trials:
@@ -218,7 +219,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     cfg = ExperimentConfig(
         name=args.name, trials=args.trials, episodes=args.episodes, out=Path(args.out), seed=args.seed,
         backend=backend, checkpoint_seconds=args.checkpoint_seconds, only=tuple(args.only or ()),
-        rmax_options=_parse_options(args.set),
+        rmax_options=_parse_options(args.set), index_options={"merge": args.merge} if args.merge else {},
     )  # fmt: skip
     main(cfg)
     return 0

@@ -62,6 +62,21 @@ def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
+MERGES = ("pairs", "nearest")
+"""`pipeline.transfer.IndexConfig.merge` choices (listed here so that `--help` imports no SciPy)."""
+
+
+def add_merge(p: argparse.ArgumentParser, default: str | None) -> None:
+    """`--merge`: how TIMBREL interleaves the mapping's alternatives of χ_S."""
+    p.add_argument(
+        "--merge", choices=MERGES, default=default,
+        help="TIMBREL: how source instances of the mapping's state-variable alternatives are interleaved: "
+        "pairs (the paper's: the nearest of each alternative, then the second of each, ...) or nearest "
+        "(every alternative's candidates by distance)"
+        + (f" (default: {default})" if default else " (default: pairs); results differ: use a new --out"),
+    )  # fmt: skip
+
+
 def add_learn(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """`timbrel learn`."""
     p = sub.add_parser(
@@ -104,6 +119,7 @@ def add_learn(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         metavar="FILE",
         help="inter-task mapping TOML for --source (default: the built-in mapping for the two tasks)",
     )
+    add_merge(p, default="pairs")
     p.add_argument("--agent", default="fitted-rmax", help="agent name (default: fitted-rmax)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
@@ -178,6 +194,7 @@ def add_experiment(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="override a Fitted R-MAX config field in every target Fitted R-MAX condition, e.g. "
         "--set breadth=0.3 (repeatable; sources keep their defaults); results differ: use a new --out",
     )  # fmt: skip
+    add_merge(p, default=None)
     return p
 
 

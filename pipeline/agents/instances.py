@@ -16,7 +16,11 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Neighbours:
-    """Up to `k` instances for each of `m` query states, nearest first.
+    """Up to `k` instances for each of `m` query states, in the order the learner should add them.
+
+    That is the source's ranking: TIMBREL's index gives the nearest of each
+    alternative of χ_S first, then the second of each, and so on (or all by
+    distance, `IndexConfig(merge="nearest")`).
 
     Arrays are padded: `valid[i, j]` is False where query i has fewer than
     `j + 1` instances.

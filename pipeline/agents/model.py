@@ -219,7 +219,7 @@ class FittedModel:
         self.src_delta[a, need, :k] = self.task.scale(nb_.next_states) - states
         self.src_reward[a, need, :k] = nb_.rewards
         self.src_term[a, need, :k] = nb_.terminated
-        # Padded arrays: valid entries come first (nearest first), so the count is the number valid.
+        # Padded arrays: valid entries come first (in the source's order), so the count is the number valid.
         self.src_cnt[a, need] = nb_.valid.sum(axis=1)
 
     # --- the model at a continuous state --------------------------------------

@@ -51,12 +51,19 @@ class ExperimentConfig:
     """A running trial pickles its agent and task at most this often, to resume after a kill (0: never)."""
     rmax_options: dict[str, Any] = field(default_factory=dict)
     """Fitted R-MAX config fields overriding those of every target Fitted R-MAX condition (not sources)."""
+    index_options: dict[str, Any] = field(default_factory=dict)
+    """Source index settings (`IndexConfig` fields, e.g. `merge`) overriding those of every transfer
+    condition."""
 
 
 def _conditions(exp: Experiment, cfg: ExperimentConfig) -> tuple[Condition, ...]:
     conditions = tuple(
         dataclasses.replace(c, options={**c.options, **cfg.rmax_options}) if c.agent == "fitted-rmax" else c
         for c in exp.conditions
+    )
+    conditions = tuple(
+        dataclasses.replace(c, index={**c.index, **cfg.index_options}) if c.transfers else c
+        for c in conditions
     )
     if cfg.episodes is None:
         return conditions

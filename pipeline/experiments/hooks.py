@@ -20,8 +20,9 @@ from pipeline.tasks.spec import TaskSpec
 
 SourceRecorder = Callable[[str, str, dict[str, Any], int, int, Path], None]
 """(task id, agent, agent options, episodes, seed, folder): record a source dataset into `folder`."""
-SourceBuilder = Callable[[TaskSpec, Path, Path | None], InstanceSource]
-"""(target task, dataset folder, mapping file or None for the default): TIMBREL's instance source."""
+SourceBuilder = Callable[[TaskSpec, Path, Path | None, dict[str, Any]], InstanceSource]
+"""(target task, dataset folder, mapping file or None for the default, `IndexConfig` fields):
+TIMBREL's instance source."""
 
 HOOKS: dict[str, Callable[..., Any]] = {}
 """`record` -> SourceRecorder, `build` -> SourceBuilder, once the modules providing them are merged."""

@@ -60,6 +60,8 @@ class LearnConfig:
     """TIMBREL: a source-task dataset whose translated instances fill in where own data fall short."""
     mapping: Path | None = None
     """Inter-task mapping file for `source`; None: the built-in one for the two tasks."""
+    merge: str = "pairs"
+    """How the source index interleaves the mapping's alternatives (`IndexConfig.merge`)."""
     rerun: Path | None = None
     """Also log the run to this rerun recording (`.rrd`, overwritten); None: rerun is never imported."""
 
@@ -70,6 +72,9 @@ class LearnConfig:
         self.mapping = None if self.mapping is None else Path(self.mapping)
         if self.mapping is not None and self.source is None:
             raise ValueError("a mapping file needs a source dataset (--source DIR)")
+        from pipeline.transfer import IndexConfig
+
+        IndexConfig(merge=self.merge)  # a clear error for an unknown merge
         self.rerun = check_rerun_path(self.rerun)
         if self.episodes < 1:
             raise ValueError(f"episodes must be >= 1, got {self.episodes}")
@@ -80,9 +85,9 @@ def main(cfg: LearnConfig, source: InstanceSource | None = None) -> list[Episode
     """Run the trial, write the run folder, and return the episode results."""
     spec = tasks.get_spec(cfg.task)
     if source is None and cfg.source is not None:
-        from pipeline.transfer import index_dataset
+        from pipeline.transfer import IndexConfig, index_dataset
 
-        source = index_dataset(cfg.source, spec, cfg.mapping)
+        source = index_dataset(cfg.source, spec, cfg.mapping, IndexConfig(merge=cfg.merge))
     agent = make_agent(cfg.agent, spec, cfg.seed, cfg.options, source)
     env = tasks.make(cfg.task, seed=cfg.seed)
     cfg.out.mkdir(parents=True, exist_ok=True)

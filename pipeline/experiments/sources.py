@@ -37,8 +37,10 @@ def record_source(
 
 
 @register_hook("build")
-def build_source(target: TaskSpec, dataset: Path, mapping: Path | None) -> InstanceSource:
-    """The lazy source index of `dataset` for `target`."""
-    from pipeline.transfer import index_dataset
+def build_source(
+    target: TaskSpec, dataset: Path, mapping: Path | None, index: dict[str, Any] | None = None
+) -> InstanceSource:
+    """The lazy source index of `dataset` for `target`, with `IndexConfig` fields `index`."""
+    from pipeline.transfer import IndexConfig, index_dataset
 
-    return index_dataset(dataset, target, mapping)
+    return index_dataset(dataset, target, mapping, IndexConfig(**(index or {})))

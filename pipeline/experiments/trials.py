@@ -64,6 +64,14 @@ class SourceRecipe:
         return slugify(f"{self.task}-{self.agent}-{self.episodes}ep-{_options_slug(self.options)}")
 
 
+def index_settings(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """The source index settings that shape a trial's results: `IndexConfig`'s defaults, then `overrides`."""
+    from pipeline.transfer import IndexConfig
+
+    config = IndexConfig(**overrides)
+    return {"merge": config.merge, "terminal": config.terminal}
+
+
 @dataclass(frozen=True)
 class Condition:
     """One line of a figure: an agent on a task, with or without transfer, for some episodes."""
@@ -84,6 +92,8 @@ class Condition:
     """An existing source dataset to transfer from, instead of a recipe."""
     mapping: Path | None = None
     """Inter-task mapping file; None: the transfer stage's default for the two tasks."""
+    index: dict[str, Any] = field(default_factory=dict)
+    """Source index settings (`pipeline.transfer.IndexConfig` fields, e.g. `merge`); empty: its defaults."""
 
     @property
     def slug(self) -> str:
@@ -94,8 +104,17 @@ class Condition:
         return self.source is not None or self.source_dataset is not None
 
     def fingerprint(self) -> dict[str, Any]:
-        """What must match for a finished trial to count for this condition (JSON-safe)."""
-        return json.loads(json.dumps(asdict(self), default=str))
+        """What must match for a finished trial to count for this condition (JSON-safe).
+
+        A transfer condition records the source index settings in effect, defaults included, so a
+        change of default never passes an older trial off as this one; one without transfer has none.
+        """
+        data = asdict(self)
+        if self.transfers:
+            data["index"] = index_settings(self.index)
+        else:
+            del data["index"]
+        return dict(json.loads(json.dumps(data, default=str)))
 
 
 @dataclass(frozen=True)
@@ -164,6 +183,16 @@ def write_json(data: Mapping[str, Any], path: Path) -> None:
     os.replace(tmp, path)
 
 
+def _difference(marker: dict[str, Any], job: TrialJob) -> str:
+    """What differs between a done marker and the trial asked for, in a few words."""
+    if marker["seed"] != job.seed:
+        return f"seed {marker['seed']}, not {job.seed}"
+    theirs, ours = marker["condition"], job.condition.fingerprint()
+    keys = [k for k in ours | theirs if theirs.get(k) != ours.get(k)]
+    fields = [f"{k} {theirs.get(k)!r}, not {ours.get(k)!r}" for k in keys]
+    return "; ".join(fields) if fields else "its table is missing"
+
+
 def done_marker(job: TrialJob) -> dict[str, Any] | None:
     """The done marker of a finished trial, None if it has none; an error if it belongs to another run."""
     path = job.path(".json")
@@ -176,7 +205,7 @@ def done_marker(job: TrialJob) -> dict[str, Any] | None:
         raise ValueError(f"{path}: not a trial done marker ({exc}); delete it to rerun that trial") from None
     if not same or not job.path(".parquet").exists():
         raise ValueError(
-            f"{path} was written by a different run (condition or seed differ, or its table is missing): "
+            f"{path} was written by a different run ({_difference(marker, job)}): "
             f"use another --out folder, or delete {job.folder} to rerun that condition"
         )
     return dict(marker)
@@ -244,7 +273,7 @@ def build_source(job: TrialJob) -> InstanceSource | None:
             (tmp / ".complete").write_text(json.dumps(asdict(cond.source), default=str))
             os.replace(tmp, dataset)
     build = hook("build", f"condition {cond.label!r}")
-    source: InstanceSource = build(tasks.get_spec(cond.task), dataset, cond.mapping)
+    source: InstanceSource = build(tasks.get_spec(cond.task), dataset, cond.mapping, cond.index)
     return source
 
 

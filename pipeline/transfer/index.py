@@ -15,16 +15,19 @@ share one tree). A tree holds only the mapped, scaled columns of one action's
 rows; instances are translated only when a query returns them.
 
 Merging alternatives (`IndexConfig.merge`):
-- `nearest` (default): all alternatives' candidates sorted by their scaled
-  distance, ties to the earlier alternative. Because the translated state
-  differs from x_T only in the mapped variables, that distance is exactly the
-  learner's own scaled distance to the translated instance, so the answer is
-  nearest first in the target task, as `Neighbours` promises, and Fitted
-  R-MAX's cumulative-weight cut-off sees instances in weight order.
-- `pairs`: round robin, the nearest of every alternative first (the paper's
-  worked example takes one instance per alternative, "pairs of source task
-  instances"), then the second of every alternative, and so on; within a round
-  nearest first.
+- `pairs` (default, the paper's): round robin, the nearest of every
+  alternative first (the paper's worked example takes one instance per
+  alternative: "TIMBREL thus transfers pairs of source task instances"), then
+  the second of every alternative, and so on; within a round nearest first.
+  Every (x, a) the source fills then hears from every alternative.
+- `nearest`: all alternatives' candidates sorted by their scaled distance,
+  ties to the earlier alternative. Because the translated state differs from
+  x_T only in the mapped variables, that distance is exactly the learner's own
+  scaled distance to the translated instance, so the answer is nearest first
+  in the target task. Often a whole answer then comes from one alternative
+  (say x, ẋ), and the model moves only along its variables. On Figure 4a's
+  200-episode comparison (12 trials, mc3d) `nearest` gave 467.8 steps per
+  episode over episodes 1-20 against 438.5 for `pairs` (no transfer: 450.9).
 
 A translated instance keeps the source's reward and, by default, its
 `terminated` flag (`IndexConfig.terminal`): a source goal (say x >= 0.5 in
@@ -83,8 +86,8 @@ TERMINALS: dict[str, Callable[[np.ndarray, np.ndarray, TaskSpec], np.ndarray]] =
 """Whether a translated instance ends its episode: (source flags, translated next states, target) -> flags."""
 
 MERGES: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
-    "nearest": _merge_nearest,
     "pairs": _merge_pairs,
+    "nearest": _merge_nearest,
 }
 """How candidates of several alternatives are ordered: (m, c) distances, (c,) ranks -> (m, c) order."""
 
@@ -93,8 +96,8 @@ MERGES: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
 class IndexConfig:
     """Settings of the source index."""
 
-    merge: str = "nearest"
-    """How alternatives are interleaved: `nearest` (global distance order) or `pairs` (round robin)."""
+    merge: str = "pairs"
+    """How alternatives are interleaved: `pairs` (round robin, the paper's) or `nearest` (distance order)."""
     terminal: str = "source"
     """A translated instance is terminal: `source` as recorded (the paper is silent), `target-goal` only
     if it was and its translated next state also meets the target task's goal."""

@@ -112,7 +112,19 @@ def test_learn_with_a_source_uses_translated_instances(tmp_path: Path) -> None:
     assert done.returncode == 0, done.stderr
     row = pq.read_table(out / "episodes.parquet").to_pylist()[0]
     assert row["source_rows"] > 0 and row["source_instances"] >= row["source_rows"]
-    assert json.loads((out / "config.json").read_text())["learn"]["source"] == str(source)
+    learned = json.loads((out / "config.json").read_text())["learn"]
+    assert learned["source"] == str(source) and learned["merge"] == "pairs"
+    # The other merge ranks the same candidates differently: other models, other statistics.
+    other = tmp_path / "nearest"
+    done = timbrel(
+        "learn", "--task", "mc3d", "--episodes", "1", "--source", str(source), "--merge", "nearest",
+        "--out", str(other),
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert json.loads((other / "config.json").read_text())["learn"]["merge"] == "nearest"
+    other_row = pq.read_table(other / "episodes.parquet").to_pylist()[0]
+    model = ("steps", "backups", "source_rows", "source_instances")
+    assert [other_row[c] for c in model] != [row[c] for c in model], (row, other_row)
     # A source whose task has no mapping to the target, and a mapping without a source: one-line errors.
     for args, message in [
         (("--task", "mc2d-highpower", "--source", str(source)), "mapping"),

@@ -235,3 +235,32 @@ def test_a_local_worker_whose_driver_died_stops_at_its_next_report(
     with pytest.raises(SystemExit) as stopped:
         orphaned(1)
     assert stopped.value.code == 3 and sent == [(job.key, 2)]
+
+
+def test_a_transfer_condition_is_identified_by_its_index_settings(tmp_path: Path) -> None:
+    recipe = SourceRecipe("mc2d-standard", "random", 2)
+    paper = Condition(label="TIMBREL", task="mc3d", agent="fitted-rmax", episodes=1, source=recipe)
+    nearest = dataclasses.replace(paper, index={"merge": "nearest"})
+    # The defaults in effect are written out, so a later change of default cannot pass for them.
+    assert paper.fingerprint()["index"] == {"merge": "pairs", "terminal": "source"}
+    assert nearest.fingerprint()["index"] == {"merge": "nearest", "terminal": "source"}
+    # Without transfer there is no index: such markers stay what they were before the field existed.
+    plain = Condition(label="No transfer", task="mc3d", agent="fitted-rmax", episodes=1)
+    assert "index" not in plain.fingerprint()
+    # A trial finished with one merge does not count for the other.
+    exp = Experiment(name="merge", title="t", conditions=(nearest,), baseline="TIMBREL", trials=1)
+    folder = tmp_path / "merge" / "timbrel"
+    folder.mkdir(parents=True)
+    (folder / "trial-00.parquet").write_bytes(b"")
+    marker = {"condition": nearest.fingerprint(), "seed": 0}
+    (folder / "trial-00.json").write_text(json.dumps(marker))
+    _, todo, done = plan(exp, _cfg(tmp_path, workers=1))
+    assert (len(todo), len(done)) == (0, 1)
+    paired = dataclasses.replace(exp, conditions=(paper,))
+    with pytest.raises(ValueError, match=r"different run \(index \{'merge': 'nearest'.*not \{'merge': 'pairs'"):
+        plan(paired, _cfg(tmp_path, workers=1))
+    # `--merge` reaches transfer conditions only.
+    both = dataclasses.replace(exp, conditions=(paper, plain))
+    cfg = dataclasses.replace(_cfg(tmp_path / "other", workers=1), index_options={"merge": "nearest"})
+    conditions, _, _ = plan(both, cfg)
+    assert conditions[0].index == {"merge": "nearest"} and conditions[1] == plain

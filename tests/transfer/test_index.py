@@ -7,6 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
+from pipeline import cli_args
 from pipeline.agents.instances import InstanceSource, Neighbours
 from pipeline.tasks import Action, TaskSpec, Variable, get_spec
 from pipeline.transfer import (
@@ -16,6 +17,7 @@ from pipeline.transfer import (
     SourceInstances,
     find_mapping,
 )
+from pipeline.transfer.index import MERGES
 from pipeline.transfer.mapping import parse_mapping
 
 MC2D, MC3D = get_spec("mc2d-standard"), get_spec("mc3d")
@@ -69,8 +71,8 @@ def test_nearest_merge_orders_by_scaled_distance_and_pairs_by_rounds() -> None:
     mapping = find_mapping(MC2D, MC3D)
     source = instances(MC2D, [*EXAMPLE_SOURCE, SECOND_NEAR_X])
     east = MC3D.action_index("east")
-    nearest = SourceIndex(mapping, source).neighbours(X_T, east, k=4)
-    pairs = SourceIndex(mapping, source, IndexConfig(merge="pairs")).neighbours(X_T, east, k=4)
+    nearest = SourceIndex(mapping, source, IndexConfig(merge="nearest")).neighbours(X_T, east, k=4)
+    pairs = SourceIndex(mapping, source).neighbours(X_T, east, k=4)  # the default: the paper's pairs
     scaled = (nearest.states[0] - MC3D.low) / (MC3D.high - MC3D.low)
     distances = np.linalg.norm(scaled - (X_T[0] - MC3D.low) / (MC3D.high - MC3D.low), axis=1)
     assert np.all(np.diff(distances) > 0)  # nearest first, in the target's own scaled distance
@@ -140,20 +142,23 @@ MADE_UP = {
 }
 
 
-def brute_force(src: SourceInstances, mapping, xs: np.ndarray, action: int, k: int):  # type: ignore[no-untyped-def]
-    """Every candidate's distance, sorted; translated the slow obvious way."""
+def brute_force(src: SourceInstances, mapping, xs: np.ndarray, action: int, k: int, merge: str):  # type: ignore[no-untyped-def]
+    """Every candidate's distance, sorted (`nearest`) or in rounds (`pairs`); translated the obvious way."""
     a_s = mapping.source_action(action)
     span_s = src.task.high - src.task.low
     out = []
     for x in xs:
         candidates = []
         for j, alt in enumerate(mapping.alternatives):
+            mine = []
             for r in np.flatnonzero(src.action == a_s):
                 diff = (x[alt.target_columns] - src.state[r, alt.source_columns]) / span_s[alt.source_columns]
-                candidates.append((float(np.sqrt((diff**2).sum())), j, int(r)))
+                mine.append((float(np.sqrt((diff**2).sum())), j, int(r)))
+            # pairs: round i holds every alternative's i-th nearest, nearest first within the round.
+            candidates += [(i if merge == "pairs" else 0, *c) for i, c in enumerate(sorted(mine))]
         chosen = sorted(candidates)[:k]
         rows = []
-        for _, j, r in chosen:
+        for _, _, j, r in chosen:
             alt = mapping.alternatives[j]
             s, s2 = x.copy(), x.copy()
             s[alt.target_columns] = src.state[r, alt.source_columns]
@@ -163,7 +168,8 @@ def brute_force(src: SourceInstances, mapping, xs: np.ndarray, action: int, k: i
     return out
 
 
-def test_made_up_tasks_match_brute_force() -> None:
+@pytest.mark.parametrize("merge", ["pairs", "nearest"])
+def test_made_up_tasks_match_brute_force(merge: str) -> None:
     source, target = made_up_tasks()
     mapping = parse_mapping(MADE_UP, source, target, "made-up")
     rng = np.random.default_rng(0)
@@ -177,11 +183,11 @@ def test_made_up_tasks_match_brute_force() -> None:
         state + rng.normal(scale=0.1, size=(n, 3)),
         rng.random(n) < 0.2,
     )
-    index = SourceIndex(mapping, src)
+    index = SourceIndex(mapping, src, IndexConfig(merge=merge))
     xs = rng.uniform(target.low, target.high, (7, 3))
     for action in range(target.n_actions):
         got = index.neighbours(xs, action, k=9)
-        want = brute_force(src, mapping, xs, action, 9)
+        want = brute_force(src, mapping, xs, action, 9, merge)
         assert got.valid.all()
         for i, rows in enumerate(want):
             np.testing.assert_allclose(got.states[i], [r[0] for r in rows])
@@ -280,6 +286,8 @@ def test_bad_instances_and_queries() -> None:
         index.neighbours(np.zeros((3, 4)), 5, 5)
     with pytest.raises(ValueError, match="unknown merge"):
         IndexConfig(merge="zip")
+    # `--merge` lists the choices without importing SciPy: the same ones, the default first.
+    assert cli_args.MERGES == tuple(MERGES) == (IndexConfig().merge, "nearest")
 
 
 @pytest.mark.parametrize(("y", "as_recorded", "at_target_goal"), [(-0.5, True, False), (0.55, True, True)])
