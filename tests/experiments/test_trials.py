@@ -257,7 +257,8 @@ def test_a_transfer_condition_is_identified_by_its_index_settings(tmp_path: Path
     _, todo, done = plan(exp, _cfg(tmp_path, workers=1))
     assert (len(todo), len(done)) == (0, 1)
     paired = dataclasses.replace(exp, conditions=(paper,))
-    with pytest.raises(ValueError, match=r"different run \(index \{'merge': 'nearest'.*not \{'merge': 'pairs'"):
+    refused = r"different run \(index \{'merge': 'nearest'.*not \{'merge': 'pairs'"
+    with pytest.raises(ValueError, match=refused):
         plan(paired, _cfg(tmp_path, workers=1))
     # `--merge` reaches transfer conditions only.
     both = dataclasses.replace(exp, conditions=(paper, plain))
