@@ -27,7 +27,9 @@ Merging alternatives (`IndexConfig.merge`):
   in the target task. Often a whole answer then comes from one alternative
   (say x, ẋ), and the model moves only along its variables. On Figure 4a's
   200-episode comparison (12 trials, mc3d) `nearest` gave 467.8 steps per
-  episode over episodes 1-20 against 438.5 for `pairs` (no transfer: 450.9).
+  episode over episodes 1-20 against 438.5 for `pairs` (no transfer: 453.3);
+  at threshold 2 the other way round, 442.9 against 455.7 (no transfer:
+  457.6). `pairs` is the default because it is the paper's.
 
 A translated instance keeps the source's reward and, by default, its
 `terminated` flag (`IndexConfig.terminal`): a source goal (say x >= 0.5 in
