@@ -221,6 +221,44 @@ def _sub_gap2(q: np.ndarray, qc: np.ndarray, off: np.ndarray, u: int, m: int) ->
 
 
 @nb.njit(cache=True)
+def _ring_cell(t: int, r: int, qc: np.ndarray, m: int, off: np.ndarray) -> int:
+    """The flat index of the t-th cell of the (2r + 1)^k box around q's cell qc if it lies on the box's
+    outer ring (or r == 0) and inside the grid, else -1; its offset from qc is left in `off`."""
+    side = 2 * r + 1
+    ring = r == 0
+    c = 0
+    for d in range(qc.shape[0]):
+        o = t % side - r
+        t //= side
+        off[d] = o
+        if o == r or o == -r:
+            ring = True
+        cd = qc[d] + o
+        if cd < 0 or cd >= m:
+            return -1
+        c = c * m + cd
+    return c if ring else -1
+
+
+@nb.njit(cache=True)
+def _sub_box(
+    q: np.ndarray, qc: np.ndarray, off: np.ndarray, m: int, reach: float, lo_v: np.ndarray, hi_v: np.ndarray
+) -> int:
+    """The box of sub-cells of the cell at offset `off` that overlaps [q - reach, q + reach]: its
+    per-variable bounds into lo_v and hi_v, and the number of sub-cells in it."""
+    total = 1
+    for d in range(q.shape[0]):
+        base = (qc[d] + off[d]) * SUB
+        if reach == np.inf:
+            lo_v[d], hi_v[d] = 0, SUB - 1
+        else:
+            lo_v[d] = min(max(int(np.floor((q[d] - reach) * m * SUB)) - base, 0), SUB - 1)
+            hi_v[d] = min(max(int(np.floor((q[d] + reach) * m * SUB)) - base, 0), SUB - 1)
+        total *= hi_v[d] - lo_v[d] + 1
+    return total
+
+
+@nb.njit(cache=True)
 def bucket_nearest_first(
     q: np.ndarray,
     states: np.ndarray,
@@ -254,25 +292,10 @@ def bucket_nearest_first(
         lower = (r - 1) * h if r > 0 else 0.0
         if lower > radius:
             break
-        side = 2 * r + 1
-        total_cells = side**k
+        total_cells = (2 * r + 1) ** k
         for t in range(total_cells):
-            u = t
-            ring = False
-            inside = True
-            c = 0
-            for d in range(k):
-                o = u % side - r
-                u //= side
-                off[d] = o
-                if o == r or o == -r:
-                    ring = True
-                cd = qc[d] + o
-                if cd < 0 or cd >= m:
-                    inside = False
-                    break
-                c = c * m + cd
-            if not inside or not (ring or r == 0):
+            c = _ring_cell(t, r, qc, m, off)
+            if c < 0:
                 continue
             reach = _reach(_radius(out_dist, count, spread, max_d))
             if _cell_gap2(q, qc, off, m, h) > reach * reach:
@@ -290,16 +313,7 @@ def bucket_nearest_first(
                     sub_head[slot, own], q, states, nxt, b2, min_weight, out_idx, out_dist, count, reach
                 )
                 reach = min(reach, _reach(_radius(out_dist, count, spread, max_d)))
-            total = 1
-            for d in range(k):
-                base = (qc[d] + off[d]) * SUB
-                if reach == np.inf:
-                    lo_v[d], hi_v[d] = 0, SUB - 1
-                else:
-                    lo_v[d] = min(max(int(np.floor((q[d] - reach) * m * SUB)) - base, 0), SUB - 1)
-                    hi_v[d] = min(max(int(np.floor((q[d] + reach) * m * SUB)) - base, 0), SUB - 1)
-                total *= hi_v[d] - lo_v[d] + 1
-            for t in range(total):
+            for t in range(_sub_box(q, qc, off, m, reach, lo_v, hi_v)):
                 u = 0
                 rest = t
                 for d in range(k):

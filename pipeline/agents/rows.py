@@ -68,6 +68,26 @@ def add_successor(
 
 
 @nb.njit(cache=True)
+def _with_source(
+    g: np.ndarray, total: float, states: np.ndarray, n: int, b2: float, threshold: float
+) -> tuple[float, int]:
+    """(total weight, source instances used) at grid point g: own weight `total`, then the first of
+    the n cached source `states` until the threshold is met (none when own data already meet it)."""
+    n_src = 0
+    if total < threshold:
+        for j in range(n):
+            d2 = 0.0
+            for d in range(g.shape[0]):
+                u = g[d] - states[j, d]
+                d2 += u * u
+            total += weight(np.sqrt(d2), b2)
+            n_src = j + 1
+            if total >= threshold:
+                break
+    return total, n_src
+
+
+@nb.njit(cache=True)
 def build_rows(
     xs: np.ndarray,
     grid: np.ndarray,
@@ -108,18 +128,7 @@ def build_rows(
     for t in range(xs.shape[0]):
         x = xs[t]
         was_known = known[x]
-        total = wsum[x]
-        n_src = 0
-        if total < threshold:
-            for j in range(min(src_cnt[x], max_src)):
-                d2 = 0.0
-                for d in range(k):
-                    u = grid[x, d] - src_state[x, j, d]
-                    d2 += u * u
-                total += weight(np.sqrt(d2), b2)
-                n_src = j + 1
-                if total >= threshold:
-                    break
+        total, n_src = _with_source(grid[x], wsum[x], src_state[x], min(src_cnt[x], max_src), b2, threshold)
         is_known = total >= threshold
         known[x] = is_known
         replan[x] = was_known or is_known
