@@ -145,7 +145,7 @@ def similar(claim: Claim, results: Results, window: int) -> tuple[str, bool | No
 
 @metric("early_better")
 def early_better(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
-    """Significantly better at the first 5 points; agrees if at >= paper x 5 of them."""
+    """Significantly better at the first 5 points; agrees if at least the paper's fraction x 5 of them are."""
     tests = _tests(claim, results, window)
     better = tests.a_better()[:5]
     return f"better at {int(better.sum())} of the first {len(better)} points{_worse(tests)}", bool(
@@ -311,8 +311,9 @@ def write_report(exp: Experiment, results: Results, folder: Path, png: Path) -> 
         "",
         *_claim_rows(exp, results),
         "",
-        "How each verdict is decided: "
-        + "; ".join(f"`{c.metric}`: {METRICS[c.metric].__doc__}" for c in _unique_metrics(exp)),
+        "How each verdict is decided:",
+        "",
+        *(f"- `{c.metric}`: {METRICS[c.metric].__doc__}" for c in _unique_metrics(exp)),
         "",
         f"![{exp.title}]({png.name})",
         "",

@@ -77,3 +77,6 @@ def test_report_lists_claims_and_where_we_differ(tmp_path: Path) -> None:
     assert "| early wins everywhere | 1 | 2/10 points" in text and "| **no** |" in text
     assert "Where we differ from the paper:\n- early wins everywhere: the paper 1, ours 2/10 points" in text
     assert "| early | sarsa | mc3d | none | 12 | 100 |" in text
+    # Each metric used says how it decides, once, as a list item (the docstring of its function).
+    assert "How each verdict is decided:\n\n- `early_better`: Significantly better at the first 5" in text
+    assert text.count("- `better_points`: ") == 1
