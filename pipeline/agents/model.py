@@ -33,7 +33,7 @@ from pipeline.agents.compact import (
 from pipeline.agents.grid import StateGrid, interpolate
 from pipeline.agents.instances import InstanceSource
 from pipeline.agents.rmax_config import FittedRMaxConfig
-from pipeline.agents.rows import build_rows
+from pipeline.agents.rows import build_rows, with_source
 from pipeline.tasks.spec import TaskSpec
 
 
@@ -313,14 +313,8 @@ def _q_at(q, data, src, V, points, strides, params, max_src, k_cap):
     dist = np.full(k_cap, np.inf)
     inc, total = bucket_nearest_first(q, states, index, cells, b2, min_fraction, min_weight, idx, dist)
     s_state, s_delta, s_reward, s_term = src
-    n_src = 0
     short = total < threshold
-    if short:
-        for j in range(min(s_state.shape[0], max_src)):
-            total += weight(np.sqrt(np.sum((s_state[j] - q) ** 2)), b2)
-            n_src = j + 1
-            if total >= threshold:
-                break
+    total, n_src = with_source(q, total, s_state, min(s_state.shape[0], max_src), b2, threshold)
     if total < threshold:
         return v_max, short
     y = np.empty(q.shape[0])

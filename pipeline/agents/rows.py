@@ -68,11 +68,12 @@ def add_successor(
 
 
 @nb.njit(cache=True)
-def _with_source(
+def with_source(
     g: np.ndarray, total: float, states: np.ndarray, n: int, b2: float, threshold: float
 ) -> tuple[float, int]:
-    """(total weight, source instances used) at grid point g: own weight `total`, then the first of
-    the n cached source `states` until the threshold is met (none when own data already meet it)."""
+    """(total weight, source instances used) at the scaled state g (a grid point, or the state acting
+    asks at): own weight `total`, then the first of the n source `states` until the threshold is met
+    (none when own data already meet it)."""
     n_src = 0
     if total < threshold:
         for j in range(n):
@@ -128,7 +129,7 @@ def build_rows(
     for t in range(xs.shape[0]):
         x = xs[t]
         was_known = known[x]
-        total, n_src = _with_source(grid[x], wsum[x], src_state[x], min(src_cnt[x], max_src), b2, threshold)
+        total, n_src = with_source(grid[x], wsum[x], src_state[x], min(src_cnt[x], max_src), b2, threshold)
         is_known = total >= threshold
         known[x] = is_known
         replan[x] = was_known or is_known
