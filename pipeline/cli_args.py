@@ -62,7 +62,7 @@ def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
-MERGES = ("pairs", "nearest")
+MERGES = ("pairs", "nearest", "whole-pairs")
 """`pipeline.transfer.IndexConfig.merge` choices (listed here so that `--help` imports no SciPy)."""
 
 
@@ -71,8 +71,9 @@ def add_merge(p: argparse.ArgumentParser, default: str | None) -> None:
     p.add_argument(
         "--merge", choices=MERGES, default=default,
         help="TIMBREL: how source instances of the mapping's state-variable alternatives are interleaved: "
-        "pairs (the paper's: the nearest of each alternative, then the second of each, ...) or nearest "
-        "(every alternative's candidates by distance)"
+        "pairs (the paper's: the nearest of each alternative, then the second of each, ...; added one by "
+        "one), nearest (every alternative's candidates by distance) or whole-pairs (the order of pairs, "
+        "added a whole pair at a time)"
         + (f" (default: {default})" if default else " (default: pairs); results differ: use a new --out"),
     )  # fmt: skip
 

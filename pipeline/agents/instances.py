@@ -20,7 +20,8 @@ class Neighbours:
 
     That is the source's ranking: TIMBREL's index gives the nearest of each
     alternative of χ_S first, then the second of each, and so on (or all by
-    distance, `IndexConfig(merge="nearest")`).
+    distance, `IndexConfig(merge="nearest")`); `round_size` says how many
+    the learner adds at a time.
 
     Arrays are padded: `valid[i, j]` is False where query i has fewer than
     `j + 1` instances.
@@ -36,6 +37,10 @@ class Neighbours:
     """(m, k) bool: the instance ended its episode at a goal."""
     valid: np.ndarray
     """(m, k) bool."""
+    round_size: int = 1
+    """The learner adds these instances a round at a time: `round_size` of them (the last round may be
+    shorter), checking its threshold after each round. 1: one by one; TIMBREL's `whole-pairs` merge:
+    one instance per alternative of χ_S, the paper's pair."""
 
 
 class InstanceSource(Protocol):

@@ -116,6 +116,7 @@ class FittedModel:
         self.src_delta = np.zeros((*shape, task.n_dims))
         self.src_reward = np.zeros(shape)
         self.src_term = np.zeros(shape, dtype=np.bool_)
+        self.src_round = np.ones(na, dtype=np.int64)  # per action: the source's `Neighbours.round_size`
         self._changed = np.zeros(n, dtype=np.int64)
         self._replan = np.zeros(n, dtype=np.bool_)
         if source is not None:
@@ -123,8 +124,10 @@ class FittedModel:
                 self._rebuild(a, np.arange(n, dtype=np.int64))
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        """Unpickle, also a checkpoint from before the predecessor lists (a dense `rinfl` then)."""
+        """Unpickle, also a checkpoint from before the predecessor lists (a dense `rinfl` then) or
+        before source rounds (one instance at a time then)."""
         self.__dict__.update(state)
+        self.__dict__.setdefault("src_round", np.ones(self.task.n_actions, dtype=np.int64))
         if "rinfl" in state:
             rinfl = self.__dict__.pop("rinfl")
             inf = pack_influence(rinfl, self.grid.neighbours)
@@ -158,7 +161,7 @@ class FittedModel:
                 self.lst_idx[a], self.cnt[a], self.wsum[a],
                 d.state, d.delta, d.reward, d.term,
                 (self.src_cnt[a], self.src_state[a], self.src_delta[a], self.src_reward[a], self.src_term[a]),
-                self.b2, self.cfg.threshold, self.cfg.max_source_instances,
+                self.b2, self.cfg.threshold, self.cfg.max_source_instances, self.src_round[a],
                 self.P[a], self.far_idx[a], self.far_p[a], self.pterm[a], self.rew[a], self.known[a],
                 self.nsrc[a], self._replan,
             )  # fmt: skip
@@ -219,6 +222,7 @@ class FittedModel:
         self.src_delta[a, need, :k] = self.task.scale(nb_.next_states) - states
         self.src_reward[a, need, :k] = nb_.rewards
         self.src_term[a, need, :k] = nb_.terminated
+        self.src_round[a] = nb_.round_size
         # Padded arrays: valid entries come first (in the source's order), so the count is the number valid.
         self.src_cnt[a, need] = nb_.valid.sum(axis=1)
 
@@ -231,14 +235,13 @@ class FittedModel:
         params = (self.b2, c.min_fraction, c.min_weight, c.threshold, c.v_max)
         for a, d in enumerate(self.data):
             data = (d.state, d.delta, d.reward, d.term, d.index.arrays(), d.cells)
-            value, short = _q_at(q, data, _NO_SOURCE, V, g.points, g.strides, params, 0, c.max_included)
+            value, short = _q_at(q, data, _NO_SOURCE, V, g.points, g.strides, params, (0, 1), c.max_included)
             if short and self.source is not None and c.max_source_instances > 0:
                 # Own weight is short of the threshold: only now ask the source (the same answer as
                 # asking first, without a k-d tree query per action and step once own data suffice).
                 src = self._source_at(state, a)
-                value = _q_at(
-                    q, data, src, V, g.points, g.strides, params, c.max_source_instances, c.max_included
-                )[0]
+                cap = (c.max_source_instances, int(self.src_round[a]))
+                value = _q_at(q, data, src, V, g.points, g.strides, params, cap, c.max_included)[0]
             out[a] = value
         return out
 
@@ -248,6 +251,7 @@ class FittedModel:
         if k == 0:
             return _NO_SOURCE
         nb_ = self.source.neighbours(np.asarray(state, dtype=np.float64)[None, :], a, k)
+        self.src_round[a] = nb_.round_size
         valid = nb_.valid[0]
         states = self.task.scale(nb_.states[0][valid])
         delta = self.task.scale(nb_.next_states[0][valid]) - states
@@ -300,13 +304,15 @@ _NO_SOURCE = (np.zeros((0, 1)), np.zeros((0, 1)), np.zeros(0), np.zeros(0, dtype
 
 
 @nb.njit(cache=True)
-def _q_at(q, data, src, V, points, strides, params, max_src, k_cap):
+def _q_at(q, data, src, V, points, strides, params, cap, k_cap):
     """Q(s, a) at the scaled continuous state q from own instances (and source ones below threshold).
 
     data = (states, deltas, rewards, terminated, bucket index arrays, cells);
-    params = (b^2, min_fraction, min_weight, threshold, V_max). Returns (Q, whether the own instances
-    alone weigh less than the threshold).
+    params = (b^2, min_fraction, min_weight, threshold, V_max); cap = (at most this many source
+    instances, added this many at a time). Returns (Q, whether the own instances alone weigh less
+    than the threshold).
     """
+    max_src, round_size = cap
     states, deltas, rewards, terms, index, cells = data
     b2, min_fraction, min_weight, threshold, v_max = params
     idx = np.zeros(k_cap, dtype=np.int64)
@@ -314,7 +320,7 @@ def _q_at(q, data, src, V, points, strides, params, max_src, k_cap):
     inc, total = bucket_nearest_first(q, states, index, cells, b2, min_fraction, min_weight, idx, dist)
     s_state, s_delta, s_reward, s_term = src
     short = total < threshold
-    total, n_src = with_source(q, total, s_state, min(s_state.shape[0], max_src), b2, threshold)
+    total, n_src = with_source(q, total, s_state, min(s_state.shape[0], max_src), b2, threshold, round_size)
     if total < threshold:
         return v_max, short
     y = np.empty(q.shape[0])

@@ -69,11 +69,11 @@ def add_successor(
 
 @nb.njit(cache=True)
 def with_source(
-    g: np.ndarray, total: float, states: np.ndarray, n: int, b2: float, threshold: float
+    g: np.ndarray, total: float, states: np.ndarray, n: int, b2: float, threshold: float, round_size: int
 ) -> tuple[float, int]:
     """(total weight, source instances used) at the scaled state g (a grid point, or the state acting
-    asks at): own weight `total`, then the first of the n source `states` until the threshold is met
-    (none when own data already meet it)."""
+    asks at): own weight `total`, then the first of the n source `states`, whole rounds of
+    `round_size` at a time, until the threshold is met (none when own data already meet it)."""
     n_src = 0
     if total < threshold:
         for j in range(n):
@@ -83,7 +83,7 @@ def with_source(
                 d2 += u * u
             total += weight(np.sqrt(d2), b2)
             n_src = j + 1
-            if total >= threshold:
+            if total >= threshold and (n_src % round_size == 0 or n_src == n):
                 break
     return total, n_src
 
@@ -106,6 +106,7 @@ def build_rows(
     b2: float,
     threshold: float,
     max_src: int,
+    round_size: int,
     P: np.ndarray,
     far_idx: np.ndarray,
     far_p: np.ndarray,
@@ -118,7 +119,8 @@ def build_rows(
     """Recompute the rows of grid points `xs` for one action; return -1, or an x whose far list overflowed.
 
     `src` is the cached source instances per grid point (count (N,), states,
-    deltas (N, S, k), rewards, terminated (N, S)); a count of 0 means none.
+    deltas (N, S, k), rewards, terminated (N, S)); a count of 0 means none. They are added
+    `round_size` at a time (`Neighbours.round_size`).
     `replan[x]` is set where the row may have changed for planning.
     """
     src_cnt, src_state, src_delta, src_reward, src_term = src
@@ -129,7 +131,9 @@ def build_rows(
     for t in range(xs.shape[0]):
         x = xs[t]
         was_known = known[x]
-        total, n_src = with_source(grid[x], wsum[x], src_state[x], min(src_cnt[x], max_src), b2, threshold)
+        total, n_src = with_source(
+            grid[x], wsum[x], src_state[x], min(src_cnt[x], max_src), b2, threshold, round_size
+        )
         is_known = total >= threshold
         known[x] = is_known
         replan[x] = was_known or is_known

@@ -19,7 +19,15 @@ Merging alternatives (`IndexConfig.merge`):
   alternative first (the paper's worked example takes one instance per
   alternative: "TIMBREL thus transfers pairs of source task instances"), then
   the second of every alternative, and so on; within a round nearest first.
-  Every (x, a) the source fills then hears from every alternative.
+  The learner adds them one at a time and stops at its threshold, so a row
+  whose own weight is already close takes the first alternative's nearest
+  only (Figure 4a's trial 0 after episode 1: 11,149 source instances in
+  10,366 rows).
+- `whole-pairs`: the same order, and the learner adds a whole round (one
+  instance per alternative: "both transferred instances are added") or none
+  (`Neighbours.round_size`). On Figure 4a's 200-episode comparison (12
+  trials, mc3d, no transfer 453.3) it gave 443.9 steps per episode over
+  episodes 1-20 and 323.4 over the last 10 (`pairs`: 438.5 and 295.2).
 - `nearest`: all alternatives' candidates sorted by their scaled distance,
   ties to the earlier alternative. Because the translated state differs from
   x_T only in the mapped variables, that distance is exactly the learner's own
@@ -90,8 +98,12 @@ TERMINALS: dict[str, Callable[[np.ndarray, np.ndarray, TaskSpec], np.ndarray]] =
 MERGES: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
     "pairs": _merge_pairs,
     "nearest": _merge_nearest,
+    "whole-pairs": _merge_pairs,
 }
 """How candidates of several alternatives are ordered: (m, c) distances, (c,) ranks -> (m, c) order."""
+
+WHOLE_ROUNDS = frozenset({"whole-pairs"})
+"""Merges whose rounds (one instance per alternative) the learner adds whole (`Neighbours.round_size`)."""
 
 
 @dataclass(frozen=True)
@@ -99,7 +111,8 @@ class IndexConfig:
     """Settings of the source index."""
 
     merge: str = "pairs"
-    """How alternatives are interleaved: `pairs` (round robin, the paper's) or `nearest` (distance order)."""
+    """How alternatives are interleaved: `pairs` (round robin, the paper's), `nearest` (distance order)
+    or `whole-pairs` (round robin, and the learner adds a whole round or none)."""
     terminal: str = "source"
     """A translated instance is terminal: `source` as recorded (the paper is silent), `target-goal` only
     if it was and its translated next state also meets the target task's goal."""
@@ -185,6 +198,8 @@ class SourceIndex:
         self._last: dict[tuple[int, int], tuple[bytes, Neighbours, int]] = {}
         self._projections = tuple(_Projection.of(alt, mapping.source) for alt in mapping.alternatives)
         self._chi_a = tuple(mapping.source_action(a) for a in range(mapping.target.n_actions))
+        self.round_size = len(self._projections) if self.config.merge in WHOLE_ROUNDS else 1
+        """`Neighbours.round_size` of every answer."""
         self._warn_missing()
 
     def _warn_missing(self) -> None:
@@ -282,7 +297,7 @@ class SourceIndex:
             self.mapping.source_action(action)  # raises the out-of-range error
         source_action = self._chi_a[action]
         if self.counts[source_action] == 0 or m == 0:
-            return _empty(xs, k)
+            return _empty(xs, k, self.round_size)
         key = xs.tobytes() if m == 1 else b""
         last = self._last.get((source_action, k))
         if key and last is not None and last[0] == key:
@@ -296,7 +311,7 @@ class SourceIndex:
         else:
             order = MERGES[self.config.merge](dist, rank)[:, :k]
             chosen_alt, chosen_rows = alt_no[order], np.take_along_axis(rows, order, 1)
-        neighbours = _pad(self._translate(xs, chosen_alt, chosen_rows), k)
+        neighbours = _pad(self._translate(xs, chosen_alt, chosen_rows), k, self.round_size)
         self._translated += chosen_rows.size
         if key:
             self._last[(source_action, k)] = (key, neighbours, chosen_rows.size)
@@ -325,7 +340,7 @@ class SourceIndex:
         )
 
 
-def _empty(xs: np.ndarray, k: int) -> Neighbours:
+def _empty(xs: np.ndarray, k: int, round_size: int) -> Neighbours:
     m, d = xs.shape
     return Neighbours(
         states=np.zeros((m, k, d)),
@@ -333,16 +348,18 @@ def _empty(xs: np.ndarray, k: int) -> Neighbours:
         rewards=np.zeros((m, k)),
         terminated=np.zeros((m, k), dtype=bool),
         valid=np.zeros((m, k), dtype=bool),
+        round_size=round_size,
     )
 
 
-def _pad(n: Neighbours, k: int) -> Neighbours:
+def _pad(n: Neighbours, k: int, round_size: int) -> Neighbours:
+    """Pad to width k, with the index's round size."""
     width = n.valid.shape[1]
-    if width == k:
-        return n
     extra = k - width
 
     def pad(a: np.ndarray) -> np.ndarray:
-        return np.pad(a, [(0, 0), (0, extra)] + [(0, 0)] * (a.ndim - 2))
+        return np.pad(a, [(0, 0), (0, extra)] + [(0, 0)] * (a.ndim - 2)) if extra else a
 
-    return Neighbours(pad(n.states), pad(n.next_states), pad(n.rewards), pad(n.terminated), pad(n.valid))
+    return Neighbours(
+        pad(n.states), pad(n.next_states), pad(n.rewards), pad(n.terminated), pad(n.valid), round_size
+    )

@@ -16,10 +16,12 @@ OPTIONS = {"position_points": 3, "velocity_points": 3, "breadth": B, "threshold"
 
 
 class StubSource:
-    """k instances per query, each at a scaled distance that gives weight `w`, all pushing right."""
+    """k instances per query, each at a scaled distance that gives weight `w`, all pushing right
+    (instance j by 0.01 * (j + 1)), answered in rounds of `round_size`."""
 
-    def __init__(self, w: float) -> None:
+    def __init__(self, w: float, round_size: int = 1) -> None:
         self.offset = B * np.sqrt(-np.log(w)) * (SPEC.high - SPEC.low)[1]
+        self.round_size = round_size
         self.calls: list[int] = []
 
     def neighbours(self, xs: np.ndarray, action: int, k: int) -> Neighbours:
@@ -28,8 +30,10 @@ class StubSource:
         states = np.repeat(xs[:, None, :], k, axis=1).copy()
         states[:, :, 1] += self.offset  # along velocity, in raw units
         nxt = states.copy()
-        nxt[:, :, 0] += 0.01
-        return Neighbours(states, nxt, np.full((m, k), -1.0), np.zeros((m, k), bool), np.ones((m, k), bool))
+        nxt[:, :, 0] += 0.01 * np.arange(1, k + 1)
+        return Neighbours(
+            states, nxt, np.full((m, k), -1.0), np.zeros((m, k), bool), np.ones((m, k), bool), self.round_size
+        )
 
 
 def _agent(source: StubSource) -> FittedRMaxAgent:
@@ -86,3 +90,23 @@ def test_acting_asks_the_source_only_for_actions_short_of_the_threshold() -> Non
     q = agent.model.evaluate(raw, agent.V)  # action 2's own instance weighs 1 here: no source needed
     assert source.calls == [1, 1]  # actions 0 and 1 only
     assert np.all(q < 0)
+
+
+def test_whole_rounds_of_source_instances() -> None:
+    # Weight 0.4 each: one by one, three reach the threshold (1.2); in pairs, two pairs (1.6).
+    assert np.all(_agent(StubSource(w=0.4)).model.nsrc == 3)
+    agent = _agent(StubSource(w=0.4, round_size=2))
+    assert np.all(agent.model.nsrc == 4)
+    raw = SPEC.unscale(agent.model.grid.states[4])
+    agent.observe(Transition(raw, 2, -1.0, raw + np.array([0.001, 0.0]), False, False))
+    own_w, used = agent.model.wsum[2], agent.model.nsrc[2]
+    partial = (own_w > 0) & (own_w < 1)
+    assert partial.any()
+    assert np.all(used[partial] % 2 == 0)  # whole rounds only, the fewest that reach the threshold
+    assert np.all(own_w[partial] + 0.4 * used[partial] >= 1 - 1e-9)
+    assert np.all(own_w[partial] + 0.4 * (used[partial] - 2) < 1)
+    # Acting adds the same rounds: at a grid point, Q at the state is the planner's Q of the row.
+    m = agent.model
+    for x in range(m.grid.size):
+        q = m.evaluate(SPEC.unscale(m.grid.states[x]), agent.V)
+        np.testing.assert_allclose(q, agent.C[x] + m.pself[x] * agent.V[x], rtol=1e-9, atol=1e-9)

@@ -99,6 +99,28 @@ def test_nearest_merge_orders_by_scaled_distance_and_pairs_by_rounds() -> None:
     )
 
 
+def test_whole_pairs_keeps_the_order_of_pairs_and_asks_for_whole_rounds() -> None:
+    mapping = find_mapping(MC2D, MC3D)
+    source = instances(MC2D, [*EXAMPLE_SOURCE, SECOND_NEAR_X])
+    east = MC3D.action_index("east")
+    pairs = SourceIndex(mapping, source).neighbours(X_T, east, k=4)
+    whole = SourceIndex(mapping, source, IndexConfig(merge="whole-pairs")).neighbours(X_T, east, k=4)
+    np.testing.assert_array_equal(whole.states, pairs.states)
+    np.testing.assert_array_equal(whole.next_states, pairs.next_states)
+    # One instance per alternative of χ_S in a round: the learner adds two at a time.
+    assert (pairs.round_size, whole.round_size) == (1, 2)
+    # Padded and empty answers carry it too.
+    config = IndexConfig(merge="whole-pairs")
+    padded = SourceIndex(mapping, source, config).neighbours(X_T, east, k=9)
+    assert padded.valid.sum() == 8 and padded.round_size == 2  # 4 Right tuples, 2 alternatives
+    no_right = instances(MC2D, [s for s in EXAMPLE_SOURCE if s[1] != RIGHT])
+    with pytest.warns(NoSourceDataWarning):
+        empty = SourceIndex(mapping, no_right, config).neighbours(X_T, east, k=4)
+    assert not empty.valid.any() and empty.round_size == 2
+    nearest = SourceIndex(mapping, source, IndexConfig(merge="nearest"))
+    assert nearest.neighbours(X_T, east, k=4).round_size == 1
+
+
 def test_padding_when_the_source_is_small() -> None:
     index = SourceIndex(find_mapping(MC2D, MC3D), instances(MC2D, EXAMPLE_SOURCE))
     got = index.neighbours(np.repeat(X_T, 3, axis=0), MC3D.action_index("north"), k=20)
@@ -287,7 +309,7 @@ def test_bad_instances_and_queries() -> None:
     with pytest.raises(ValueError, match="unknown merge"):
         IndexConfig(merge="zip")
     # `--merge` lists the choices without importing SciPy: the same ones, the default first.
-    assert cli_args.MERGES == tuple(MERGES) == (IndexConfig().merge, "nearest")
+    assert cli_args.MERGES == tuple(MERGES) == (IndexConfig().merge, "nearest", "whole-pairs")
 
 
 @pytest.mark.parametrize(("y", "as_recorded", "at_target_goal"), [(-0.5, True, False), (0.55, True, True)])
