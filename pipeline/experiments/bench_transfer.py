@@ -299,16 +299,24 @@ def record(task_id: str, agent: str, episodes: int, seed: int) -> SourceInstance
     return hook.instances(task_id)
 
 
-def _ms_per_step(source: InstanceSource | None, episodes: int, seed: int, first: int) -> tuple[float, float]:
-    """Wall ms per step of one mc3d run of `episodes` episodes: over its first `first`, and over all."""
-    agent = make_agent(FITTED_RMAX, get_spec(TARGET_TASK), seed, None, source)
-    desc = f"{TARGET_TASK}, {'with' if source is not None else 'without'} transfer"
-    results = list(tqdm(run_trial(make(TARGET_TASK), agent, episodes, seed), total=episodes, desc=desc))
+def _interleaved_runs(source: InstanceSource, episodes: int, seed: int) -> tuple[list[EpisodeResult], ...]:
+    """One mc3d run with `source` and one without, of `episodes` episodes each, episode by episode in
+    turn: a shared machine that slows down for a while slows both runs alike, not one of them."""
+    spec = get_spec(TARGET_TASK)
+    runs = [
+        run_trial(make(TARGET_TASK), make_agent(FITTED_RMAX, spec, seed, None, s), episodes, seed)
+        for s in (source, None)
+    ]
+    results: tuple[list[EpisodeResult], ...] = ([], [])
+    for _ in tqdm(range(episodes), desc=f"{TARGET_TASK}, with and without transfer, in turn"):
+        for run, out in zip(runs, results, strict=True):
+            out.append(next(run))
+    return results
 
-    def rate(rs: list[EpisodeResult]) -> float:
-        return 1e3 * sum(r.seconds for r in rs) / sum(r.steps for r in rs)
 
-    return rate(results[:first]), rate(results)
+def _ms_per_step(results: list[EpisodeResult]) -> float:
+    """Wall ms per step over these episodes."""
+    return 1e3 * sum(r.seconds for r in results) / sum(r.steps for r in results)
 
 
 def per_step_rows(sizes: Sizes, seed: int) -> list[BenchRow]:
@@ -328,8 +336,10 @@ def per_step_rows(sizes: Sizes, seed: int) -> list[BenchRow]:
     source = record(SOURCE_TASK, FITTED_RMAX, sizes.source_episodes, seed)
     index: InstanceSource = SourceIndex(find_mapping(source.task, get_spec(TARGET_TASK)), source)
     episodes = max(sizes.target_episodes, sizes.trial_episodes)
-    first, whole = _ms_per_step(index, episodes, seed, sizes.target_episodes)
-    first_without, whole_without = _ms_per_step(None, episodes, seed, sizes.target_episodes)
+    with_source, without = _interleaved_runs(index, episodes, seed)
+    n = sizes.target_episodes
+    first, first_without = _ms_per_step(with_source[:n]), _ms_per_step(without[:n])
+    whole, whole_without = _ms_per_step(with_source), _ms_per_step(without)
 
     def row(what: str, ours: float, baseline: float, note: str) -> BenchRow:
         return BenchRow(

@@ -5,7 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 from dataclasses import replace
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pytest
@@ -59,6 +59,8 @@ class AsksTheSource:
     """Stand-in for Fitted R-MAX: bang-bang on x, and asks its source at every step."""
 
     name = "fitted-rmax"
+    ended: ClassVar[list[bool]] = []
+    """Whether each episode that ended, in order, had a source (shared by all instances)."""
 
     def __init__(self, task: TaskSpec, source: InstanceSource | None) -> None:
         self.task, self.source, self.asked = task, source, 0
@@ -73,6 +75,7 @@ class AsksTheSource:
         pass
 
     def end_episode(self) -> dict[str, float]:
+        self.ended.append(self.source is not None)
         return {"asked": float(self.asked)}
 
     def params(self) -> dict[str, Any]:
@@ -94,10 +97,12 @@ def test_per_step_hook_runs_with_a_registered_learner(monkeypatch: pytest.Monkey
     # source recording, then mc3d with the index, then mc3d without
     assert [m.source is not None for m in made] == [False, True, False]
     assert made[1].asked > 0
-    # A longer trial adds its whole-run row, from the same two runs.
+    # A longer trial adds its whole-run row, from the same two runs, run episode by episode in turn.
     made.clear()
     sizes = replace(bench_transfer.QUICK, per_step=True, target_episodes=1, trial_episodes=3)
+    monkeypatch.setattr(AsksTheSource, "ended", [])
     rows = bench_transfer.per_step_rows(sizes, seed=0)
+    assert AsksTheSource.ended[-6:] == [True, False] * 3
     assert [r.what for r in rows] == [
         "mc3d transfer, first 1 episodes",
         "mc3d transfer, 3-episode trial",
