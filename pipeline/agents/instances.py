@@ -42,6 +42,10 @@ class Neighbours:
     shorter), checking its threshold after each round. 1: one by one; TIMBREL's `whole-pairs` merge:
     one instance per alternative of χ_S, the paper's pair."""
 
+    def __post_init__(self) -> None:
+        if self.round_size < 1:
+            raise ValueError(f"Neighbours.round_size must be at least 1, got {self.round_size}")
+
 
 class InstanceSource(Protocol):
     """Translated instances near target states, for one target action at a time."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from pipeline import tasks
 from pipeline.agents import make_agent
@@ -90,6 +91,12 @@ def test_acting_asks_the_source_only_for_actions_short_of_the_threshold() -> Non
     q = agent.model.evaluate(raw, agent.V)  # action 2's own instance weighs 1 here: no source needed
     assert source.calls == [1, 1]  # actions 0 and 1 only
     assert np.all(q < 0)
+
+
+def test_a_round_has_at_least_one_instance() -> None:
+    one = np.ones((1, 1), bool)
+    with pytest.raises(ValueError, match="round_size must be at least 1"):
+        Neighbours(np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1)), ~one, one, 0)
 
 
 def test_whole_rounds_of_source_instances() -> None:
