@@ -311,7 +311,7 @@ class SourceIndex:
         else:
             order = MERGES[self.config.merge](dist, rank)[:, :k]
             chosen_alt, chosen_rows = alt_no[order], np.take_along_axis(rows, order, 1)
-        neighbours = _pad(self._translate(xs, chosen_alt, chosen_rows), k, self.round_size)
+        neighbours = _pad(self._translate(xs, chosen_alt, chosen_rows), k)
         self._translated += chosen_rows.size
         if key:
             self._last[(source_action, k)] = (key, neighbours, chosen_rows.size)
@@ -337,6 +337,7 @@ class SourceIndex:
                 np.asarray(src.terminated[rows], dtype=bool), next_states, self.mapping.target
             ),
             valid=np.ones((m, width), dtype=bool),
+            round_size=self.round_size,
         )
 
 
@@ -352,14 +353,15 @@ def _empty(xs: np.ndarray, k: int, round_size: int) -> Neighbours:
     )
 
 
-def _pad(n: Neighbours, k: int, round_size: int) -> Neighbours:
-    """Pad to width k, with the index's round size."""
+def _pad(n: Neighbours, k: int) -> Neighbours:
     width = n.valid.shape[1]
+    if width == k:
+        return n
     extra = k - width
 
     def pad(a: np.ndarray) -> np.ndarray:
-        return np.pad(a, [(0, 0), (0, extra)] + [(0, 0)] * (a.ndim - 2)) if extra else a
+        return np.pad(a, [(0, 0), (0, extra)] + [(0, 0)] * (a.ndim - 2))
 
     return Neighbours(
-        pad(n.states), pad(n.next_states), pad(n.rewards), pad(n.terminated), pad(n.valid), round_size
+        pad(n.states), pad(n.next_states), pad(n.rewards), pad(n.terminated), pad(n.valid), n.round_size
     )
