@@ -344,3 +344,41 @@ def test_actions_sharing_a_source_action_get_the_same_answer_at_one_state() -> N
     assert not np.array_equal(moved.states, east.states)
     west = index.neighbours(x, MC3D.action_index("west"), 20)  # another source action: its own answer
     assert west is not east and not np.array_equal(west.states, east.states)
+
+
+def test_table_1_cannot_tell_east_from_north_until_own_data_do() -> None:
+    # East and North both map onto Right under the same two alternatives (West and South onto Left),
+    # so a row filled from the source alone is the same for both: Q ties exactly, and the learner,
+    # whose ties go to the lowest index, pushes in x (East, West) only. Own data break the tie.
+    from pipeline.agents import make_agent
+    from pipeline.agents.base import Transition
+    from pipeline.agents.fitted_rmax import FittedRMaxAgent
+
+    rng = np.random.default_rng(3)
+    n = 3000
+    state = rng.uniform(MC2D.low, MC2D.high, (n, 2))
+    action = rng.integers(0, 3, n)
+    push = np.array([-0.001, 0.0, 0.001])[action]  # Left, Neutral, Right in the spec's order
+    nxt = np.column_stack([state[:, 0] + state[:, 1], state[:, 1] + push])
+    source = SourceIndex(
+        find_mapping(MC2D, MC3D), SourceInstances(MC2D, state, action, -np.ones(n), nxt, np.zeros(n, bool))
+    )
+    assert [MC2D.action_names[a] for a in (0, 1, 2)] == ["left", "neutral", "right"]
+    options = {"position_points": 3, "velocity_points": 3}
+    agent = make_agent("fitted-rmax", MC3D, 0, options, source)
+    assert isinstance(agent, FittedRMaxAgent)
+    east, north, west, south = (MC3D.action_index(a) for a in ("east", "north", "west", "south"))
+    m = agent.model
+    assert m.qknown.all() and (m.nsrc > 0).all()
+    q = agent.C + m.pself * agent.V[:, None]
+    np.testing.assert_array_equal(q[:, east], q[:, north])
+    np.testing.assert_array_equal(q[:, west], q[:, south])
+    assert not np.array_equal(q[:, east], q[:, west])
+    s = MC3D.unscale(m.grid.states[40])  # the middle grid point
+    at_s = m.evaluate(s, agent.V)
+    assert at_s[east] == at_s[north] and at_s[west] == at_s[south]
+    assert agent.act(s) not in (north, south)
+    # One own North instance at s, moving y: North's row there is its own now, East's still the source's.
+    agent.observe(Transition(s, north, -1.0, s + np.array([0.0, 0.0, 0.02, 0.001]), False, False))
+    at_s = m.evaluate(s, agent.V)
+    assert at_s[east] != at_s[north]
