@@ -1,4 +1,5 @@
-"""The lazy source index: the paper's worked example, made-up tasks vs brute force, laziness, bad input."""
+"""The lazy source index: the paper's worked example, made-up tasks vs brute force, laziness, bad input,
+and what Table 1's shared source actions mean for the learner."""
 
 from __future__ import annotations
 
@@ -8,6 +9,9 @@ import numpy as np
 import pytest
 
 from pipeline import cli_args
+from pipeline.agents import make_agent
+from pipeline.agents.base import Transition
+from pipeline.agents.fitted_rmax import FittedRMaxAgent
 from pipeline.agents.instances import InstanceSource, Neighbours
 from pipeline.tasks import Action, TaskSpec, Variable, get_spec
 from pipeline.transfer import (
@@ -350,10 +354,7 @@ def test_table_1_cannot_tell_east_from_north_until_own_data_do() -> None:
     # East and North both map onto Right under the same two alternatives (West and South onto Left),
     # so a row filled from the source alone is the same for both: Q ties exactly, and the learner,
     # whose ties go to the lowest index, pushes in x (East, West) only. Own data break the tie.
-    from pipeline.agents import make_agent
-    from pipeline.agents.base import Transition
-    from pipeline.agents.fitted_rmax import FittedRMaxAgent
-
+    assert [MC2D.action_names[a] for a in (0, 1, 2)] == ["left", "neutral", "right"]
     rng = np.random.default_rng(3)
     n = 3000
     state = rng.uniform(MC2D.low, MC2D.high, (n, 2))
@@ -363,7 +364,6 @@ def test_table_1_cannot_tell_east_from_north_until_own_data_do() -> None:
     source = SourceIndex(
         find_mapping(MC2D, MC3D), SourceInstances(MC2D, state, action, -np.ones(n), nxt, np.zeros(n, bool))
     )
-    assert [MC2D.action_names[a] for a in (0, 1, 2)] == ["left", "neutral", "right"]
     options = {"position_points": 3, "velocity_points": 3}
     agent = make_agent("fitted-rmax", MC3D, 0, options, source)
     assert isinstance(agent, FittedRMaxAgent)
