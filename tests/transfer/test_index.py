@@ -354,16 +354,7 @@ def test_table_1_cannot_tell_east_from_north_until_own_data_do() -> None:
     # East and North both map onto Right under the same two alternatives (West and South onto Left),
     # so a row filled from the source alone is the same for both: Q ties exactly, and the learner,
     # whose ties go to the lowest index, pushes in x (East, West) only. Own data break the tie.
-    assert [MC2D.action_names[a] for a in (0, 1, 2)] == ["left", "neutral", "right"]
-    rng = np.random.default_rng(3)
-    n = 3000
-    state = rng.uniform(MC2D.low, MC2D.high, (n, 2))
-    action = rng.integers(0, 3, n)
-    push = np.array([-0.001, 0.0, 0.001])[action]  # Left, Neutral, Right in the spec's order
-    nxt = np.column_stack([state[:, 0] + state[:, 1], state[:, 1] + push])
-    source = SourceIndex(
-        find_mapping(MC2D, MC3D), SourceInstances(MC2D, state, action, -np.ones(n), nxt, np.zeros(n, bool))
-    )
+    source = SourceIndex(find_mapping(MC2D, MC3D), big_source(3000))
     options = {"position_points": 3, "velocity_points": 3}
     agent = make_agent("fitted-rmax", MC3D, 0, options, source)
     assert isinstance(agent, FittedRMaxAgent)
