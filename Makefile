@@ -29,7 +29,8 @@ demo: install
 lint: install-dev
 	$(BIN)/ruff check pipeline replay tests
 	$(BIN)/ruff format --check pipeline replay tests
-	$(BIN)/mypy pipeline replay
+	$(BIN)/mypy pipeline replay tests
+	$(BIN)/lint-imports
 
 test: lint
 	$(BIN)/pytest pipeline replay tests

@@ -39,7 +39,7 @@ def cmd_tasks(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from pipeline.experiments.demo import DemoConfig, main
+    from pipeline.commands.demo import DemoConfig, main
 
     cfg = DemoConfig(
         out=Path(args.out),
@@ -54,7 +54,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from pipeline.experiments.bench import BenchConfig, main
+    from pipeline.bench.table import BenchConfig, main
 
     main(list(args.names), BenchConfig(quick=args.quick, seed=args.seed))
     return 0
@@ -73,7 +73,7 @@ def _parse_options(pairs: Sequence[str]) -> dict[str, str]:
 def cmd_learn(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from pipeline.experiments.learn import LearnConfig, main, main_trials
+    from pipeline.commands.learn import LearnConfig, main, main_trials
 
     options: dict[str, str] = _parse_options(args.set)
     if args.preset:
@@ -135,7 +135,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    from pipeline.store.record import RecordConfig, RecordInterrupted, record
+    from pipeline.commands.record import RecordConfig, RecordInterrupted, record
     from pipeline.store.writer import Mode
 
     mode: Mode = "append" if args.append else "overwrite" if args.overwrite else "new"
@@ -210,8 +210,8 @@ def cmd_verify(args: argparse.Namespace) -> int:
 def cmd_experiment(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from pipeline.commands.experiment import ExperimentConfig, main
     from pipeline.experiments.backends import BackendConfig
-    from pipeline.experiments.experiment import ExperimentConfig, main
 
     backend = BackendConfig(backend=args.backend, workers=args.workers, address=args.address)
     if args.address and args.backend != "ray":

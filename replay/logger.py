@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
-from pipeline.agents.base import Transition
-from pipeline.experiments.runner import EpisodeResult
+from pipeline.core.agent import Transition
+from pipeline.core.loop import EpisodeResult
 from pipeline.tasks.spec import TaskSpec
 from replay import scene
 from replay.blueprint import default_blueprint

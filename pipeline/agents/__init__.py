@@ -8,6 +8,7 @@ with keyed_numba_cache():  # every module with kernels is imported here, before 
     from pipeline.agents import sarsa as _sarsa  # noqa: F401  (registers its agents)
     from pipeline.agents import simple as _simple  # noqa: F401  (registers its agents)
 
-from pipeline.agents.base import AGENTS, Agent, Transition, make_agent, register_agent
+from pipeline.agents.base import AGENTS, make_agent, register_agent
+from pipeline.core.agent import Agent, Transition
 
 __all__ = ["AGENTS", "Agent", "Transition", "make_agent", "register_agent"]

@@ -15,12 +15,13 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.agents.base import Transition, register_agent
-from pipeline.agents.instances import InstanceSource
+from pipeline.agents.base import register_agent
 from pipeline.agents.model import FittedModel
 from pipeline.agents.planner import bellman_residual, exact_sums, plan_with_jumps, value_iteration
 from pipeline.agents.rmax_config import FittedRMaxConfig, resolve_config
 from pipeline.agents.value_grid import ValueGrid, value_grid
+from pipeline.core.agent import Transition
+from pipeline.core.instances import InstanceSource
 from pipeline.tasks.spec import TaskSpec
 
 

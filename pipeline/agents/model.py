@@ -31,9 +31,9 @@ from pipeline.agents.compact import (
     update_influence,
 )
 from pipeline.agents.grid import StateGrid, interpolate
-from pipeline.agents.instances import InstanceSource
 from pipeline.agents.rmax_config import FittedRMaxConfig
 from pipeline.agents.rows import build_rows, with_source
+from pipeline.core.instances import InstanceSource
 from pipeline.tasks.spec import TaskSpec
 
 

@@ -26,9 +26,10 @@ from typing import Any
 import numba
 import numpy as np
 
-from pipeline.agents.base import Transition, register_agent
-from pipeline.agents.instances import InstanceSource
+from pipeline.agents.base import register_agent
 from pipeline.agents.tiles import TileCoder, tile_indices
+from pipeline.core.agent import Transition
+from pipeline.core.instances import InstanceSource
 from pipeline.tasks.spec import TaskSpec
 
 

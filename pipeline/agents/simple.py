@@ -7,8 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.agents.base import Transition, no_options, register_agent
-from pipeline.agents.instances import InstanceSource
+from pipeline.agents.base import no_options, register_agent
+from pipeline.core.agent import Transition
+from pipeline.core.instances import InstanceSource
 from pipeline.tasks.spec import TaskSpec
 
 

@@ -1,1 +1,1 @@
-"""Running agents on tasks: the trial runner, the paper's experiments, benchmarks."""
+"""The trial runner and the paper's experiments: conditions, resumable trials, local and Ray backends."""

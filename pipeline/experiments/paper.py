@@ -3,7 +3,7 @@
 Defaults are the paper's: 12 trials per condition, 1000 target episodes,
 sources of 100 episodes (5, 10, 20 for Figure 5a). Figure 3 runs Sarsa for
 20,000 episodes, long enough to pass the ~10,000 the paper needed to find the
-goal. Every claim names the metric in `pipeline.experiments.report.METRICS`
+goal. Every claim names the metric in `pipeline.analysis.report.METRICS`
 that measures it on our results; nothing here is a result.
 """
 

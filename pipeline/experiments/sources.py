@@ -1,46 +1,68 @@
-"""The store and the transfer stage, plugged into the trial runner's hooks.
+"""Source datasets: record a learner's run on a source task, and index a dataset for TIMBREL.
 
-`record`: a source dataset, recorded with `pipeline.store.record`.
-`build`: TIMBREL's instance source for a target task from a dataset and a
-mapping (the built-in one for the two tasks when none is given).
+`record_episodes` is the one recording loop, shared by `timbrel record` and
+the trial runner, which records each transfer condition's source once per
+seed (`source_for`).
 """
 
 from __future__ import annotations
 
+import json
+import os
+from collections.abc import Iterator, Sequence
+from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
-from pipeline.agents.instances import InstanceSource
-from pipeline.experiments.hooks import register_hook
-from pipeline.tasks.spec import TaskSpec
+from pipeline import tasks
+from pipeline.agents import make_agent
+from pipeline.core import Agent, EpisodeResult, InstanceSource, RunHook, run_trial
+from pipeline.store import FORMATS, DatasetWriter, Recorder, RunInfo
+from pipeline.store.writer import Mode
+from pipeline.transfer import IndexConfig, index_dataset
 
-
-@register_hook("record")
-def record_source(
-    task: str, agent: str, options: dict[str, Any], episodes: int, seed: int, folder: Path
-) -> None:
-    """Record `episodes` episodes of `agent` on `task` with `seed` into the dataset folder `folder`."""
-    from pipeline.store.record import RecordConfig, record
-
-    record(
-        RecordConfig(
-            out=folder,
-            task=task,
-            agent=agent,
-            episodes=episodes,
-            seed=seed,
-            mode="overwrite",
-            progress=False,
-            options=dict(options or {}),
-        )
-    )
+if TYPE_CHECKING:
+    from pipeline.experiments.trials import TrialJob
 
 
-@register_hook("build")
-def build_source(
-    target: TaskSpec, dataset: Path, mapping: Path | None, index: dict[str, Any] | None = None
-) -> InstanceSource:
-    """The lazy source index of `dataset` for `target`, with `IndexConfig` fields `index`."""
-    from pipeline.transfer import IndexConfig, index_dataset
+def record_episodes(
+    out: Path,
+    task: str,
+    agent: tuple[str, Agent],
+    episodes: int,
+    seed: int,
+    *,
+    mode: Mode = "new",
+    formats: tuple[str, ...] = FORMATS,
+    hooks: Sequence[RunHook] = (),
+) -> Iterator[EpisodeResult]:
+    """Run `agent` (its registered name and itself) on `task`, writing every transition to the dataset
+    `out`; yields each finished episode. The dataset is final once the generator is exhausted."""
+    name, learner = agent
+    run = RunInfo(tasks.get_spec(task), name, learner.params(), seed)
+    with DatasetWriter(out, run, formats=formats, mode=mode) as writer:
+        all_hooks = [Recorder(writer), *hooks]
+        yield from run_trial(tasks.make(task), learner, episodes, seed, all_hooks, writer.first_episode)
 
-    return index_dataset(dataset, target, mapping, IndexConfig(**(index or {})))
+
+def source_for(job: TrialJob) -> InstanceSource | None:
+    """The condition's instance source: its dataset (recorded once per seed if a recipe) and mapping."""
+    cond = job.condition
+    if not cond.transfers:
+        return None
+    dataset = cond.source_dataset
+    if dataset is None:
+        recipe = cond.source
+        assert recipe is not None
+        dataset = job.sources / recipe.slug / f"seed-{job.seed}"
+        if not (dataset / ".complete").exists():
+            tmp = dataset.with_name(f".{dataset.name}.{os.getpid()}.tmp")
+            tmp.mkdir(parents=True, exist_ok=True)
+            learner = make_agent(recipe.agent, tasks.get_spec(recipe.task), job.seed, recipe.options or None)
+            for _ in record_episodes(
+                tmp, recipe.task, (recipe.agent, learner), recipe.episodes, job.seed, mode="overwrite"
+            ):
+                pass
+            (tmp / ".complete").write_text(json.dumps(asdict(recipe), default=str))
+            os.replace(tmp, dataset)
+    return index_dataset(dataset, tasks.get_spec(cond.task), cond.mapping, IndexConfig(**cond.index))

@@ -38,10 +38,9 @@ import pyarrow.parquet as pq
 import pipeline
 from pipeline import tasks
 from pipeline.agents import make_agent
-from pipeline.agents.base import Agent
-from pipeline.agents.instances import InstanceSource
-from pipeline.experiments.hooks import hook
-from pipeline.experiments.runner import EpisodeResult, run_episode
+from pipeline.core.agent import Agent
+from pipeline.core.loop import EpisodeResult, run_episode
+from pipeline.experiments.sources import source_for
 
 BASE_COLUMNS = ("episode", "steps", "return", "goal", "seconds")
 
@@ -254,29 +253,6 @@ def finish(job: TrialJob, outcome: TrialOutcome) -> dict[str, Any]:
 
 
 # --- running one trial ---------------------------------------------------------
-def build_source(job: TrialJob) -> InstanceSource | None:
-    """The condition's instance source: its dataset (recorded once per seed if a recipe) and mapping."""
-    cond = job.condition
-    if not cond.transfers:
-        return None
-    dataset = cond.source_dataset
-    if dataset is None:
-        assert cond.source is not None
-        dataset = job.sources / cond.source.slug / f"seed-{job.seed}"
-        if not (dataset / ".complete").exists():
-            record = hook("record", f"condition {cond.label!r}")
-            tmp = dataset.with_name(f".{dataset.name}.{os.getpid()}.tmp")
-            tmp.mkdir(parents=True, exist_ok=True)
-            record(
-                cond.source.task, cond.source.agent, cond.source.options, cond.source.episodes, job.seed, tmp
-            )
-            (tmp / ".complete").write_text(json.dumps(asdict(cond.source), default=str))
-            os.replace(tmp, dataset)
-    build = hook("build", f"condition {cond.label!r}")
-    source: InstanceSource = build(tasks.get_spec(cond.task), dataset, cond.mapping, cond.index)
-    return source
-
-
 class _Table:
     """Collects episode rows; rewrites the partial table and the checkpoint when they are due."""
 
@@ -368,7 +344,7 @@ def _start(job: TrialJob) -> _Checkpoint:
     if ckpt is None:
         cond = job.condition
         spec = tasks.get_spec(cond.task)
-        agent = make_agent(cond.agent, spec, job.seed, cond.options, build_source(job))
+        agent = make_agent(cond.agent, spec, job.seed, cond.options, source_for(job))
         env = tasks.make(cond.task, seed=job.seed)
         ckpt = _Checkpoint(cond.fingerprint(), job.seed, agent, env, {c: [] for c in BASE_COLUMNS}, 0.0)
     with job.path(".starts").open("a") as f:

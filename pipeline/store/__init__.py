@@ -3,7 +3,7 @@
     from pipeline.store import DatasetWriter, Recorder, RunInfo, open_dataset
 
 See `writer.py` for recording, `dataset.py` for reading, `storage.py` for the
-format interface, and `tools.py` for inspect, verify, repair and convert.
+format interface, `inspect.py` and `verify.py` for inspect, verify, repair and convert.
 """
 
 from pipeline.store import mcap_storage as _mcap  # noqa: F401  (registers the format)

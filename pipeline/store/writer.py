@@ -28,8 +28,8 @@ from pipeline.store.unlink import unlink_later
 from pipeline.tasks.spec import TaskSpec
 
 if TYPE_CHECKING:
-    from pipeline.agents.base import Agent, Transition
-    from pipeline.experiments.runner import EpisodeResult
+    from pipeline.core.agent import Agent, Transition
+    from pipeline.core.loop import EpisodeResult
 
 Mode = Literal["new", "append", "overwrite"]
 FORMATS: tuple[str, ...] = ("parquet", "mcap")

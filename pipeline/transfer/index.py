@@ -55,7 +55,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pipeline.agents.instances import Neighbours
+from pipeline.core.instances import Neighbours
 from pipeline.tasks.spec import TaskSpec
 from pipeline.transfer.mapping import InterTaskMapping, StateAlternative
 from pipeline.transfer.source import SourceInstances

@@ -13,7 +13,7 @@ from pipeline.agents.compact import pack_influence
 from pipeline.agents.fitted_rmax import FittedRMaxAgent
 from pipeline.agents.model import FittedModel
 from pipeline.agents.rmax_config import PRESETS, FittedRMaxConfig, resolve_config
-from pipeline.experiments.runner import run_trial
+from pipeline.core.loop import run_trial
 
 MC2D = tasks.get_spec("mc2d-standard")
 
@@ -194,7 +194,7 @@ def test_the_residual_stays_within_budget_after_every_step() -> None:
     for _ in range(60):
         action = agent.act(state)
         nxt, reward, term, trunc, _ = env.step(action)
-        from pipeline.agents.base import Transition
+        from pipeline.core.agent import Transition
 
         agent.observe(Transition(state, action, float(reward), nxt, bool(term), bool(trunc)))
         assert agent.residual() <= agent.cfg.residual + 1e-12

@@ -78,6 +78,6 @@ def test_the_digest_follows_every_source_file(tmp_path: Path) -> None:
 
 def test_agent_kernels_cache_under_their_version_and_the_setting_is_restored() -> None:
     digest = sources_digest(Path(model.__file__).parent)
-    path = Path(model._q_at._cache._cache_path)  # numba internals: where this kernel's cache lives
+    path = Path(model._q_at._cache._cache_path)  # type: ignore[attr-defined]  # numba internals: where this kernel's cache lives
     assert f"numba-{digest}" in path.parts
-    assert f"numba-{digest}" not in str(numba.config.CACHE_DIR)
+    assert f"numba-{digest}" not in str(numba.config.CACHE_DIR)  # type: ignore[attr-defined]

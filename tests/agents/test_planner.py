@@ -67,7 +67,7 @@ def build_mdp(grid: StateGrid, P: np.ndarray, known: np.ndarray) -> tuple[np.nda
         )
     inf = empty_influence(n, w, na)
     for a in range(na):
-        update_influence(xs, a, rows[0], rows[1], rows[2], rows[3], *inf, False)
+        update_influence(xs, a, rows[0], rows[1], rows[2], rows[3], *inf, False)  # type: ignore[call-arg]
     rev = (np.zeros((n, 1), dtype=np.int64), np.zeros((n, 1)), np.zeros(n, dtype=np.int64))
     row_idx, row_p, _, row_n, pself, rew_c, known_c = rows
     return (grid.neighbours, row_idx, row_p, row_n, pself, rew_c, known_c, inf[0], inf[1], inf[3], *rev)

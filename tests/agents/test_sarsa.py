@@ -8,7 +8,7 @@ import pytest
 import pipeline
 from pipeline.agents import Transition, make_agent
 from pipeline.agents.sarsa import SarsaAgent, SarsaConfig, sarsa_update, trace_capacity
-from pipeline.experiments.runner import run_trial
+from pipeline.core.loop import run_trial
 from pipeline.tasks import get_spec
 
 
@@ -59,6 +59,7 @@ def _rollout(seed: int, episodes: int = 3) -> tuple[list[int], np.ndarray]:
     spec = get_spec("mc2d-standard")
     env = pipeline.tasks.make(spec.id, seed=seed)
     agent = make_agent("sarsa", spec, seed)
+    assert isinstance(agent, SarsaAgent)
     steps = [r.steps for r in run_trial(env, agent, episodes, seed=seed)]
     return steps, agent.theta.copy()
 
@@ -98,6 +99,7 @@ def test_epsilon_decays_per_episode_and_params_report_the_config() -> None:
 def test_options_and_source_errors() -> None:
     spec = get_spec("mc3d")
     agent = make_agent("sarsa", spec, 0, {"tiles_per_dim": 4})
+    assert isinstance(agent, SarsaAgent)
     assert agent.params()["tiles_per_dim"] == 4
     assert agent.theta.size == 5 * 14 * 5**4
     with pytest.raises(ValueError, match="no option alpah"):

@@ -7,9 +7,9 @@ import pytest
 
 from pipeline import tasks
 from pipeline.agents import make_agent
-from pipeline.agents.base import Transition
 from pipeline.agents.fitted_rmax import FittedRMaxAgent
-from pipeline.agents.instances import Neighbours
+from pipeline.core.agent import Transition
+from pipeline.core.instances import Neighbours
 
 SPEC = tasks.get_spec("mc2d-standard")
 B = 0.2

@@ -14,9 +14,9 @@ import pyarrow.parquet as pq
 import pytest
 
 import pipeline
+from pipeline.commands.experiment import ExperimentConfig, plan, run_experiment
 from pipeline.experiments import trials as trials_module
 from pipeline.experiments.backends import BackendConfig
-from pipeline.experiments.experiment import ExperimentConfig, plan, run_experiment
 from pipeline.experiments.paper import SMOKE, Experiment
 from pipeline.experiments.trials import Condition, SourceRecipe, TrialJob, run_trial_job
 
@@ -155,7 +155,7 @@ def test_unpicklable_agent_restarts_instead(
 
     def make_unpicklable(*args: Any, **kwargs: Any) -> Any:
         agent = real_make(*args, **kwargs)
-        agent.hook = lambda: None  # lambdas do not pickle
+        agent.hook = lambda: None  # type: ignore[attr-defined]  # lambdas do not pickle
         return agent
 
     monkeypatch.setattr(trials_module, "make_agent", make_unpicklable)

@@ -10,8 +10,8 @@ import pytest
 from rerun.chunk import RrdReader
 
 import pipeline
-from pipeline.agents.base import Transition
-from pipeline.experiments.runner import EpisodeResult
+from pipeline.core.agent import Transition
+from pipeline.core.loop import EpisodeResult
 from pipeline.store.schema import TupleArrays
 from replay.snapshot import Snapshot
 from replay.viewer import verify
@@ -107,7 +107,7 @@ class SnapshotAgent:
         axes = tuple(np.linspace(task.low[task.index(n)], task.high[task.index(n)], 9) for n in variables)
         grids = np.meshgrid(*axes, indexing="ij")
         by_name = dict(zip(variables, grids, strict=True))
-        velocity = sum(by_name[v.name] for v in task.variables if v.unit == "position/step")
+        velocity = np.sum([by_name[v.name] for v in task.variables if v.unit == "position/step"], axis=0)
         q = np.repeat((velocity * 100.0)[..., None], task.n_actions, axis=-1)
         first_x, first_v = task.variable_names[0], task.variable_names[1]
         known = np.repeat((by_name[first_x] >= 0)[..., None], task.n_actions, axis=-1)

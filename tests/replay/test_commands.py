@@ -11,8 +11,8 @@ import pytest
 
 import pipeline
 from pipeline.agents.simple import BangBangAgent
-from pipeline.experiments.bench import BenchConfig
-from pipeline.experiments.runner import run_trial
+from pipeline.bench.table import BenchConfig
+from pipeline.core.loop import run_trial
 from replay import open_logger
 from replay.viewer import read_summary, viewer_command
 
@@ -64,7 +64,7 @@ def test_a_run_without_the_logger_never_imports_rerun() -> None:
     code = (
         "import sys, pipeline, pipeline.cli\n"
         "from pipeline.agents.simple import BangBangAgent\n"
-        "from pipeline.experiments.runner import run_trial\n"
+        "from pipeline.core.loop import run_trial\n"
         "task = pipeline.tasks.get_spec('mc2d-standard')\n"
         "list(run_trial(pipeline.tasks.make(task.id, seed=0), BangBangAgent(task), 2, 0))\n"
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('rerun', 'rerun_bindings', 'replay')))\n"
@@ -75,8 +75,8 @@ def test_a_run_without_the_logger_never_imports_rerun() -> None:
 
 
 def test_bench_replay_runs_quick(rrd: Callable[[str], Path]) -> None:
-    from pipeline.experiments.bench import load_benches
-    from pipeline.experiments.bench_replay import measure
+    from pipeline.bench.rerun import measure
+    from pipeline.bench.table import load_benches
 
     assert "replay" in load_benches()
     paths = [rrd("bench-fitted-rmax.rrd"), rrd("bench-bang-bang.rrd")]  # kept for `rerun rrd verify`

@@ -13,7 +13,7 @@ import pytest
 
 import pipeline
 from pipeline.agents.simple import RandomAgent
-from pipeline.experiments.runner import run_trial
+from pipeline.core.loop import run_trial
 from pipeline.store import open_dataset
 from pipeline.store.schema import TupleArrays
 from replay.dataset import episodes_from_tuples, tuples_to_recording
@@ -71,7 +71,7 @@ def test_tuples_that_do_not_fit_the_task_are_clear_errors(tmp_path: Path) -> Non
 def test_a_recorded_dataset_becomes_a_recording_from_the_command_line(
     tmp_path: Path, rrd: Callable[[str], Path]
 ) -> None:
-    from pipeline.store.record import RecordConfig, record
+    from pipeline.commands.record import RecordConfig, record
 
     manifest = record(
         RecordConfig(out=tmp_path / "ds", task="mc3d", agent="bang-bang", episodes=2, progress=False)

@@ -14,7 +14,7 @@ import pyarrow.parquet as pq
 import pipeline
 from pipeline.agents import make_agent
 from pipeline.agents.fitted_rmax import FittedRMaxAgent
-from pipeline.experiments.runner import run_trial
+from pipeline.core.loop import run_trial
 from replay import LoggerConfig, open_logger
 from replay.snapshot import check_snapshot
 from replay.viewer import read_summary
@@ -167,7 +167,7 @@ def test_value_snapshot_fits_the_3d_task() -> None:
 
 
 def test_learn_trials_write_one_recording_per_seed(tmp_path: Path, rrd: Callable[[str], Path]) -> None:
-    from pipeline.experiments.learn import LearnConfig, main_trials
+    from pipeline.commands.learn import LearnConfig, main_trials
 
     paths = [rrd("run-seed-0.rrd"), rrd("run-seed-1.rrd")]
     cfg = LearnConfig(

@@ -10,9 +10,9 @@ import pytest
 from rerun.chunk import RrdReader
 
 import pipeline
-from pipeline.agents.base import Transition
 from pipeline.agents.simple import BangBangAgent
-from pipeline.experiments.runner import run_trial
+from pipeline.core.agent import Transition
+from pipeline.core.loop import run_trial
 from replay import EpisodeLog, LoggerConfig, open_logger
 from replay.viewer import read_summary
 
@@ -158,7 +158,7 @@ def test_value_snapshot_in_3d_uses_position_slices(rrd: Callable[[str], Path]) -
 
 def test_bad_snapshot_is_a_clear_error(rrd: Callable[[str], Path]) -> None:
     class Wrong(SnapshotAgent):
-        def value_snapshot(self):  # type: ignore[override]
+        def value_snapshot(self):
             snap = super().value_snapshot()
             return type(snap)(("x", "v"), snap.axes, snap.q, snap.known, snap.from_source)
 

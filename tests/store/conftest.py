@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.store.record import RecordConfig, record
+from pipeline.commands.record import RecordConfig, record
 
 RECIPES = {
     # name: (task, agent, episodes, seed)

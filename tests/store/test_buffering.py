@@ -14,9 +14,9 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
+from pipeline.commands.record import RecordConfig, record
 from pipeline.store import DatasetWriter, RunInfo, open_dataset, parquet_storage, row_groups
 from pipeline.store.manifest import sha256
-from pipeline.store.record import RecordConfig, record
 from pipeline.tasks import get_spec
 
 from .conftest import timbrel
@@ -93,7 +93,7 @@ CHILD = """
 import sys
 from pathlib import Path
 from pipeline.store import parquet_storage
-from pipeline.store.record import RecordConfig, record
+from pipeline.commands.record import RecordConfig, record
 parquet_storage.ROW_GROUP_ROWS = 700  # a row group every 1.4 episodes, so some are on disk at the kill
 record(RecordConfig(out=Path(sys.argv[1]), task="mc2d-nogoal", episodes=100000, seed=3,
                     formats=("parquet",), progress=False))

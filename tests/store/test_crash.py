@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
+from pipeline.commands.record import RecordConfig, record
 from pipeline.store import STORAGES, open_dataset
 from pipeline.store.manifest import read_manifest
-from pipeline.store.record import RecordConfig, record
 from pipeline.store.verify import repair, verify
 
 from .conftest import timbrel

@@ -44,12 +44,16 @@ def test_duckdb_reads_our_parquet(datasets: dict[str, Path]) -> None:
     ds = open_dataset(datasets["goal"])
     t = ds.arrays()
     path = ds.file("parquet")
-    episodes, rows, goals, x_max = duckdb.sql(
+    counts = duckdb.sql(
         f"select count(distinct episode), count(*), sum(terminated::int), max(state[1]) from '{path}'"
-    ).fetchall()[0]
+    )
+    assert counts is not None
+    episodes, rows, goals, x_max = counts.fetchall()[0]
     assert (episodes, rows, goals) == (3, len(t), 3)
     assert x_max == t.state[:, 0].max()
-    per_action = dict(duckdb.sql(f"select action, count(*) from '{path}' group by action").fetchall())
+    by_action = duckdb.sql(f"select action, count(*) from '{path}' group by action")
+    assert by_action is not None
+    per_action = dict(by_action.fetchall())
     assert per_action == {a: int((t.action == a).sum()) for a in np.unique(t.action)}
 
 
@@ -75,7 +79,8 @@ def test_plain_mcap_reader_decodes_our_messages(datasets: dict[str, Path]) -> No
     assert np.all(np.diff(times) > 0)  # monotonic: a fixed step period
     for i in (0, 1, len(t) // 2, len(t) - 1):
         msg = decoded[i].decoded_message
-        assert decoded[i].schema.name == "timbrel.v1.Transition"
+        schema = decoded[i].schema
+        assert schema is not None and schema.name == "timbrel.v1.Transition"
         assert (msg.episode, msg.step, msg.action) == (t.episode[i], t.step[i], t.action[i])
         assert list(msg.state) == list(t.state[i]) and list(msg.next_state) == list(t.next_state[i])
         assert (msg.reward, msg.terminated, msg.truncated) == (t.reward[i], t.terminated[i], t.truncated[i])
@@ -130,9 +135,9 @@ def test_mcap_written_by_the_generic_protobuf_writer_reads_back(
                 truncated=bool(t.truncated[i]),
             )
             w.write_message("/transitions", message, log_time=i, publish_time=i)
-    with open(path, "rb") as f:
-        summary = make_reader(f).get_summary()
-        assert mcap_chunks.read_transitions(f, summary, 1, 2, None, None) is None  # not our layout
+    with open(path, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+        assert mcap_chunks.read_transitions(stream, summary, 1, 2, None, None) is None  # not our layout
     assert McapStorage().read(path, ds.manifest.task).equals(t)
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.experiments.bench_store import synthetic_tuples
+from pipeline.bench.store import synthetic_tuples
 from pipeline.store import DatasetError, DatasetWriter, RunInfo, open_dataset
 from pipeline.store.manifest import read_manifest
 from pipeline.store.writer import rewrite

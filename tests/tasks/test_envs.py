@@ -30,7 +30,7 @@ def _rollout(task_id: str, seed: int, steps: int = 60) -> np.ndarray:
     rng = np.random.default_rng(seed)
     trace = [obs]
     for _ in range(steps):
-        obs, *_ = env.step(int(rng.integers(env.action_space.n)))
+        obs, *_ = env.step(int(rng.integers(get_spec(task_id).n_actions)))
         trace.append(obs)
     return np.array(trace)
 

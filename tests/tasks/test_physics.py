@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pipeline.agents.simple import BangBangAgent
-from pipeline.experiments.runner import run_episode
+from pipeline.core.loop import run_episode
 from pipeline.tasks import get_spec, make
 
 

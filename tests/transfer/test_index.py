@@ -10,9 +10,9 @@ import pytest
 
 from pipeline import cli_args
 from pipeline.agents import make_agent
-from pipeline.agents.base import Transition
 from pipeline.agents.fitted_rmax import FittedRMaxAgent
-from pipeline.agents.instances import InstanceSource, Neighbours
+from pipeline.core.agent import Transition
+from pipeline.core.instances import InstanceSource, Neighbours
 from pipeline.tasks import Action, TaskSpec, Variable, get_spec
 from pipeline.transfer import (
     IndexConfig,
@@ -168,13 +168,13 @@ MADE_UP = {
 }
 
 
-def brute_force(src: SourceInstances, mapping, xs: np.ndarray, action: int, k: int, merge: str):  # type: ignore[no-untyped-def]
+def brute_force(src: SourceInstances, mapping, xs: np.ndarray, action: int, k: int, merge: str):
     """Every candidate's distance, sorted (`nearest`) or in rounds (`pairs`); translated the obvious way."""
     a_s = mapping.source_action(action)
     span_s = src.task.high - src.task.low
     out = []
     for x in xs:
-        candidates = []
+        candidates: list[tuple[int, float, int, int]] = []
         for j, alt in enumerate(mapping.alternatives):
             mine = []
             for r in np.flatnonzero(src.action == a_s):
@@ -184,12 +184,12 @@ def brute_force(src: SourceInstances, mapping, xs: np.ndarray, action: int, k: i
             candidates += [(i if merge == "pairs" else 0, *c) for i, c in enumerate(sorted(mine))]
         chosen = sorted(candidates)[:k]
         rows = []
-        for _, _, j, r in chosen:
+        for _, _, j, row in chosen:
             alt = mapping.alternatives[j]
             s, s2 = x.copy(), x.copy()
-            s[alt.target_columns] = src.state[r, alt.source_columns]
-            s2[alt.target_columns] = src.next_state[r, alt.source_columns]
-            rows.append((s, s2, src.reward[r], src.terminated[r]))
+            s[alt.target_columns] = src.state[row, alt.source_columns]
+            s2[alt.target_columns] = src.next_state[row, alt.source_columns]
+            rows.append((s, s2, src.reward[row], src.terminated[row]))
         out.append(rows)
     return out
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pipeline.agents.base import make_agent
-from pipeline.experiments.runner import run_trial
+from pipeline.core.loop import run_trial
 from pipeline.tasks import get_spec, make
 from pipeline.transfer import SourceIndex, from_dataset, index_dataset
 from pipeline.transfer.mapping import builtin_path

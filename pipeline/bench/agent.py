@@ -23,12 +23,12 @@ import numpy as np
 from pipeline import tasks
 from pipeline.agents import make_agent
 from pipeline.agents.averager import nearest_first
-from pipeline.agents.base import Transition
 from pipeline.agents.buckets import BucketIndex, bucket_nearest_first
 from pipeline.agents.fitted_rmax import FittedRMaxAgent
 from pipeline.agents.model import BUCKET_CELLS
-from pipeline.experiments.bench import BenchConfig, BenchRow, register_bench
-from pipeline.experiments.bench_sarsa import sarsa_rows
+from pipeline.bench.sarsa import sarsa_rows
+from pipeline.bench.table import BenchConfig, BenchRow, register_bench
+from pipeline.core.agent import Transition
 
 
 @dataclass(frozen=True)
@@ -157,7 +157,7 @@ def _act_query_row(cfg: BenchConfig) -> BenchRow:
 @register_bench("agent")
 def bench_agent(cfg: BenchConfig) -> list[BenchRow]:
     """Ms per step, backups per step and memory of Fitted R-MAX on mc3d and mc2d-standard; then
-    microseconds per step of the Sarsa(lambda)/CMAC baseline (`bench_sarsa.py`)."""
+    microseconds per step of the Sarsa(lambda)/CMAC baseline (`sarsa.py`)."""
     rows: list[BenchRow] = [_act_query_row(cfg)]
     for case in CASES:
         if case.in_quick or not cfg.quick:

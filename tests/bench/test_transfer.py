@@ -10,11 +10,12 @@ from typing import Any, ClassVar
 import numpy as np
 import pytest
 
-from pipeline.agents.base import AGENTS, Transition
-from pipeline.agents.instances import InstanceSource
-from pipeline.experiments import bench_transfer
-from pipeline.experiments.bench import BenchRow, format_table
-from pipeline.experiments.bench_transfer import record, synthetic_source
+from pipeline.agents.base import AGENTS
+from pipeline.bench.table import BenchRow, format_table
+from pipeline.bench.transfer import record, synthetic_source
+from pipeline.core.agent import Transition
+from pipeline.core.instances import InstanceSource
+from pipeline.bench import transfer as bench_transfer
 from pipeline.tasks import TaskSpec, get_spec
 from pipeline.transfer import SourceIndex, find_mapping
 
@@ -86,7 +87,7 @@ class AsksTheSource:
 def test_per_step_hook_runs_with_a_registered_learner(monkeypatch: pytest.MonkeyPatch) -> None:
     made: list[AsksTheSource] = []
 
-    def factory(task, seed, options=None, source=None):  # type: ignore[no-untyped-def]
+    def factory(task, seed, options=None, source=None):
         made.append(AsksTheSource(task, source))
         return made[-1]
 

@@ -23,9 +23,9 @@ import gymnasium as gym
 
 from pipeline import tasks
 from pipeline.agents import make_agent
-from pipeline.agents.base import Agent
-from pipeline.experiments.bench import BenchConfig, BenchRow, register_bench
-from pipeline.experiments.runner import RunHook, run_trial
+from pipeline.bench.table import BenchConfig, BenchRow, register_bench
+from pipeline.core.agent import Agent
+from pipeline.core.loop import RunHook, run_trial
 
 TASK = "mc2d-standard"
 

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.analysis.report import METRICS, ConditionResults, write_report
 from pipeline.experiments.paper import Claim, Experiment
-from pipeline.experiments.report import METRICS, ConditionResults, write_report
 from pipeline.experiments.trials import Condition
 
 

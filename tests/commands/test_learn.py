@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from pipeline.experiments.bench import BenchConfig
-from pipeline.experiments.bench_agent import AgentCase, _act_query_row, _run
+from pipeline.bench.agent import AgentCase, _act_query_row, _run
+from pipeline.bench.table import BenchConfig
 
 
 def timbrel(*args: str) -> subprocess.CompletedProcess[str]:

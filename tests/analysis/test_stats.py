@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats as sps
 
-from pipeline.experiments import stats
+from pipeline.analysis import stats
 
 
 def test_smooth_blocks_and_episode_numbers() -> None:

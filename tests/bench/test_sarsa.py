@@ -6,9 +6,9 @@ import numpy as np
 
 import pipeline
 from pipeline.agents.sarsa import SarsaAgent, SarsaConfig
-from pipeline.experiments.bench import BenchConfig, load_benches
-from pipeline.experiments.bench_sarsa import NaiveSarsa, sarsa_rows
-from pipeline.experiments.runner import run_trial
+from pipeline.bench.sarsa import NaiveSarsa, sarsa_rows
+from pipeline.bench.table import BenchConfig, load_benches
+from pipeline.core.loop import run_trial
 
 
 def test_fast_agent_matches_the_dense_textbook_update() -> None:
@@ -18,7 +18,7 @@ def test_fast_agent_matches_the_dense_textbook_update() -> None:
     steps = []
     for agent in (fast, naive):
         env = pipeline.tasks.make(spec.id, seed=5)
-        steps.append([r.steps for r in run_trial(env, agent, 2, seed=5)])  # type: ignore[arg-type]
+        steps.append([r.steps for r in run_trial(env, agent, 2, seed=5)])
     assert steps[0] == steps[1]
     assert np.allclose(fast.theta.reshape(naive.theta.shape), naive.theta, atol=1e-9)
     assert np.abs(naive.theta).max() > 0.1

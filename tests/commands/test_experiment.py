@@ -12,8 +12,8 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
+from pipeline.commands.experiment import ExperimentConfig, run_experiment
 from pipeline.experiments.backends import BackendConfig
-from pipeline.experiments.experiment import ExperimentConfig, run_experiment
 from pipeline.experiments.paper import SMOKE
 
 CMD = [sys.executable, "-m", "pipeline.cli", "experiment"]
@@ -130,17 +130,14 @@ def test_a_killed_driver_leaves_no_process_behind(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("name", ["fig3", "fig4a", "fig5a", "fig5b"])
-def test_every_paper_figure_runs_a_tiny_budget_or_says_what_it_needs(tmp_path: Path, name: str) -> None:
+def test_every_paper_figure_runs_a_tiny_budget(tmp_path: Path, name: str) -> None:
     # A coarse 3^4 target grid keeps the paper's conditions (and their real 100-episode sources) cheap.
     coarse = ("--set", "position_points=3", "--set", "velocity_points=3")
     out = timbrel_experiment(name, "--trials", "2", "--episodes", "5", "--out", str(tmp_path), *coarse)
-    if out.returncode == 0:  # the Fitted R-MAX and transfer stages are installed: the figure runs end to end
-        report = (tmp_path / name / "report.md").read_text()
-        assert "## Claim by claim" in report and (tmp_path / name / "curves.png").exists()
-        assert len(list((tmp_path / name).rglob("trial-*.json"))) == 2 * report.count(" | 2 | 5 |")
-    else:
-        assert out.returncode == 2 and "Traceback" not in out.stderr
-        assert "needs agent 'fitted-rmax'" in out.stderr or "not available in this install" in out.stderr
+    assert out.returncode == 0, out.stderr
+    report = (tmp_path / name / "report.md").read_text()
+    assert "## Claim by claim" in report and (tmp_path / name / "curves.png").exists()
+    assert len(list((tmp_path / name).rglob("trial-*.json"))) == 2 * report.count(" | 2 | 5 |")
 
 
 def test_only_runs_the_chosen_conditions(tmp_path: Path) -> None:

@@ -19,10 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.agents import AGENTS
+from pipeline.analysis.report import analyse
 from pipeline.experiments.backends import BackendConfig, Progress, run_jobs
-from pipeline.experiments.hooks import hook
 from pipeline.experiments.paper import Experiment, resolve
-from pipeline.experiments.report import analyse
 from pipeline.experiments.reuse import reuse_twin
 from pipeline.experiments.trials import Condition, TrialJob, TrialOutcome, done_marker, finish
 
@@ -73,19 +72,14 @@ def _conditions(exp: Experiment, cfg: ExperimentConfig) -> tuple[Condition, ...]
 
 
 def check_available(exp: Experiment, conditions: tuple[Condition, ...]) -> None:
-    """Fail before running anything if an agent or the transfer stage is missing."""
+    """Fail before running anything if a condition names an agent that is not registered."""
     names = {*(c.agent for c in conditions), *(c.source.agent for c in conditions if c.source)}
     missing = sorted(n for n in names if n not in AGENTS)
     if missing:
         raise ValueError(
-            f"experiment {exp.name} needs agent {', '.join(map(repr, missing))}, which is not registered in "
-            f"this install (registered: {', '.join(sorted(AGENTS))}); it comes with the Fitted R-MAX stage"
+            f"experiment {exp.name} needs agent {', '.join(map(repr, missing))}, which is not registered "
+            f"(registered: {', '.join(sorted(AGENTS))})"
         )
-    for c in conditions:
-        if c.transfers:
-            hook("build", f"experiment {exp.name}, condition {c.label!r}")
-            if c.source is not None:
-                hook("record", f"experiment {exp.name}, condition {c.label!r}")
 
 
 def _selected(exp: Experiment, conditions: tuple[Condition, ...], only: tuple[str, ...]) -> list[Condition]:

@@ -15,10 +15,10 @@ import time
 import numpy as np
 
 import pipeline
-from pipeline.agents.base import Agent, Transition
 from pipeline.agents.sarsa import SarsaAgent, SarsaConfig
 from pipeline.agents.tiles import TileCoder
-from pipeline.experiments.bench import BenchConfig, BenchRow
+from pipeline.bench.table import BenchConfig, BenchRow
+from pipeline.core.agent import Agent, Transition
 from pipeline.tasks.spec import TaskSpec
 
 

@@ -11,7 +11,7 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
-from pipeline.experiments.runner import RunHook
+from pipeline.core.loop import RunHook
 from pipeline.tasks.spec import TaskSpec
 
 

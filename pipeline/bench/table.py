@@ -55,10 +55,10 @@ BENCHES: dict[str, BenchFn] = {}
 """Benchmarks by name; each `bench_*` module registers its own."""
 
 _MODULES: tuple[str, ...] = (
-    "pipeline.experiments.bench_agent",
-    "pipeline.experiments.bench_store",
-    "pipeline.experiments.bench_transfer",
-    "pipeline.experiments.bench_replay",
+    "pipeline.bench.agent",
+    "pipeline.bench.store",
+    "pipeline.bench.transfer",
+    "pipeline.bench.rerun",
 )
 """Modules that register benchmarks, imported on demand (they pull in heavy dependencies)."""
 

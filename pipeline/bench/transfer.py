@@ -34,10 +34,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 from tqdm import tqdm
 
-from pipeline.agents.base import AGENTS, Agent, Transition, make_agent
-from pipeline.agents.instances import InstanceSource
-from pipeline.experiments.bench import BenchConfig, BenchRow, register_bench
-from pipeline.experiments.runner import EpisodeResult, run_trial
+from pipeline.agents.base import AGENTS, make_agent
+from pipeline.bench.table import BenchConfig, BenchRow, register_bench
+from pipeline.core.agent import Agent, Transition
+from pipeline.core.instances import InstanceSource
+from pipeline.core.loop import EpisodeResult, run_trial
 from pipeline.tasks import get_spec, make
 from pipeline.tasks.physics import step_dynamics
 from pipeline.transfer import SourceIndex, SourceInstances, StateAlternative, find_mapping

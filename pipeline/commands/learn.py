@@ -28,9 +28,9 @@ from tqdm import tqdm
 
 from pipeline import tasks
 from pipeline.agents import make_agent
-from pipeline.agents.instances import InstanceSource
-from pipeline.experiments.rerun_hook import check_rerun_path, rerun_hooks
-from pipeline.experiments.runner import EpisodeResult, RunHook, run_trial
+from pipeline.commands.rerun_hook import check_rerun_path, rerun_hooks
+from pipeline.core.instances import InstanceSource
+from pipeline.core.loop import EpisodeResult, RunHook, run_trial
 
 COLUMNS = ("known_fraction", "backups", "planning_calls", "jumps", "source_rows", "source_instances")
 """Agent statistics stored per episode (0 where the agent does not report them)."""

@@ -13,10 +13,10 @@ from tqdm import tqdm
 
 from pipeline import tasks
 from pipeline.agents import make_agent
-from pipeline.experiments.rerun_hook import check_rerun_path, rerun_hooks
-from pipeline.experiments.runner import RunHook, run_trial
-from pipeline.store.manifest import Manifest
-from pipeline.store.writer import FORMATS, DatasetWriter, Mode, Recorder, RunInfo
+from pipeline.commands.rerun_hook import check_rerun_path, rerun_hooks
+from pipeline.experiments.sources import record_episodes
+from pipeline.store.manifest import Manifest, read_manifest
+from pipeline.store.writer import FORMATS, Mode
 
 
 @dataclass(frozen=True)
@@ -57,18 +57,22 @@ class RecordInterrupted(Exception):
 def record(cfg: RecordConfig) -> Manifest:
     """Run the trial and write the dataset; returns the final manifest."""
     spec = tasks.get_spec(cfg.task)
-    env = tasks.make(cfg.task)
     agent = make_agent(cfg.agent, spec, cfg.seed, cfg.options or None)
-    run = RunInfo(spec, cfg.agent, agent.params(), cfg.seed)
-    with DatasetWriter(cfg.out, run, formats=cfg.formats, mode=cfg.mode) as writer, ExitStack() as stack:
-        hooks: list[RunHook] = [
-            Recorder(writer),
-            *rerun_hooks(stack, cfg.rerun, spec, agent, cfg.agent, cfg.seed),
-        ]
+    with ExitStack() as stack:
+        hooks = rerun_hooks(stack, cfg.rerun, spec, agent, cfg.agent, cfg.seed)
         bar = tqdm(total=cfg.episodes, unit="episode", disable=not cfg.progress, desc=f"record {cfg.task}")
+        episodes = record_episodes(
+            cfg.out,
+            cfg.task,
+            (cfg.agent, agent),
+            cfg.episodes,
+            cfg.seed,
+            mode=cfg.mode,
+            formats=cfg.formats,
+            hooks=hooks,
+        )
         try:
-            trial = run_trial(env, agent, cfg.episodes, cfg.seed, hooks, writer.first_episode)
-            for result in trial:
+            for result in episodes:
                 bar.update()
                 bar.set_postfix(steps=result.steps, goal=result.goal)
         except KeyboardInterrupt:
@@ -78,4 +82,4 @@ def record(cfg: RecordConfig) -> Manifest:
             ) from None
         finally:
             bar.close()
-    return writer.manifest
+    return read_manifest(cfg.out)

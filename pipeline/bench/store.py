@@ -63,7 +63,7 @@ import pyarrow.parquet as pq
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from pipeline.experiments.bench import BenchConfig, BenchRow, register_bench
+from pipeline.bench.table import BenchConfig, BenchRow, register_bench
 from pipeline.store import DatasetWriter, RunInfo, TupleArrays, checksums, open_dataset, proto
 from pipeline.store.checksums import FileStamp
 from pipeline.store.manifest import read_manifest

@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from pipeline.experiments import stats
+from pipeline.analysis import stats
 
 
 def plot_curves(

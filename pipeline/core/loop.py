@@ -13,7 +13,7 @@ from typing import Protocol
 
 import gymnasium as gym
 
-from pipeline.agents.base import Agent, Transition
+from pipeline.core.agent import Agent, Transition
 
 
 @dataclass(frozen=True)

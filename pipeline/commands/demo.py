@@ -18,9 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.experiments import learn, plots
-from pipeline.experiments.runner import EpisodeResult
-from pipeline.store.record import RecordConfig, record
+from pipeline.analysis import plots
+from pipeline.commands import learn
+from pipeline.commands.record import RecordConfig, record
+from pipeline.core.loop import EpisodeResult
 
 
 @dataclass

@@ -16,9 +16,9 @@ import numpy as np
 import pyarrow.parquet as pq
 import scipy.stats
 
-from pipeline.experiments import stats
+from pipeline.analysis import stats
+from pipeline.analysis.plots import plot_curves
 from pipeline.experiments.paper import Claim, Experiment
-from pipeline.experiments.plots import plot_curves
 from pipeline.experiments.trials import Condition
 
 

@@ -1,0 +1,1 @@
+"""Analysis of finished trials: statistics, learning-curve plots and the generated reports."""
