@@ -52,7 +52,7 @@ class BenchRow:
 
 BenchFn = Callable[[BenchConfig], list[BenchRow]]
 BENCHES: dict[str, BenchFn] = {}
-"""Benchmarks by name; each `bench_*` module registers its own."""
+"""Benchmarks by name; each module of this package registers its own."""
 
 _MODULES: tuple[str, ...] = (
     "pipeline.bench.agent",

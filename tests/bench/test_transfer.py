@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from pipeline.agents.base import AGENTS
+from pipeline.bench import transfer as bench_transfer
 from pipeline.bench.table import BenchRow, format_table
 from pipeline.bench.transfer import record, synthetic_source
 from pipeline.core.agent import Transition
 from pipeline.core.instances import InstanceSource
-from pipeline.bench import transfer as bench_transfer
 from pipeline.tasks import TaskSpec, get_spec
 from pipeline.transfer import SourceIndex, find_mapping
 
