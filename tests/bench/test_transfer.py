@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from dataclasses import replace
 from typing import Any, ClassVar
 
@@ -18,15 +16,11 @@ from pipeline.core.agent import Transition
 from pipeline.core.instances import InstanceSource
 from pipeline.tasks import TaskSpec, get_spec
 from pipeline.transfer import SourceIndex, find_mapping
+from tests.conftest import timbrel
 
 
 def test_bench_transfer_quick_runs() -> None:
-    out = subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", "bench", "transfer", "--quick"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    out = timbrel("bench", "transfer", "--quick", timeout=120)
     assert out.returncode == 0, out.stderr
     assert "index ready, 10,000 tuples" in out.stdout
     assert "states/s" in out.stdout

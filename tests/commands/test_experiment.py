@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -15,12 +14,11 @@ import pytest
 from pipeline.commands.experiment import ExperimentConfig, run_experiment
 from pipeline.experiments.backends import BackendConfig
 from pipeline.experiments.paper import SMOKE
-
-CMD = [sys.executable, "-m", "pipeline.cli", "experiment"]
+from tests.conftest import TIMBREL, timbrel
 
 
 def timbrel_experiment(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*CMD, *args], capture_output=True, text=True, timeout=300)
+    return timbrel("experiment", *args)
 
 
 def test_smoke_experiment_end_to_end(tmp_path: Path) -> None:
@@ -50,7 +48,9 @@ def test_killed_experiment_resumes_without_redoing_finished_trials(tmp_path: Pat
     args = ["smoke", "--trials", "3", "--episodes", "30", "--workers", "1", "--out", str(tmp_path)]
     args += ["--checkpoint-seconds", checkpoint]
     folder = tmp_path / "smoke"
-    proc = subprocess.Popen([*CMD, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [*TIMBREL, "experiment", *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     deadline = time.monotonic() + 120
     while len(_markers(folder)) < 2 and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
@@ -113,8 +113,21 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc to find the workers")
 def test_a_killed_driver_leaves_no_process_behind(tmp_path: Path) -> None:
-    args = ["smoke", "--trials", "4", "--episodes", "400", "--workers", "2", "--out", str(tmp_path)]
-    proc = subprocess.Popen([*CMD, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    args = [
+        "experiment",
+        "smoke",
+        "--trials",
+        "4",
+        "--episodes",
+        "400",
+        "--workers",
+        "2",
+        "--out",
+        str(tmp_path),
+    ]
+    proc = subprocess.Popen(
+        [*TIMBREL, "experiment", *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     deadline = time.monotonic() + 120
     while not list(tmp_path.rglob("*.partial.parquet")):  # the workers are in their trials
         assert proc.poll() is None and time.monotonic() < deadline, "no trial started"

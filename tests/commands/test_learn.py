@@ -3,20 +3,13 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pyarrow.parquet as pq
 
 from pipeline.bench.agent import AgentCase, _act_query_row, _run
 from pipeline.bench.table import BenchConfig
-
-
-def timbrel(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", *args], capture_output=True, text=True, timeout=300
-    )
+from tests.conftest import timbrel
 
 
 def test_learn_writes_the_run_folder(tmp_path: Path) -> None:

@@ -15,12 +15,7 @@ from pipeline.bench.table import BenchConfig
 from pipeline.core.loop import run_trial
 from replay import open_logger
 from replay.viewer import read_summary, viewer_command
-
-
-def timbrel(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", *args], capture_output=True, text=True, timeout=300
-    )
+from tests.conftest import timbrel
 
 
 def write_run(path: Path, episodes: int = 2) -> None:

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import subprocess
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -18,6 +16,7 @@ from pipeline.store import open_dataset
 from pipeline.store.schema import TupleArrays
 from replay.dataset import episodes_from_tuples, tuples_to_recording
 from replay.viewer import read_summary
+from tests.conftest import timbrel
 
 from .conftest import TupleRecorder, columns
 
@@ -77,12 +76,7 @@ def test_a_recorded_dataset_becomes_a_recording_from_the_command_line(
         RecordConfig(out=tmp_path / "ds", task="mc3d", agent="bang-bang", episodes=2, progress=False)
     )
     path = rrd("ds.rrd")
-    out = subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", "replay", str(tmp_path / "ds"), "--out", str(path)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    out = timbrel("replay", tmp_path / "ds", "--out", path)
     assert out.returncode == 0, out.stderr
     assert f"2 episodes, {manifest.transitions} steps" in out.stdout
     summary = read_summary(path)

@@ -19,17 +19,12 @@ from replay import LoggerConfig, open_logger
 from replay.snapshot import check_snapshot
 from replay.viewer import read_summary
 from tests.agents.test_source import OPTIONS, StubSource
+from tests.conftest import timbrel
 
 from .conftest import columns
 
 VALUE_ENTITIES = ("plane/value", "plane/value/range", "plane/sources", "mountain/sources")
 TINY = {"position_points": 4, "velocity_points": 3, "breadth": 0.3, "threshold": 2.0}
-
-
-def timbrel(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", *args], capture_output=True, text=True, timeout=300
-    )
 
 
 def assert_learner_recording(path: Path, steps: list[int]) -> None:

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import shutil
-import subprocess
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -42,13 +40,3 @@ def copy(datasets: dict[str, Path], tmp_path: Path) -> Callable[[str], Path]:
         return dst
 
     return make
-
-
-def timbrel(*args: str | Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    """Run the CLI as a subprocess, as a user would."""
-    return subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )

@@ -14,8 +14,7 @@ import pytest
 from pipeline import cli
 from pipeline.store import DatasetError, open_dataset
 from pipeline.store.manifest import FileEntry, read_manifest, sha256, write_manifest
-
-from .conftest import timbrel
+from tests.conftest import timbrel
 
 
 def fails(capsys: pytest.CaptureFixture[str], *args: str | Path) -> str:

@@ -18,8 +18,8 @@ from pipeline.commands.record import RecordConfig, record
 from pipeline.store import DatasetWriter, RunInfo, open_dataset, parquet_storage, row_groups
 from pipeline.store.manifest import sha256
 from pipeline.tasks import get_spec
+from tests.conftest import timbrel
 
-from .conftest import timbrel
 from .test_crash import finished_episodes
 from .test_roundtrip import _tuples
 

@@ -9,8 +9,7 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from pipeline.store import open_dataset
-
-from .conftest import timbrel
+from tests.conftest import timbrel
 
 
 def test_record_inspect_plot_verify(tmp_path: Path) -> None:

@@ -16,8 +16,7 @@ from pipeline.commands.record import RecordConfig, record
 from pipeline.store import STORAGES, open_dataset
 from pipeline.store.manifest import read_manifest
 from pipeline.store.verify import repair, verify
-
-from .conftest import timbrel
+from tests.conftest import TIMBREL, timbrel
 
 
 def finished_episodes(folder: Path) -> dict[str, int]:
@@ -38,7 +37,7 @@ def start_long_recording(out: Path) -> subprocess.Popen[bytes]:
     """A real `timbrel record` of 100,000 random mc2d-nogoal episodes (seed 3) into `out`, to be killed."""
     args = ["record", "--task", "mc2d-nogoal", "--agent", "random", "--episodes", "100000", "--seed", "3"]
     return subprocess.Popen(
-        [sys.executable, "-m", "pipeline.cli", *args, "--out", str(out), "--quiet"],
+        [*TIMBREL, *args, "--out", str(out), "--quiet"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )

@@ -15,8 +15,8 @@ from pipeline.store import DatasetError, DatasetWriter, RunInfo, open_dataset
 from pipeline.store.manifest import read_manifest
 from pipeline.store.writer import rewrite
 from pipeline.tasks import get_spec
+from tests.conftest import timbrel
 
-from .conftest import timbrel
 from .test_crash import finished_episodes, start_long_recording
 
 RUN = RunInfo(get_spec("mc2d-standard"), "random", {}, 0)
