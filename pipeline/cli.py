@@ -48,6 +48,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         seeds=tuple(range(args.seed, args.seed + args.trials)),
         rerun=not args.no_rerun,
         progress=not args.no_progress,
+        options=_parse_options(args.set),
     )
     main(cfg)
     return 0

@@ -44,6 +44,11 @@ def add_demo(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="first seed; trials use SEED.. (default: 0)")
     p.add_argument("--no-rerun", action="store_true", help="do not write the rerun recording")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="NAME=VALUE",
+        help="override a Fitted R-MAX config field of the target learner, e.g. --set position_points=4 "
+        "for a faster, coarser demo (repeatable)",
+    )  # fmt: skip
     return p
 
 
@@ -64,6 +69,10 @@ def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 MERGES = ("pairs", "nearest", "whole-pairs")
 """`pipeline.transfer.IndexConfig.merge` choices (listed here so that `--help` imports no SciPy)."""
+TASK_IDS = ("mc2d-standard", "mc2d-nogoal", "mc2d-highpower", "mc3d")
+"""The ids of `pipeline.tasks.SPECS`, listed so that `--help` imports no Gymnasium (a test compares)."""
+AGENT_NAMES = ("bang-bang", "fitted-rmax", "random", "sarsa")
+"""The names in `pipeline.agents.AGENTS`, listed so that `--help` imports no numba (a test compares)."""
 
 
 def add_merge(p: argparse.ArgumentParser, default: str | None) -> None:
@@ -201,9 +210,6 @@ def add_experiment(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def add_record(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """`timbrel record`."""
-    from pipeline.agents import AGENTS  # here: the agents pull in numba, which other commands need not
-    from pipeline.tasks import SPECS
-
     p = sub.add_parser(
         "record",
         help="run an agent on a task and record its tuples as a dataset",
@@ -212,9 +218,9 @@ def add_record(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "loses at most the episode in progress (recover with timbrel verify --repair).",
     )
     p.add_argument(
-        "--task", default="mc2d-standard", choices=list(SPECS), help="task id (default: mc2d-standard)"
+        "--task", default="mc2d-standard", choices=TASK_IDS, help="task id (default: mc2d-standard)"
     )
-    p.add_argument("--agent", default="random", help=f"agent: {', '.join(sorted(AGENTS))} (default: random)")
+    p.add_argument("--agent", default="random", help=f"agent: {', '.join(AGENT_NAMES)} (default: random)")
     p.add_argument("--episodes", type=int, default=100, help="episodes to record (default: 100)")
     p.add_argument("--seed", type=int, default=0, help="seed of the trial: task and agent (default: 0)")
     p.add_argument("--out", type=Path, required=True, help="dataset folder to create")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -29,6 +31,7 @@ def test_tasks_table_lists_every_task() -> None:
 def test_demo_records_transfers_compares_and_replays(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     args = ("--out", str(out), "--source-episodes", "3", "--target-episodes", "2", "--trials", "1")
+    args += ("--set", "position_points=3", "--set", "velocity_points=3")  # a coarse target: a fast test
     done = timbrel("demo", *args, "--no-progress")
     assert done.returncode == 0, done.stderr
     assert "no transfer" in done.stdout and "TIMBREL" in done.stdout and "ms/step" in done.stdout
@@ -44,3 +47,27 @@ def test_demo_records_transfers_compares_and_replays(tmp_path: Path) -> None:
 def test_unknown_command_fails() -> None:
     out = timbrel("frobnicate")
     assert out.returncode != 0
+
+
+def test_the_cli_lists_every_task_and_agent_without_importing_them() -> None:
+    from pipeline.agents import AGENTS
+    from pipeline.cli_args import AGENT_NAMES, TASK_IDS
+    from pipeline.tasks import SPECS
+
+    assert tuple(SPECS) == TASK_IDS and tuple(sorted(AGENTS)) == AGENT_NAMES
+
+
+def test_help_and_version_import_neither_numpy_nor_gymnasium() -> None:
+    code = (
+        "import sys\n"
+        "from pipeline import cli\n"
+        "try:\n"
+        "    cli.main(['--help'])\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "heavy = sorted(m for m in ('numpy', 'gymnasium', 'numba', 'pyarrow') if m in sys.modules)\n"
+        "print('HEAVY', heavy)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "HEAVY []" in out.stdout

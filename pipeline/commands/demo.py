@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -42,6 +43,8 @@ class DemoConfig:
     """Write `OUT/timbrel.rrd` for the first transfer trial."""
     progress: bool = True
     """Progress bars."""
+    options: dict[str, Any] = field(default_factory=dict)
+    """Fitted R-MAX config fields of the target learner (both conditions), e.g. a coarser grid."""
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
@@ -118,6 +121,7 @@ def main(cfg: DemoConfig) -> list[Row]:
                 progress=cfg.progress,
                 source=src,
                 rerun=rrd,
+                options=dict(cfg.options),
             )
             runs[condition].append(learn.main(run))
     rows = [_row(name, trials) for name, trials in runs.items()]
