@@ -142,15 +142,16 @@ def test_a_killed_driver_leaves_no_process_behind(tmp_path: Path) -> None:
     assert not left, f"still running after the driver was killed: {left}"
 
 
-@pytest.mark.parametrize("name", ["fig3", "fig4a", "fig5a", "fig5b"])
-def test_every_paper_figure_runs_a_tiny_budget(tmp_path: Path, name: str) -> None:
-    # A coarse 3^4 target grid keeps the paper's conditions (and their real 100-episode sources) cheap.
+def test_every_paper_figure_runs_a_tiny_budget(tmp_path: Path) -> None:
+    # A coarse 3^4 target grid keeps the paper's conditions (and their real 100-episode sources) cheap;
+    # `all` in one results folder records each source once and reuses Figure 3's no-transfer trials.
     coarse = ("--set", "position_points=3", "--set", "velocity_points=3")
-    out = timbrel_experiment(name, "--trials", "2", "--episodes", "5", "--out", str(tmp_path), *coarse)
+    out = timbrel_experiment("all", "--trials", "2", "--episodes", "5", "--out", str(tmp_path), *coarse)
     assert out.returncode == 0, out.stderr
-    report = (tmp_path / name / "report.md").read_text()
-    assert "## Claim by claim" in report and (tmp_path / name / "curves.png").exists()
-    assert len(list((tmp_path / name).rglob("trial-*.json"))) == 2 * report.count(" | 2 | 5 |")
+    for name in ("fig3", "fig4a", "fig5a", "fig5b"):
+        report = (tmp_path / name / "report.md").read_text()
+        assert "## Claim by claim" in report and (tmp_path / name / "curves.png").exists()
+        assert len(list((tmp_path / name).rglob("trial-*.json"))) == 2 * report.count(" | 2 | 5 |")
 
 
 def test_only_runs_the_chosen_conditions(tmp_path: Path) -> None:

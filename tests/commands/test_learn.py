@@ -101,7 +101,10 @@ def test_learn_with_a_source_uses_translated_instances(tmp_path: Path) -> None:
     )
     assert done.returncode == 0, done.stderr
     out = tmp_path / "run"
-    done = timbrel("learn", "--task", "mc3d", "--episodes", "1", "--source", str(source), "--out", str(out))
+    coarse = ("--set", "position_points=4", "--set", "velocity_points=4")  # a fast target grid
+    done = timbrel(
+        "learn", "--task", "mc3d", "--episodes", "1", "--source", str(source), "--out", str(out), *coarse
+    )
     assert done.returncode == 0, done.stderr
     row = pq.read_table(out / "episodes.parquet").to_pylist()[0]
     assert row["source_rows"] > 0 and row["source_instances"] >= row["source_rows"]
@@ -111,7 +114,7 @@ def test_learn_with_a_source_uses_translated_instances(tmp_path: Path) -> None:
     other = tmp_path / "nearest"
     done = timbrel(
         "learn", "--task", "mc3d", "--episodes", "1", "--source", str(source), "--merge", "nearest",
-        "--out", str(other),
+        "--out", str(other), *coarse,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert json.loads((other / "config.json").read_text())["learn"]["merge"] == "nearest"

@@ -12,9 +12,12 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline import cli
-from pipeline.store import DatasetError, open_dataset
+from pipeline.store import STORAGES, DatasetError, open_dataset
 from pipeline.store.manifest import FileEntry, read_manifest, sha256, write_manifest
 from tests.conftest import timbrel
+
+FILENAMES = sorted(s.filename for s in STORAGES.values())
+"""Every format's data file (the tests run over the storage registry)."""
 
 
 def fails(capsys: pytest.CaptureFixture[str], *args: str | Path) -> str:
@@ -45,7 +48,7 @@ def test_missing_manifest(capsys: pytest.CaptureFixture[str], copy: Callable[[st
         assert f"{ds / 'manifest.json'}: missing" in err and "timbrel record" in err
 
 
-@pytest.mark.parametrize("name", ["tuples.parquet", "tuples.mcap"])
+@pytest.mark.parametrize("name", FILENAMES)
 def test_truncated_file_is_refused_then_repaired_from_the_other_format(
     capsys: pytest.CaptureFixture[str], copy: Callable[[str], Path], name: str
 ) -> None:
@@ -64,10 +67,9 @@ def test_truncated_file_is_refused_then_repaired_from_the_other_format(
     assert open_dataset(ds).arrays(format=fmt).equals(before)
 
 
-@pytest.mark.parametrize("name", ["tuples.parquet", "tuples.mcap"])
+@pytest.mark.parametrize("name", FILENAMES)
 def test_truncated_file_alone_is_a_clear_error_not_a_crash(copy: Callable[[str], Path], name: str) -> None:
     """Without the manifest's size check, the format reader itself says the file is unreadable."""
-    from pipeline.store import STORAGES
 
     ds = copy("goal")
     storage = next(s for s in STORAGES.values() if s.filename == name)

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from pipeline import cli
-from pipeline.store import DatasetError, checksums, open_dataset
+from pipeline.store import STORAGES, DatasetError, checksums, open_dataset
 from pipeline.store.checksums import FileStamp
 
 
@@ -37,7 +37,7 @@ def _flip_a_byte(path: Path) -> None:
     path.write_bytes(bytes(data))
 
 
-@pytest.mark.parametrize("fmt", ["parquet", "mcap"])
+@pytest.mark.parametrize("fmt", sorted(STORAGES))
 def test_a_second_read_trusts_the_first_check_until_the_file_changes(
     copy: Callable[[str], Path], monkeypatch: pytest.MonkeyPatch, settled: None, fmt: str
 ) -> None:
