@@ -76,6 +76,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
     from pipeline.experiments.learn import LearnConfig, main, main_trials
 
     options: dict[str, str] = _parse_options(args.set)
+    args.source = _source_folder(args.source, args.out)
     if args.preset:
         options["preset"] = args.preset
     cfg = LearnConfig(
@@ -225,6 +226,51 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- Minari interop (`timbrel export`, `timbrel import`; `learn --source minari:NAME`) -------------
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from pipeline.store.minari_io import ExportConfig, export_minari
+
+    cfg = ExportConfig(args.dir, args.name, args.root, args.overwrite, args.data_format)
+    done = export_minari(cfg)
+    print(
+        f"{args.dir}: wrote Minari dataset {done.name} ({done.episodes} episodes, {done.steps} steps) "
+        f"at {done.folder}; read it with minari.load_dataset({done.name!r})"
+    )
+    return 0
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    from pipeline.store.minari_import import ImportConfig, import_minari
+    from pipeline.store.minari_io import PREFIX
+
+    if not args.source.startswith(PREFIX):
+        raise CliError(
+            f"{args.source!r}: name the Minari dataset as {PREFIX}NAME, e.g. {PREFIX}timbrel/random-mc2d-v0"
+        )
+    formats = ("parquet", "mcap") if args.format == "both" else (args.format,)
+    cfg = ImportConfig(
+        args.source.removeprefix(PREFIX), args.out, args.task, args.root, args.overwrite, formats
+    )
+    m, changes = import_minari(cfg)
+    for change in changes:
+        print(f"note: {change}", file=sys.stderr)
+    print(f"{args.out}: {m.episodes} episodes, {m.transitions} tuples of task {m.task.id} from {args.source}")
+    return 0
+
+
+def _source_folder(source: str | None, out: str) -> str | None:
+    """`learn --source`: a folder as given; `minari:NAME` imported into OUT/minari-source first."""
+    if source is None or not source.startswith("minari:"):
+        return source
+    from pathlib import Path
+
+    from pipeline.store.minari_import import source_folder
+
+    return str(source_folder(source, Path(out)))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser, sub = cli_args.new_parser()
     handlers = {
@@ -238,6 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
         cli_args.add_convert: cmd_convert,
         cli_args.add_verify: cmd_verify,
         cli_args.add_experiment: cmd_experiment,
+        cli_args.add_export: cmd_export,
+        cli_args.add_import: cmd_import,
     }
     for add, handler in handlers.items():
         add(sub).set_defaults(func=handler)

@@ -113,7 +113,8 @@ def add_learn(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--source",
         metavar="DIR",
         help="TIMBREL: a recorded source-task dataset (timbrel record); its translated instances fill in "
-        "the models of (x, a) that the target's own data cannot yet estimate",
+        "the models of (x, a) that the target's own data cannot yet estimate. minari:NAME imports a Minari "
+        "dataset into OUT/minari-source first (see timbrel import)",
     )
     p.add_argument(
         "--mapping",
@@ -258,4 +259,60 @@ def add_verify(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("dir", type=Path, help="dataset folder")
     p.add_argument("--repair", action="store_true", help="recover every finished episode, then verify")
+    return p
+
+
+# --- Minari interop (`timbrel export`, `timbrel import`) -------------------------------------------
+
+
+def add_export(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """`timbrel export`."""
+    p = sub.add_parser(
+        "export",
+        help="write a dataset as a Minari dataset (pip install 'timbrel[minari]')",
+        description="Write a verified dataset as a Minari dataset that minari.load_dataset(NAME) reads: one "
+        "Minari episode per episode, the task's Box observation space and Discrete actions, terminations "
+        "and truncations, the task's Gymnasium env spec, and the manifest under the metadata key timbrel. "
+        "It goes under Minari's datasets root (MINARI_DATASETS_PATH, else ~/.minari/datasets) or --root.",
+    )
+    p.add_argument("dir", type=Path, metavar="DATASET", help="dataset folder")
+    p.add_argument("--to", choices=["minari"], required=True, help="target format: minari")
+    p.add_argument(
+        "--name",
+        help="Minari dataset id [NAMESPACE/]NAME-vN (default: timbrel/FOLDER-v0, FOLDER the dataset's)",
+    )
+    p.add_argument("--root", type=Path, metavar="DIR", help="Minari datasets root to write under")
+    p.add_argument("--overwrite", action="store_true", help="replace a Minari dataset of the same name")
+    p.add_argument(
+        "--data-format",
+        choices=["hdf5", "arrow"],
+        default="hdf5",
+        help="Minari storage format (default: hdf5)",
+    )
+    return p
+
+
+def add_import(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """`timbrel import`."""
+    from pipeline.tasks import SPECS
+
+    p = sub.add_parser(
+        "import",
+        help="write a Minari dataset as a dataset folder, e.g. a TIMBREL source "
+        "(pip install 'timbrel[minari]')",
+        description="Write a Minari dataset as a dataset folder (manifest.json, tuples.parquet, "
+        "tuples.mcap), one episode per Minari episode. The task is read from the dataset (timbrel "
+        "metadata, or an env spec that is one of the timbrel/ Gymnasium ids) or given with --task; the "
+        "observation space must be that task's Box and the action space Discrete with as many actions.",
+    )
+    p.add_argument(
+        "source", metavar="minari:NAME", help="the Minari dataset, e.g. minari:timbrel/random-mc2d-v0"
+    )
+    p.add_argument("--out", type=Path, required=True, help="dataset folder to create")
+    p.add_argument(
+        "--task", choices=list(SPECS), help="task of the observations (default: read from the dataset)"
+    )
+    p.add_argument("--root", type=Path, metavar="DIR", help="Minari datasets root to read from")
+    p.add_argument("--overwrite", action="store_true", help="replace the dataset in --out")
+    p.add_argument("--format", choices=["parquet", "mcap", "both"], default="both", help="(default: both)")
     return p
