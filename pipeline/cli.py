@@ -262,8 +262,8 @@ def cmd_import(args: argparse.Namespace) -> int:
 
 def _source_folder(source: str | None, out: str) -> str | None:
     """`learn --source`: a folder as given; `minari:NAME` imported into OUT/minari-source first."""
-    if source is None or not source.startswith("minari:"):
-        return source
+    if source is None:
+        return None
     from pathlib import Path
 
     from pipeline.store.minari_import import source_folder

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import warnings
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import gymnasium as gym
@@ -22,6 +23,7 @@ import pytest
 
 from pipeline import cli, tasks
 from pipeline.store import open_dataset
+from pipeline.store.manifest import read_manifest, write_manifest
 from pipeline.store.record import RecordConfig, record
 from pipeline.store.verify import verify
 
@@ -348,6 +350,11 @@ def test_bad_export_arguments(
     assert not (root / "tests" / "bad-v0").exists()
     err = fails(capsys, "export", tmp_path / "nowhere", "--to", "minari")
     assert "no such dataset folder" in err
+    crashed = copy("random3d")
+    write_manifest(crashed, replace(read_manifest(crashed), complete=False))  # as a kill -9 leaves it
+    err = fails(capsys, "export", crashed, "--to", "minari", "--name", "tests/crashed-v0")
+    assert f"{crashed}: incomplete dataset" in err and "verify --repair" in err
+    assert not (root / "tests" / "crashed-v0").exists()
     (tmp_path / "file").write_text("")
     err = fails(capsys, "export", copy("goal"), "--to", "minari", "--root", tmp_path / "file")
     assert f"{tmp_path / 'file'}" in err and "cannot write the Minari dataset" in err
