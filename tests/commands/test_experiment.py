@@ -17,8 +17,8 @@ from pipeline.experiments.paper import SMOKE
 from tests.conftest import TIMBREL, timbrel
 
 
-def timbrel_experiment(*args: str) -> subprocess.CompletedProcess[str]:
-    return timbrel("experiment", *args)
+def timbrel_experiment(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    return timbrel("experiment", *args, timeout=timeout)
 
 
 def test_smoke_experiment_end_to_end(tmp_path: Path) -> None:
@@ -146,7 +146,8 @@ def test_every_paper_figure_runs_a_tiny_budget(tmp_path: Path) -> None:
     # A coarse 3^4 target grid keeps the paper's conditions (and their real 100-episode sources) cheap;
     # `all` in one results folder records each source once and reuses Figure 3's no-transfer trials.
     coarse = ("--set", "position_points=3", "--set", "velocity_points=3")
-    out = timbrel_experiment("all", "--trials", "2", "--episodes", "5", "--out", str(tmp_path), *coarse)
+    args = ("all", "--trials", "2", "--episodes", "5", "--out", str(tmp_path), *coarse)
+    out = timbrel_experiment(*args, timeout=900)
     assert out.returncode == 0, out.stderr
     for name in ("fig3", "fig4a", "fig5a", "fig5b"):
         report = (tmp_path / name / "report.md").read_text()

@@ -22,12 +22,11 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline import cli, tasks
+from pipeline.commands.record import RecordConfig, record
 from pipeline.store import open_dataset
 from pipeline.store.manifest import read_manifest, write_manifest
-from pipeline.store.record import RecordConfig, record
 from pipeline.store.verify import verify
-
-from .conftest import timbrel
+from tests.conftest import timbrel
 
 MAPPING = Path(tasks.__file__).parent.parent / "transfer" / "mappings" / "mc2d-standard_to_mc3d.toml"
 
@@ -194,7 +193,11 @@ def gym_mountain_car(steps: tuple[int, ...], seed: int = 0) -> list[dict[str, np
         for _ in range(n):
             a = int(env.action_space.sample())
             o, r, term, trunc, _ = env.step(a)
-            obs.append(o), acts.append(a), rews.append(r), terms.append(term), truncs.append(trunc)
+            obs.append(o)
+            acts.append(a)
+            rews.append(r)
+            terms.append(term)
+            truncs.append(trunc)
             if term or trunc:
                 break
         episodes.append(
