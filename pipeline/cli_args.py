@@ -172,9 +172,15 @@ def add_experiment(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "Rerunning the same command resumes: finished trials are never run again. "
         "fig3: Fitted R-MAX vs Sarsa on mc3d; fig4a: no transfer vs TIMBREL from 100 mc2d-standard "
         "episodes; fig5a: sources of 5, 10, 20, 100 episodes; fig5b: sources mc2d-nogoal and "
-        "mc2d-highpower; all: the four; smoke: a small check of the machinery (random, bang-bang, Sarsa).",
+        "mc2d-highpower; all: the four; sensitivity: where transfer pays, the transfer benefit (mean steps "
+        "over episodes 1-20 and 1-50, TIMBREL minus no transfer, Welch p, trials reaching the goal, the "
+        "baseline's first-goal episode) over exploration threshold 1, 2, 4, 8 x breadth 0.2, 0.4 on the "
+        "paper's grid plus the original C++ preset, 12 trials x 50 episodes per condition, from 100 "
+        "mc2d-standard source episodes; it writes sensitivity.csv, sensitivity-1-20.png, "
+        "sensitivity-1-50.png and report.md; smoke: a small check of the machinery (random, bang-bang, "
+        "Sarsa).",
     )
-    p.add_argument("name", help="fig3, fig4a, fig5a, fig5b, all, or smoke")
+    p.add_argument("name", help="fig3, fig4a, fig5a, fig5b, all, sensitivity, or smoke")
     p.add_argument("--trials", type=int, default=None, help="trials per condition (default: the paper's 12)")
     p.add_argument(
         "--episodes", type=int, default=None,

@@ -19,9 +19,10 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.agents import AGENTS
-from pipeline.analysis.report import analyse
+from pipeline.analysis import ANALYSES
 from pipeline.experiments.backends import BackendConfig, Progress, run_jobs
-from pipeline.experiments.paper import Experiment, resolve
+from pipeline.experiments.paper import Experiment
+from pipeline.experiments.registry import resolve
 from pipeline.experiments.reuse import reuse_twin
 from pipeline.experiments.trials import Condition, TrialJob, TrialOutcome, done_marker, finish
 
@@ -31,7 +32,7 @@ class ExperimentConfig:
     """What to run and where; None falls back to the experiment's own (the paper's) values."""
 
     name: str = "all"
-    """An experiment of `paper.EXPERIMENTS` (fig3, fig4a, fig5a, fig5b), or `all`."""
+    """An experiment of `registry.EXPERIMENTS` (fig3, fig4a, fig5a, fig5b, sensitivity), or `all`."""
     trials: int | None = None
     """Trials per condition; None: the experiment's (the paper: 12)."""
     episodes: int | None = None
@@ -149,7 +150,7 @@ def run_experiment(exp: Experiment, cfg: ExperimentConfig) -> Path:
     finally:
         progress.close()
     trials = exp.trials if cfg.trials is None else cfg.trials
-    report = analyse(exp, cfg.out / exp.name, conditions, trials)
+    report = ANALYSES[exp.analysis](exp, cfg.out / exp.name, conditions, trials)
     print(
         f"{exp.name}: wrote {report.parent}/ (report.md, curves.png, ttests.csv, success.csv, wall_time.csv)"
     )

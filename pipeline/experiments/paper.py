@@ -55,7 +55,10 @@ class Experiment:
     claims: tuple[Claim, ...] = ()
     """What the paper reports for this figure."""
     hidden: bool = False
-    """Left out of `all` (machinery checks)."""
+    """Left out of `all` (machinery checks, and what is not a paper figure)."""
+    analysis: str = "figure"
+    """How its results are analysed: a key of `pipeline.analysis.ANALYSES` (a figure's report, or the
+    sensitivity map)."""
 
 
 NO_TRANSFER = "No transfer"
@@ -211,18 +214,3 @@ SMOKE = Experiment(
     ),
     hidden=True,
 )
-
-EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (FIG3, FIG4A, FIG5A, FIG5B, SMOKE)}
-"""The experiments by name; `all` runs every one that is not hidden."""
-
-
-def resolve(name: str) -> list[Experiment]:
-    """The experiments `name` stands for (`all`: every paper figure), or a ValueError listing the names."""
-    if name == "all":
-        return [e for e in EXPERIMENTS.values() if not e.hidden]
-    try:
-        return [EXPERIMENTS[name]]
-    except KeyError:
-        raise ValueError(
-            f"unknown experiment {name!r}; choose one of {', '.join([*EXPERIMENTS, 'all'])}"
-        ) from None
