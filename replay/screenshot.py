@@ -1,4 +1,4 @@
-"""A picture of a recording in the real rerun viewer, taken headlessly (for the README).
+"""A picture of a recording in the real rerun viewer, taken headlessly (for the docs).
 
     python -m replay.screenshot run.rrd picture.png --step 300
 

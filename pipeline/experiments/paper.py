@@ -1,4 +1,4 @@
-"""The paper's experiments (Section 6, SPEC section 6) as data: conditions, defaults and claims.
+"""The paper's experiments (its Section 6) as data: conditions, defaults and claims.
 
 Defaults are the paper's: 12 trials per condition, 1000 target episodes,
 sources of 100 episodes (5, 10, 20 for Figure 5a). Figure 3 runs Sarsa for
@@ -19,7 +19,7 @@ class Claim:
     """One claim of the paper, and how to measure it on our results."""
 
     text: str
-    """The claim, in the paper's words (SPEC section 6)."""
+    """The claim, in the paper's words (Section 6; docs/reproduction.md lists them)."""
     metric: str
     """Key of the function in `report.METRICS` that measures it."""
     labels: tuple[str, ...]
