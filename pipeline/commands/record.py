@@ -64,7 +64,8 @@ def record(cfg: RecordConfig) -> Manifest:
         episodes = record_episodes(
             cfg.out,
             cfg.task,
-            (cfg.agent, agent),
+            cfg.agent,
+            agent,
             cfg.episodes,
             cfg.seed,
             mode=cfg.mode,

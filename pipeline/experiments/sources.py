@@ -28,7 +28,8 @@ if TYPE_CHECKING:
 def record_episodes(
     out: Path,
     task: str,
-    agent: tuple[str, Agent],
+    name: str,
+    agent: Agent,
     episodes: int,
     seed: int,
     *,
@@ -36,13 +37,12 @@ def record_episodes(
     formats: tuple[str, ...] = FORMATS,
     hooks: Sequence[RunHook] = (),
 ) -> Iterator[EpisodeResult]:
-    """Run `agent` (its registered name and itself) on `task`, writing every transition to the dataset
-    `out`; yields each finished episode. The dataset is final once the generator is exhausted."""
-    name, learner = agent
-    run = RunInfo(tasks.get_spec(task), name, learner.params(), seed)
+    """Run `agent` (registered as `name`) on `task`, writing every transition to the dataset `out`;
+    yields each finished episode. The dataset is final once the generator is exhausted."""
+    run = RunInfo(tasks.get_spec(task), name, agent.params(), seed)
     with DatasetWriter(out, run, formats=formats, mode=mode) as writer:
         all_hooks = [Recorder(writer), *hooks]
-        yield from run_trial(tasks.make(task), learner, episodes, seed, all_hooks, writer.first_episode)
+        yield from run_trial(tasks.make(task), agent, episodes, seed, all_hooks, writer.first_episode)
 
 
 def source_for(job: TrialJob) -> InstanceSource | None:
@@ -60,7 +60,7 @@ def source_for(job: TrialJob) -> InstanceSource | None:
             tmp.mkdir(parents=True, exist_ok=True)
             learner = make_agent(recipe.agent, tasks.get_spec(recipe.task), job.seed, recipe.options or None)
             for _ in record_episodes(
-                tmp, recipe.task, (recipe.agent, learner), recipe.episodes, job.seed, mode="overwrite"
+                tmp, recipe.task, recipe.agent, learner, recipe.episodes, job.seed, mode="overwrite"
             ):
                 pass
             (tmp / ".complete").write_text(json.dumps(asdict(recipe), default=str))
