@@ -306,7 +306,6 @@ def add_export(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def add_import(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """`timbrel import`."""
-    from pipeline.tasks import SPECS
 
     p = sub.add_parser(
         "import",
@@ -322,7 +321,7 @@ def add_import(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("--out", type=Path, required=True, help="dataset folder to create")
     p.add_argument(
-        "--task", choices=list(SPECS), help="task of the observations (default: read from the dataset)"
+        "--task", choices=TASK_IDS, help="task of the observations (default: read from the dataset)"
     )
     p.add_argument("--root", type=Path, metavar="DIR", help="Minari datasets root to read from")
     p.add_argument("--overwrite", action="store_true", help="replace the dataset in --out")

@@ -14,7 +14,7 @@ from tqdm import tqdm
 from pipeline import tasks
 from pipeline.agents import make_agent
 from pipeline.commands.rerun_hook import check_rerun_path, rerun_hooks
-from pipeline.experiments.sources import record_episodes
+from pipeline.experiments.sources import recording
 from pipeline.store.manifest import Manifest, read_manifest
 from pipeline.store.writer import FORMATS, Mode
 
@@ -60,18 +60,13 @@ def record(cfg: RecordConfig) -> Manifest:
     agent = make_agent(cfg.agent, spec, cfg.seed, cfg.options or None)
     with ExitStack() as stack:
         hooks = rerun_hooks(stack, cfg.rerun, spec, agent, cfg.agent, cfg.seed)
+        episodes = stack.enter_context(
+            recording(
+                cfg.out, cfg.task, cfg.agent, agent, cfg.episodes, cfg.seed,
+                mode=cfg.mode, formats=cfg.formats, hooks=hooks,
+            )
+        )  # fmt: skip
         bar = tqdm(total=cfg.episodes, unit="episode", disable=not cfg.progress, desc=f"record {cfg.task}")
-        episodes = record_episodes(
-            cfg.out,
-            cfg.task,
-            cfg.agent,
-            agent,
-            cfg.episodes,
-            cfg.seed,
-            mode=cfg.mode,
-            formats=cfg.formats,
-            hooks=hooks,
-        )
         try:
             for result in episodes:
                 bar.update()

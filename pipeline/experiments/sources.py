@@ -1,6 +1,6 @@
 """Source datasets: record a learner's run on a source task, and index a dataset for TIMBREL.
 
-`record_episodes` is the one recording loop, shared by `timbrel record` and
+`recording` is the one recording loop, shared by `timbrel record` and
 the trial runner, which records each transfer condition's source once per
 seed (`source_for`).
 """
@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -25,7 +26,8 @@ if TYPE_CHECKING:
     from pipeline.experiments.trials import TrialJob
 
 
-def record_episodes(
+@contextmanager
+def recording(
     out: Path,
     task: str,
     name: str,
@@ -36,13 +38,13 @@ def record_episodes(
     mode: Mode = "new",
     formats: tuple[str, ...] = FORMATS,
     hooks: Sequence[RunHook] = (),
-) -> Iterator[EpisodeResult]:
-    """Run `agent` (registered as `name`) on `task`, writing every transition to the dataset `out`;
-    yields each finished episode. The dataset is final once the generator is exhausted."""
+) -> Iterator[Iterator[EpisodeResult]]:
+    """Open (and lock) the dataset `out`, then give the trial of `agent` (registered as `name`) on `task`
+    as an iterator of finished episodes, each written to the dataset; the dataset is final on exit."""
     run = RunInfo(tasks.get_spec(task), name, agent.params(), seed)
     with DatasetWriter(out, run, formats=formats, mode=mode) as writer:
         all_hooks = [Recorder(writer), *hooks]
-        yield from run_trial(tasks.make(task), agent, episodes, seed, all_hooks, writer.first_episode)
+        yield run_trial(tasks.make(task), agent, episodes, seed, all_hooks, writer.first_episode)
 
 
 def source_for(job: TrialJob) -> InstanceSource | None:
@@ -59,10 +61,11 @@ def source_for(job: TrialJob) -> InstanceSource | None:
             tmp = dataset.with_name(f".{dataset.name}.{os.getpid()}.tmp")
             tmp.mkdir(parents=True, exist_ok=True)
             learner = make_agent(recipe.agent, tasks.get_spec(recipe.task), job.seed, recipe.options or None)
-            for _ in record_episodes(
+            with recording(
                 tmp, recipe.task, recipe.agent, learner, recipe.episodes, job.seed, mode="overwrite"
-            ):
-                pass
+            ) as trial:
+                for _ in trial:
+                    pass
             (tmp / ".complete").write_text(json.dumps(asdict(recipe), default=str))
             os.replace(tmp, dataset)
     return index_dataset(dataset, tasks.get_spec(cond.task), cond.mapping, IndexConfig(**cond.index))
