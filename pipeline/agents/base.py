@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Mapping
 from typing import Any, Protocol
 
@@ -62,3 +63,46 @@ def no_options(name: str, options: Mapping[str, Any] | None, source: InstanceSou
         raise ValueError(f"agent {name!r} takes no options, got {', '.join(options)}")
     if source is not None:
         raise ValueError(f"agent {name!r} cannot use source instances (only fitted-rmax can)")
+
+
+def typed_options(defaults: Any, options: Mapping[str, Any], agent: str) -> dict[str, Any]:
+    """`options` converted to the types of the config `defaults`' fields (`--set` gives strings).
+
+    A value that is not of its field's kind is a `ValueError` naming the field; the ranges (finite,
+    positive, ...) are the config's own `__post_init__` checks.
+    """
+    typed: dict[str, Any] = {}
+    for name, value in options.items():
+        kind = type(getattr(defaults, name))
+        try:
+            if kind is bool and isinstance(value, str):
+                typed[name] = {"true": True, "1": True, "false": False, "0": False}[value.strip().lower()]
+            else:
+                typed[name] = kind(value)
+        except (KeyError, TypeError, ValueError):
+            expected = {int: "a whole number", float: "a number", bool: "true or false"}.get(
+                kind, kind.__name__
+            )
+            raise ValueError(f"bad {agent} option {name}={value!r}: expected {expected}") from None
+    return typed
+
+
+def memory_bytes() -> int | None:
+    """This machine's physical memory in bytes (None where the OS does not say)."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def check_memory(needed: int, what: str, advice: str) -> None:
+    """Refuse, before allocating, tables larger than this machine's memory (they would swap or hang)."""
+    total = memory_bytes()
+    if total is not None and needed > total:
+        raise ValueError(
+            f"{what} needs about {_size(needed)} of memory, more than this machine's {_size(total)}: {advice}"
+        )
+
+
+def _size(n: int) -> str:
+    return f"{n / 2**30:,.1f} GiB" if n >= 2**30 else f"{n / 2**20:,.1f} MiB"

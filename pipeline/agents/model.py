@@ -15,6 +15,7 @@ data never change) and drop out by themselves as own weight grows.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numba as nb
@@ -22,6 +23,7 @@ import numpy as np
 
 from pipeline.agents import farindex
 from pipeline.agents.averager import insert_instance, nearest_first, weight
+from pipeline.agents.base import check_memory
 from pipeline.agents.buckets import BucketIndex, bucket_nearest_first
 from pipeline.agents.compact import (
     compact_rows,
@@ -74,10 +76,46 @@ BUCKET_CELLS = {1: 64, 2: 32, 3: 12, 4: 8}
 """Bucket cells per variable by the number of state variables (about 1,000-4,000 cells)."""
 
 
+def grid_temporary_bytes(task: TaskSpec, cfg: FittedRMaxConfig) -> int:
+    """Bytes of the temporaries `StateGrid` needs for its neighbour table (freed once it is built)."""
+    width = 3**task.n_dims
+    return math.prod(cfg.points(task)) * width * (8 * task.n_dims + 9)  # idx, inside, flat
+
+
+def model_bytes(task: TaskSpec, cfg: FittedRMaxConfig, with_source: bool) -> int:
+    """Peak bytes of building the grid, the model's tables and the agent's values (before any instance).
+
+    Mirrors the allocations of `StateGrid`, `FittedModel.__init__` and `FittedRMaxAgent`, in Python
+    integers (a huge grid must not overflow before it is refused); `tests/agents/test_memory.py` checks
+    it against the arrays really allocated.
+    """
+    n, na, d = math.prod(cfg.points(task)), task.n_actions, task.n_dims
+    width, k, far, rows = 3**d, cfg.max_included, 1 << d, 2 << d
+    s = max(cfg.max_source_instances, 1) if with_source else 1
+    per_pair = (
+        16 * k + 8 * 3 + 8 * width + 16 * far  # lst_idx/dist, cnt, wsum, reach2, P, far_idx/p
+        + 8 * 2 + 1 + 8  # pterm, rew, known, nsrc
+        + 16 * rows + 8 + 8 * 2 + 8 * 2 + 1  # row_idx/p/off, row_n, pself, qrew, qknown
+        + 8 + s * (16 * d + 9)  # src_cnt, src_state/delta/reward/term
+    )  # fmt: skip
+    per_point = (
+        16 * d + 8 * width  # the grid's index, states and neighbours
+        + 32 + 32 + 8 + width * (8 * na + 10) + 8 + 16 + 8 + 1  # rev_*, inf_*, dirty, _changed, _replan
+        + 8 + 8 * na  # the agent's V and C
+    )  # fmt: skip
+    return n * (na * per_pair + per_point) + grid_temporary_bytes(task, cfg)
+
+
 class FittedModel:
     """phi^S and phi^X over a grid for every action, rows kept up to date incrementally."""
 
     def __init__(self, task: TaskSpec, cfg: FittedRMaxConfig, source: InstanceSource | None = None) -> None:
+        points = "x".join(map(str, cfg.points(task)))
+        check_memory(
+            model_bytes(task, cfg, source is not None),
+            f"a Fitted R-MAX grid of {points} points x {task.n_actions} actions",
+            "use fewer --set position_points / velocity_points",
+        )
         self.task, self.cfg, self.source = task, cfg, source
         self._low, self._span = task.low, task.high - task.low
         self.grid = StateGrid(cfg.points(task))

@@ -14,7 +14,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from pipeline.agents.base import typed_options
 from pipeline.tasks.spec import TaskSpec
+
+MAY_BE_INFINITE = frozenset({"jump_sweeps"})
+"""Config fields where infinity means something (never jump); every other number must be finite."""
 
 
 @dataclass(frozen=True)
@@ -50,6 +54,10 @@ class FittedRMaxConfig:
     """Plan after every `plan_every` steps (1: Algorithm 1, after every step)."""
 
     def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not math.isfinite(value) and f.name not in MAY_BE_INFINITE:
+                raise ValueError(f"bad Fitted R-MAX config: {f.name} must be a finite number, got {value}")
         checks: list[tuple[bool, str]] = [
             (self.position_points >= 2, "position_points must be >= 2 (an empty or 1-point grid)"),
             (self.velocity_points >= 2, "velocity_points must be >= 2 (an empty or 1-point grid)"),
@@ -61,7 +69,7 @@ class FittedRMaxConfig:
             (self.value_floor < self.v_max, "value_floor must be below v_max"),
             (self.max_source_instances >= 0, "max_source_instances must be >= 0"),
             (self.max_backups > 0, "max_backups must be positive"),
-            (self.jump_sweeps > 0, "jump_sweeps must be positive"),
+            (self.jump_sweeps > 0, "jump_sweeps must be positive (inf: never jump)"),
             (self.plan_every >= 1, "plan_every must be >= 1"),
         ]
         for ok, message in checks:
@@ -140,10 +148,5 @@ def resolve_config(task: TaskSpec, options: Mapping[str, Any] | None = None) -> 
         raise ValueError(
             f"unknown Fitted R-MAX option {', '.join(unknown)}; valid: preset, {', '.join(sorted(names))}"
         )
-    types = {f.name: type(getattr(FittedRMaxConfig(), f.name)) for f in dataclasses.fields(FittedRMaxConfig)}
     values = {**PRESETS[preset_name].values, **opts}
-    try:
-        typed = {k: types[k](v) for k, v in values.items()}
-    except (TypeError, ValueError):
-        raise ValueError(f"bad Fitted R-MAX option value in {values}: numbers expected") from None
-    return FittedRMaxConfig(**typed), preset_name
+    return FittedRMaxConfig(**typed_options(FittedRMaxConfig(), values, "Fitted R-MAX")), preset_name

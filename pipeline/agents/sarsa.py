@@ -26,7 +26,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from pipeline.agents.base import register_agent
+from pipeline.agents.base import check_memory, register_agent, typed_options
 from pipeline.agents.tiles import TileCoder, tile_indices
 from pipeline.core.agent import Transition
 from pipeline.core.instances import InstanceSource
@@ -57,6 +57,20 @@ class SarsaConfig:
     """Replacing traces also zero the other actions' traces of the visited tiles (Singh & Sutton 1996)."""
 
     def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ValueError(f"SarsaConfig.{f.name} must be a finite number, got {value}")
+        if self.n_tilings < 1 or self.tiles_per_dim < 1:
+            raise ValueError(
+                f"SarsaConfig.n_tilings and tiles_per_dim must be >= 1, got {self.n_tilings}, "
+                f"{self.tiles_per_dim}"
+            )
+        if not 0.0 < self.epsilon_decay <= 1.0 or not 0.0 <= self.min_trace < 1.0:
+            raise ValueError(
+                f"SarsaConfig.epsilon_decay must be in (0, 1] and min_trace in [0, 1), got "
+                f"{self.epsilon_decay}, {self.min_trace}"
+            )
         if self.alpha <= 0.0:
             raise ValueError(f"SarsaConfig.alpha must be > 0, got {self.alpha}")
         if not 0.0 <= self.epsilon <= 1.0:
@@ -75,7 +89,7 @@ class SarsaConfig:
                 f"agent 'sarsa' has no option {', '.join(unknown)}; "
                 f"its options are {', '.join(sorted(known))}"
             )
-        return cls(**options)
+        return cls(**typed_options(cls(), options, "sarsa"))
 
 
 @numba.njit(cache=True)
@@ -205,6 +219,11 @@ class SarsaAgent:
         self.coder = TileCoder(task.n_dims, self.cfg.n_tilings, self.cfg.tiles_per_dim)
         self.epsilon = self.cfg.epsilon
         n_features = task.n_actions * self.coder.size
+        check_memory(
+            n_features * 17,  # theta, trace (float64) and in_list (bool) per feature
+            f"Sarsa with {self.cfg.n_tilings} tilings of {self.cfg.tiles_per_dim} tiles per variable",
+            "use a smaller --set tiles_per_dim or n_tilings",
+        )
         self.theta = np.zeros(n_features, dtype=np.float64)
         self.trace = np.zeros(n_features, dtype=np.float64)
         self.in_list = np.zeros(n_features, dtype=np.bool_)

@@ -1,0 +1,43 @@
+"""The memory a Fitted R-MAX grid takes is known before it is allocated (`model_bytes`)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline import tasks
+from pipeline.agents.fitted_rmax import FittedRMaxAgent
+from pipeline.agents.model import grid_temporary_bytes, model_bytes
+from pipeline.agents.rmax_config import FittedRMaxConfig
+
+
+def allocated(*objects: object) -> int:
+    """Bytes of the distinct numpy arrays the objects hold as attributes."""
+    seen: dict[int, int] = {}
+    for obj in objects:
+        for value in vars(obj).values():
+            if isinstance(value, np.ndarray):
+                seen[id(value)] = value.nbytes
+    return sum(seen.values())
+
+
+@pytest.mark.parametrize(
+    ("task", "cfg"),
+    [
+        ("mc3d", FittedRMaxConfig()),
+        ("mc3d", FittedRMaxConfig(position_points=5, velocity_points=4)),
+        ("mc2d-standard", FittedRMaxConfig(position_points=7, velocity_points=7)),
+        ("mc2d-standard", FittedRMaxConfig(position_points=30, velocity_points=20, min_fraction=0.02)),
+    ],
+)
+def test_the_estimate_matches_the_arrays_allocated(task: str, cfg: FittedRMaxConfig) -> None:
+    spec = tasks.get_spec(task)
+    agent = FittedRMaxAgent(spec, cfg)
+    real = allocated(agent, agent.model, agent.model.grid) - agent.model.grid.offsets.nbytes
+    estimate = model_bytes(spec, cfg, with_source=False) - grid_temporary_bytes(spec, cfg)
+    assert abs(estimate - real) <= 0.01 * real, (estimate, real)
+
+
+def test_a_huge_grid_is_estimated_without_overflow() -> None:
+    spec = tasks.get_spec("mc3d")
+    assert model_bytes(spec, FittedRMaxConfig(position_points=10**9), False) > 2**64
