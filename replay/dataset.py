@@ -65,18 +65,22 @@ def episodes_from_tuples(arrays: TupleArrays) -> Iterator[EpisodeLog]:
 
 
 def tuples_to_recording(
-    task: TaskSpec, arrays: TupleArrays, out: str | Path, config: LoggerConfig | None = None
+    task: TaskSpec,
+    arrays: TupleArrays,
+    out: str | Path,
+    config: LoggerConfig | None = None,
+    progress: bool = True,
 ) -> tuple[int, int]:
     """Write the tuples' episodes to the recording `out`; returns (episodes, steps) written."""
     check_arrays(task, arrays, f"tuples of task {task.id}")
     episodes = list(episodes_from_tuples(arrays))
     with open_logger(out, task, config) as logger:
-        for ep in tqdm(episodes, desc=f"replay {Path(out).name}", unit="episode", disable=None):
+        for ep in tqdm(episodes, desc=f"replay {Path(out).name}", unit="episode", disable=not progress):
             logger.log_episode(ep)
         return logger.episodes, logger.steps
 
 
-def dataset_to_recording(path: str | Path, out: str | Path) -> tuple[int, int]:
+def dataset_to_recording(path: str | Path, out: str | Path, progress: bool = True) -> tuple[int, int]:
     """Open the dataset at `path` with the store and write its episodes to the recording `out`."""
     dataset = open_dataset(Path(path))
     manifest = dataset.manifest
@@ -84,4 +88,4 @@ def dataset_to_recording(path: str | Path, out: str | Path) -> tuple[int, int]:
         description=f"Dataset `{path}`: {manifest.episodes} episodes of agent `{manifest.agent}`, "
         "replayed from its tuples."
     )
-    return tuples_to_recording(manifest.task, dataset.arrays(), out, config)
+    return tuples_to_recording(manifest.task, dataset.arrays(), out, config, progress)

@@ -7,10 +7,15 @@ timbrel replay run.rrd --summary
 
 from __future__ import annotations
 
+import contextlib
+import os
 import subprocess
+import warnings
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -85,22 +90,61 @@ class RecordingSummary:
     """Distinct values of the `step` timeline."""
 
 
-def read_summary(path: str | Path) -> RecordingSummary:
-    """Read the recording's chunks back and count rows, episodes and steps."""
+@contextlib.contextmanager
+def _no_native_stderr() -> Iterator[None]:
+    """Silence file descriptor 2 for a moment: rerun's native reader logs the truncation we report."""
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr at all
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _open_reader(path: Path) -> tuple[Any, list[Any]]:
+    """rerun's reader on `path` and its recordings; a `ValueError` for an unreadable or truncated file."""
     from rerun.chunk import RrdReader
 
-    reader = RrdReader(check_recording(path))
-    recordings = reader.recordings()
+    with warnings.catch_warnings(record=True) as caught, _no_native_stderr():
+        warnings.simplefilter("always")
+        try:
+            reader = RrdReader(path)
+            recordings = reader.recordings()
+        except (RuntimeError, OSError, ValueError) as exc:
+            reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+            raise ValueError(f"{path}: not a readable rerun recording ({reason})") from None
+    if any("truncated" in str(w.message) or "no footer" in str(w.message) for w in caught):
+        raise ValueError(
+            f"{path}: truncated recording (no footer: its writer was stopped or the file was cut short); "
+            "write it again"
+        )
     if not recordings:
         raise ValueError(f"{path}: the file holds no recording")
+    return reader, recordings
+
+
+def read_summary(path: str | Path) -> RecordingSummary:
+    """Read the recording's chunks back and count rows, episodes and steps (a truncated file is refused)."""
+    path = check_recording(path)
+    reader, recordings = _open_reader(path)
     rows: Counter[str] = Counter()
     times: dict[str, set[int]] = {"episode": set(), "step": set()}
-    for chunk in reader.stream(store=recordings[0]):
-        rows[chunk.entity_path] += 0 if chunk.is_static else chunk.num_rows
-        batch = chunk.to_record_batch()
-        for timeline, seen in times.items():
-            if timeline in chunk.timeline_names:
-                seen.update(np.asarray(batch.column(timeline).cast("int64")).tolist())
+    try:
+        for chunk in reader.stream(store=recordings[0]):
+            rows[chunk.entity_path] += 0 if chunk.is_static else chunk.num_rows
+            batch = chunk.to_record_batch()
+            for timeline, seen in times.items():
+                if timeline in chunk.timeline_names:
+                    seen.update(np.asarray(batch.column(timeline).cast("int64")).tolist())
+    except RuntimeError as exc:
+        raise ValueError(f"{path}: not a readable rerun recording ({exc})") from None
     return RecordingSummary(
         recordings[0].application_id, dict(rows), len(times["episode"]), len(times["step"])
     )
