@@ -11,10 +11,14 @@ import sys
 from collections.abc import Sequence
 
 from pipeline import cli_args
-
-
-class CliError(Exception):
-    """An error to show the user as one line, with a non-zero exit."""
+from pipeline.cli_errors import (
+    INTERRUPTED,
+    TERMINATED,
+    CliError,
+    Terminated,
+    error_line,
+    sigterm_as_interrupt,
+)
 
 
 def cmd_tasks(args: argparse.Namespace) -> int:
@@ -37,17 +41,15 @@ def cmd_tasks(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from pipeline.commands.demo import DemoConfig, main
 
     cfg = DemoConfig(
-        out=Path(args.out),
+        out=args.out,
         source_episodes=args.source_episodes,
         target_episodes=args.target_episodes,
         seeds=tuple(range(args.seed, args.seed + args.trials)),
         rerun=not args.no_rerun,
-        progress=not args.no_progress,
+        progress=cli_args.show_progress(args),
     )
     main(cfg)
     return 0
@@ -71,8 +73,6 @@ def _parse_options(pairs: Sequence[str]) -> dict[str, str]:
 
 
 def cmd_learn(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from pipeline.commands.learn import LearnConfig, main, main_trials
 
     options: dict[str, str] = _parse_options(args.set)
@@ -82,17 +82,20 @@ def cmd_learn(args: argparse.Namespace) -> int:
         task=args.task,
         episodes=args.episodes,
         seed=args.seed,
-        out=Path(args.out),
+        out=args.out,
         agent=args.agent,
         options=options,
-        progress=not args.no_progress,
-        record=Path(args.record) if args.record else None,
-        source=Path(args.source) if args.source else None,
-        mapping=Path(args.mapping) if args.mapping else None,
+        progress=cli_args.show_progress(args),
+        record=args.record,
+        source=args.source,
+        mapping=args.mapping,
         merge=args.merge,
-        rerun=Path(args.rerun) if args.rerun else None,
+        rerun=args.rerun,
+        overwrite=args.overwrite,
+        resume=args.resume,
+        checkpoint_seconds=args.checkpoint_seconds,
     )
-    if args.trials:
+    if args.trials is not None:
         summary = main_trials(cfg, args.trials)
         for key, value in summary.items():
             print(f"{key:<42} {value}")
@@ -109,9 +112,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    path = Path(args.path)
+    path = args.path
     if path.is_dir():
         if args.out is None:
             raise CliError(
@@ -119,7 +120,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
             )
         from replay.dataset import dataset_to_recording
 
-        episodes, steps = dataset_to_recording(path, args.out)
+        episodes, steps = dataset_to_recording(path, args.out, progress=cli_args.show_progress(args))
         print(
             f"wrote {args.out}: {episodes} episodes, {steps} steps; open it with `timbrel replay {args.out}`"
         )
@@ -148,7 +149,7 @@ def cmd_record(args: argparse.Namespace) -> int:
         seed=args.seed,
         mode=mode,
         formats=formats,
-        progress=not args.quiet,
+        progress=cli_args.show_progress(args),
         rerun=args.rerun,
     )
     try:
@@ -208,8 +209,6 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from pipeline.commands.experiment import ExperimentConfig, main
     from pipeline.experiments.backends import BackendConfig
 
@@ -217,9 +216,10 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.address and args.backend != "ray":
         raise CliError("--address needs --backend ray")
     cfg = ExperimentConfig(
-        name=args.name, trials=args.trials, episodes=args.episodes, out=Path(args.out), seed=args.seed,
+        name=args.name, trials=args.trials, episodes=args.episodes, out=args.out, seed=args.seed,
         backend=backend, checkpoint_seconds=args.checkpoint_seconds, only=tuple(args.only or ()),
         rmax_options=_parse_options(args.set), index_options={"merge": args.merge} if args.merge else {},
+        progress=cli_args.show_progress(args),
     )  # fmt: skip
     main(cfg)
     return 0
@@ -253,20 +253,26 @@ def _stacks_on_sigusr1() -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Run one command; returns the exit status (2: a one-line error; a bug keeps its traceback)."""
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # a usage error (one line, already printed), --help or --version
+        return exc.code if isinstance(exc.code, int) else 2
     _stacks_on_sigusr1()
     try:
-        return int(args.func(args))
-    except (CliError, ValueError, FileNotFoundError) as exc:
-        print(f"timbrel {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"timbrel {args.command}: interrupted", file=sys.stderr)
-        return 130
+        with sigterm_as_interrupt():
+            return int(args.func(args))
     except BrokenPipeError:
         # Output piped into `head` and the like: stop quietly, as Unix tools do.
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        with contextlib.suppress(OSError, ValueError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
+    except (CliError, ValueError, OSError) as exc:  # a user's mistake or the machine's state
+        print(f"timbrel {args.command}: error: {error_line(exc)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (`Terminated`)
+        print(f"timbrel {args.command}: {error_line(exc) if str(exc) else 'interrupted'}", file=sys.stderr)
+        return TERMINATED if isinstance(exc, Terminated) else INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -1,19 +1,89 @@
 """The arguments of each `timbrel` command (`cli.py` wires each to its handler).
 
-Each `add_NAME(sub)` adds subcommand NAME to `sub` and returns its parser.
+Each `add_NAME(sub)` adds subcommand NAME to `sub` and returns its parser. Every number and path
+is checked here, at the boundary (`count`, `seconds`, `path`): a bad one is a one-line error naming
+the argument, exit status 2 (`OneLineParser`).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import NoReturn
 
 import pipeline
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line on stderr (no usage block), exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        line = " ".join(message.split())
+        self.exit(2, f"{self.prog}: error: {line} (see {self.prog} --help)\n")
+
+
+def count(minimum: int) -> Callable[[str], int]:
+    """An argparse type: a whole number >= `minimum`."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number >= {minimum}, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+        return value
+
+    return parse
+
+
+def seconds(text: str) -> float:
+    """An argparse type: a finite number of seconds >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds >= 0, got {text!r}")
+    return value
+
+
+def path(text: str) -> Path:
+    """An argparse type: a non-empty path (an empty one would silently mean the current folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a path, got an empty string")
+    if "\0" in text:
+        raise argparse.ArgumentTypeError(f"a path cannot hold a NUL character: {text!r}")
+    return Path(text)
+
+
+def port(text: str) -> int:
+    """An argparse type: a TCP port for the web viewer (PORT+1 must be one too)."""
+    value = count(1)(text)
+    if value > 65534:
+        raise argparse.ArgumentTypeError(f"must be <= 65534 (PORT+1 is used too), got {value}")
+    return value
+
+
+def add_quiet(p: argparse.ArgumentParser) -> None:
+    """`--quiet`, the one silence flag of every command with progress bars (`--no-progress`: old name)."""
+    p.add_argument(
+        "--quiet", action="store_true", help="no progress bars (they are drawn only on a terminal anyway)"
+    )
+    p.add_argument("--no-progress", dest="quiet", action="store_true", help=argparse.SUPPRESS)
+
+
+def show_progress(args: argparse.Namespace) -> bool:
+    """The one place that decides on progress bars: on a terminal only, and never with --quiet."""
+    return not args.quiet and sys.stderr.isatty()
+
+
 def new_parser() -> tuple[argparse.ArgumentParser, argparse._SubParsersAction]:
     """The top-level parser and its subcommand group."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="timbrel",
         description="TIMBREL: transfer instances from a source task into Fitted R-MAX on a target task "
         "(Taylor, Jong & Stone, ECML 2008).",
@@ -37,13 +107,17 @@ def add_demo(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         description="Record mc2d-standard with Fitted R-MAX, learn mc3d with and without TIMBREL on the same "
         "seeds, print a comparison table, save OUT/comparison.png and write OUT/timbrel.rrd.",
     )
-    p.add_argument("--out", default="demo-out", help="output folder, overwritten (default: demo-out)")
-    p.add_argument("--source-episodes", type=int, default=100, help="source episodes (default: 100)")
-    p.add_argument("--target-episodes", type=int, default=30, help="target episodes per trial (default: 30)")
-    p.add_argument("--trials", type=int, default=2, help="target trials per condition (default: 2)")
-    p.add_argument("--seed", type=int, default=0, help="first seed; trials use SEED.. (default: 0)")
+    p.add_argument(
+        "--out", type=path, default=Path("demo-out"), help="output folder, overwritten (default: demo-out)"
+    )
+    p.add_argument("--source-episodes", type=count(1), default=100, help="source episodes (default: 100)")
+    p.add_argument(
+        "--target-episodes", type=count(1), default=30, help="target episodes per trial (default: 30)"
+    )
+    p.add_argument("--trials", type=count(1), default=2, help="target trials per condition (default: 2)")
+    p.add_argument("--seed", type=count(0), default=0, help="first seed; trials use SEED.. (default: 0)")
     p.add_argument("--no-rerun", action="store_true", help="do not write the rerun recording")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_quiet(p)
     return p
 
 
@@ -58,7 +132,7 @@ def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "names", nargs="*", help="benchmarks to run (default: all): store, agent, transfer, replay"
     )
     p.add_argument("--quick", action="store_true", help="tiny sizes (a smoke run, numbers not meaningful)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the benchmark runs (default: 0)")
+    p.add_argument("--seed", type=count(0), default=0, help="seed of the benchmark runs (default: 0)")
     return p
 
 
@@ -88,9 +162,20 @@ def add_learn(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "config.json, task.json and curve.png.",
     )
     p.add_argument("--task", default="mc3d", help="task id (see `timbrel tasks`; default: mc3d)")
-    p.add_argument("--episodes", type=int, default=200, help="number of episodes (default: 200)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the start perturbation (default: 0)")
-    p.add_argument("--out", required=True, help="output folder, e.g. runs/mc3d-s0")
+    p.add_argument("--episodes", type=count(1), default=200, help="number of episodes (default: 200)")
+    p.add_argument("--seed", type=count(0), default=0, help="seed of the start perturbation (default: 0)")
+    p.add_argument("--out", type=path, required=True, help="output folder, e.g. runs/mc3d-s0")
+    again = p.add_mutually_exclusive_group()
+    again.add_argument(
+        "--resume", action="store_true",
+        help="continue the run in --out (killed, interrupted or shorter) from its last checkpoint",
+    )  # fmt: skip
+    again.add_argument("--overwrite", action="store_true", help="replace the run in --out")
+    p.add_argument(
+        "--checkpoint-seconds", type=seconds, default=120.0,
+        help="pickle the agent and task this often, for --resume (default: 120; 0: never, --resume "
+        "restarts)",
+    )  # fmt: skip
     p.add_argument(
         "--preset",
         help="Fitted R-MAX preset: paper (mc3d default), mc2d (2D default), original (the C++ defaults)",
@@ -100,31 +185,34 @@ def add_learn(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="override a Fitted R-MAX config field, e.g. --set breadth=0.3 (repeatable)",
     )  # fmt: skip
     p.add_argument(
-        "--trials", type=int, default=0,
+        "--trials", type=count(1), default=None,
         help="run seeds 0..N-1 into OUT/seed-K and print the paper's summary figures (default: one trial)",
     )  # fmt: skip
     p.add_argument(
         "--record",
+        type=path,
         metavar="DIR",
         help="also write every observed instance as a dataset (Parquet + MCAP) in DIR "
         "(with --trials: DIR/seed-K)",
     )
     p.add_argument(
         "--source",
+        type=path,
         metavar="DIR",
         help="TIMBREL: a recorded source-task dataset (timbrel record); its translated instances fill in "
         "the models of (x, a) that the target's own data cannot yet estimate",
     )
     p.add_argument(
         "--mapping",
+        type=path,
         metavar="FILE",
         help="inter-task mapping TOML for --source (default: the built-in mapping for the two tasks)",
     )
     add_merge(p, default="pairs")
     p.add_argument("--agent", default="fitted-rmax", help="agent name (default: fitted-rmax)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_quiet(p)
     p.add_argument(
-        "--rerun", metavar="FILE.rrd",
+        "--rerun", type=path, metavar="FILE.rrd",
         help="also log the run to a rerun recording (overwritten; with --trials: FILE-seed-K.rrd); "
         "open it with `timbrel replay FILE.rrd`",
     )  # fmt: skip
@@ -142,10 +230,15 @@ def add_replay(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "`timbrel replay FILE.rrd` opens a recording in the rerun viewer; `--web` serves the web viewer on "
         "localhost instead.",
     )
-    p.add_argument("path", help="a dataset folder (with --out) or a .rrd recording")
-    p.add_argument("--out", metavar="FILE.rrd", help="write the dataset's recording here (overwritten)")
+    p.add_argument("path", type=path, help="a dataset folder (with --out) or a .rrd recording")
+    p.add_argument(
+        "--out", type=path, metavar="FILE.rrd", help="write the dataset's recording here (overwritten)"
+    )
     p.add_argument("--web", action="store_true", help="serve the web viewer on http://127.0.0.1:PORT")
-    p.add_argument("--port", type=int, default=9090, help="web viewer port; gRPC uses PORT+1 (default: 9090)")
+    p.add_argument(
+        "--port", type=port, default=9090, help="web viewer port; gRPC uses PORT+1 (default: 9090)"
+    )
+    add_quiet(p)
     p.add_argument(
         "--summary", action="store_true", help="print the recording's entities and counts, no viewer"
     )
@@ -165,28 +258,35 @@ def add_experiment(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "mc2d-highpower; all: the four; smoke: a small check of the machinery (random, bang-bang, Sarsa).",
     )
     p.add_argument("name", help="fig3, fig4a, fig5a, fig5b, all, or smoke")
-    p.add_argument("--trials", type=int, default=None, help="trials per condition (default: the paper's 12)")
     p.add_argument(
-        "--episodes", type=int, default=None,
+        "--trials", type=count(1), default=None, help="trials per condition (default: the paper's 12)"
+    )
+    p.add_argument(
+        "--episodes", type=count(1), default=None,
         help="episodes per trial for every condition (default: the paper's: 1000; Sarsa in fig3: 20000)",
     )  # fmt: skip
     p.add_argument(
-        "--workers", type=int, default=2, help="trials run at once (default: 2; 1: in this process)"
+        "--workers", type=count(1), default=2, help="trials run at once (default: 2; 1: in this process)"
     )
     p.add_argument(
         "--backend", choices=["local", "ray"], default="local",
         help="local: worker processes on this machine (default); ray: Ray tasks (pip install 'timbrel[ray]')",
     )  # fmt: skip
     p.add_argument("--address", default=None, help="with --backend ray: an existing cluster (e.g. auto)")
-    p.add_argument("--out", default="datasets/results", help="results folder (default: datasets/results)")
-    p.add_argument("--seed", type=int, default=0, help="trial k uses seed SEED + k (default: 0)")
+    p.add_argument(
+        "--out",
+        type=path,
+        default=Path("datasets/results"),
+        help="results folder (default: datasets/results)",
+    )
+    p.add_argument("--seed", type=count(0), default=0, help="trial k uses seed SEED + k (default: 0)")
     p.add_argument(
         "--only", action="append", metavar="CONDITION",
         help="run only this condition (its label or folder name, e.g. sarsa); repeatable; the report "
         "still lists every condition",
     )  # fmt: skip
     p.add_argument(
-        "--checkpoint-seconds", type=float, default=120.0,
+        "--checkpoint-seconds", type=seconds, default=120.0,
         help="pickle each running trial's agent and task this often, so a rerun continues it after a kill "
         "(default: 120; 0: never, a killed trial restarts)",
     )  # fmt: skip
@@ -196,6 +296,7 @@ def add_experiment(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--set breadth=0.3 (repeatable; sources keep their defaults); results differ: use a new --out",
     )  # fmt: skip
     add_merge(p, default=None)
+    add_quiet(p)
     return p
 
 
@@ -215,16 +316,16 @@ def add_record(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--task", default="mc2d-standard", choices=list(SPECS), help="task id (default: mc2d-standard)"
     )
     p.add_argument("--agent", default="random", help=f"agent: {', '.join(sorted(AGENTS))} (default: random)")
-    p.add_argument("--episodes", type=int, default=100, help="episodes to record (default: 100)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the trial: task and agent (default: 0)")
-    p.add_argument("--out", type=Path, required=True, help="dataset folder to create")
+    p.add_argument("--episodes", type=count(1), default=100, help="episodes to record (default: 100)")
+    p.add_argument("--seed", type=count(0), default=0, help="seed of the trial: task and agent (default: 0)")
+    p.add_argument("--out", type=path, required=True, help="dataset folder to create")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--append", action="store_true", help="add episodes to the dataset in --out")
     mode.add_argument("--overwrite", action="store_true", help="replace the dataset in --out")
     p.add_argument("--format", choices=["parquet", "mcap", "both"], default="both", help="(default: both)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_quiet(p)
     p.add_argument(
-        "--rerun", type=Path, metavar="FILE.rrd",
+        "--rerun", type=path, metavar="FILE.rrd",
         help="also log the run to a rerun recording (overwritten); open it with `timbrel replay FILE.rrd`",
     )  # fmt: skip
     return p
@@ -233,16 +334,16 @@ def add_record(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def add_inspect(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """`timbrel inspect`."""
     p = sub.add_parser("inspect", help="summarize a dataset; --plot draws its state-space coverage")
-    p.add_argument("dir", type=Path, help="dataset folder")
+    p.add_argument("dir", type=path, help="dataset folder")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--plot", type=Path, metavar="FILE.png", help="write a coverage plot (states by action)")
+    p.add_argument("--plot", type=path, metavar="FILE.png", help="write a coverage plot (states by action)")
     return p
 
 
 def add_convert(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """`timbrel convert`."""
     p = sub.add_parser("convert", help="rebuild one format of a dataset from the other")
-    p.add_argument("dir", type=Path, help="dataset folder")
+    p.add_argument("dir", type=path, help="dataset folder")
     p.add_argument("--to", choices=["parquet", "mcap"], required=True, help="format to (re)build")
     return p
 
@@ -256,6 +357,6 @@ def add_verify(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "step t equals state of step t+1, that episode lengths match the manifest and that all formats "
         "agree. --repair first rebuilds every format from the best surviving copy (e.g. after kill -9).",
     )
-    p.add_argument("dir", type=Path, help="dataset folder")
+    p.add_argument("dir", type=path, help="dataset folder")
     p.add_argument("--repair", action="store_true", help="recover every finished episode, then verify")
     return p

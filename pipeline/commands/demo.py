@@ -20,6 +20,7 @@ import numpy as np
 
 from pipeline.analysis import plots
 from pipeline.commands import learn
+from pipeline.commands.checks import check_count
 from pipeline.commands.record import RecordConfig, record
 from pipeline.core.loop import EpisodeResult
 
@@ -47,6 +48,8 @@ class DemoConfig:
         self.out = Path(self.out)
         if self.source_episodes < 1 or self.target_episodes < 1 or not self.seeds:
             raise ValueError("the demo needs at least one source episode, one target episode and one seed")
+        for seed in self.seeds:
+            check_count("--seed", seed, 0)
 
 
 @dataclass(frozen=True)
@@ -118,6 +121,7 @@ def main(cfg: DemoConfig) -> list[Row]:
                 progress=cfg.progress,
                 source=src,
                 rerun=rrd,
+                overwrite=True,
             )
             runs[condition].append(learn.main(run))
     rows = [_row(name, trials) for name, trials in runs.items()]

@@ -20,6 +20,7 @@ from typing import Any
 
 from pipeline.agents import AGENTS
 from pipeline.analysis.report import analyse
+from pipeline.commands.checks import check_count, check_seconds
 from pipeline.experiments.backends import BackendConfig, Progress, run_jobs
 from pipeline.experiments.paper import Experiment, resolve
 from pipeline.experiments.reuse import reuse_twin
@@ -53,6 +54,15 @@ class ExperimentConfig:
     index_options: dict[str, Any] = field(default_factory=dict)
     """Source index settings (`IndexConfig` fields, e.g. `merge`) overriding those of every transfer
     condition."""
+    progress: bool = True
+    """Show the progress bar."""
+
+    def __post_init__(self) -> None:
+        check_count("--trials", self.trials, 1, optional=True)
+        check_count("--episodes", self.episodes, 1, optional=True)
+        check_count("--seed", self.seed, 0)
+        check_seconds("--checkpoint-seconds", self.checkpoint_seconds)
+        check_seconds("flush_seconds", self.flush_seconds)
 
 
 def _conditions(exp: Experiment, cfg: ExperimentConfig) -> tuple[Condition, ...]:
@@ -143,7 +153,9 @@ def run_experiment(exp: Experiment, cfg: ExperimentConfig) -> Path:
         f"running {len(todo)} on {cfg.backend.backend} with {cfg.backend.workers} worker(s)",
         flush=True,
     )
-    progress = Progress(total, len(todo) + len(done), sum(j.condition.episodes for j in done), len(done))
+    progress = Progress(
+        total, len(todo) + len(done), sum(j.condition.episodes for j in done), len(done), cfg.progress
+    )
     try:
         run_jobs(todo, cfg.backend, progress, _finish)
     finally:

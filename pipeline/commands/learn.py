@@ -10,11 +10,16 @@ statistics), `config.json` (this config and the agent's parameters),
 figures the paper reports: mean steps per episode over episodes 1-5, 1-10,
 1-20 and the last 20, transitions in the first 100 episodes, and the episode
 of each trial's first goal.
+
+The table is rewritten after every episode and the agent checkpointed every
+`checkpoint_seconds`, so a killed run keeps its finished episodes and
+`--resume` continues it (`run_folder.py`).
 """
 
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Sequence
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field, replace
@@ -22,17 +27,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 from tqdm import tqdm
 
 from pipeline import tasks
 from pipeline.agents import make_agent
+from pipeline.commands import run_folder
+from pipeline.commands.checks import check_count, check_seconds
 from pipeline.commands.rerun_hook import check_rerun_path, rerun_hooks
 from pipeline.core.instances import InstanceSource
-from pipeline.core.loop import EpisodeResult, RunHook, run_trial
+from pipeline.core.loop import EpisodeResult, RunHook, run_episode
+from pipeline.experiments.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 
-COLUMNS = ("known_fraction", "backups", "planning_calls", "jumps", "source_rows", "source_instances")
+COLUMNS = run_folder.STATS
 """Agent statistics stored per episode (0 where the agent does not report them)."""
 
 
@@ -47,7 +53,7 @@ class LearnConfig:
     seed: int = 0
     """Seed of the task's start perturbation (the agent itself draws no random numbers)."""
     out: Path = field(default_factory=lambda: Path("runs/learn"))
-    """Output folder (created; existing files in it are overwritten)."""
+    """Output folder (created); one holding a run is refused unless `overwrite` or `resume`."""
     agent: str = "fitted-rmax"
     """Agent name in `pipeline.agents.AGENTS`."""
     options: dict[str, Any] = field(default_factory=dict)
@@ -64,6 +70,12 @@ class LearnConfig:
     """How the source index interleaves the mapping's alternatives (`IndexConfig.merge`)."""
     rerun: Path | None = None
     """Also log the run to this rerun recording (`.rrd`, overwritten); None: rerun is never imported."""
+    overwrite: bool = False
+    """Replace a run already in `out`."""
+    resume: bool = False
+    """Continue the run in `out` from its last checkpoint (a finished one is read back, not rerun)."""
+    checkpoint_seconds: float = 120.0
+    """Pickle the agent and task at most this often, for `resume` (0: never; a resumed run restarts)."""
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
@@ -76,29 +88,84 @@ class LearnConfig:
 
         IndexConfig(merge=self.merge)  # a clear error for an unknown merge
         self.rerun = check_rerun_path(self.rerun)
-        if self.episodes < 1:
-            raise ValueError(f"episodes must be >= 1, got {self.episodes}")
+        check_count("--episodes", self.episodes, 1)
+        check_count("--seed", self.seed, 0)
+        check_seconds("--checkpoint-seconds", self.checkpoint_seconds)
+        if self.overwrite and self.resume:
+            raise ValueError("--overwrite replaces a run and --resume continues it: choose one")
+        if self.resume and (self.record is not None or self.rerun is not None):
+            raise ValueError(
+                "--resume cannot continue a --record dataset or a --rerun recording; resume without them"
+            )
         tasks.get_spec(self.task)  # a clear error for an unknown task
 
 
 def main(cfg: LearnConfig, source: InstanceSource | None = None) -> list[EpisodeResult]:
-    """Run the trial, write the run folder, and return the episode results."""
+    """Run the trial (or continue it, with `resume`), write the run folder, return the episode results."""
+    run_folder.check_out(cfg.out, cfg.overwrite, cfg.resume)
+    if cfg.resume:
+        run_folder.check_same_run(cfg.out, asdict(cfg))
+        finished = _finished(cfg)
+        if finished is not None:
+            return finished
+    ckpt = _start(cfg, source)
+    spec = tasks.get_spec(cfg.task)
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    (cfg.out / "task.json").write_text(spec.to_json())
+    config = {"learn": asdict(cfg), "agent": ckpt.agent.params()}
+    (cfg.out / "config.json").write_text(json.dumps(config, indent=2, default=str))  # paths as strings
+    _run(cfg, ckpt)
+    found = run_folder.results(ckpt.columns)
+    plot_curve(found, cfg.out / "curve.png", f"{cfg.agent} on {cfg.task}, seed {cfg.seed}")
+    (cfg.out / run_folder.CHECKPOINT).unlink(missing_ok=True)
+    return found
+
+
+def _finished(cfg: LearnConfig) -> list[EpisodeResult] | None:
+    """With `resume`: the results of a run that already has all its episodes (and no checkpoint left)."""
+    table = cfg.out / run_folder.TABLE
+    if (cfg.out / run_folder.CHECKPOINT).exists() or not table.exists():
+        return None
+    columns = run_folder.read_table(table)
+    n = len(columns["episode"])
+    if n > cfg.episodes:
+        raise ValueError(f"{table} holds {n} episodes, more than --episodes {cfg.episodes}")
+    if n < cfg.episodes:
+        return None
+    print(f"{cfg.out}: already finished ({n} episodes); nothing to resume", file=sys.stderr)
+    return run_folder.results(columns)
+
+
+def _start(cfg: LearnConfig, source: InstanceSource | None) -> Checkpoint:
+    """The checkpoint to continue from (with `resume`), or a fresh agent and task."""
+    key = run_folder.fingerprint(asdict(cfg))
+    ckpt = load_checkpoint(cfg.out / run_folder.CHECKPOINT, key, cfg.seed) if cfg.resume else None
+    if ckpt is not None:
+        return ckpt
+    if cfg.resume and (cfg.out / run_folder.TABLE).exists():
+        print(f"{cfg.out}: no usable checkpoint to resume from: starting the run over", file=sys.stderr)
     spec = tasks.get_spec(cfg.task)
     if source is None and cfg.source is not None:
         from pipeline.transfer import IndexConfig, index_dataset
 
         source = index_dataset(cfg.source, spec, cfg.mapping, IndexConfig(merge=cfg.merge))
     agent = make_agent(cfg.agent, spec, cfg.seed, cfg.options, source)
-    env = tasks.make(cfg.task, seed=cfg.seed)
-    cfg.out.mkdir(parents=True, exist_ok=True)
-    (cfg.out / "task.json").write_text(spec.to_json())
-    config = {"learn": asdict(cfg), "agent": agent.params()}
-    (cfg.out / "config.json").write_text(json.dumps(config, indent=2, default=str))  # paths as strings
-    results: list[EpisodeResult] = []
-    goals = 0
-    bar = tqdm(total=cfg.episodes, desc=f"{cfg.agent} {cfg.task}", unit="ep", disable=not cfg.progress)
+    return Checkpoint(
+        key, cfg.seed, agent, tasks.make(cfg.task, seed=cfg.seed), run_folder.empty_columns(), 0.0
+    )
+
+
+def _run(cfg: LearnConfig, ckpt: Checkpoint) -> None:
+    """Run the episodes the checkpoint has not, writing the table after each."""
+    spec, agent, columns = tasks.get_spec(cfg.task), ckpt.agent, ckpt.columns
+    done = len(columns["episode"])
+    table = run_folder.TableHook(cfg.out / run_folder.TABLE, columns, cfg.checkpoint_seconds, lambda: None)
+    table.checkpoint = lambda: _checkpoint(cfg, ckpt, table)
+    bar = tqdm(
+        total=cfg.episodes, initial=done, desc=f"{cfg.agent} {cfg.task}", unit="ep", disable=not cfg.progress
+    )
     with bar, ExitStack() as stack:
-        hooks: list[RunHook] = rerun_hooks(stack, cfg.rerun, spec, agent, cfg.agent, cfg.seed)
+        hooks: list[RunHook] = [table, *rerun_hooks(stack, cfg.rerun, spec, agent, cfg.agent, cfg.seed)]
         first = 0
         if cfg.record is not None:
             from pipeline.store import DatasetWriter, Recorder, RunInfo
@@ -108,28 +175,31 @@ def main(cfg: LearnConfig, source: InstanceSource | None = None) -> list[Episode
             )
             hooks.append(Recorder(writer))
             first = writer.first_episode
-        for result in run_trial(env, agent, cfg.episodes, cfg.seed, hooks, first):
-            results.append(result)
-            goals += result.goal
-            bar.set_postfix(steps=result.steps, goals=goals)
-            bar.update()
-    write_table(results, cfg.out / "episodes.parquet")
-    plot_curve(results, cfg.out / "curve.png", f"{cfg.agent} on {cfg.task}, seed {cfg.seed}")
-    return results
+        try:
+            for i in range(done, cfg.episodes):
+                result = run_episode(ckpt.env, agent, first + i, hooks, seed=cfg.seed if i == 0 else None)
+                bar.set_postfix(steps=result.steps, goals=sum(columns["goal"]))
+                bar.update()
+        except KeyboardInterrupt as exc:
+            raise type(exc)(
+                f"interrupted: {table.path} keeps the {len(columns['episode'])} finished episodes; "
+                "add --resume to the same command to continue from the last checkpoint"
+            ) from None
 
 
-def write_table(results: list[EpisodeResult], path: Path) -> None:
-    """The per-episode Parquet table."""
-    columns: dict[str, Any] = {
-        "episode": pa.array([r.episode for r in results], pa.int32()),
-        "steps": pa.array([r.steps for r in results], pa.int32()),
-        "return": pa.array([r.ret for r in results], pa.float64()),
-        "goal": pa.array([r.goal for r in results], pa.bool_()),
-        "seconds": pa.array([r.seconds for r in results], pa.float64()),
-    }
-    for name in COLUMNS:
-        columns[name] = pa.array([float(r.stats.get(name, 0.0)) for r in results], pa.float64())
-    pq.write_table(pa.table(columns), path)
+def _checkpoint(cfg: LearnConfig, ckpt: Checkpoint, table: run_folder.TableHook) -> None:
+    failed = save_checkpoint(cfg.out / run_folder.CHECKPOINT, ckpt)
+    if failed is not None:
+        table.every = 0.0
+        print(f"timbrel learn: agent cannot be checkpointed ({failed!r}); --resume restarts", file=sys.stderr)
+
+
+def write_table(results: Sequence[EpisodeResult], path: Path) -> None:
+    """The per-episode Parquet table of `results`."""
+    columns = run_folder.empty_columns()
+    for result in results:
+        run_folder.append(columns, result)
+    run_folder.write_table(columns, path)
 
 
 def plot_curve(results: list[EpisodeResult], path: Path, title: str) -> None:
@@ -159,6 +229,14 @@ def plot_curve(results: list[EpisodeResult], path: Path, title: str) -> None:
 
 def main_trials(cfg: LearnConfig, trials: int) -> dict[str, Any]:
     """Run seeds 0..trials-1 into `cfg.out / seed-K`; return and write the summary."""
+    check_count("--trials", trials, 1)
+    if (cfg.out / "manifest.json").exists():
+        raise ValueError(f"{cfg.out} holds a dataset (manifest.json): write the runs to another --out")
+    if (cfg.out / "summary.json").exists() and not (cfg.overwrite or cfg.resume):
+        raise ValueError(
+            f"{cfg.out} already holds runs (summary.json): continue them with --resume, replace them with "
+            "--overwrite, or choose another --out"
+        )
     steps: list[list[int]] = []
     first: list[int] = []
     for seed in range(trials):

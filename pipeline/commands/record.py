@@ -13,6 +13,7 @@ from tqdm import tqdm
 
 from pipeline import tasks
 from pipeline.agents import make_agent
+from pipeline.commands.checks import check_count
 from pipeline.commands.rerun_hook import check_rerun_path, rerun_hooks
 from pipeline.experiments.sources import record_episodes
 from pipeline.store.manifest import Manifest, read_manifest
@@ -46,8 +47,8 @@ class RecordConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "rerun", check_rerun_path(self.rerun))
-        if self.episodes < 1:
-            raise ValueError(f"--episodes must be at least 1, got {self.episodes}")
+        check_count("--episodes", self.episodes, 1)
+        check_count("--seed", self.seed, 0)
 
 
 class RecordInterrupted(Exception):

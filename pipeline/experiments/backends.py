@@ -40,10 +40,17 @@ class BackendConfig:
 class Progress:
     """One bar for the whole experiment: episodes (with rate and time left) and trials done."""
 
-    def __init__(self, total_episodes: int, total_trials: int, done_episodes: int, done_trials: int) -> None:
+    def __init__(
+        self, total_episodes: int, total_trials: int, done_episodes: int, done_trials: int, show: bool = True
+    ) -> None:
         self.trials, self.total_trials = done_trials, total_trials
         self.bar = tqdm(
-            total=total_episodes, initial=done_episodes, unit="ep", desc="episodes", smoothing=0.05
+            total=total_episodes,
+            initial=done_episodes,
+            unit="ep",
+            desc="episodes",
+            smoothing=0.05,
+            disable=not show,
         )
         self._show()
 
@@ -143,8 +150,18 @@ def run_local(jobs: Sequence[TrialJob], cfg: BackendConfig, progress: Progress, 
                     outcome = future.result()
                     on_done(job, outcome)
                     progress.trial_done(job, outcome, reported.get(job.key, 0))
+        except KeyboardInterrupt:  # Ctrl-C reaches the workers too (one process group); SIGTERM does not
+            _stop_workers(pool)
+            raise
         finally:  # a failed trial or Ctrl-C: do not start the queued ones
             pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Terminate the pool's workers now: their partial tables and checkpoints are what a rerun continues."""
+    processes = getattr(pool, "_processes", None) or {}  # no public API lists them
+    for process in list(processes.values()):
+        process.terminate()
 
 
 def run_ray(jobs: Sequence[TrialJob], cfg: BackendConfig, progress: Progress, on_done: OnDone) -> None:

@@ -21,7 +21,6 @@ from __future__ import annotations
 import functools
 import json
 import os
-import pickle
 import re
 import subprocess
 import sys
@@ -31,7 +30,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -40,6 +38,7 @@ from pipeline import tasks
 from pipeline.agents import make_agent
 from pipeline.core.agent import Agent
 from pipeline.core.loop import EpisodeResult, run_episode
+from pipeline.experiments.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from pipeline.experiments.sources import source_for
 
 BASE_COLUMNS = ("episode", "steps", "return", "goal", "seconds")
@@ -292,53 +291,29 @@ class _Table:
         self._flushed_at = time.monotonic()
 
 
-@dataclass
-class _Checkpoint:
-    """A trial between two episodes: enough to continue it exactly (pickled to `trial-k.ckpt.pkl`)."""
-
-    fingerprint: dict[str, Any]
-    seed: int
-    agent: Agent
-    env: gym.Env
-    columns: dict[str, list[Any]]
-    wall_seconds: float
+_Checkpoint = Checkpoint  # the name older checkpoints were pickled under
 
 
-def _load_checkpoint(job: TrialJob) -> _Checkpoint | None:
+def _load_checkpoint(job: TrialJob) -> Checkpoint | None:
     """The trial's checkpoint if it has a usable one for this condition and seed, else None."""
-    path = job.path(".ckpt.pkl")
-    if not path.exists():
-        return None
-    try:
-        with path.open("rb") as f:
-            ckpt = pickle.load(f)
-    except Exception as exc:  # a checkpoint cut short by a kill, or from another version: start over
-        print(f"timbrel: ignoring checkpoint {path} ({exc!r}); restarting the trial", file=sys.stderr)
-        return None
-    if not isinstance(ckpt, _Checkpoint) or ckpt.fingerprint != job.condition.fingerprint():
-        return None
-    return ckpt if ckpt.seed == job.seed else None
+    return load_checkpoint(job.path(".ckpt.pkl"), job.condition.fingerprint(), job.seed)
 
 
-def _save_checkpoint(job: TrialJob, ckpt: _Checkpoint, started: float, table: _Table) -> None:
-    path = job.path(".ckpt.pkl")
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+def _save_checkpoint(job: TrialJob, ckpt: Checkpoint, started: float, table: _Table) -> None:
     ckpt.wall_seconds += time.perf_counter() - started
     try:
-        with tmp.open("wb") as f:
-            pickle.dump(ckpt, f, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(tmp, path)
-    except (pickle.PicklingError, TypeError, AttributeError) as exc:
-        tmp.unlink(missing_ok=True)
-        table.checkpoint = lambda: None
-        print(
-            f"timbrel: {job.key}: agent cannot be checkpointed ({exc!r}); a kill restarts it", file=sys.stderr
-        )
+        failed = save_checkpoint(job.path(".ckpt.pkl"), ckpt)
     finally:
         ckpt.wall_seconds -= time.perf_counter() - started
+    if failed is not None:
+        table.checkpoint = lambda: None
+        print(
+            f"timbrel: {job.key}: agent cannot be checkpointed ({failed!r}); a kill restarts it",
+            file=sys.stderr,
+        )
 
 
-def _start(job: TrialJob) -> _Checkpoint:
+def _start(job: TrialJob) -> Checkpoint:
     """A checkpoint to continue from, or a fresh agent and task."""
     ckpt = _load_checkpoint(job) if job.checkpoint_seconds > 0 else None
     if ckpt is None:
@@ -346,7 +321,7 @@ def _start(job: TrialJob) -> _Checkpoint:
         spec = tasks.get_spec(cond.task)
         agent = make_agent(cond.agent, spec, job.seed, cond.options, source_for(job))
         env = tasks.make(cond.task, seed=job.seed)
-        ckpt = _Checkpoint(cond.fingerprint(), job.seed, agent, env, {c: [] for c in BASE_COLUMNS}, 0.0)
+        ckpt = Checkpoint(cond.fingerprint(), job.seed, agent, env, {c: [] for c in BASE_COLUMNS}, 0.0)
     with job.path(".starts").open("a") as f:
         line = {"started_at": time.time(), "pid": os.getpid(), "host": os.uname().nodename}
         f.write(json.dumps({**line, "from_episode": len(ckpt.columns["episode"])}) + "\n")
