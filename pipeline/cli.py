@@ -58,7 +58,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from pipeline.bench.table import BenchConfig, main
 
-    main(list(args.names), BenchConfig(quick=args.quick, seed=args.seed))
+    main(
+        list(args.names), BenchConfig(quick=args.quick, seed=args.seed, progress=cli_args.show_progress(args))
+    )
     return 0
 
 

@@ -133,6 +133,7 @@ def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("--quick", action="store_true", help="tiny sizes (a smoke run, numbers not meaningful)")
     p.add_argument("--seed", type=count(0), default=0, help="seed of the benchmark runs (default: 0)")
+    add_quiet(p)
     return p
 
 

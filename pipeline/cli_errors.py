@@ -14,6 +14,7 @@ import signal
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from types import FrameType
 
 INTERRUPTED = 130
@@ -50,6 +51,8 @@ def os_error_line(exc: OSError) -> str:
         return str(exc)  # raised by our code with its own message, e.g. FileNotFoundError("x: ...")
     path = str(exc.filename) + (f" -> {exc.filename2}" if exc.filename2 is not None else "")
     why = HINTS.get(exc.errno or 0) or exc.strerror or type(exc).__name__
+    if exc.errno == errno.EEXIST and Path(exc.filename).is_file():
+        why = "a file is in the way where a folder was expected"
     return f"{path}: {why}".replace("\n", " ")
 
 

@@ -86,6 +86,7 @@ class RerunLogger:
             raise ValueError(f"rerun recording {self.path}: the file name must end in .rrd")
         if not self.path.parent.is_dir():
             raise FileNotFoundError(f"rerun recording {self.path}: folder {self.path.parent} does not exist")
+        self.path.open("wb").close()  # an OSError naming the path (rerun's own is a bare RuntimeError)
         self.task = task
         self.config = config or LoggerConfig()
         self.plane = scene.Plane.for_task(task, self.config.plane_size)

@@ -279,8 +279,33 @@ def test_replay_of_a_folder_that_is_no_dataset_is_one_line(
     assert str(tmp_path) in err
 
 
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A real dataset of one random episode."""
+    out = tmp_path_factory.mktemp("ds") / "ds"
+    assert cli.main(["record", "--episodes", "1", "--quiet", "--out", str(out)]) == 0
+    return out
+
+
+@pytest.mark.parametrize("where", ["/proc/timbrel.rrd", "FILE/x.rrd"])
+def test_a_recording_that_cannot_be_written_is_one_line(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, dataset: Path, where: str
+) -> None:
+    (tmp_path / "FILE").write_text("x")
+    rrd = where.replace("FILE", str(tmp_path / "FILE"))
+    for args in (("replay", dataset, "--out", rrd), (*LEARN, "--out", tmp_path / "run", "--rerun", rrd)):
+        err = fails(capsys, *args)
+        assert rrd in err or str(tmp_path / "FILE") in err, err
+    assert cli.main([*LEARN, "--out", str(tmp_path / "run")]) == 0  # the failed run left nothing in the way
+
+
+def test_a_plot_that_cannot_be_written_is_one_line(capsys: pytest.CaptureFixture[str], dataset: Path) -> None:
+    err = fails(capsys, "inspect", dataset, "--plot", dataset / "manifest.json" / "coverage.png")
+    assert str(dataset / "manifest.json") in err and "a file" in err
+
+
 # Progress bars: one flag, and none unless on a terminal.
-@pytest.mark.parametrize("command", ["learn", "record", "demo", "experiment", "replay"])
+@pytest.mark.parametrize("command", ["learn", "record", "demo", "experiment", "replay", "bench"])
 def test_quiet_and_its_old_name_mean_the_same(capsys: pytest.CaptureFixture[str], command: str) -> None:
     parser = cli.build_parser()
     base = {"learn": ["--out", "x"], "record": ["--out", "x"], "experiment": ["smoke"], "replay": ["x.rrd"]}

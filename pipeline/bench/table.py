@@ -19,6 +19,8 @@ class BenchConfig:
     """Tiny sizes, for the tests: checks that the benchmark runs, not how fast."""
     seed: int = 0
     """Seed of every run the benchmarks make."""
+    progress: bool = True
+    """Progress bars (of the benchmarks that run learners)."""
 
 
 @dataclass(frozen=True)

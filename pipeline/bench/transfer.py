@@ -291,16 +291,19 @@ class Collect:
         )
 
 
-def record(task_id: str, agent: str, episodes: int, seed: int) -> SourceInstances:
+def record(task_id: str, agent: str, episodes: int, seed: int, progress: bool = True) -> SourceInstances:
     """Run `agent` on `task_id` for `episodes` episodes and keep its instances."""
     hook = Collect()
     learner = make_agent(agent, get_spec(task_id), seed)
-    for _ in tqdm(run_trial(make(task_id), learner, episodes, seed, [hook]), total=episodes, desc=task_id):
+    run = run_trial(make(task_id), learner, episodes, seed, [hook])
+    for _ in tqdm(run, total=episodes, desc=task_id, disable=not progress):
         pass
     return hook.instances(task_id)
 
 
-def _interleaved_runs(source: InstanceSource, episodes: int, seed: int) -> tuple[list[EpisodeResult], ...]:
+def _interleaved_runs(
+    source: InstanceSource, episodes: int, seed: int, progress: bool = True
+) -> tuple[list[EpisodeResult], ...]:
     """One mc3d run with `source` and one without, of `episodes` episodes each, episode by episode in
     turn: a shared machine that slows down for a while slows both runs alike, not one of them."""
     spec = get_spec(TARGET_TASK)
@@ -309,7 +312,8 @@ def _interleaved_runs(source: InstanceSource, episodes: int, seed: int) -> tuple
         for s in (source, None)
     ]
     results: tuple[list[EpisodeResult], ...] = ([], [])
-    for _ in tqdm(range(episodes), desc=f"{TARGET_TASK}, with and without transfer, in turn"):
+    desc = f"{TARGET_TASK}, with and without transfer, in turn"
+    for _ in tqdm(range(episodes), desc=desc, disable=not progress):
         for run, out in zip(runs, results, strict=True):
             out.append(next(run))
     return results
@@ -320,7 +324,7 @@ def _ms_per_step(results: list[EpisodeResult]) -> float:
     return 1e3 * sum(r.seconds for r in results) / sum(r.steps for r in results)
 
 
-def per_step_rows(sizes: Sizes, seed: int) -> list[BenchRow]:
+def per_step_rows(sizes: Sizes, seed: int, progress: bool = True) -> list[BenchRow]:
     """Hook for the Fitted R-MAX branch: ms per mc3d step with a recorded source vs without."""
     if not sizes.per_step:
         print("bench transfer: per-step rows skipped (--quick)", file=sys.stderr)
@@ -334,10 +338,10 @@ def per_step_rows(sizes: Sizes, seed: int) -> list[BenchRow]:
             file=sys.stderr,
         )
         return []
-    source = record(SOURCE_TASK, FITTED_RMAX, sizes.source_episodes, seed)
+    source = record(SOURCE_TASK, FITTED_RMAX, sizes.source_episodes, seed, progress)
     index: InstanceSource = SourceIndex(find_mapping(source.task, get_spec(TARGET_TASK)), source)
     episodes = max(sizes.target_episodes, sizes.trial_episodes)
-    with_source, without = _interleaved_runs(index, episodes, seed)
+    with_source, without = _interleaved_runs(index, episodes, seed, progress)
     n = sizes.target_episodes
     first, first_without = _ms_per_step(with_source[:n]), _ms_per_step(without[:n])
     whole, whole_without = _ms_per_step(with_source), _ms_per_step(without)
@@ -360,4 +364,8 @@ def per_step_rows(sizes: Sizes, seed: int) -> list[BenchRow]:
 def bench_transfer(cfg: BenchConfig) -> list[BenchRow]:
     sizes = QUICK if cfg.quick else Sizes()
     source = synthetic_source(sizes.tuples, sizes.cars, cfg.seed)
-    return [*build_rows(source, sizes), *query_rows(source, sizes, cfg.seed), *per_step_rows(sizes, cfg.seed)]
+    return [
+        *build_rows(source, sizes),
+        *query_rows(source, sizes, cfg.seed),
+        *per_step_rows(sizes, cfg.seed, cfg.progress),
+    ]

@@ -27,8 +27,8 @@ from pipeline.core.loop import EpisodeResult
 
 TABLE = "episodes.parquet"
 CHECKPOINT = "checkpoint.pkl"
-RUN_FILES = ("config.json", TABLE, CHECKPOINT)
-"""Files whose presence means the folder holds a run."""
+RUN_FILES = (TABLE, CHECKPOINT)
+"""Files whose presence means the folder holds a run (one that never finished an episode loses nothing)."""
 NOT_THE_RUN = ("out", "progress", "overwrite", "resume", "checkpoint_seconds", "episodes", "rerun", "record")
 """`LearnConfig` fields that do not change what the run computes (episodes: a run can be extended)."""
 STATS = ("known_fraction", "backups", "planning_calls", "jumps", "source_rows", "source_instances")

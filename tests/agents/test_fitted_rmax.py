@@ -46,7 +46,7 @@ def test_registered_with_the_papers_defaults() -> None:
         ({"velocity_points": 1}, "grid"),
         ({"preset": "nope"}, "unknown Fitted R-MAX preset"),
         ({"bredth": 0.3}, "unknown Fitted R-MAX option bredth"),
-        ({"breadth": "wide"}, "numbers expected"),
+        ({"breadth": "wide"}, "breadth=.wide.: expected a number"),
         ({"min_fraction": 1.5}, "min_fraction"),
     ],
 )

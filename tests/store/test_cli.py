@@ -18,7 +18,7 @@ def test_record_inspect_plot_verify(tmp_path: Path) -> None:
         "record", "--task", "mc3d", "--agent", "bang-bang", "--episodes", "2", "--seed", "4", "--out", out
     )
     assert rec.returncode == 0, rec.stderr
-    assert "2 episodes" in rec.stdout and "episode" in rec.stderr  # the tqdm bar writes to stderr
+    assert "2 episodes" in rec.stdout and rec.stderr == ""  # no progress bar when piped
     assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "tuples.mcap", "tuples.parquet"]
 
     png = tmp_path / "coverage.png"
