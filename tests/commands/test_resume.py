@@ -87,3 +87,50 @@ def test_resuming_a_finished_run_reads_it_back(tmp_path: Path, capsys: pytest.Ca
     assert cli.main([*RUN, "--episodes", "2", "--out", str(out), "--resume"]) == 0
     assert capsys.readouterr().out.splitlines()[0] == printed.splitlines()[0]  # same episodes, steps, goals
     assert (out / "episodes.parquet").read_bytes() == before
+
+
+def test_sigterm_stops_an_experiment_and_its_workers(tmp_path: Path) -> None:
+    """Ctrl-C reaches the whole process group; SIGTERM only the driver, which stops its workers itself."""
+    out = tmp_path / "results"
+    proc = subprocess.Popen(
+        [
+            *TIMBREL,
+            "experiment",
+            "smoke",
+            "--workers",
+            "2",
+            "--episodes",
+            "5000",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 600
+    while not list(out.rglob("*.partial.parquet")):
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "no trial started"
+        time.sleep(0.2)
+    children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 143 and err.strip() == "timbrel experiment: interrupted", err
+    deadline = time.monotonic() + 30
+    while any(Path(f"/proc/{pid}").exists() for pid in children) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not [pid for pid in children if Path(f"/proc/{pid}").exists()]
+
+
+def test_resuming_trials_continues_each_seed_and_rewrites_the_summary(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "many"
+    assert cli.main([*RUN, "--episodes", "2", "--trials", "2", "--out", str(out)]) == 0
+    summary = (out / "summary.json").read_text()
+    (out / "seed-1" / "episodes.parquet").unlink()  # as if seed 1 had been killed before its first episode
+    assert cli.main([*RUN, "--episodes", "2", "--trials", "2", "--out", str(out), "--resume"]) == 0
+    assert (out / "summary.json").read_text() == summary
+    assert "seed-0: already finished" in capsys.readouterr().err
