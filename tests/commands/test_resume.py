@@ -30,14 +30,21 @@ def rows(table: Path) -> int:
         return 0
 
 
-def start_and_wait(out: Path, episodes: int, until: int) -> subprocess.Popen[str]:
-    """Start `timbrel learn` into `out`, return once its table holds `until` episodes."""
-    proc = subprocess.Popen(
-        [*TIMBREL, *RUN, "--episodes", str(episodes), "--out", str(out), "--checkpoint-seconds", "0.001"],
+def start(*args: str) -> subprocess.Popen[str]:
+    """`timbrel ARGS...` started, its output captured, with the default SIGINT handling (a shell that
+    runs the suite in the background ignores SIGINT, and the child would inherit that)."""
+    return subprocess.Popen(
+        [*TIMBREL, *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
+
+
+def start_and_wait(out: Path, episodes: int, until: int) -> subprocess.Popen[str]:
+    """Start `timbrel learn` into `out`, return once its table holds `until` episodes."""
+    proc = start(*RUN, "--episodes", str(episodes), "--out", str(out), "--checkpoint-seconds", "0.001")
     deadline = time.monotonic() + 600
     while rows(out / "episodes.parquet") < until:
         assert proc.poll() is None, proc.communicate()
