@@ -114,7 +114,6 @@ def _alive(pid: int) -> bool:
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc to find the workers")
 def test_a_killed_driver_leaves_no_process_behind(tmp_path: Path) -> None:
     args = [
-        "experiment",
         "smoke",
         "--trials",
         "4",
