@@ -150,17 +150,39 @@ def test_out_where_no_folder_can_be_made_is_one_line(capsys: pytest.CaptureFixtu
     assert where in err
 
 
-def test_a_full_disk_is_one_line_naming_the_file(
-    capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+@pytest.mark.parametrize(
+    ("code", "words"),
+    [
+        (errno.ENOSPC, "disk is full"),
+        (errno.EDQUOT, "quota"),
+        (errno.EROFS, "read-only file system"),
+        (errno.EACCES, "permission denied"),
+    ],
+)
+def test_the_disk_refusing_a_write_is_one_line_naming_the_file(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, code: int, words: str
 ) -> None:
+    """Tests run as root on a roomy disk: the fault is injected where the run writes its table."""
     from pipeline.commands import run_folder
 
-    def full(table: object, where: object) -> None:
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(where))
+    def refuse(table: object, where: object) -> None:
+        raise OSError(code, os.strerror(code), str(where))
 
-    monkeypatch.setattr(run_folder.pq, "write_table", full)
+    monkeypatch.setattr(run_folder.pq, "write_table", refuse)
     err = fails(capsys, *LEARN, "--out", tmp_path / "run")
-    assert str(tmp_path / "run") in err and "disk is full" in err
+    assert str(tmp_path / "run") in err and words in err
+
+
+@pytest.mark.parametrize("code", [errno.EACCES, errno.EROFS])
+def test_a_folder_that_cannot_be_made_is_one_line(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, code: int
+) -> None:
+    def refuse(self: Path, *args: object, **kwargs: object) -> None:
+        raise OSError(code, os.strerror(code), str(self))
+
+    monkeypatch.setattr(Path, "mkdir", refuse)
+    err = fails(capsys, *LEARN, "--out", tmp_path / "run")
+    assert str(tmp_path / "run") in err
 
 
 def test_a_bug_still_shows_its_traceback(monkeypatch: pytest.MonkeyPatch) -> None:
