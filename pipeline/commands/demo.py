@@ -21,6 +21,7 @@ import numpy as np
 
 from pipeline.analysis import plots
 from pipeline.commands import learn
+from pipeline.commands.checks import check_count
 from pipeline.commands.record import RecordConfig, record
 from pipeline.core.loop import EpisodeResult
 
@@ -50,6 +51,8 @@ class DemoConfig:
         self.out = Path(self.out)
         if self.source_episodes < 1 or self.target_episodes < 1 or not self.seeds:
             raise ValueError("the demo needs at least one source episode, one target episode and one seed")
+        for seed in self.seeds:
+            check_count("--seed", seed, 0)
 
 
 @dataclass(frozen=True)
@@ -122,6 +125,7 @@ def main(cfg: DemoConfig) -> list[Row]:
                 source=src,
                 rerun=rrd,
                 options=dict(cfg.options),
+                overwrite=True,
             )
             runs[condition].append(learn.main(run))
     rows = [_row(name, trials) for name, trials in runs.items()]
