@@ -191,7 +191,8 @@ def cmd_convert(args: argparse.Namespace) -> int:
 
 
 def cmd_verify(args: argparse.Namespace) -> int:
-    from pipeline.store.verify import repair, verify
+    from pipeline.store.repair import repair
+    from pipeline.store.verify import verify
 
     if args.repair:
         _, message = repair(args.dir)

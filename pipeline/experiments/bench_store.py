@@ -77,12 +77,13 @@ EPISODE_STEPS = 500
 
 
 def synthetic_tuples(n: int, seed: int) -> TupleArrays:
-    """`n` valid tuples of `mc2d-standard` shape: 500-step episodes, next_state chained to state."""
+    """`n` valid tuples of `mc2d-standard`: 500-step episodes, next_state chained to state, x short of
+    the goal (so that no state ends an episode early)."""
     rng = np.random.default_rng(seed)
     episodes = -(-n // EPISODE_STEPS)
     step = np.arange(n, dtype=np.int32) % EPISODE_STEPS
     episode = (np.arange(n) // EPISODE_STEPS).astype(np.int32)
-    states = rng.uniform([-1.2, -0.07], [0.6, 0.07], size=(n + episodes, 2))
+    states = rng.uniform([-1.2, -0.07], [0.5, 0.07], size=(n + episodes, 2))
     rows = np.arange(n) + episode  # each episode owns len+1 consecutive states
     last = np.zeros(n, dtype=bool)
     last[np.minimum(np.arange(1, episodes + 1) * EPISODE_STEPS, n) - 1] = True

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.store import checksums
+from pipeline.store import checks, checksums
 from pipeline.store.manifest import Manifest, read_manifest
-from pipeline.store.schema import MANIFEST, DatasetError, EpisodeIndex, TupleArrays, check_finite
+from pipeline.store.schema import MANIFEST, DatasetError, EpisodeIndex, TupleArrays
 from pipeline.store.storage import get_storage
 
 
@@ -88,41 +88,67 @@ class Dataset:
         action: int | None = None,
         episodes: Sequence[int] | None = None,
         format: str | None = None,
+        check: bool = True,
     ) -> TupleArrays:
         """The tuples, optionally only those of one action and/or some episodes.
 
         With `episodes`, only the part of the file that holds them is read
         (Parquet row groups, MCAP chunks) and contiguous rows are zero-copy views.
+        With `check` (the default), the tuples pass the cheap checks of `checks.py`
+        before anything is returned: the file's metadata against the manifest, and
+        the content checks on the rows read (on a whole read also the episodes and
+        the counts); `timbrel verify` reads with `check=False` and runs them itself.
         """
         fmt = format or self.default_format()
         storage = get_storage(fmt)
         path = self._check_size(fmt)
         task = self.manifest.task
+        if check:
+            counts = self.manifest.counts if self.manifest.complete else None
+            self._refuse(path, checks.meta_problem(storage.meta(path), self.manifest, counts))
+        t = self._read_hashed(path, fmt, episodes)
+        if episodes is None and len(t) != self.manifest.transitions:
+            raise DatasetError(
+                f"{path}: {len(t)} tuples where {self.path / MANIFEST} says {self.manifest.transitions}; "
+                f"run timbrel verify --repair {self.path}"
+            )
+        if check:
+            self._refuse(path, self._content_problem(t, episodes is None))
+        if action is not None:
+            if not 0 <= action < task.n_actions:
+                raise DatasetError(f"no action {action}: task {task.id} has actions 0..{task.n_actions - 1}")
+            t = t.take(t.action == action)
+        return t
+
+    def _read_hashed(self, path: Path, fmt: str, episodes: Sequence[int] | None) -> TupleArrays:
+        storage, task = get_storage(fmt), self.manifest.task
         read = (
             (lambda: storage.read(path, task))
             if episodes is None
             else lambda: self._read_episodes(episodes, fmt)
         )
         if not self._hash_needed(path):
-            t = read()
-        else:  # hash while the file is decoded (both release the GIL); nothing is returned before it matches
-            with ThreadPoolExecutor(max_workers=1) as pool:
-                checked = pool.submit(self._check_sha256, path)
-                try:
-                    t = read()
-                finally:
-                    checked.result()
-        if episodes is None and len(t) != self.manifest.transitions:
+            return read()
+        # Hash while the file is decoded (both release the GIL); nothing is returned before it matches.
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            checked = pool.submit(self._check_sha256, path)
+            try:
+                return read()
+            finally:
+                checked.result()
+
+    def _content_problem(self, t: TupleArrays, whole: bool) -> str:
+        task = self.manifest.task
+        if not whole:
+            return checks.values_problem(t, task)  # some episodes: their rows only
+        problem, index = checks.tuples_problem(t, task)
+        return problem or ("" if index is None else checks.counts_problem(index, self.manifest))
+
+    def _refuse(self, path: Path, problem: str) -> None:
+        if problem:
             raise DatasetError(
-                f"{path}: {len(t)} tuples where {self.path / MANIFEST} says {self.manifest.transitions}; "
-                f"run timbrel verify --repair {self.path}"
+                f"{path}: {problem}; the dataset fails its checks: run timbrel verify {self.path}"
             )
-        check_finite(t, path)
-        if action is not None:
-            if not 0 <= action < task.n_actions:
-                raise DatasetError(f"no action {action}: task {task.id} has actions 0..{task.n_actions - 1}")
-            t = t.take(t.action == action)
-        return t
 
     def _read_episodes(self, episodes: Sequence[int], fmt: str) -> TupleArrays:
         rows = self.episodes.rows(np.asarray(episodes, dtype=np.int64))

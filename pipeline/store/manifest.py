@@ -102,6 +102,11 @@ class Manifest:
         """Episodes that reached the goal."""
         return int(sum(self.episode_goals))
 
+    @property
+    def counts(self) -> dict[str, int]:
+        """Episodes, transitions and goals (as stored in the manifest and inside each data file)."""
+        return {"episodes": self.episodes, "transitions": self.transitions, "goals": self.goals}
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "schema_version": self.schema_version,
@@ -110,7 +115,7 @@ class Manifest:
             "agent": self.agent,
             "sessions": [vars(s) for s in self.sessions],
             "formats": list(self.formats),
-            "counts": {"episodes": self.episodes, "transitions": self.transitions, "goals": self.goals},
+            "counts": self.counts,
             "episode_lengths": list(self.episode_lengths),
             "episode_goals": list(self.episode_goals),
             "files": {name: vars(f) for name, f in self.files.items()},

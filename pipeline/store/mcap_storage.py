@@ -5,8 +5,8 @@ embedded (`mcap-protobuf-support`). The log time of row r is `r * STEP_NS`, so
 it grows monotonically through the dataset. Each episode is one chunk, which
 ends with one `timbrel.v1.Episode` message (id, first row, length, goal) on
 topic `/episodes`, logged at the time of the episode's last transition. The
-file starts with a `timbrel.task` metadata record and ends with a
-`timbrel.manifest` one.
+file starts with a `timbrel.task` metadata record (the task, its variable
+and action names, the agent) and ends with a `timbrel.manifest` one.
 
 Crash safety. The writer streams into `tuples.mcap.journal` and flushes after
 every episode's chunk; `close()` writes the summary and footer and renames it
@@ -26,7 +26,7 @@ from typing import IO, Any
 import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Message
+from mcap.records import Channel, Chunk, Message, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
@@ -35,7 +35,7 @@ from pipeline.store import proto
 from pipeline.store.manifest import FileEntry, sha256
 from pipeline.store.mcap_chunks import read_transitions
 from pipeline.store.schema import DatasetError, EpisodeIndex, TupleArrays, empty_tuples
-from pipeline.store.storage import FileInfo, register_storage
+from pipeline.store.storage import FileInfo, FileMeta, register_storage
 from pipeline.store.unlink import replace_file
 from pipeline.tasks.spec import TaskSpec
 
@@ -68,7 +68,7 @@ class McapJournalWriter:
         # A chunk never fills up on its own: each episode's flush() ends it.
         self.writer = Writer(self.file, chunk_size=1 << 40, compression=CompressionType.ZSTD)
         self.writer.start(profile="", library="timbrel")
-        self.writer.add_metadata("timbrel.task", task_metadata(task))
+        self.writer.add_metadata("timbrel.task", {**task_metadata(task), "agent": info.agent})
         schema_id = register_schema(self.writer, proto.message_class())
         self.channel = self.writer.register_channel(
             TOPIC, "protobuf", schema_id, {"step_period_ns": str(STEP_NS)}
@@ -184,6 +184,26 @@ class McapStorage:
             return proto.decode(data, task.n_dims)
         except Exception as exc:  # a Protobuf parse error has no stable public type
             raise DatasetError(f"{path}: a message does not decode ({exc}); re-record the dataset") from None
+
+    def meta(self, path: Path) -> FileMeta:
+        """From the file's metadata records: the summary's index of a final file, else the records in order
+        up to the first chunk (a journal has only `timbrel.task`, written before any tuple)."""
+        found: dict[str, dict[str, str]] = {}
+        try:
+            with open(path, "rb") as f:
+                if path.name == self.filename:
+                    found = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+                else:
+                    for record in StreamReader(f, skip_magic=False).records:
+                        if isinstance(record, Metadata):
+                            found[record.name] = dict(record.metadata)
+                        elif isinstance(record, (Chunk, Message)):
+                            break
+        except _READ_ERRORS:
+            pass  # unreadable or cut: keep what came before; reading its tuples says what is wrong
+        task = found.get("timbrel.task", {})
+        manifest = found.get("timbrel.manifest", {}).get("manifest")
+        return FileMeta.parse(task.get("task"), task.get("agent"), manifest, path)
 
     def recover(self, path: Path, task: TaskSpec) -> TupleArrays:
         """Messages of every episode whose `/episodes` message made it to disk."""

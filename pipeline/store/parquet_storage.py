@@ -39,7 +39,7 @@ import pyarrow.parquet as pq
 from pipeline.store.manifest import FileEntry
 from pipeline.store.row_groups import RowGroupWriter
 from pipeline.store.schema import COLUMNS, DatasetError, EpisodeIndex, TupleArrays, empty_tuples
-from pipeline.store.storage import FileInfo, register_storage
+from pipeline.store.storage import FileInfo, FileMeta, register_storage
 from pipeline.store.unlink import replace_file, unlink_later
 from pipeline.tasks.spec import TaskSpec
 
@@ -146,7 +146,8 @@ class ParquetJournalWriter:
         self.final = folder / filename
         self.n_dims = info.task.n_dims
         self.schema = arrow_schema(self.n_dims)
-        self.journal = None if journal is None else IpcJournal(folder / journal, self.schema)
+        journal_schema = self.schema.with_metadata(file_metadata(info))  # the journal names its task too
+        self.journal = None if journal is None else IpcJournal(folder / journal, journal_schema)
         self.groups = RowGroupWriter(
             folder / (filename + ".tmp"),
             self.schema.with_metadata(file_metadata(info)),
@@ -247,6 +248,21 @@ class ParquetStorage:
         table = pf.read_row_groups(groups)
         offset = int(bounds[groups[0]])
         return from_table(table.slice(start - offset, stop - start), task.n_dims)
+
+    def meta(self, path: Path) -> FileMeta:
+        """From the footer (final or finished `.tmp` file) or the stream schema (journal); reads no rows."""
+        try:
+            if path.name == self.journal:
+                with pa.OSFile(str(path)) as source:
+                    kv = pa.ipc.open_stream(source).schema.metadata or {}
+            else:
+                kv = pq.read_metadata(path).metadata or {}
+            text = {k.decode(): v.decode() for k, v in kv.items() if k.startswith(b"timbrel.")}
+        except (pa.ArrowInvalid, OSError, UnicodeDecodeError):
+            return FileMeta(None, None, None)  # unreadable: reading its tuples says so
+        return FileMeta.parse(
+            text.get("timbrel.task"), text.get("timbrel.agent"), text.get("timbrel.manifest"), path
+        )
 
     def recover(self, path: Path, task: TaskSpec) -> TupleArrays:
         """The whole batches of a journal, or all of a readable final or finished `.tmp` file."""

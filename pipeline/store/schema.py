@@ -150,11 +150,12 @@ class EpisodeIndex:
         return np.repeat(starts, lens) + offsets
 
 
-def episode_bounds(t: TupleArrays, where: Path, first_episode: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """(first_row, length) of each run of equal `episode` values; ids must count up from `first_episode`."""
+def _bounds(t: TupleArrays, first_episode: int) -> tuple[np.ndarray, np.ndarray, str]:
+    """(first_row, length) of each run of equal `episode` values, and what is wrong with the ids ('' if
+    they count up by one from `first_episode`)."""
     n = len(t)
     if n == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), ""
     ep = t.episode
     change = np.flatnonzero(ep[1:] != ep[:-1])
     first = np.empty(len(change) + 1, np.int64)
@@ -162,20 +163,37 @@ def episode_bounds(t: TupleArrays, where: Path, first_episode: int = 0) -> tuple
     first[1:] = change + 1
     ids = ep[first]
     expected = np.arange(first_episode, first_episode + len(first))
-    if (ids != expected).any():
-        bad = int(np.flatnonzero(ids != expected)[0])
-        raise DatasetError(
-            f"{where}: episode ids must count up by one in row order, found episode {int(ids[bad])} "
-            f"at row {int(first[bad])} where episode {int(expected[bad])} was expected; re-record the dataset"
-        )
     length = np.empty_like(first)
     length[:-1] = first[1:] - first[:-1]
     length[-1] = n - first[-1]
+    if (ids != expected).any():
+        bad = int(np.flatnonzero(ids != expected)[0])
+        return (
+            first,
+            length,
+            (
+                f"episode ids must count up by one in row order, found episode {int(ids[bad])} "
+                f"at row {int(first[bad])} where episode {int(expected[bad])} was expected"
+            ),
+        )
+    return first, length, ""
+
+
+def episode_bounds(t: TupleArrays, where: Path, first_episode: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(first_row, length) of each run of equal `episode` values; ids must count up from `first_episode`."""
+    first, length, problem = _bounds(t, first_episode)
+    if problem:
+        raise DatasetError(f"{where}: {problem}; re-record the dataset")
     return first, length
 
 
-def check_finite(t: TupleArrays, where: Path) -> None:
-    """Refuse NaN or infinite states and rewards, naming the first bad row."""
+def at_row(t: TupleArrays, row: int) -> str:
+    """How messages name a row: `row 17 (episode 0, step 17)`."""
+    return f"row {row} (episode {int(t.episode[row])}, step {int(t.step[row])})"
+
+
+def finite_problem(t: TupleArrays) -> str:
+    """The first NaN or infinite state, next state or reward, named by its row ('' if none)."""
     for name in ("state", "next_state", "reward"):
         values = getattr(t, name)
         if np.isfinite(values.sum()):  # fast path: a NaN or inf anywhere makes the sum non-finite
@@ -184,10 +202,16 @@ def check_finite(t: TupleArrays, where: Path) -> None:
         if ok.all():
             continue  # the sum overflowed, every value is finite
         row = int(np.flatnonzero(~ok)[0])
+        return f"{name} is not finite ({values[row].tolist()}) at {at_row(t, row)}"
+    return ""
+
+
+def check_finite(t: TupleArrays, where: Path) -> None:
+    """Refuse NaN or infinite states and rewards, naming the first bad row."""
+    problem = finite_problem(t)
+    if problem:
         raise DatasetError(
-            f"{where}: {name} is not finite ({values[row]}) at row {row} "
-            f"(episode {int(t.episode[row])}, step {int(t.step[row])}); "
-            "the file is corrupt or was written by a broken task: re-record it"
+            f"{where}: {problem}; the file is corrupt or was written by a broken task: re-record it"
         )
 
 
@@ -216,17 +240,23 @@ def _step_breaks(step: np.ndarray, first: np.ndarray, last: np.ndarray) -> np.nd
     return bad
 
 
-def check_structure(t: TupleArrays, where: Path, first_episode: int = 0) -> EpisodeIndex:
-    """Check what every finished episode must satisfy and return the episode index.
+def structure_problem(t: TupleArrays, first_episode: int = 0) -> tuple[str, EpisodeIndex | None]:
+    """What is wrong with the episodes ('' if nothing) and, when their ids count up, the episode index.
 
     Steps run 0..len-1; only the last transition of an episode is terminated or
     truncated, and it is one of them; `next_state` of step t equals `state` of
     step t+1; states and rewards are finite. Runs once per recorded episode, so
     it keeps to a few whole-array operations.
     """
-    check_finite(t, where)
-    first, length = episode_bounds(t, where, first_episode)
+    first, length, problem = _bounds(t, first_episode)
+    if problem:
+        return problem, None
+    ids = np.arange(first_episode, first_episode + len(first), dtype=np.int32)
     ends = first + length - 1
+    index = EpisodeIndex(ids, first, length, t.terminated[ends])
+    problem = finite_problem(t)
+    if problem:
+        return problem, index
     last = np.zeros(len(t), dtype=bool)
     last[ends] = True
     problems = (
@@ -240,13 +270,19 @@ def check_structure(t: TupleArrays, where: Path, first_episode: int = 0) -> Epis
     for find, what in problems:
         bad = find()
         if bad.any():
-            row = int(np.argmax(bad))
-            raise DatasetError(
-                f"{where}: {what} at row {row} (episode {int(t.episode[row])}, step {int(t.step[row])}); "
-                "the file is corrupt: run timbrel verify --repair on the dataset or re-record it"
-            )
-    ids = np.arange(first_episode, first_episode + len(first), dtype=np.int32)
-    return EpisodeIndex(ids, first, length, t.terminated[ends])
+            return f"{what} at {at_row(t, int(np.argmax(bad)))}", index
+    return "", index
+
+
+def check_structure(t: TupleArrays, where: Path, first_episode: int = 0) -> EpisodeIndex:
+    """`structure_problem` as a `DatasetError` naming `where`; returns the episode index."""
+    problem, index = structure_problem(t, first_episode)
+    if problem or index is None:
+        raise DatasetError(
+            f"{where}: {problem}; the file is corrupt: run timbrel verify --repair on the dataset "
+            "or re-record it"
+        )
+    return index
 
 
 def as_episodes(t: TupleArrays, first_episode: int, where: Path) -> tuple[TupleArrays, EpisodeIndex]:

@@ -9,13 +9,14 @@ file.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
 from pipeline.store.manifest import FileEntry
-from pipeline.store.schema import EpisodeIndex, TupleArrays
+from pipeline.store.schema import DatasetError, EpisodeIndex, TupleArrays
 from pipeline.tasks.spec import TaskSpec
 
 
@@ -33,6 +34,34 @@ class FileInfo:
     def start(self) -> FileInfo:
         """What a writer knows when it starts: the task and the agent, not the final counts."""
         return FileInfo(self.task, self.agent, {})
+
+
+@dataclass(frozen=True)
+class FileMeta:
+    """What a file says about itself, read back from its metadata; None where it says nothing (a journal
+    has no counts, an Arrow IPC journal of an older timbrel no task)."""
+
+    task: TaskSpec | None
+    """The task of its tuples."""
+    agent: str | None
+    """The agent that recorded them."""
+    counts: dict[str, int] | None
+    """`episodes`, `transitions`, `goals`, as the manifest stored inside the file at close says."""
+
+    @staticmethod
+    def parse(task: str | None, agent: str | None, manifest: str | None, path: Path) -> FileMeta:
+        """From the JSON texts a format stores (any of them may be absent)."""
+        try:
+            summary = json.loads(manifest) if manifest else {}
+            return FileMeta(
+                TaskSpec.from_dict(json.loads(task)) if task else None,
+                agent if agent is not None else summary.get("agent"),
+                {k: int(v) for k, v in summary["counts"].items()} if "counts" in summary else None,
+            )
+        except (ValueError, TypeError, KeyError, AttributeError) as exc:
+            raise DatasetError(
+                f"{path}: its timbrel metadata does not parse ({exc!s:.80}); run timbrel verify {path.parent}"
+            ) from None
 
 
 class FormatWriter(Protocol):
@@ -81,6 +110,10 @@ class Storage(Protocol):
 
     def recover(self, path: Path, task: TaskSpec) -> TupleArrays:
         """Every complete episode in a journal or a damaged final file (maybe none)."""
+        ...
+
+    def meta(self, path: Path) -> FileMeta:
+        """What the file (final, `.tmp` or journal) says about itself, reading no tuples."""
         ...
 
 

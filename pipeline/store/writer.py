@@ -4,7 +4,8 @@
         for _ in run_trial(env, agent, 100, seed, [Recorder(w)], w.first_episode):
             pass
 
-Each finished episode is checked and flushed to every format's journal; the
+Each finished episode is checked (its structure, and its content against the
+task: `checks.py`) and flushed to every format's journal; the
 manifest says `complete: false` until `close()` has written the final files,
 their checksums and the counts.
 """
@@ -19,6 +20,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 import pipeline
+from pipeline.store import checks
 from pipeline.store.dataset import open_dataset
 from pipeline.store.lock import FolderLock
 from pipeline.store.manifest import Manifest, Session, now, write_manifest
@@ -150,6 +152,10 @@ class DatasetWriter:
         if self._closed:
             raise DatasetError(f"{self.path}: the writer is closed; open a new one with mode='append'")
         episodes, index = as_episodes(tuples, self.first_episode, self.path)
+        task = self.manifest.task
+        problem = checks.values_problem(episodes, task) or checks.ending_problem(episodes, task)
+        if problem:
+            raise DatasetError(f"{self.path}: not written, the tuples do not fit task {task.id}: {problem}")
         for w in self.writers:
             w.write_episodes(episodes, index)
         self.lengths += [int(n) for n in index.length]

@@ -8,9 +8,12 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pipeline.store.record import RecordConfig, record
+from pipeline.store.schema import TupleArrays
+from pipeline.tasks.spec import TaskSpec
 
 RECIPES = {
     # name: (task, agent, episodes, seed)
@@ -51,4 +54,33 @@ def timbrel(*args: str | Path, timeout: float = 300) -> subprocess.CompletedProc
         capture_output=True,
         text=True,
         timeout=timeout,
+    )
+
+
+def valid_tuples(task: TaskSpec, n_episodes: int, length: int, seed: int) -> TupleArrays:
+    """Random tuples that pass every content check of `task`: states inside the ranges and short of the
+    goal, next_state chained to state, every episode (shorter than the step limit) ends at the goal."""
+    rng = np.random.default_rng(seed)
+    n = n_episodes * length
+    episode = np.repeat(np.arange(n_episodes, dtype=np.int32), length)
+    high = task.high.copy()
+    goal = dict(task.goal or ())
+    for name, threshold in goal.items():
+        high[task.index(name)] = threshold - 1e-3
+    states = rng.uniform(task.low, high, size=(n + n_episodes, task.n_dims))
+    rows = np.arange(n) + episode  # each episode owns length + 1 consecutive states
+    ends = np.arange(1, n_episodes + 1) * (length + 1) - 1
+    for name, threshold in goal.items():
+        states[ends, task.index(name)] = (threshold + task.variables[task.index(name)].high) / 2
+    last = np.zeros(n, dtype=bool)
+    last[length - 1 :: length] = True
+    return TupleArrays(
+        episode=episode,
+        step=np.tile(np.arange(length, dtype=np.int32), n_episodes),
+        state=states[rows],
+        action=rng.integers(0, task.n_actions, n).astype(np.int8),
+        reward=np.full(n, task.reward),
+        next_state=states[rows + 1],
+        terminated=last.copy(),
+        truncated=np.zeros(n, dtype=bool),
     )

@@ -39,7 +39,7 @@ def test_episodes_are_buffered_into_whole_row_groups(tmp_path: Path, monkeypatch
     assert ds.arrays().equals(t)
     assert ds.manifest.files["tuples.parquet"].sha256 == sha256(ds.file("parquet"))  # hashed while written
     summary = json.loads(meta.metadata[b"timbrel.manifest"])  # added at close, after the row groups
-    assert summary["counts"] == {"episodes": 7, "transitions": 210, "goals": 4}
+    assert summary["counts"] == {"episodes": 7, "transitions": 210, "goals": 7}
     assert sorted(p.name for p in (tmp_path / "ds").iterdir()) == ["manifest.json", "tuples.parquet"]
 
 
@@ -135,7 +135,7 @@ def test_kill_9_after_row_groups_were_written_loses_only_the_episode_in_progress
 def test_a_repair_that_dies_keeps_the_journal_it_reads(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from pipeline.store.verify import repair
+    from pipeline.store.repair import repair
 
     t = _tuples(4, 30, 2, seed=4)
     w = DatasetWriter(tmp_path / "ds", RUN, formats=("parquet",))

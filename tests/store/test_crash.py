@@ -15,7 +15,8 @@ import pytest
 from pipeline.store import STORAGES, open_dataset
 from pipeline.store.manifest import read_manifest
 from pipeline.store.record import RecordConfig, record
-from pipeline.store.verify import repair, verify
+from pipeline.store.repair import repair
+from pipeline.store.verify import verify
 
 from .conftest import timbrel
 

@@ -11,28 +11,14 @@ from pipeline.store import STORAGES, DatasetWriter, RunInfo, TupleArrays, open_d
 from pipeline.store.schema import DatasetError
 from pipeline.tasks import get_spec
 
+from .conftest import valid_tuples
+
 FORMATS = sorted(STORAGES)
 
 
 def _tuples(n_episodes: int, length: int, n_dims: int, seed: int) -> TupleArrays:
-    rng = np.random.default_rng(seed)
-    n = n_episodes * length
-    episode = np.repeat(np.arange(n_episodes, dtype=np.int32), length)
-    states = rng.normal(size=(n + n_episodes, n_dims))
-    rows = np.arange(n) + episode
-    last = np.zeros(n, dtype=bool)
-    last[length - 1 :: length] = True
-    goal = last & (episode % 2 == 0)
-    return TupleArrays(
-        episode=episode,
-        step=np.tile(np.arange(length, dtype=np.int32), n_episodes),
-        state=states[rows],
-        action=rng.integers(0, 5, n).astype(np.int8),
-        reward=rng.normal(size=n),
-        next_state=states[rows + 1],
-        terminated=goal,
-        truncated=last & ~goal,
-    )
+    """Valid tuples of `mc2d-standard` (2 dimensions) or `mc3d` (4); every episode ends at the goal."""
+    return valid_tuples(get_spec("mc2d-standard" if n_dims == 2 else "mc3d"), n_episodes, length, seed)
 
 
 @pytest.mark.parametrize("fmt", FORMATS)
@@ -47,9 +33,9 @@ def test_round_trip_gives_the_tuples_written(tmp_path: Path, fmt: str, task: str
     back = ds.arrays(format=fmt)
     assert back.equals(t)
     assert [v.dtype for v in back.columns().values()] == [v.dtype for v in t.columns().values()]
-    assert ds.manifest.episodes == 4 and ds.manifest.transitions == 148 and ds.manifest.goals == 2
+    assert ds.manifest.episodes == 4 and ds.manifest.transitions == 148 and ds.manifest.goals == 4
     assert ds.manifest.task == spec and ds.manifest.params == {"seed": 3} and ds.manifest.seed == 3
-    assert list(ds.episodes.length) == [37] * 4 and list(ds.episodes.goal) == [True, False, True, False]
+    assert list(ds.episodes.length) == [37] * 4 and list(ds.episodes.goal) == [True] * 4
 
 
 @pytest.mark.parametrize("name", ["goal", "random2d", "random3d"])

@@ -11,9 +11,29 @@ import pytest
 
 from pipeline.store.schema import DatasetError, TupleArrays, check_structure, empty_tuples
 
-from .test_roundtrip import _tuples
-
 WHERE = Path("tuples.x")
+
+
+def _tuples(n_episodes: int, length: int, n_dims: int, seed: int) -> TupleArrays:
+    """Random tuples with the episode structure only (the content checks are `checks.py`'s)."""
+    rng = np.random.default_rng(seed)
+    n = n_episodes * length
+    episode = np.repeat(np.arange(n_episodes, dtype=np.int32), length)
+    states = rng.normal(size=(n + n_episodes, n_dims))
+    rows = np.arange(n) + episode
+    last = np.zeros(n, dtype=bool)
+    last[length - 1 :: length] = True
+    goal = last & (episode % 2 == 0)
+    return TupleArrays(
+        episode=episode,
+        step=np.tile(np.arange(length, dtype=np.int32), n_episodes),
+        state=states[rows],
+        action=rng.integers(0, 5, n).astype(np.int8),
+        reward=rng.normal(size=n),
+        next_state=states[rows + 1],
+        terminated=goal,
+        truncated=last & ~goal,
+    )
 
 
 def _changed(t: TupleArrays, column: str, row: int, change: Callable[[np.ndarray], None]) -> TupleArrays:
