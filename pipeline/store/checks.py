@@ -46,16 +46,14 @@ def range_problem(t: TupleArrays, task: TaskSpec) -> str:
             f"action {int(t.action[bad])} is not an action of task {task.id} "
             f"(0..{task.n_actions - 1}) at {at_row(t, bad)}"
         )
-    low, high = task.low, task.high
     for name in ("state", "next_state"):
         values = getattr(t, name)
-        if len(t) and (values.min(axis=0) >= low).all() and (values.max(axis=0) <= high).all():
-            continue  # fast path: two reductions
-        outside = (values < low) | (values > high)
-        row = _first(outside)
-        if row is not None:
-            column = int(np.argmax(outside[row]))
-            v, value = task.variables[column], float(values[row, column])
+        for column, v in enumerate(task.variables):
+            col = values[:, column]  # per column: NumPy's min(axis=0) of a narrow array is 100x slower
+            if not len(col) or (col.min() >= v.low and col.max() <= v.high):
+                continue
+            row = int(np.argmax((col < v.low) | (col > v.high)))
+            value = float(col[row])
             return f"{name} {v.name} = {value!r} is outside its range [{v.low}, {v.high}] at {at_row(t, row)}"
     return ""
 

@@ -5,11 +5,14 @@
     t = ds.arrays(action=2, episodes=[0, 1])  # TupleArrays of NumPy arrays
 
 Opening checks the manifest (present, known schema version, complete); every
-read checks the file's size, and its SHA-256 before anything is returned, so a
-damaged dataset gives a `DatasetError` naming the file and the fix, never a
-wrong answer. The SHA-256 is computed once per file version in a process and
-then trusted while the file's stamp (size, mtime, ctime, inode) is unchanged
-(`checksums.py`); `timbrel verify` hashes every file every time.
+read checks the file's size, and its SHA-256 before anything is returned, and
+runs the cheap checks of `checks.py` on what it read (the file's own metadata
+against the manifest, the values, and on a whole read the episodes and the
+counts), so a damaged or mislabeled dataset gives a `DatasetError` naming the
+file and the fix, never a wrong answer. The SHA-256 is computed once per file
+version in a process and then trusted while the file's stamp (size, mtime,
+ctime, inode) is unchanged (`checksums.py`); `timbrel verify` hashes every
+file every time and also compares the formats with each other.
 """
 
 from __future__ import annotations

@@ -9,8 +9,10 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.store import checks
 from pipeline.store.dataset import Dataset
 from pipeline.store.schema import DatasetError, TupleArrays
+from pipeline.store.storage import get_storage
 
 
 @dataclass(frozen=True)
@@ -49,13 +51,18 @@ class Summary:
 
 
 def checksum_status(ds: Dataset) -> dict[str, str]:
+    """`ok` or what is wrong, per data file: its size, its SHA-256, and the task, agent and counts its own
+    metadata names (the tuples of the file the summary is read from are checked by `Dataset.arrays`)."""
     status = {}
-    for fmt in ds.manifest.formats:
+    m = ds.manifest
+    for fmt in m.formats:
+        path = ds.file(fmt)
         try:
             ds.check_file(fmt)
-            status[ds.file(fmt).name] = "ok"
+            problem = checks.meta_problem(get_storage(fmt).meta(path), m, m.counts)
+            status[path.name] = f"{path}: {problem}; run timbrel verify {ds.path}" if problem else "ok"
         except DatasetError as exc:
-            status[ds.file(fmt).name] = str(exc)
+            status[path.name] = str(exc)
     return status
 
 

@@ -8,12 +8,15 @@ traceback; every repair keeps the good copy, never the bad one.
 from __future__ import annotations
 
 import json
+import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
 
 from pipeline import cli
 from pipeline.store import STORAGES, TupleArrays, open_dataset
@@ -331,3 +334,69 @@ def test_opening_a_dataset_that_fails_the_checks_is_refused(
     err = fails(capsys, *open_command(command, ds, tmp_path))
     assert message in err and "run timbrel verify" in err and str(ds / "tuples.parquet") in err
     assert {n: sha256(ds / n) for n in files} == files  # convert spread nothing
+
+
+CELLS = {
+    "episode": st.integers(0, 5),  # MCAP episode messages hold unsigned ids
+    "step": st.integers(-2, 600),
+    "state": st.floats(-2.0, 2.0) | st.sampled_from([np.nan, np.inf, -np.inf, -1.2, 0.6, 0.07]),
+    "action": st.integers(-128, 127),
+    "reward": st.floats(-3.0, 1.0) | st.just(np.nan),
+    "next_state": st.floats(-2.0, 2.0) | st.sampled_from([np.nan, -np.inf, 0.5, 0.55]),
+    "terminated": st.booleans(),
+    "truncated": st.booleans(),
+}
+
+
+@st.composite
+def cell_changes(draw: st.DrawFn) -> tuple[str, str, int, int, object]:
+    """One cell of one format's copy of the `goal` dataset (318 rows, 2 state variables) set to a value."""
+    fmt = draw(st.sampled_from(sorted(STORAGES)))
+    column = draw(st.sampled_from(sorted(CELLS)))
+    return fmt, column, draw(st.integers(0, 317)), draw(st.integers(0, 1)), draw(CELLS[column])
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(change=cell_changes())
+def test_any_one_cell_changed_is_found_and_repair_never_keeps_it(
+    capsys: pytest.CaptureFixture[str],
+    datasets: dict[str, Path],
+    tmp_path_factory: pytest.TempPathFactory,
+    change: tuple[str, str, int, int, object],
+) -> None:
+    """Property: whatever one cell of one copy becomes, verify fails in one line, and repair either puts
+    back the original tuples in every format or refuses in one line, touching nothing."""
+    fmt, column, row, dim, value = change
+    ds = tmp_path_factory.mktemp("cell") / "goal"
+    shutil.copytree(datasets["goal"], ds)
+    good = open_dataset(ds).arrays()
+    t = good.copy()
+    cells = getattr(t, column)
+    before = cells[row, dim] if cells.ndim == 2 else cells[row]
+    _at(column, row, value, dim if cells.ndim == 2 else None)(t)
+    after = cells[row, dim] if cells.ndim == 2 else cells[row]
+    assume(not np.array_equal(before, after, equal_nan=True))
+    write_copy(ds, fmt, t)
+    fails(capsys, "verify", ds)
+    files = {n: sha256(ds / n) for n in ("tuples.parquet", "tuples.mcap")}
+    code = cli.main(["verify", "--repair", str(ds)])
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err and err.count("\n") == 0
+    if code == 0:
+        assert all(open_dataset(ds).arrays(format=f).equals(good) for f in STORAGES)
+    else:
+        assert code == 2 and "cannot repair" in err
+        assert {n: sha256(ds / n) for n in files} == files
+
+
+@pytest.mark.parametrize(
+    "c", [c for c in TUPLE_CORRUPTIONS if c.name.startswith("file-")], ids=lambda c: c.name
+)
+def test_inspect_names_a_second_file_whose_metadata_disagrees(
+    capsys: pytest.CaptureFixture[str], copy: Callable[[str], Path], c: Corruption
+) -> None:
+    """inspect summarizes from Parquet but reads every file's metadata (its footer or metadata records)."""
+    ds = copy("goal")
+    corrupt(ds, c, ("mcap",))
+    err = fails(capsys, "inspect", ds)
+    assert str(ds / "tuples.mcap") in err and c.message in err and "timbrel verify" in err
