@@ -28,6 +28,7 @@ import numpy as np
 from pipeline.store.manifest import Manifest
 from pipeline.store.schema import EpisodeIndex, TupleArrays, at_row, finite_problem, structure_problem
 from pipeline.store.storage import FileMeta
+from pipeline.tasks.physics import step_dynamics
 from pipeline.tasks.spec import TaskSpec
 
 
@@ -108,6 +109,34 @@ def tuples_problem(t: TupleArrays, task: TaskSpec) -> tuple[str, EpisodeIndex | 
         return f"states have {t.n_dims} values, task {task.id} has {task.n_dims} variables", None
     problem, index = structure_problem(t)
     return problem or values_problem(t, task) or ending_problem(t, task), index
+
+
+DYNAMICS_ATOL = 1e-9
+"""How far a recorded next state may be from the physics recomputed here (only rounding differs: NumPy may
+vectorize `cos` differently for one car than for many)."""
+
+
+def dynamics_problem(t: TupleArrays, task: TaskSpec, rows: np.ndarray) -> str:
+    """The first of `rows` whose next_state is not what the task's physics gives from its state and action.
+
+    The physics is `pipeline.tasks.physics`, parametrized by the task (force, gravity, walls, the push of
+    each action); a position variable is followed by its velocity, as in the tasks' observations.
+    """
+    rows = np.asarray(rows, dtype=np.int64)
+    positions = np.array([i for i, v in enumerate(task.variables) if v.unit == "position"], dtype=np.int64)
+    if rows.size == 0 or positions.size == 0:
+        return ""
+    velocities = positions + 1
+    s, push = t.state[rows], np.array([a.push for a in task.actions])[t.action[rows].astype(np.int64)]
+    p, v = step_dynamics(
+        s[:, positions], s[:, velocities], push, task.force, task.gravity, right_wall=task.walls == "both"
+    )
+    expected = np.empty_like(s)
+    expected[:, positions], expected[:, velocities] = p, v
+    bad = _first(np.abs(expected - t.next_state[rows]) > DYNAMICS_ATOL)
+    if bad is None:
+        return ""
+    return f"next_state does not follow task {task.id}'s dynamics at {at_row(t, int(rows[bad]))}"
 
 
 def counts_problem(index: EpisodeIndex, m: Manifest) -> str:

@@ -10,14 +10,18 @@ the one chosen is, in order: unaltered (its file still matches the manifest's
 checksum, or it is a journal), consistent with the manifest's counts (when the
 manifest is complete), the longest, the most trusted (a final file over a
 journal), Parquet. When another passing copy of the same standing differs from
-it in a row both hold, nothing says which is right: repair refuses and names
-the rows. The repair is noted in the manifest.
+it in rows both hold, the task's dynamics decide: the one copy whose differing
+rows follow the physics (`next_state` recomputed from `state` and `action`) is
+kept; when both or neither do, nothing says which is right, and repair refuses
+and names the rows. The repair is noted in the manifest.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
+
+import numpy as np
 
 from pipeline.store import checks
 from pipeline.store.dataset import Dataset
@@ -102,21 +106,31 @@ def _refusal(folder: Path, m: Manifest, found: list[_Candidate]) -> str:
 
 
 def _choose(folder: Path, m: Manifest, found: list[_Candidate]) -> _Candidate:
-    """The copy to keep, or a `DatasetError` when none passes or two of the same standing disagree."""
+    """The copy to keep, or a `DatasetError` when none passes or two of the same standing disagree and the
+    task's dynamics do not tell them apart."""
     passing = [c for c in found if not c.problem]
     if not passing:
         raise DatasetError(_refusal(folder, m, found))
     best = max(passing, key=_Candidate.rank)
-    for other in passing:
-        if other is best or other.standing() != best.standing() or other.trust != best.trust:
-            continue
-        if checks.differing_rows(best.tuples, other.tuples).size:
-            differ = checks.difference_problem(best.tuples, other.tuples)
-            raise DatasetError(
-                f"{folder}: cannot repair: {best.source} and {other.source} both pass every check but "
-                f"{differ}, so neither can be chosen; restore one file from a backup or re-record the dataset"
-            )
-    return best
+    peers = [c for c in passing if c.standing() == best.standing() and c.trust == best.trust]
+    rivals = [c for c in peers if c is not best and checks.differing_rows(best.tuples, c.tuples).size]
+    if not rivals:
+        return best
+    rows = np.unique(np.concatenate([checks.differing_rows(best.tuples, c.tuples) for c in rivals]))
+    lawful = [
+        c
+        for c in (best, *rivals)
+        if not checks.dynamics_problem(c.tuples, m.task, rows[rows < len(c.tuples)])
+    ]
+    if len(lawful) == 1:
+        return lawful[0]  # the only copy whose differing rows follow the physics
+    differ = checks.difference_problem(best.tuples, rivals[0].tuples)
+    follow = "both follow" if lawful else "neither follows"
+    raise DatasetError(
+        f"{folder}: cannot repair: {best.source} and {rivals[0].source} both pass every check but {differ}, "
+        f"and {follow} the task's dynamics there, so neither can be chosen; restore one file from a backup "
+        "or re-record the dataset"
+    )
 
 
 def repair(path: Path) -> tuple[Manifest, str]:

@@ -225,21 +225,46 @@ def test_repair_never_blesses_the_bad_copy(
     assert cli.main(["verify", str(ds)]) == 0
 
 
-def test_two_copies_that_pass_but_disagree_are_never_chosen_between(
+def test_two_copies_that_pass_but_disagree_are_told_apart_by_the_dynamics(
     capsys: pytest.CaptureFixture[str], copy: Callable[[str], Path]
 ) -> None:
+    """x moved within its range (and the chain kept): every check passes; only the physics shows which copy
+    was altered, since the changed next_state no longer follows from its state and action."""
     ds = copy("goal")
+    good = open_dataset(ds).arrays()
     corrupt(ds, IN_RANGE, ("parquet",))
-    files = {name: sha256(ds / name) for name in ("tuples.parquet", "tuples.mcap")}
     err = fails(capsys, "verify", ds)
     assert IN_RANGE.message in err
-    err = fails(capsys, "verify", "--repair", ds)
-    assert "both pass every check but they differ at episode 0 step 16, episode 0 step 17" in err
+    mcap = sha256(ds / "tuples.mcap")
     err = fails(capsys, "convert", ds, "--to", "mcap")
     assert "both pass the checks but they differ at episode 0 step 16" in err and "timbrel verify" in err
-    assert {name: sha256(ds / name) for name in files} == files
+    assert sha256(ds / "tuples.mcap") == mcap
     # Documented limit: an open reads one format, so it cannot see what only the other copy shows.
     assert cli.main(["inspect", str(ds)]) == 0
+    assert cli.main(["verify", "--repair", str(ds)]) == 0
+    assert "kept 3 episodes from mcap tuples.mcap" in capsys.readouterr().out
+    assert all(open_dataset(ds).arrays(format=f).equals(good) for f in STORAGES)
+
+
+def _swap_episodes(t: TupleArrays) -> TupleArrays:
+    """Episodes 0 and 1 of `random2d` (500 steps each) in the other order: both orders are lawful."""
+    swapped = TupleArrays.concat([t.slice(500, 1000), t.slice(0, 500)], t.n_dims)
+    return replace(swapped, episode=t.episode.copy())
+
+
+def test_two_lawful_copies_that_disagree_are_never_chosen_between(
+    capsys: pytest.CaptureFixture[str], copy: Callable[[str], Path]
+) -> None:
+    ds = copy("random2d")
+    write_copy(ds, "parquet", _swap_episodes(open_dataset(ds).arrays().copy()))
+    files = {name: sha256(ds / name) for name in ("tuples.parquet", "tuples.mcap")}
+    assert "they differ at episode 0 step 0, episode 0 step 1, episode 0 step 2 and" in fails(
+        capsys, "verify", ds
+    )
+    err = fails(capsys, "verify", "--repair", ds)
+    assert "both pass every check but they differ at episode 0 step 0" in err
+    assert "both follow the task's dynamics there, so neither can be chosen" in err
+    assert {name: sha256(ds / name) for name in files} == files
 
 
 def _task(name: str) -> Callable[[dict], None]:
