@@ -41,8 +41,8 @@ def _first(bad: np.ndarray) -> int | None:
 
 def range_problem(t: TupleArrays, task: TaskSpec) -> str:
     """Actions out of the task's indices, states or next states outside a variable's range."""
-    bad = _first((t.action < 0) | (t.action >= task.n_actions))
-    if bad is not None:
+    if len(t) and (int(t.action.min()) < 0 or int(t.action.max()) >= task.n_actions):
+        bad = int(np.argmax((t.action < 0) | (t.action >= task.n_actions)))
         return (
             f"action {int(t.action[bad])} is not an action of task {task.id} "
             f"(0..{task.n_actions - 1}) at {at_row(t, bad)}"
@@ -50,7 +50,7 @@ def range_problem(t: TupleArrays, task: TaskSpec) -> str:
     for name in ("state", "next_state"):
         values = getattr(t, name)
         for column, v in enumerate(task.variables):
-            col = values[:, column]  # per column: NumPy's min(axis=0) of a narrow array is 100x slower
+            col = values[:, column]  # by column: NumPy reduces or broadcasts over a narrow axis 100x slower
             if not len(col) or (col.min() >= v.low and col.max() <= v.high):
                 continue
             row = int(np.argmax((col < v.low) | (col > v.high)))
@@ -80,16 +80,13 @@ def goal_reached(next_state: np.ndarray, task: TaskSpec) -> np.ndarray:
 def ending_problem(t: TupleArrays, task: TaskSpec) -> str:
     """Episodes longer than the step limit, truncated before it, terminated off the goal or not at it."""
     limit = task.max_episode_steps
-    checks = (
-        (t.step >= limit, f"step beyond task {task.id}'s {limit}-step limit"),
-        (t.truncated & (t.step != limit - 1), f"truncated before task {task.id}'s {limit}-step limit"),
-    )
-    for bad, what in checks:
-        row = _first(bad)
-        if row is not None:
-            return f"{what} at {at_row(t, row)}"
-    reached = goal_reached(t.next_state, task)
-    row = _first(t.terminated != reached)
+    if len(t) and int(t.step.max()) >= limit:
+        row = int(np.argmax(t.step >= limit))
+        return f"step beyond task {task.id}'s {limit}-step limit at {at_row(t, row)}"
+    early = _first(t.truncated & (t.step != limit - 1))
+    if early is not None:
+        return f"truncated before task {task.id}'s {limit}-step limit at {at_row(t, early)}"
+    row = _first(t.terminated != goal_reached(t.next_state, task))
     if row is None:
         return ""
     goal = " and ".join(f"{n} >= {v}" for n, v in task.goal or ()) or "none"
