@@ -81,8 +81,8 @@ def ending_problem(t: TupleArrays, task: TaskSpec) -> str:
     """Episodes longer than the step limit, truncated before it, terminated off the goal or not at it."""
     limit = task.max_episode_steps
     if len(t) and int(t.step.max()) >= limit:
-        row = int(np.argmax(t.step >= limit))
-        return f"step beyond task {task.id}'s {limit}-step limit at {at_row(t, row)}"
+        beyond = int(np.argmax(t.step >= limit))
+        return f"step beyond task {task.id}'s {limit}-step limit at {at_row(t, beyond)}"
     early = _first(t.truncated & (t.step != limit - 1))
     if early is not None:
         return f"truncated before task {task.id}'s {limit}-step limit at {at_row(t, early)}"

@@ -8,6 +8,10 @@ through the file system changes mtime and ctime (ctime cannot be set back,
 not even by `touch`), and a replaced file has another inode, so a changed
 file is hashed again; `timbrel verify` always hashes (`rehash=True`).
 
+The content checks of a whole read (`checks.py`) are remembered the same way,
+with what they were checked against (task, agent, counts), so that reading an
+unchanged, already checked file again costs neither a hash nor a check.
+
 Limits, as with git's index: a change the stamp cannot show (bit rot on the
 disk, a raw device write) is found only by `timbrel verify`. And a file
 changed less than `RACY_NS` before it was hashed is not remembered, since a
@@ -18,6 +22,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Hashable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -73,6 +78,28 @@ def is_remembered(path: Path, expected: str) -> bool:
     return _VERIFIED.get(path.absolute()) == (FileStamp.of(path), expected)
 
 
+_CHECKED: dict[Path, tuple[FileStamp, str, Hashable]] = {}
+"""Absolute path -> (stamp, SHA-256, what) of the last file version whose tuples passed the content checks
+against `what` (the manifest facts they were checked against)."""
+
+
+def remember_checked(path: Path, expected: str, what: Hashable) -> None:
+    """Remember that this version of `path` passed the content checks against `what`; only a version whose
+    checksum is remembered counts (so the same limits hold)."""
+    if is_remembered(path, expected):
+        _CHECKED[path.absolute()] = (FileStamp.of(path), expected, what)
+
+
+def was_checked(path: Path, expected: str, what: Hashable) -> bool:
+    """Whether this version of `path` passed the content checks against `what` in this process."""
+    return is_remembered(path, expected) and _CHECKED.get(path.absolute()) == (
+        FileStamp.of(path),
+        expected,
+        what,
+    )
+
+
 def forget() -> None:
-    """Drop every remembered check (the next read of each file hashes it again)."""
+    """Drop every remembered check (the next read of each file hashes and checks it again)."""
     _VERIFIED.clear()
+    _CHECKED.clear()

@@ -106,6 +106,8 @@ class Dataset:
         storage = get_storage(fmt)
         path = self._check_size(fmt)
         task = self.manifest.task
+        sha, facts = self.manifest.files[path.name].sha256, self._facts(fmt)
+        check = check and not (episodes is None and checksums.was_checked(path, sha, facts))
         if check:
             counts = self.manifest.counts if self.manifest.complete else None
             self._refuse(path, checks.meta_problem(storage.meta(path), self.manifest, counts))
@@ -117,6 +119,8 @@ class Dataset:
             )
         if check:
             self._refuse(path, self._content_problem(t, episodes is None))
+            if episodes is None:
+                checksums.remember_checked(path, sha, facts)
         if action is not None:
             if not 0 <= action < task.n_actions:
                 raise DatasetError(f"no action {action}: task {task.id} has actions 0..{task.n_actions - 1}")
@@ -139,6 +143,11 @@ class Dataset:
                 return read()
             finally:
                 checked.result()
+
+    def _facts(self, fmt: str) -> tuple[object, ...]:
+        """What a file's content checks depend on (a read against another manifest checks it again)."""
+        m = self.manifest
+        return (fmt, m.task, m.agent, m.complete, m.episode_lengths, m.episode_goals)
 
     def _content_problem(self, t: TupleArrays, whole: bool) -> str:
         task = self.manifest.task

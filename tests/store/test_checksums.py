@@ -92,3 +92,23 @@ def test_verify_hashes_even_what_this_process_remembers(
     checksums._VERIFIED[path.absolute()] = (FileStamp.of(path), sha)  # as if the stamp had not moved
     assert cli.main(["verify", str(ds)]) == 2
     assert f"{path}: checksum mismatch" in capsys.readouterr().err
+
+
+def test_content_checks_are_remembered_with_the_checksum_and_redone_for_another_manifest(
+    copy: Callable[[str], Path], monkeypatch: pytest.MonkeyPatch, settled: None
+) -> None:
+    from dataclasses import replace
+
+    from pipeline.store import checks
+
+    folder = copy("goal")
+    ds = open_dataset(folder)
+    ds.arrays()  # hashed and checked
+    calls: list[object] = []
+    with monkeypatch.context() as m:
+        m.setattr(checks, "tuples_problem", lambda *a: calls.append(a) or ("", None))
+        assert open_dataset(folder).arrays().equals(ds.arrays())
+        assert calls == []  # this file version already passed against this manifest
+    relabeled = replace(ds, manifest=replace(ds.manifest, agent="random"))
+    with pytest.raises(DatasetError, match="recorded by agent bang-bang"):
+        relabeled.arrays()  # checked again: another manifest
