@@ -61,7 +61,10 @@ def _candidate(folder: Path, m: Manifest, fmt: str, name: str, trust: int) -> _C
     storage = get_storage(fmt)
     path = folder / name
     t = storage.recover(path, m.task)
-    problem = checks.copy_problem(t, storage.meta(path), m, against_manifest=False)
+    try:
+        problem = checks.copy_problem(t, storage.meta(path), m, against_manifest=False)
+    except DatasetError as exc:  # its metadata does not parse
+        problem = str(exc)
     _, index = structure_problem(t)
     counts_match = m.complete and index is not None and not checks.counts_problem(index, m)
     return _Candidate(f"{fmt} {name}", t, trust, problem, counts_match)

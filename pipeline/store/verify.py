@@ -43,9 +43,10 @@ def _check_format(ds: Dataset, fmt: str) -> tuple[Check, TupleArrays | None]:
     what = f"{fmt}: checksum, schema, episodes, ranges, goals, metadata"
     try:
         t = ds.arrays(format=fmt, check=False)  # checked here, to name every problem with its fix
+        meta = get_storage(fmt).meta(path)
     except DatasetError as exc:
         return Check(what, str(exc)), None
-    problem = checks.copy_problem(t, get_storage(fmt).meta(path), m)
+    problem = checks.copy_problem(t, meta, m)
     if problem:
         return Check(what, f"{path}: {problem}; run timbrel verify --repair {ds.path}"), None
     return Check(f"{what} ({m.episodes} episodes, {len(t)} tuples)"), t

@@ -425,3 +425,25 @@ def test_inspect_names_a_second_file_whose_metadata_disagrees(
     corrupt(ds, c, ("mcap",))
     err = fails(capsys, "inspect", ds)
     assert str(ds / "tuples.mcap") in err and c.message in err and "timbrel verify" in err
+
+
+def test_a_file_whose_own_metadata_does_not_parse(
+    capsys: pytest.CaptureFixture[str], copy: Callable[[str], Path]
+) -> None:
+    import pyarrow.parquet as pq
+
+    ds = copy("goal")
+    good = open_dataset(ds).arrays()
+    path = ds / "tuples.parquet"
+    table = pq.read_table(path)
+    pq.write_table(table.replace_schema_metadata({"timbrel.task": "{not json"}), path)
+    m = read_manifest(ds)
+    files = {
+        **m.files,
+        path.name: replace(m.files[path.name], bytes=path.stat().st_size, sha256=sha256(path)),
+    }
+    write_manifest(ds, replace(m, files=files))
+    assert "its timbrel metadata does not parse" in fails(capsys, "verify", ds)
+    assert "its timbrel metadata does not parse" in fails(capsys, "inspect", ds)
+    assert cli.main(["verify", "--repair", str(ds)]) == 0
+    assert all(open_dataset(ds).arrays(format=f).equals(good) for f in STORAGES)
