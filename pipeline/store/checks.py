@@ -39,22 +39,50 @@ def _first(bad: np.ndarray) -> int | None:
     return int(np.argmax(bad.any(axis=1) if bad.ndim == 2 else bad))
 
 
-def range_problem(t: TupleArrays, task: TaskSpec) -> str:
-    """Actions out of the task's indices, states or next states outside a variable's range."""
+def _column_bounds(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column min and max of an (n, d) array, one pass each: the rows are folded into blocks 4096 wide,
+    since NumPy reduces over a narrow axis (or a strided column) several times slower."""
+    n, d = values.shape
+    k = max(1, 4096 // d)
+    body = n - n % k
+    parts = [values[body:]] if body < n else []
+    if body:
+        blocks = values[:body].reshape(-1, k * d)
+        parts += [blocks.min(axis=0).reshape(k, d), blocks.max(axis=0).reshape(k, d)]
+    stacked = np.concatenate(parts)
+    return stacked.min(axis=0), stacked.max(axis=0)
+
+
+def _outside(values: np.ndarray, task: TaskSpec) -> tuple[int, int] | None:
+    """(row, column) of a value outside its variable's range (the first row of the first such column)."""
+    if not len(values):
+        return None
+    low, high = _column_bounds(values)
+    for column, v in enumerate(task.variables):
+        if low[column] < v.low or high[column] > v.high:
+            col = values[:, column]
+            return int(np.argmax((col < v.low) | (col > v.high))), column
+    return None
+
+
+def range_problem(t: TupleArrays, task: TaskSpec, ends: np.ndarray | None = None) -> str:
+    """Actions out of the task's indices, states or next states outside a variable's range.
+
+    With `ends` (the last row of every episode, once the chain `next_state` = next `state` holds), only
+    those rows' next states are looked at: every other next state is a state already checked.
+    """
     if len(t) and (int(t.action.min()) < 0 or int(t.action.max()) >= task.n_actions):
         bad = int(np.argmax((t.action < 0) | (t.action >= task.n_actions)))
         return (
             f"action {int(t.action[bad])} is not an action of task {task.id} "
             f"(0..{task.n_actions - 1}) at {at_row(t, bad)}"
         )
-    for name in ("state", "next_state"):
-        values = getattr(t, name)
-        for column, v in enumerate(task.variables):
-            col = values[:, column]  # by column: NumPy reduces or broadcasts over a narrow axis 100x slower
-            if not len(col) or (col.min() >= v.low and col.max() <= v.high):
-                continue
-            row = int(np.argmax((col < v.low) | (col > v.high)))
-            value = float(col[row])
+    next_states = t.next_state if ends is None else t.next_state[ends]
+    for name, values, where in (("state", t.state, None), ("next_state", next_states, ends)):
+        found = _outside(values, task)
+        if found is not None:
+            row = found[0] if where is None else int(where[found[0]])
+            v, value = task.variables[found[1]], float(values[found])
             return f"{name} {v.name} = {value!r} is outside its range [{v.low}, {v.high}] at {at_row(t, row)}"
     return ""
 
@@ -95,9 +123,10 @@ def ending_problem(t: TupleArrays, task: TaskSpec) -> str:
     return f"next_state reaches the goal ({goal}) but the episode is not terminated at {at_row(t, row)}"
 
 
-def values_problem(t: TupleArrays, task: TaskSpec) -> str:
-    """The checks that hold for any subset of rows: finite, actions, ranges, rewards."""
-    return finite_problem(t) or range_problem(t, task) or reward_problem(t, task)
+def values_problem(t: TupleArrays, task: TaskSpec, ends: np.ndarray | None = None) -> str:
+    """The checks that hold for any subset of rows: finite, actions, ranges, rewards (`ends`: see
+    `range_problem`)."""
+    return finite_problem(t) or range_problem(t, task, ends) or reward_problem(t, task)
 
 
 def tuples_problem(t: TupleArrays, task: TaskSpec) -> tuple[str, EpisodeIndex | None]:
@@ -105,7 +134,10 @@ def tuples_problem(t: TupleArrays, task: TaskSpec) -> tuple[str, EpisodeIndex | 
     if t.n_dims != task.n_dims:
         return f"states have {t.n_dims} values, task {task.id} has {task.n_dims} variables", None
     problem, index = structure_problem(t)
-    return problem or values_problem(t, task) or ending_problem(t, task), index
+    if problem or index is None:
+        return problem, index
+    ends = index.first_row + index.length - 1
+    return values_problem(t, task, ends) or ending_problem(t, task), index
 
 
 DYNAMICS_ATOL = 1e-9
