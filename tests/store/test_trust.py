@@ -26,6 +26,7 @@ from pipeline.store.storage import FileInfo
 from pipeline.store.writer import manifest_summary
 from pipeline.tasks import get_spec
 
+from .conftest import timbrel
 from .test_bad_input import fails
 
 
@@ -447,3 +448,12 @@ def test_a_file_whose_own_metadata_does_not_parse(
     assert "its timbrel metadata does not parse" in fails(capsys, "inspect", ds)
     assert cli.main(["verify", "--repair", str(ds)]) == 0
     assert all(open_dataset(ds).arrays(format=f).equals(good) for f in STORAGES)
+
+
+def test_a_meaning_error_from_a_real_subprocess(copy: Callable[[str], Path]) -> None:
+    ds = copy("goal")
+    corrupt(ds, TUPLE_CORRUPTIONS[0], ("parquet",))
+    out = timbrel("inspect", ds)
+    assert out.returncode == 2 and "Traceback" not in out.stderr and out.stderr.strip().count("\n") == 0
+    assert f"{ds / 'tuples.parquet'}: state x = 5.0 is outside its range" in out.stderr
+    assert f"run timbrel verify {ds}" in out.stderr
