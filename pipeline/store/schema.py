@@ -303,4 +303,7 @@ def as_episodes(t: TupleArrays, first_episode: int, where: Path) -> tuple[TupleA
         ids = np.arange(first_episode, first_episode + len(lengths), dtype=np.int32)
         cols["episode"] = np.repeat(ids, lengths)
     out = TupleArrays(**cols)
-    return out, check_structure(out, where, first_episode=first_episode)
+    problem, index = structure_problem(out, first_episode)
+    if problem or index is None:
+        raise DatasetError(f"{where}: not written, the episodes are broken: {problem}")
+    return out, index

@@ -457,3 +457,35 @@ def test_a_meaning_error_from_a_real_subprocess(copy: Callable[[str], Path]) -> 
     assert out.returncode == 2 and "Traceback" not in out.stderr and out.stderr.strip().count("\n") == 0
     assert f"{ds / 'tuples.parquet'}: state x = 5.0 is outside its range" in out.stderr
     assert f"run timbrel verify {ds}" in out.stderr
+
+
+WRITER_REFUSES = [c for c in TUPLE_CORRUPTIONS if c.dataset == "goal" and c.name in {
+    "state-out-of-range", "velocity-out-of-range", "next-state-out-of-range", "bad-action", "negative-action",
+    "wrong-reward", "truncated-early", "inf-reward",
+}]  # fmt: skip
+
+
+@pytest.mark.parametrize("c", WRITER_REFUSES, ids=lambda c: c.name)
+def test_the_writer_refuses_tuples_that_do_not_fit_their_task(
+    datasets: dict[str, Path], tmp_path: Path, c: Corruption
+) -> None:
+    from pipeline.store import DatasetError, DatasetWriter, RunInfo
+
+    source = open_dataset(datasets["goal"])
+    bad = c.change(source.arrays().copy())
+    run = RunInfo(source.manifest.task, "bang-bang", {}, 0)
+    with DatasetWriter(tmp_path / "ds", run) as w:
+        with pytest.raises(DatasetError, match="not written") as refused:
+            w.write_episodes(bad)
+        assert c.message.split(" where")[0] in str(refused.value)
+        w.write_episodes(source.arrays())  # nothing of the refused call was written
+    assert open_dataset(tmp_path / "ds").arrays().equals(source.arrays())
+
+
+def test_append_to_a_dataset_that_fails_the_checks_is_refused(
+    capsys: pytest.CaptureFixture[str], copy: Callable[[str], Path]
+) -> None:
+    ds = copy("random2d")
+    corrupt(ds, TUPLE_CORRUPTIONS[5], ("parquet",))  # bad action
+    err = fails(capsys, "record", "--episodes", "1", "--seed", "9", "--append", "--quiet", "--out", ds)
+    assert "action 7 is not an action of task mc2d-standard" in err and "run timbrel verify" in err
