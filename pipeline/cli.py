@@ -9,6 +9,7 @@ import os
 import signal
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from pipeline import cli_args, cli_store_args
 from pipeline.cli_errors import (
@@ -264,15 +265,13 @@ def cmd_import(args: argparse.Namespace) -> int:
     return 0
 
 
-def _source_folder(source: str | None, out: str) -> str | None:
+def _source_folder(source: str | Path | None, out: str | Path) -> Path | None:
     """`learn --source`: a folder as given; `minari:NAME` imported into OUT/minari-source first."""
     if source is None:
         return None
-    from pathlib import Path
-
     from pipeline.store.minari_import import source_folder
 
-    return str(source_folder(source, Path(out)))
+    return source_folder(str(source), Path(out))
 
 
 def build_parser() -> argparse.ArgumentParser:
