@@ -18,19 +18,40 @@ same values to the bit.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba as nb
 import numpy as np
 
+from pipeline.agents.rows import RowArrays
+
+
+class CompactRows(NamedTuple):
+    """Every action's rows laid out by state, so that a backup of x reads one contiguous block."""
+
+    row_idx: np.ndarray
+    """(N, A, W) successors other than x (stencil, then far entries)."""
+    row_p: np.ndarray
+    """(N, A, W) their probabilities."""
+    row_off: np.ndarray
+    """(N, A, W) stencil offset of an entry, -1 for far entries."""
+    row_n: np.ndarray
+    """(N, A) entries in use."""
+    pself: np.ndarray
+    """(N, A) P(x | x, a)."""
+    qrew: np.ndarray
+    """(N, A) R(x, a)."""
+    qknown: np.ndarray
+    """(N, A) bool: (x, a) is known."""
+
 
 @nb.njit(cache=True)
-def compact_rows(a, xs, P, far_idx, far_p, rew, known, nbr, center, rows) -> int:
-    """Write the compact lists of rows (x, a), x in xs (P etc.: action a's); 0, or the width needed.
-
-    `rows` = (row_idx, row_p, row_off (N, A, W), row_n, pself, qrew, qknown (N, A)), laid out by
-    state so that a backup of x reads one contiguous block; `row_off` is the stencil offset of an
-    entry, -1 for far entries.
-    """
-    row_idx, row_p, row_off, row_n, pself, qrew, qknown = rows
+def compact_rows(
+    a: int, xs: np.ndarray, dense: RowArrays, nbr: np.ndarray, center: int, rows: CompactRows
+) -> int:
+    """Write the compact rows (x, a), x in xs, from action a's `dense` rows; 0, or the width needed."""
+    P, far_idx, far_p = dense.P, dense.far_idx, dense.far_p
+    row_idx, row_p, row_off, row_n = rows.row_idx, rows.row_p, rows.row_off, rows.row_n
     width = row_idx.shape[2]
     most = 0
     for x in xs:
@@ -61,9 +82,9 @@ def compact_rows(a, xs, P, far_idx, far_p, rew, known, nbr, center, rows) -> int
             row_off[x, a, n] = -1
             n += 1
         row_n[x, a] = n
-        pself[x, a] = P[x, center]
-        qrew[x, a] = rew[x]
-        qknown[x, a] = known[x]
+        rows.pself[x, a] = P[x, center]
+        rows.qrew[x, a] = dense.rew[x]
+        rows.qknown[x, a] = dense.known[x]
     return 0
 
 
@@ -140,17 +161,3 @@ def empty_influence(n: int, width: int, n_actions: int) -> tuple[np.ndarray, ...
         np.zeros((n, width), dtype=np.int32), np.zeros(n, dtype=np.int64),
         np.full((n, width), -1, dtype=np.int16), np.zeros(1 + 2 * n, dtype=np.int64),
     )  # fmt: skip
-
-
-def pack_influence(rinfl: np.ndarray, neighbours: np.ndarray) -> tuple[np.ndarray, ...]:
-    """`empty_influence` filled from a dense `rinfl[y, o, a]` (+ a max column), as old checkpoints hold it."""
-    n, width, na1 = rinfl.shape
-    inf = empty_influence(n, width, na1 - 1)
-    inf_p, inf_x, inf_o, inf_n, inf_pos = inf[:5]
-    for y in range(n):
-        offsets = np.flatnonzero(rinfl[y, :, -1])
-        k = len(offsets)
-        inf_p[y, :k], inf_o[y, :k], inf_n[y] = rinfl[y, offsets, :-1], offsets, k
-        inf_x[y, :k] = neighbours[y, width - 1 - offsets]
-        inf_pos[y, offsets] = np.arange(k)
-    return inf

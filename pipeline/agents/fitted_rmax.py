@@ -52,12 +52,6 @@ class FittedRMaxAgent:
             self._dirty.append(np.flatnonzero(self.model.known.any(axis=0)))
             self.plan()
 
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        """Unpickle, also a checkpoint from before the per-episode `jumps` count existed."""
-        self.__dict__.update(state)
-        self._episode.setdefault("jumps", 0.0)
-        self.__dict__.setdefault("_converged", False)
-
     # --- Agent protocol -------------------------------------------------------
     def act(self, state: np.ndarray) -> int:
         """argmax_a Q(s, a) at the actual state (first index on ties)."""
@@ -99,7 +93,7 @@ class FittedRMaxAgent:
         self._dirty.clear()
         m, c = self.model, self.cfg
         backups, jumps = plan_with_jumps(
-            self.V, self.C, seeds.astype(np.int64), m.mdp(), m.grid.center, c.v_max, c.value_floor,
+            self.V, self.C, seeds.astype(np.int64), m.mdp(), c.v_max, c.value_floor,
             c.residual, c.max_backups, int(c.jump_sweeps * m.grid.size * self.task.n_actions),
             not self._converged,
         )  # fmt: skip
@@ -113,7 +107,7 @@ class FittedRMaxAgent:
     def residual(self) -> float:
         """The current Bellman residual of V on the model (for tests and checks)."""
         m, c = self.model, self.cfg
-        return float(bellman_residual(self.V, m.mdp(), m.grid.center, c.v_max, c.value_floor))
+        return float(bellman_residual(self.V, m.mdp(), c.v_max, c.value_floor))
 
     def plan_naive(self, max_sweeps: int = 100_000) -> int:
         """The naive learner's step: rebuild every row, full value iteration from the current V.
@@ -123,10 +117,8 @@ class FittedRMaxAgent:
         m, c = self.model, self.cfg
         m.rebuild_from_scratch()
         self._converged = False  # V and C change everywhere: the next call scans all states
-        sweeps = value_iteration(
-            self.V, m.mdp(), m.grid.center, c.v_max, c.value_floor, c.residual, max_sweeps
-        )
-        exact_sums(np.arange(m.grid.size), self.V, self.C, m.mdp(), m.grid.center)  # V changed everywhere
+        sweeps = value_iteration(self.V, m.mdp(), c.v_max, c.value_floor, c.residual, max_sweeps)
+        exact_sums(np.arange(m.grid.size), self.V, self.C, m.mdp())  # V changed everywhere
         return int(sweeps * m.grid.size * self.task.n_actions)
 
     def plan_from_scratch(self, theta: float | None = None, max_sweeps: int = 100_000) -> np.ndarray:
@@ -138,7 +130,6 @@ class FittedRMaxAgent:
         value_iteration(
             V,
             m.mdp(),
-            m.grid.center,
             c.v_max,
             c.value_floor,
             c.residual if theta is None else theta,

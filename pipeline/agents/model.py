@@ -15,8 +15,6 @@ data never change) and drop out by themselves as own weight grows.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numba as nb
 import numpy as np
 
@@ -24,16 +22,25 @@ from pipeline.agents import farindex
 from pipeline.agents.averager import insert_instance, nearest_first, weight
 from pipeline.agents.buckets import BucketIndex, bucket_nearest_first
 from pipeline.agents.compact import (
+    CompactRows,
     compact_rows,
     empty_influence,
-    pack_influence,
     prune_influence,
     update_influence,
 )
 from pipeline.agents.grid import StateGrid, interpolate
 from pipeline.agents.instances import InstanceSource
+from pipeline.agents.planner import PlannerModel
 from pipeline.agents.rmax_config import FittedRMaxConfig
-from pipeline.agents.rows import build_rows, with_source
+from pipeline.agents.rows import (
+    Included,
+    InstanceArrays,
+    RowArrays,
+    RowGrid,
+    RowParams,
+    build_rows,
+    with_source,
+)
 from pipeline.tasks.spec import TaskSpec
 
 
@@ -48,13 +55,6 @@ class _Instances:
         self.term = np.zeros(64, dtype=np.bool_)
         self.cells = BUCKET_CELLS.get(dims, 4)
         self.index = BucketIndex(dims, self.cells)
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        """Unpickle, also a checkpoint from before the index could split cells (plain lists then)."""
-        self.__dict__.update(state)
-        if "index" not in state:
-            del self.__dict__["head"], self.__dict__["next"]
-            self.index = BucketIndex.of(self.state, self.n, self.cells)
 
     def append(self, s: np.ndarray, delta: np.ndarray, r: float, term: bool) -> int:
         if self.n == len(self.reward):
@@ -81,6 +81,8 @@ class FittedModel:
         self.task, self.cfg, self.source = task, cfg, source
         self._low, self._span = task.low, task.high - task.low
         self.grid = StateGrid(cfg.points(task))
+        g = self.grid
+        self._grid = RowGrid(g.states, g.index, g.points, g.strides)
         n, na, k = self.grid.size, task.n_actions, cfg.max_included
         self.b2 = cfg.breadth**2
         self.data = [_Instances(task.n_dims) for _ in range(na)]
@@ -123,16 +125,6 @@ class FittedModel:
             for a in range(na):
                 self._rebuild(a, np.arange(n, dtype=np.int64))
 
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        """Unpickle, also a checkpoint from before the predecessor lists (a dense `rinfl` then) or
-        before source rounds (one instance at a time then)."""
-        self.__dict__.update(state)
-        self.__dict__.setdefault("src_round", np.ones(self.task.n_actions, dtype=np.int64))
-        if "rinfl" in state:
-            rinfl = self.__dict__.pop("rinfl")
-            inf = pack_influence(rinfl, self.grid.neighbours)
-            self.inf_p, self.inf_x, self.inf_o, self.inf_n, self.inf_pos, self._dirty = inf
-
     # --- learning ------------------------------------------------------------
     def add(
         self, state: np.ndarray, action: int, reward: float, next_state: np.ndarray, term: bool
@@ -155,39 +147,40 @@ class FittedModel:
         self._replan[xs] = False
         na = self.task.n_actions
         farindex.remove(xs, a, na, self.far_idx[a], self.rev_code, self.rev_p, self.rev_n)
-        while True:
-            full = build_rows(
-                xs, self.grid.states, self.grid.index, self.grid.points, self.grid.strides,
-                self.lst_idx[a], self.cnt[a], self.wsum[a],
-                d.state, d.delta, d.reward, d.term,
-                (self.src_cnt[a], self.src_state[a], self.src_delta[a], self.src_reward[a], self.src_term[a]),
-                self.b2, self.cfg.threshold, self.cfg.max_source_instances, self.src_round[a],
-                self.P[a], self.far_idx[a], self.far_p[a], self.pterm[a], self.rew[a], self.known[a],
-                self.nsrc[a], self._replan,
-            )  # fmt: skip
-            if full < 0:
-                break
+        lists = Included(self.lst_idx[a], self.cnt[a], self.wsum[a])
+        own = InstanceArrays(d.state, d.delta, d.reward, d.term)
+        src = InstanceArrays(self.src_state[a], self.src_delta[a], self.src_reward[a], self.src_term[a])
+        c = self.cfg
+        params = RowParams(self.b2, c.threshold, c.max_source_instances, int(self.src_round[a]))
+        while (
+            build_rows(xs, self._grid, lists, own, self.src_cnt[a], src, params, self._dense(a), self._replan)
+            >= 0
+        ):
             self.far_idx, self.far_p = _grow(self.far_idx, -1), _grow(self.far_p, 0.0)
         while (need := farindex.add(xs, a, na, self.far_idx[a], self.far_p[a], *self._rev())) > 0:
             grow = max(need, 2 * self.rev_code.shape[1]) - self.rev_code.shape[1]
             self.rev_code = np.pad(self.rev_code, ((0, 0), (0, grow)))
             self.rev_p = np.pad(self.rev_p, ((0, 0), (0, grow)))
         changed = xs[self._replan[xs]]
-        rows = (self.row_idx, self.row_p, self.row_off, self.row_n)
-        update_influence(changed, a, *rows, *self._influence(), True)
+        update_influence(changed, a, *self._rows()[:4], *self._influence(), True)
         self._compact(a, xs)
-        rows = (self.row_idx, self.row_p, self.row_off, self.row_n)
-        update_influence(changed, a, *rows, *self._influence(), False)
+        update_influence(changed, a, *self._rows()[:4], *self._influence(), False)
         prune_influence(*self._influence())
         return changed
 
+    def _dense(self, a: int) -> RowArrays:
+        return RowArrays(
+            self.P[a], self.far_idx[a], self.far_p[a], self.pterm[a], self.rew[a], self.known[a], self.nsrc[a]
+        )
+
+    def _rows(self) -> CompactRows:
+        return CompactRows(
+            self.row_idx, self.row_p, self.row_off, self.row_n, self.pself, self.qrew, self.qknown
+        )
+
     def _compact(self, a: int, xs: np.ndarray) -> None:
         g = self.grid
-        while need := compact_rows(
-            a, xs, self.P[a], self.far_idx[a], self.far_p[a], self.rew[a], self.known[a], g.neighbours,
-            g.center,
-            (self.row_idx, self.row_p, self.row_off, self.row_n, self.pself, self.qrew, self.qknown),
-        ):  # fmt: skip
+        while need := compact_rows(a, xs, self._dense(a), g.neighbours, g.center, self._rows()):
             grow = max(need, 2 * self.row_idx.shape[2]) - self.row_idx.shape[2]
             self.row_idx = np.pad(self.row_idx, ((0, 0), (0, 0), (0, grow)))
             self.row_p = np.pad(self.row_p, ((0, 0), (0, 0), (0, grow)))
@@ -199,10 +192,10 @@ class FittedModel:
     def _rev(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self.rev_code, self.rev_p, self.rev_n
 
-    def mdp(self) -> tuple[np.ndarray, ...]:
+    def mdp(self) -> PlannerModel:
         """The arrays the planner reads (see `planner.py`)."""
-        return (
-            self.grid.neighbours, self.row_idx, self.row_p, self.row_n, self.pself, self.qrew, self.qknown,
+        return PlannerModel(
+            self.row_idx, self.row_p, self.row_n, self.pself, self.qrew, self.qknown,
             self.inf_p, self.inf_x, self.inf_n, self.rev_code, self.rev_p, self.rev_n,
         )  # fmt: skip
 

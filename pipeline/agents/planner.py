@@ -17,9 +17,8 @@ reverse index, `farindex.py`), and x is queued if its Bellman residual
 budget. Rows that changed have their sums recomputed exactly first. When the
 queue is empty every Bellman residual is at most the budget.
 
-`mdp` below is the tuple `(nbr, row_idx, row_p, row_n, pself, rew, known,
-inf_p, inf_x, inf_n, rev_code, rev_p, rev_n)` built by `FittedModel.mdp()`
-(`compact.py`).
+`mdp` below is a `PlannerModel`, the model's compact rows and reverse
+indexes as `FittedModel.mdp()` holds them (`compact.py`, `farindex.py`).
 
 Where exits are rare, V converges slowly: undiscounted, a region that leaves
 with probability p per step is worth about -1/p, and plain backups approach
@@ -35,38 +34,67 @@ states would make that system singular; there it quits at the floor instead
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba as nb
 import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
 
+class PlannerModel(NamedTuple):
+    """The arrays the planner reads, named as `FittedModel` names them."""
+
+    row_idx: np.ndarray
+    """(N, A, W) successors of row (x, a) other than x: stencil and far entries."""
+    row_p: np.ndarray
+    """(N, A, W) their probabilities."""
+    row_n: np.ndarray
+    """(N, A) entries in use."""
+    pself: np.ndarray
+    """(N, A) P(x | x, a), the self-loop the backup solves exactly."""
+    qrew: np.ndarray
+    """(N, A) R(x, a)."""
+    qknown: np.ndarray
+    """(N, A) bool: (x, a) is known (else worth V_max)."""
+    inf_p: np.ndarray
+    """(N, W3, A) P(y | x, a) of y's stencil predecessors x (`compact.py`)."""
+    inf_x: np.ndarray
+    """(N, W3) those predecessors."""
+    inf_n: np.ndarray
+    """(N,) predecessors listed."""
+    rev_code: np.ndarray
+    """(N, F) far predecessors of y as `x * A + a` (`farindex.py`)."""
+    rev_p: np.ndarray
+    """(N, F) their probabilities."""
+    rev_n: np.ndarray
+    """(N,) far predecessors listed."""
+
+
 @nb.njit(cache=True)
-def _q_parts(x: int, a: int, V: np.ndarray, mdp: tuple, center: int) -> tuple[float, float]:
+def _q_parts(x: int, a: int, V: np.ndarray, mdp: PlannerModel) -> tuple[float, float]:
     """(c, p_self) of row (x, a): Q = c + p_self * V(x)."""
-    row_idx, row_p, row_n, pself, rew = mdp[1], mdp[2], mdp[3], mdp[4], mdp[5]
-    c = rew[x, a]
+    row_idx, row_p, row_n = mdp.row_idx, mdp.row_p, mdp.row_n
+    c = mdp.qrew[x, a]
     for j in range(row_n[x, a]):
         c += row_p[x, a, j] * V[row_idx[x, a, j]]
-    return c, pself[x, a]
+    return c, mdp.pself[x, a]
 
 
 @nb.njit(cache=True)
-def local_value(
-    x: int, V: np.ndarray, mdp: tuple, center: int, v_max: float, floor: float
-) -> tuple[float, int]:
+def local_value(x: int, V: np.ndarray, mdp: PlannerModel, v_max: float, floor: float) -> tuple[float, int]:
     """The value of x that zeroes its own Bellman residual (self-loops solved exactly), and its argmax.
 
     The argmax is -1 when the floor binds.
     """
-    known = mdp[6]
+    known = mdp.qknown
     best = floor
     arg = -1
     for a in range(known.shape[1]):
         if not known[x, a]:
             val = v_max
         else:
-            c, ps = _q_parts(x, a, V, mdp, center)
+            c, ps = _q_parts(x, a, V, mdp)
             val = c / (1.0 - ps) if ps < 1.0 - 1e-12 else (floor if c < 0 else v_max)
         if val > best:
             best, arg = val, a
@@ -74,24 +102,24 @@ def local_value(
 
 
 @nb.njit(cache=True)
-def plain_value(x: int, V: np.ndarray, mdp: tuple, center: int, v_max: float, floor: float) -> float:
+def plain_value(x: int, V: np.ndarray, mdp: PlannerModel, v_max: float, floor: float) -> float:
     """(BV)(x) with the plain Bellman operator."""
-    known = mdp[6]
+    known = mdp.qknown
     best = floor
     for a in range(known.shape[1]):
         if not known[x, a]:
             q = v_max
         else:
-            c, ps = _q_parts(x, a, V, mdp, center)
+            c, ps = _q_parts(x, a, V, mdp)
             q = c + ps * V[x]
         best = max(best, q)
     return best
 
 
 @nb.njit(cache=True)
-def _gap_value(x: int, C: np.ndarray, mdp: tuple, v_max: float, floor: float) -> float:
+def _gap_value(x: int, C: np.ndarray, mdp: PlannerModel, v_max: float, floor: float) -> float:
     """v'(x) from the warm sums: max_a C[x, a] / (1 - p_a), V_max for unknown actions."""
-    pself, known = mdp[4], mdp[6]
+    pself, known = mdp.pself, mdp.qknown
     best = floor
     for a in range(C.shape[1]):
         if not known[x, a]:
@@ -105,9 +133,11 @@ def _gap_value(x: int, C: np.ndarray, mdp: tuple, v_max: float, floor: float) ->
 
 
 @nb.njit(cache=True)
-def _residual_at(x: int, V: np.ndarray, C: np.ndarray, mdp: tuple, v_max: float, floor: float) -> float:
+def _residual_at(
+    x: int, V: np.ndarray, C: np.ndarray, mdp: PlannerModel, v_max: float, floor: float
+) -> float:
     """|BV(x) - V(x)| from the warm sums: the plain Bellman residual of x."""
-    pself, known = mdp[4], mdp[6]
+    pself, known = mdp.pself, mdp.qknown
     best = floor
     for a in range(C.shape[1]):
         q = C[x, a] + pself[x, a] * V[x] if known[x, a] else v_max
@@ -116,11 +146,11 @@ def _residual_at(x: int, V: np.ndarray, C: np.ndarray, mdp: tuple, v_max: float,
 
 
 @nb.njit(cache=True)
-def exact_sums(xs: np.ndarray, V: np.ndarray, C: np.ndarray, mdp: tuple, center: int) -> None:
+def exact_sums(xs: np.ndarray, V: np.ndarray, C: np.ndarray, mdp: PlannerModel) -> None:
     """C[x, a] = R(x, a) + sum over successors other than x of P V, recomputed from the rows."""
     for x in xs:
         for a in range(C.shape[1]):
-            C[x, a] = _q_parts(x, a, V, mdp, center)[0]
+            C[x, a] = _q_parts(x, a, V, mdp)[0]
 
 
 @nb.njit(cache=True)
@@ -134,8 +164,7 @@ def plan_worklist(
     V: np.ndarray,
     C: np.ndarray,
     seeds: np.ndarray,
-    mdp: tuple,
-    center: int,
+    mdp: PlannerModel,
     v_max: float,
     floor: float,
     theta: float,
@@ -152,15 +181,15 @@ def plan_worklist(
     with the full scan. Two FIFO queues: gaps >= `hot` first, a queued state is never moved (cheap,
     roughly prioritized).
     """
-    inf_p, inf_x, inf_n = mdp[7], mdp[8], mdp[9]
-    rev_code, rev_p, rev_n = mdp[10], mdp[11], mdp[12]
+    inf_p, inf_x, inf_n = mdp.inf_p, mdp.inf_x, mdp.inf_n
+    rev_code, rev_p, rev_n = mdp.rev_code, mdp.rev_p, mdp.rev_n
     n_actions = C.shape[1]
     n = V.shape[0]
     queues = np.empty((2, n + 1), dtype=np.int64)
     heads = np.zeros(2, dtype=np.int64)
     tails = np.zeros(2, dtype=np.int64)
     inq = np.zeros(n, dtype=np.bool_)
-    exact_sums(seeds, V, C, mdp, center)
+    exact_sums(seeds, V, C, mdp)
     for i in range(n if scan_all else seeds.shape[0]):
         x = i if scan_all else seeds[i]
         gap = _residual_at(x, V, C, mdp, v_max, floor)
@@ -202,19 +231,18 @@ def plan_worklist(
 
 
 @nb.njit(cache=True)
-def bellman_residual(V: np.ndarray, mdp: tuple, center: int, v_max: float, floor: float) -> float:
+def bellman_residual(V: np.ndarray, mdp: PlannerModel, v_max: float, floor: float) -> float:
     """max_x |BV(x) - V(x)| with the plain Bellman operator (no self-loop elimination)."""
     worst = 0.0
     for x in range(V.shape[0]):
-        worst = max(worst, abs(plain_value(x, V, mdp, center, v_max, floor) - V[x]))
+        worst = max(worst, abs(plain_value(x, V, mdp, v_max, floor) - V[x]))
     return worst
 
 
 @nb.njit(cache=True)
 def value_iteration(
     V: np.ndarray,
-    mdp: tuple,
-    center: int,
+    mdp: PlannerModel,
     v_max: float,
     floor: float,
     theta: float,
@@ -223,22 +251,22 @@ def value_iteration(
     """Plain Gauss-Seidel sweeps over every state until the Bellman residual is <= theta; return sweeps."""
     for sweep in range(max_sweeps):
         for x in range(V.shape[0]):
-            V[x] = plain_value(x, V, mdp, center, v_max, floor)
-        if bellman_residual(V, mdp, center, v_max, floor) <= theta:
+            V[x] = plain_value(x, V, mdp, v_max, floor)
+        if bellman_residual(V, mdp, v_max, floor) <= theta:
             return sweep + 1
     return max_sweeps
 
 
 @nb.njit(cache=True)
-def no_exit_states(mdp: tuple, policy: np.ndarray, exit_mass: float = 1e-9) -> np.ndarray:
+def no_exit_states(mdp: PlannerModel, policy: np.ndarray, exit_mass: float = 1e-9) -> np.ndarray:
     """States from which the allowed actions can never reach an exit: a closed loop with no way out.
 
     `policy[x]` is the one action allowed at x, -1 for "x is an exit itself" (it quits), or -2 for
     every action. An exit is an unknown action (worth V_max) or a row with terminal mass. Backward
     breadth-first search from the exits over the reverse indexes `plan_worklist` propagates along.
     """
-    row_p, row_n, pself, known = mdp[2], mdp[3], mdp[4], mdp[6]
-    inf_p, inf_x, inf_n, rev_code, rev_n = mdp[7], mdp[8], mdp[9], mdp[10], mdp[12]
+    row_p, row_n, pself, known = mdp.row_p, mdp.row_n, mdp.pself, mdp.qknown
+    inf_p, inf_x, inf_n, rev_code, rev_n = mdp.inf_p, mdp.inf_x, mdp.inf_n, mdp.rev_code, mdp.rev_n
     n, n_actions = known.shape
     reach = np.zeros(n, dtype=np.bool_)
     queue = np.empty(n, dtype=np.int64)
@@ -276,24 +304,25 @@ def no_exit_states(mdp: tuple, policy: np.ndarray, exit_mass: float = 1e-9) -> n
 
 
 @nb.njit(cache=True)
-def greedy_policy(V: np.ndarray, mdp: tuple, center: int, v_max: float, floor: float) -> np.ndarray:
+def greedy_policy(V: np.ndarray, mdp: PlannerModel, v_max: float, floor: float) -> np.ndarray:
     """argmax_a of the local values at every state (-1 where the floor binds: the state quits)."""
     policy = np.empty(V.shape[0], dtype=np.int64)
     for x in range(V.shape[0]):
-        policy[x] = local_value(x, V, mdp, center, v_max, floor)[1]
+        policy[x] = local_value(x, V, mdp, v_max, floor)[1]
     return policy
 
 
 @nb.njit(cache=True)
 def policy_system(
-    policy: np.ndarray, mdp: tuple, v_max: float, floor: float
+    policy: np.ndarray, mdp: PlannerModel, v_max: float, floor: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(I - P_pi) V = R_pi for `policy` as COO triplets (rows, cols, values) and the right-hand side.
 
     A quitting state (-1) is worth the floor and a state whose action is unknown V_max: identity rows.
     The caller makes the policy proper first (states of a closed loop quit), so the system is regular.
     """
-    row_idx, row_p, row_n, pself, rew, known = mdp[1], mdp[2], mdp[3], mdp[4], mdp[5], mdp[6]
+    row_idx, row_p, row_n, pself = mdp.row_idx, mdp.row_p, mdp.row_n, mdp.pself
+    rew, known = mdp.qrew, mdp.qknown
     n = policy.shape[0]
     size = n
     for x in range(n):
@@ -324,8 +353,7 @@ def plan_with_jumps(
     V: np.ndarray,
     C: np.ndarray,
     seeds: np.ndarray,
-    mdp: tuple,
-    center: int,
+    mdp: PlannerModel,
     v_max: float,
     floor: float,
     theta: float,
@@ -340,22 +368,20 @@ def plan_with_jumps(
     backups = jumps = 0
     while True:
         budget = min(max(1, jump_backups), max_backups - backups)
-        done = plan_worklist(V, C, seeds, mdp, center, v_max, floor, theta, budget, 1.0, scan_all)
+        done = plan_worklist(V, C, seeds, mdp, v_max, floor, theta, budget, 1.0, scan_all)
         scan_all = True
         backups += done
         if done < budget or backups >= max_backups:
             return backups, jumps
-        jump_to_policy_value(V, C, mdp, center, v_max, floor)
+        jump_to_policy_value(V, C, mdp, v_max, floor)
         jumps += 1
         seeds = np.zeros(0, dtype=np.int64)
 
 
-def jump_to_policy_value(
-    V: np.ndarray, C: np.ndarray, mdp: tuple, center: int, v_max: float, floor: float
-) -> None:
+def jump_to_policy_value(V: np.ndarray, C: np.ndarray, mdp: PlannerModel, v_max: float, floor: float) -> None:
     """V <- the exact value of V's greedy policy, made proper (closed loops quit at the floor), floored;
     the warm sums C are recomputed."""
-    policy = greedy_policy(V, mdp, center, v_max, floor)
+    policy = greedy_policy(V, mdp, v_max, floor)
     policy[no_exit_states(mdp, policy)] = -1
     rows, cols, vals, rhs = policy_system(policy, mdp, v_max, floor)
     n = V.shape[0]
@@ -365,4 +391,4 @@ def jump_to_policy_value(
     if info != 0 or not np.all(np.isfinite(value)):
         value = scipy.sparse.linalg.spsolve(system.tocsc(), rhs)
     V[:] = np.clip(value, floor, v_max)
-    exact_sums(np.arange(n), V, C, mdp, center)
+    exact_sums(np.arange(n), V, C, mdp)

@@ -14,6 +14,8 @@ list overflows is reported (the caller raises a clear error).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba as nb
 import numpy as np
 
@@ -88,84 +90,135 @@ def with_source(
     return total, n_src
 
 
+class RowGrid(NamedTuple):
+    """The grid as the kernels read it (`StateGrid.arrays()`)."""
+
+    states: np.ndarray
+    """(N, k) scaled coordinates of the grid points."""
+    coords: np.ndarray
+    """(N, k) their integer coordinates."""
+    points: np.ndarray
+    """(k,) points per variable."""
+    strides: np.ndarray
+    """(k,) flat-index strides."""
+
+
+class Included(NamedTuple):
+    """One action's nearest-first lists per grid point (`averager.insert_instance`)."""
+
+    idx: np.ndarray
+    """(N, K) instance indices, nearest first."""
+    cnt: np.ndarray
+    """(N,) how many are included."""
+    wsum: np.ndarray
+    """(N,) their total weight."""
+
+
+class InstanceArrays(NamedTuple):
+    """Scaled instances: one action's own (n, ...), or the source ones cached per point (N, S, ...)."""
+
+    state: np.ndarray
+    delta: np.ndarray
+    """s' - s."""
+    reward: np.ndarray
+    term: np.ndarray
+
+
+class RowParams(NamedTuple):
+    b2: float
+    """b^2 of the Gaussian weight."""
+    threshold: float
+    """Total weight that makes (x, a) known."""
+    max_src: int
+    """At most this many source instances per row."""
+    round_size: int
+    """Source instances are added this many at a time (`Neighbours.round_size`)."""
+
+
+class RowArrays(NamedTuple):
+    """One action's rows over the grid, as `build_rows` writes them."""
+
+    P: np.ndarray
+    """(N, 3^k) probability at each stencil offset around x."""
+    far_idx: np.ndarray
+    """(N, F) flat index of successors beyond the stencil, -1 past the last."""
+    far_p: np.ndarray
+    """(N, F) their probabilities."""
+    pterm: np.ndarray
+    """(N,) terminal mass."""
+    rew: np.ndarray
+    """(N,) R(x, a)."""
+    known: np.ndarray
+    """(N,) bool: total weight >= threshold."""
+    nsrc: np.ndarray
+    """(N,) source instances in the row."""
+
+
 @nb.njit(cache=True)
 def build_rows(
     xs: np.ndarray,
-    grid: np.ndarray,
-    grid_index: np.ndarray,
-    points: np.ndarray,
-    strides: np.ndarray,
-    lst_idx: np.ndarray,
-    cnt: np.ndarray,
-    wsum: np.ndarray,
-    inst_state: np.ndarray,
-    inst_delta: np.ndarray,
-    inst_reward: np.ndarray,
-    inst_term: np.ndarray,
-    src: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    b2: float,
-    threshold: float,
-    max_src: int,
-    round_size: int,
-    P: np.ndarray,
-    far_idx: np.ndarray,
-    far_p: np.ndarray,
-    pterm: np.ndarray,
-    rew: np.ndarray,
-    known: np.ndarray,
-    nsrc: np.ndarray,
+    grid: RowGrid,
+    lists: Included,
+    own: InstanceArrays,
+    src_cnt: np.ndarray,
+    src: InstanceArrays,
+    params: RowParams,
+    out: RowArrays,
     replan: np.ndarray,
 ) -> int:
     """Recompute the rows of grid points `xs` for one action; return -1, or an x whose far list overflowed.
 
-    `src` is the cached source instances per grid point (count (N,), states,
-    deltas (N, S, k), rewards, terminated (N, S)); a count of 0 means none. They are added
-    `round_size` at a time (`Neighbours.round_size`).
-    `replan[x]` is set where the row may have changed for planning.
+    `src` holds the cached source instances per grid point, `src_cnt[x]` of them (0: none); they are
+    added `params.round_size` at a time. `replan[x]` is set where the row may have changed for planning.
     """
-    src_cnt, src_state, src_delta, src_reward, src_term = src
-    k = grid.shape[1]
+    k = grid.states.shape[1]
     y = np.empty(k)
     lows = np.empty(k, dtype=np.int64)
     fracs = np.empty(k)
     for t in range(xs.shape[0]):
         x = xs[t]
-        was_known = known[x]
+        g = grid.states[x]
+        was_known = out.known[x]
         total, n_src = with_source(
-            grid[x], wsum[x], src_state[x], min(src_cnt[x], max_src), b2, threshold, round_size
-        )
-        is_known = total >= threshold
-        known[x] = is_known
+            g, lists.wsum[x], src.state[x], min(src_cnt[x], params.max_src), params.b2, params.threshold,
+            params.round_size,
+        )  # fmt: skip
+        is_known = total >= params.threshold
+        out.known[x] = is_known
         replan[x] = was_known or is_known
-        nsrc[x] = n_src if is_known else 0
+        out.nsrc[x] = n_src if is_known else 0
         if not replan[x]:
             continue  # unknown before and after: the row is already all zero
-        P[x, :] = 0.0
-        far_idx[x, :] = -1
-        far_p[x, :] = 0.0
-        pterm[x] = 0.0
-        rew[x] = 0.0
+        out.P[x, :] = 0.0
+        out.far_idx[x, :] = -1
+        out.far_p[x, :] = 0.0
+        out.pterm[x] = 0.0
+        out.rew[x] = 0.0
         if not is_known:
             continue
         r = 0.0
-        for j in range(cnt[x] + n_src):
-            own = j < cnt[x]
-            i = lst_idx[x, j] if own else j - cnt[x]
-            s_i = inst_state[i] if own else src_state[x, i]
-            delta = inst_delta[i] if own else src_delta[x, i]
+        cnt = lists.cnt[x]
+        for j in range(cnt + n_src):
+            own_j = j < cnt
+            i = lists.idx[x, j] if own_j else j - cnt
+            s_i = own.state[i] if own_j else src.state[x, i]
+            delta = own.delta[i] if own_j else src.delta[x, i]
             d2 = 0.0
             for d in range(k):
-                u = grid[x, d] - s_i[d]
+                u = g[d] - s_i[d]
                 d2 += u * u
-            p = weight(np.sqrt(d2), b2) / total
-            r += p * (inst_reward[i] if own else src_reward[x, i])
-            if inst_term[i] if own else src_term[x, i]:
-                pterm[x] += p
+            p = weight(np.sqrt(d2), params.b2) / total
+            r += p * (own.reward[i] if own_j else src.reward[x, i])
+            if own.term[i] if own_j else src.term[x, i]:
+                out.pterm[x] += p
                 continue
             for d in range(k):
-                y[d] = grid[x, d] + delta[d]
-            ok = add_successor(P[x], far_idx[x], far_p[x], y, grid_index[x], points, strides, p, lows, fracs)
+                y[d] = g[d] + delta[d]
+            ok = add_successor(
+                out.P[x], out.far_idx[x], out.far_p[x], y, grid.coords[x], grid.points, grid.strides, p,
+                lows, fracs,
+            )  # fmt: skip
             if not ok:
                 return x
-        rew[x] = r
+        out.rew[x] = r
     return -1

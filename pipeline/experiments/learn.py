@@ -23,7 +23,6 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 from tqdm import tqdm
 
 from pipeline import tasks
@@ -31,6 +30,7 @@ from pipeline.agents import make_agent
 from pipeline.agents.instances import InstanceSource
 from pipeline.experiments.rerun_hook import check_rerun_path, rerun_hooks
 from pipeline.experiments.runner import EpisodeResult, RunHook, run_trial
+from pipeline.experiments.trials import write_parquet
 
 COLUMNS = ("known_fraction", "backups", "planning_calls", "jumps", "source_rows", "source_instances")
 """Agent statistics stored per episode (0 where the agent does not report them)."""
@@ -129,7 +129,7 @@ def write_table(results: list[EpisodeResult], path: Path) -> None:
     }
     for name in COLUMNS:
         columns[name] = pa.array([float(r.stats.get(name, 0.0)) for r in results], pa.float64())
-    pq.write_table(pa.table(columns), path)
+    write_parquet(pa.table(columns), path)
 
 
 def plot_curve(results: list[EpisodeResult], path: Path, title: str) -> None:

@@ -19,7 +19,7 @@ from typing import Any
 
 import pyarrow.parquet as pq
 
-from pipeline.experiments.trials import TrialJob, write_json
+from pipeline.experiments.trials import TrialJob, write_json, write_parquet
 
 
 def _identity(fingerprint: dict[str, Any]) -> dict[str, Any]:
@@ -56,8 +56,6 @@ def reuse_twin(job: TrialJob) -> bool:
     table = pq.read_table(twin.with_suffix(".parquet"))
     metadata = {b"timbrel.trial": json.dumps(marker, default=str).encode()}
     job.folder.mkdir(parents=True, exist_ok=True)
-    tmp = job.path(".parquet.tmp")
-    pq.write_table(table.replace_schema_metadata(metadata), tmp)
-    tmp.replace(job.path(".parquet"))
+    write_parquet(table.replace_schema_metadata(metadata), job.path(".parquet"))
     write_json(marker, job.path(".json"))
     return True

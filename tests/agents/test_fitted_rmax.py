@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import pickle
-
 import numpy as np
 import pytest
 
 from pipeline import tasks
 from pipeline.agents import AGENTS, make_agent
-from pipeline.agents.compact import pack_influence
+from pipeline.agents.compact import empty_influence
 from pipeline.agents.fitted_rmax import FittedRMaxAgent
 from pipeline.agents.model import FittedModel
 from pipeline.agents.rmax_config import PRESETS, FittedRMaxConfig, resolve_config
@@ -70,46 +68,24 @@ def test_a_seeded_run_is_deterministic() -> None:
     assert np.array_equal(a.V, b.V)
 
 
-def test_a_checkpoint_from_before_the_jump_count_resumes_the_same_run() -> None:
-    a, b = _agent(), _agent()
-    _steps(a, 2, seed=5)
-    _steps(b, 2, seed=5)
-    del b._episode["jumps"]  # as pickled by the code before plan_with_jumps
-    old = pickle.loads(pickle.dumps(b))
-    env_a, env_b = tasks.make("mc2d-standard", seed=5), tasks.make("mc2d-standard", seed=5)
-    assert [r.steps for r in run_trial(env_a, a, 2, 5, first_episode=2)] == [
-        r.steps for r in run_trial(env_b, old, 2, 5, first_episode=2)
-    ]
-    assert np.array_equal(a.V, old.V) and old.end_episode()["jumps"] == 0.0
-
-
-def test_a_checkpoint_from_before_cells_could_split_acts_the_same() -> None:
-    a = _agent()
-    _steps(a, 2, seed=6)
-    old = pickle.loads(pickle.dumps(a))
-    for d in old.model.data:  # as pickled before `BucketIndex`: plain per-cell lists
-        d.__dict__["head"], d.__dict__["next"] = d.index.head, d.index.next
-        del d.__dict__["index"]
-    old = pickle.loads(pickle.dumps(old))
-    assert all(not hasattr(d, "head") and d.index.count.sum() == d.n for d in old.model.data)
-    env_a, env_b = tasks.make("mc2d-standard", seed=6), tasks.make("mc2d-standard", seed=6)
-    assert [r.steps for r in run_trial(env_a, a, 2, 6, first_episode=2)] == [
-        r.steps for r in run_trial(env_b, old, 2, 6, first_episode=2)
-    ]
-    assert np.array_equal(a.V, old.V)
-
-
-def _dense_influence(m: FittedModel) -> np.ndarray:
-    """rinfl[y, o, a] = P(y | x, a) for the stencil predecessor x of y at offset o, straight from the rows."""
-    na = m.task.n_actions
-    rinfl = np.zeros((m.grid.size, m.grid.width, na + 1))
-    for x in range(m.grid.size):
+def _packed_influence(m: FittedModel) -> tuple[np.ndarray, ...]:
+    """The predecessor lists (inf_p, inf_x, inf_o, inf_n, inf_pos) built straight from the rows: a dense
+    rinfl[y, o, a] = P(y | x, a) for the stencil predecessor x of y at offset o, packed by offset."""
+    n, width, na = m.grid.size, m.grid.width, m.task.n_actions
+    rinfl = np.zeros((n, width, na))
+    for x in range(n):
         for a in range(na):
             for j in range(m.row_n[x, a]):
                 if m.row_off[x, a, j] >= 0:
                     rinfl[m.row_idx[x, a, j], m.row_off[x, a, j], a] = m.row_p[x, a, j]
-    rinfl[:, :, na] = rinfl[:, :, :na].max(axis=2)
-    return rinfl
+    inf_p, inf_x, inf_o, inf_n, inf_pos, _ = empty_influence(n, width, na)
+    for y in range(n):
+        offsets = np.flatnonzero(rinfl[y].max(axis=1))
+        k = len(offsets)
+        inf_p[y, :k], inf_o[y, :k], inf_n[y] = rinfl[y, offsets], offsets, k
+        inf_x[y, :k] = m.grid.neighbours[y, width - 1 - offsets]
+        inf_pos[y, offsets] = np.arange(k)
+    return inf_p, inf_x, inf_o, inf_n, inf_pos
 
 
 @pytest.mark.parametrize("task", ["mc2d-standard", "mc3d"])
@@ -117,7 +93,7 @@ def test_the_predecessor_lists_match_the_rows_after_many_row_changes(task: str) 
     agent = _agent(task)
     _steps(agent, 2 if task == "mc3d" else 4, seed=3, task=task)
     m = agent.model
-    want_p, want_x, want_o, want_n, want_pos, _ = pack_influence(_dense_influence(m), m.grid.neighbours)
+    want_p, want_x, want_o, want_n, want_pos = _packed_influence(m)
     assert np.array_equal(m.inf_n, want_n) and want_n.max() > 1
     assert np.array_equal(m.inf_pos, want_pos)
     for y in range(m.grid.size):
@@ -125,23 +101,6 @@ def test_the_predecessor_lists_match_the_rows_after_many_row_changes(task: str) 
         assert np.array_equal(m.inf_o[y, :k], want_o[y, :k]), y
         assert np.array_equal(m.inf_x[y, :k], want_x[y, :k]), y
         assert np.array_equal(m.inf_p[y, :k], want_p[y, :k]), y
-
-
-def test_a_checkpoint_from_before_the_predecessor_lists_acts_the_same() -> None:
-    a = _agent()
-    _steps(a, 2, seed=7)
-    old = pickle.loads(pickle.dumps(a))
-    m = old.model
-    m.__dict__["rinfl"] = _dense_influence(m)  # as pickled before: a dense stencil per state
-    for name in ("inf_p", "inf_x", "inf_o", "inf_n", "inf_pos", "_dirty"):
-        del m.__dict__[name]
-    old = pickle.loads(pickle.dumps(old))
-    assert not hasattr(old.model, "rinfl") and np.array_equal(old.model.inf_n, a.model.inf_n)
-    env_a, env_b = tasks.make("mc2d-standard", seed=7), tasks.make("mc2d-standard", seed=7)
-    assert [r.steps for r in run_trial(env_a, a, 2, 7, first_episode=2)] == [
-        r.steps for r in run_trial(env_b, old, 2, 7, first_episode=2)
-    ]
-    assert np.array_equal(a.V, old.V)
 
 
 @pytest.mark.parametrize("task", ["mc2d-standard", "mc3d"])

@@ -5,20 +5,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.agents.compact import compact_rows, empty_influence, update_influence
+from pipeline.agents.compact import CompactRows, compact_rows, empty_influence, update_influence
 from pipeline.agents.grid import StateGrid
 from pipeline.agents.planner import (
+    PlannerModel,
     bellman_residual,
     no_exit_states,
     plan_with_jumps,
     plan_worklist,
     value_iteration,
 )
+from pipeline.agents.rows import RowArrays
 
 V_MAX, FLOOR = 0.0, -1e4
 
 
-def chain_mdp(unknown_at: int | None = None) -> tuple[tuple[np.ndarray, ...], StateGrid]:
+def chain_mdp(unknown_at: int | None = None) -> tuple[PlannerModel, StateGrid]:
     """5 states in a row. Action 0 moves right (from the last state: terminates); action 1 moves right
     with probability 0.5 and stays otherwise. Reward -1. Optionally action 1 is unknown at one state."""
     grid = StateGrid((5,))
@@ -32,7 +34,7 @@ def chain_mdp(unknown_at: int | None = None) -> tuple[tuple[np.ndarray, ...], St
     return build_mdp(grid, P, known), grid
 
 
-def loop_mdp(leak: float = 0.0) -> tuple[tuple[np.ndarray, ...], StateGrid]:
+def loop_mdp(leak: float = 0.0) -> tuple[PlannerModel, StateGrid]:
     """5 states; state 0 exits (action 1 stays or terminates, 0.5 each). States 1 and 2 step left with
     action 1, right with action 0; states 3 and 4 only step into each other, and state 4 terminates
     with probability `leak`: with 0, a closed loop whose floored value is the floor; with a small
@@ -47,41 +49,38 @@ def loop_mdp(leak: float = 0.0) -> tuple[tuple[np.ndarray, ...], StateGrid]:
     return build_mdp(grid, P, known), grid
 
 
-def build_mdp(grid: StateGrid, P: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, ...]:
+def build_mdp(grid: StateGrid, P: np.ndarray, known: np.ndarray) -> PlannerModel:
     """The planner's arrays for stencil rows P (actions, states, 3^k), reward -1 where known, 0 else."""
     na, n, w = P.shape
     far_idx, far_p = np.full((na, n, 1), -1, dtype=np.int64), np.zeros((na, n, 1))
     rew = np.where(known, -1.0, 0.0)
-    rows = (
+    rows = CompactRows(
         np.zeros((n, na, 4), dtype=np.int32), np.zeros((n, na, 4)), np.zeros((n, na, 4), dtype=np.int32),
         np.zeros((n, na), dtype=np.int64), np.zeros((n, na)), np.zeros((n, na)),
         np.zeros((n, na), dtype=np.bool_),
     )  # fmt: skip
     xs = np.arange(n, dtype=np.int64)
     for a in range(na):
-        assert (
-            compact_rows(
-                a, xs, P[a], far_idx[a], far_p[a], rew[a], known[a], grid.neighbours, grid.center, rows
-            )
-            == 0
+        dense = RowArrays(
+            P[a], far_idx[a], far_p[a], np.zeros(n), rew[a], known[a], np.zeros(n, dtype=np.int64)
         )
+        assert compact_rows(a, xs, dense, grid.neighbours, grid.center, rows) == 0
     inf = empty_influence(n, w, na)
     for a in range(na):
-        update_influence(xs, a, rows[0], rows[1], rows[2], rows[3], *inf, False)
+        update_influence(xs, a, rows.row_idx, rows.row_p, rows.row_off, rows.row_n, *inf, False)
     rev = (np.zeros((n, 1), dtype=np.int64), np.zeros((n, 1)), np.zeros(n, dtype=np.int64))
-    row_idx, row_p, _, row_n, pself, rew_c, known_c = rows
-    return (grid.neighbours, row_idx, row_p, row_n, pself, rew_c, known_c, inf[0], inf[1], inf[3], *rev)
+    return PlannerModel(
+        rows.row_idx, rows.row_p, rows.row_n, rows.pself, rows.qrew, rows.qknown, inf[0], inf[1], inf[3], *rev
+    )
 
 
 _SUMS: dict[int, np.ndarray] = {}
 
 
-def _plan(
-    mdp: tuple[np.ndarray, ...], grid: StateGrid, V: np.ndarray, seeds: np.ndarray, theta: float
-) -> int:
+def _plan(mdp: PlannerModel, grid: StateGrid, V: np.ndarray, seeds: np.ndarray, theta: float) -> int:
     """Plan with warm sums kept per V array, as the agent keeps them."""
     C = _SUMS.setdefault(id(V), np.zeros((grid.size, 2)))
-    return plan_worklist(V, C, seeds, mdp, grid.center, V_MAX, FLOOR, theta, 10**7)
+    return plan_worklist(V, C, seeds, mdp, V_MAX, FLOOR, theta, 10**7)
 
 
 def test_chain_values_are_steps_to_the_end() -> None:
@@ -89,7 +88,7 @@ def test_chain_values_are_steps_to_the_end() -> None:
     V = np.zeros(grid.size)
     _plan(mdp, grid, V, np.arange(grid.size), 1e-9)
     assert np.allclose(V, [-5, -4, -3, -2, -1])
-    assert bellman_residual(V, mdp, grid.center, V_MAX, FLOOR) <= 1e-9
+    assert bellman_residual(V, mdp, V_MAX, FLOOR) <= 1e-9
 
 
 def test_an_unknown_action_is_worth_v_max() -> None:
@@ -103,20 +102,20 @@ def test_self_loops_are_solved_exactly() -> None:
     mdp, grid = chain_mdp()
     # At the last state both actions now stay with 0.5 and terminate with 0.5: V = -1 / (1 - 0.5) = -2,
     # found in one backup from any start (plain value iteration would only approach it).
-    pself = mdp[4]
+    pself = mdp.pself
     pself[4, 0] = 0.5
     V = np.full(grid.size, -100.0)
     _plan(mdp, grid, V, np.arange(grid.size), 1e-12)
     assert V[4] == -2.0
     assert np.allclose(V, [-6, -5, -4, -3, -2])
-    sweeps = value_iteration(np.full(grid.size, -100.0), mdp, grid.center, V_MAX, FLOOR, 1e-12, 10_000)
+    sweeps = value_iteration(np.full(grid.size, -100.0), mdp, V_MAX, FLOOR, 1e-12, 10_000)
     assert sweeps > 20  # the plain operator needs many sweeps for the same answer
 
 
 def test_value_iteration_from_scratch_agrees() -> None:
     mdp, grid = chain_mdp()
     V = np.zeros(grid.size)
-    sweeps = value_iteration(V, mdp, grid.center, V_MAX, FLOOR, 1e-9, 10_000)
+    sweeps = value_iteration(V, mdp, V_MAX, FLOOR, 1e-9, 10_000)
     assert sweeps < 10_000
     assert np.allclose(V, [-5, -4, -3, -2, -1], atol=1e-6)
 
@@ -126,12 +125,12 @@ def test_warm_replanning_after_a_change_matches_planning_from_scratch() -> None:
     V = np.zeros(grid.size)
     _plan(mdp, grid, V, np.arange(grid.size), 1e-9)
     # The model of state 3 changes: action 0 now terminates at once.
-    row_n, pself = mdp[3], mdp[4]
+    row_n, pself = mdp.row_n, mdp.pself
     row_n[3, 0] = 0
     pself[3, 0] = 0.0
     backups = _plan(mdp, grid, V, np.array([3]), 1e-9)
     fresh = np.zeros(grid.size)
-    value_iteration(fresh, mdp, grid.center, V_MAX, FLOOR, 1e-12, 10_000)
+    value_iteration(fresh, mdp, V_MAX, FLOOR, 1e-12, 10_000)
     assert np.allclose(V, fresh, atol=1e-6)
     assert np.allclose(V, [-4, -3, -2, -1, -1])
     assert backups < 2 * grid.size * 2 * 3  # only the changed state and its predecessors were touched
@@ -156,21 +155,19 @@ def test_closed_loops_without_an_exit_are_found() -> None:
 def test_jumps_reach_the_fixed_point_of_plain_sweeps_in_far_fewer_backups(leak: float) -> None:
     mdp, grid = loop_mdp(leak)
     exact = np.zeros(grid.size)
-    value_iteration(exact, mdp, grid.center, V_MAX, FLOOR, 1e-10, 10**7)
+    value_iteration(exact, mdp, V_MAX, FLOOR, 1e-10, 10**7)
     if leak == 0.0:
         assert np.allclose(exact, [-2.0, -3.0, -4.0, FLOOR, FLOOR])
     else:
         assert -2.0 / leak - 10 < exact[3] < -2.0 / leak + 10
     V, C = np.zeros(grid.size), np.zeros((grid.size, 2))
     seeds = np.arange(grid.size)
-    backups, jumps = plan_with_jumps(V, C, seeds, mdp, grid.center, V_MAX, FLOOR, 1e-9, 10**8, 20 * 10)
+    backups, jumps = plan_with_jumps(V, C, seeds, mdp, V_MAX, FLOOR, 1e-9, 10**8, 20 * 10)
     assert jumps >= 1
     assert np.allclose(V, exact, atol=1e-6)
-    assert bellman_residual(V, mdp, grid.center, V_MAX, FLOOR) <= 1e-9
+    assert bellman_residual(V, mdp, V_MAX, FLOOR) <= 1e-9
     slow_V, slow_C = np.zeros(grid.size), np.zeros((grid.size, 2))
-    slow, no_jumps = plan_with_jumps(
-        slow_V, slow_C, seeds, mdp, grid.center, V_MAX, FLOOR, 1e-9, 10**8, 10**8
-    )
+    slow, no_jumps = plan_with_jumps(slow_V, slow_C, seeds, mdp, V_MAX, FLOOR, 1e-9, 10**8, 10**8)
     assert no_jumps == 0 and np.allclose(slow_V, exact, atol=1e-4)
     assert slow > 20 * backups
 
@@ -178,5 +175,5 @@ def test_jumps_reach_the_fixed_point_of_plain_sweeps_in_far_fewer_backups(leak: 
 def test_a_call_that_converges_within_its_slice_never_jumps() -> None:
     mdp, grid = chain_mdp()
     V, C = np.zeros(grid.size), np.zeros((grid.size, 2))
-    _, jumps = plan_with_jumps(V, C, np.arange(grid.size), mdp, grid.center, V_MAX, FLOOR, 1e-9, 10**7, 10**4)
+    _, jumps = plan_with_jumps(V, C, np.arange(grid.size), mdp, V_MAX, FLOOR, 1e-9, 10**7, 10**4)
     assert jumps == 0 and np.allclose(V, [-5, -4, -3, -2, -1])
