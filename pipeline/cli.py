@@ -56,7 +56,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from pipeline.experiments.bench import BenchConfig, main
 
-    main(list(args.names), BenchConfig(quick=args.quick, seed=args.seed))
+    main(list(args.names), BenchConfig(quick=args.quick, seed=args.seed, full=args.full))
     return 0
 
 

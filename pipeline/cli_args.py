@@ -55,9 +55,12 @@ def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         description="Print a table of our speed next to a baseline measured in the same run, with the ratio.",
     )
     p.add_argument(
-        "names", nargs="*", help="benchmarks to run (default: all): store, agent, transfer, replay"
+        "names", nargs="*", help="benchmarks to run (default: all): store, agent, transfer, replay, cli"
     )
     p.add_argument("--quick", action="store_true", help="tiny sizes (a smoke run, numbers not meaningful)")
+    p.add_argument(
+        "--full", action="store_true", help="also the expensive rows (transfer: 12 x 1000-episode trials)"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the benchmark runs (default: 0)")
     return p
 

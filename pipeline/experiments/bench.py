@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import importlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -19,6 +21,30 @@ class BenchConfig:
     """Tiny sizes, for the tests: checks that the benchmark runs, not how fast."""
     seed: int = 0
     """Seed of every run the benchmarks make."""
+    full: bool = False
+    """Also the expensive rows (`transfer`: 12 seeds x 1000-episode trials, about an hour)."""
+
+
+@dataclass(frozen=True)
+class Spread:
+    """A series of timings (per step, per episode, per repeat): what its median alone hides."""
+
+    median: float
+    mean: float
+    total: float
+    """The sum of the series, in seconds: what a user waits for (CPU or wall, as the row says)."""
+
+    @classmethod
+    def of(
+        cls, values: Sequence[float] | np.ndarray, scale: float = 1.0, total: float | None = None
+    ) -> Spread:
+        """Median and mean of `values` times `scale` (e.g. 1000: seconds to ms); the total is the sum of
+        `values` (seconds) unless given (when the values are rates, e.g. ms per step of each episode)."""
+        v = np.asarray(values, dtype=np.float64)
+        whole = float(v.sum()) if total is None else total
+        if v.size == 0:
+            return cls(math.nan, math.nan, whole)
+        return cls(float(np.median(v)) * scale, float(v.mean()) * scale, whole)
 
 
 @dataclass(frozen=True)
@@ -41,6 +67,10 @@ class BenchRow:
     """Throughputs: True; times: False."""
     note: str = ""
     """Goal or context, e.g. `goal >= 0.8`."""
+    spread: Spread | None = None
+    """Our series behind `ours` (then `ours` is one of its figures), if the row times one."""
+    baseline_spread: Spread | None = None
+    """The baseline's series, likewise."""
 
     @property
     def ratio(self) -> float:
@@ -59,6 +89,7 @@ _MODULES: tuple[str, ...] = (
     "pipeline.experiments.bench_store",
     "pipeline.experiments.bench_transfer",
     "pipeline.experiments.bench_replay",
+    "pipeline.experiments.bench_cli",
 )
 """Modules that register benchmarks, imported on demand (they pull in heavy dependencies)."""
 
@@ -82,17 +113,29 @@ def _speed(ratio: float) -> str:
     return f"{ratio:>6.2f}x" if math.isfinite(ratio) else f"{'n/a':>7}"
 
 
+def _pair(ours: Spread | None, base: Spread | None, field: str, fmt: str) -> str:
+    """`ours / baseline` of one Spread field, `-` where a side has no series."""
+    sides = [format(getattr(s, field), fmt) if s is not None else "-" for s in (ours, base)]
+    return "-" if sides == ["-", "-"] else " / ".join(sides)
+
+
 def format_table(rows: list[BenchRow]) -> str:
     header = (
-        f"{'bench':<9} {'what':<34} {'ours':>14} {'baseline':>14} {'unit':<10} {'speed':>7}  baseline / note"
+        f"{'bench':<9} {'what':<44} {'ours':>11} {'baseline':>11} {'unit':<12} {'speed':>7}  "
+        f"{'median, ours / base':>21} {'mean, ours / base':>21} {'total s, ours / base':>21}  baseline / note"
     )
     lines = [header, "-" * len(header)]
     for r in rows:
+        ours, base = r.spread, r.baseline_spread
         lines.append(
-            f"{r.bench:<9} {r.what:<34} {r.ours:>14,.4g} {r.baseline:>14,.4g} {r.unit:<10} "
-            f"{_speed(r.ratio)}  {r.baseline_name}{'; ' + r.note if r.note else ''}"
+            f"{r.bench:<9} {r.what:<44} {r.ours:>11,.4g} {r.baseline:>11,.4g} {r.unit:<12} "
+            f"{_speed(r.ratio)}  "
+            f"{_pair(ours, base, 'median', '.4g'):>21} {_pair(ours, base, 'mean', '.4g'):>21} "
+            f"{_pair(ours, base, 'total', ',.1f'):>21}  {r.baseline_name}{'; ' + r.note if r.note else ''}"
         )
     lines.append("speed: above 1.00x means ours is faster than the baseline measured in the same run.")
+    lines.append("median, mean: of the row's series (per step, per episode or per repeat) in its unit;")
+    lines.append("total s: the series' sum in seconds, what a user waits for; -: the row times no series.")
     return "\n".join(lines)
 
 

@@ -7,12 +7,24 @@ Gauss-Seidel value iteration over all states (warm-started from the current
 V, which favours the baseline) to the same 0.01 residual. Times are CPU
 seconds of this process (`time.process_time`), so that other work on a shared
 machine does not inflate them; wall-clock medians are printed alongside.
+Every timing row also gives the mean and the total (the CPU seconds the run
+took), which a median hides: planning is heavy on a few steps.
 Peak memory is the tracemalloc peak (NumPy arrays) while building the agent
 and running its first episode.
+
+Two rows compare with the original C++ code, which cannot run here: its
+figures are constants measured once on this machine (SPEC.md, section 9),
+labelled so. `original` on mc2d-standard: mean CPU per step over 100
+episodes against its 0.334 ms. `original` on mc3d: the peak resident memory
+of a fresh process running a trial (`trial_memory`) against its 4.2 GB.
 """
 
 from __future__ import annotations
 
+import json
+import resource
+import subprocess
+import sys
 import time
 import tracemalloc
 from dataclasses import dataclass
@@ -27,7 +39,7 @@ from pipeline.agents.base import Transition
 from pipeline.agents.buckets import BucketIndex, bucket_nearest_first
 from pipeline.agents.fitted_rmax import FittedRMaxAgent
 from pipeline.agents.model import BUCKET_CELLS
-from pipeline.experiments.bench import BenchConfig, BenchRow, register_bench
+from pipeline.experiments.bench import BenchConfig, BenchRow, Spread, register_bench
 from pipeline.experiments.bench_sarsa import sarsa_rows
 
 
@@ -42,15 +54,23 @@ class AgentCase:
     naive_steps: int
     note: str = ""
     in_quick: bool = True
-    """Also run with `--quick` (the 3D original preset allocates 2.7 GiB: not in smoke runs)."""
+    """Also run with `--quick` (the 3D original preset is large: not in smoke runs)."""
+    cpp_ms: float = 0.0
+    """The C++ code's mean CPU ms per step on this case, measured once (SPEC.md); 0: none."""
 
 
 CASES = (
     AgentCase("mc3d", "paper", 20, 1, 3, "goal <= 2 ms/step median"),
     AgentCase("mc2d-standard", "mc2d", 40, 2, 20),
-    AgentCase("mc2d-standard", "original", 40, 2, 10, "C++ original ~0.5 ms/step"),
-    AgentCase("mc3d", "original", 4, 1, 1, "C++ original ~12 ms/step, 4 GB", in_quick=False),
+    AgentCase("mc2d-standard", "original", 100, 2, 10, cpp_ms=0.334),
+    AgentCase("mc3d", "original", 4, 1, 1, "C++ original 12.5-13.7 ms/step", in_quick=False),
 )
+CPP = "C++, measured once (SPEC.md)"
+"""How the rows against the original C++ code name their baseline."""
+CPP_PEAK_GIB = 4.2e9 / 2**30
+"""The C++ code's peak memory on mc3d at its defaults: 4.2 GB (SPEC.md, section 9)."""
+MEMORY_EPISODES = 10
+"""Episodes of the mc3d `original` trial whose peak memory is measured (not with `--quick`)."""
 
 
 def _step(
@@ -71,48 +91,105 @@ def _step(
     return next_state, done, time.process_time() - c0, time.perf_counter() - w0, backups
 
 
-def _run(case: AgentCase, cfg: BenchConfig) -> list[BenchRow]:
+@dataclass
+class _Timings:
+    """CPU and wall seconds per step of our run, then of the naive learner continuing from it."""
+
+    cpu: list[float]
+    wall: list[float]
+    backups: int
+    naive_cpu: list[float]
+    naive_backups: int
+    peak_mib: float
+
+
+def _time(case: AgentCase, cfg: BenchConfig) -> _Timings:
     spec = tasks.get_spec(case.task)
     episodes = case.quick_episodes if cfg.quick else case.episodes
-    naive_steps = 2 if cfg.quick else case.naive_steps
     tracemalloc.start()
     agent = make_agent("fitted-rmax", spec, cfg.seed, {"preset": case.preset})
     assert isinstance(agent, FittedRMaxAgent)
     env = tasks.make(case.task, seed=cfg.seed)
-    cpu, wall, backups = [], [], 0
+    t = _Timings([], [], 0, [], 0, 0.0)
     for episode in range(episodes):
         state, _ = env.reset(seed=cfg.seed if episode == 0 else None)
         done = False
         while not done:
             state, done, c, w, _ = _step(agent, env, state, naive=False)
-            cpu.append(c)
-            wall.append(w)
-        backups += int(agent.end_episode()["backups"])
+            t.cpu.append(c)
+            t.wall.append(w)
+        t.backups += int(agent.end_episode()["backups"])
         if episode == 0:
-            peak = tracemalloc.get_traced_memory()[1] / 2**20
+            t.peak_mib = tracemalloc.get_traced_memory()[1] / 2**20
             tracemalloc.stop()
-    naive_cpu, naive_backups = [], 0
     state, _ = env.reset()
-    for _ in range(naive_steps):
+    for _ in range(2 if cfg.quick else case.naive_steps):
         state, done, c, _w, b = _step(agent, env, state, naive=True)
-        naive_cpu.append(c)
-        naive_backups += b
+        t.naive_cpu.append(c)
+        t.naive_backups += b
         if done:
             state, _ = env.reset()
-    ms = 1000 * np.asarray(cpu)
-    naive_ms = 1000 * np.median(naive_cpu)
-    what = f"{case.task} {case.preset}"
-    label = f"naive rebuild + full VI ({naive_steps} steps)"
-    wall_note = f"wall median {1000 * np.median(wall):.3g} ms; {episodes} episodes, {len(ms)} steps"
-    return [
-        BenchRow("agent", f"{what} median", float(np.median(ms)), naive_ms, "ms/step", label, False,
-                 f"{case.note + '; ' if case.note else ''}{wall_note}"),
-        BenchRow("agent", f"{what} p95", float(np.percentile(ms, 95)), naive_ms, "ms/step", label, False),
-        BenchRow("agent", f"{what} backups", backups / len(ms), naive_backups / naive_steps, "backups/step",
+    return t
+
+
+def _run(case: AgentCase, cfg: BenchConfig) -> list[BenchRow]:
+    t = _time(case, cfg)
+    episodes, steps, naive_steps = (
+        case.quick_episodes if cfg.quick else case.episodes,
+        len(t.cpu),
+        len(t.naive_cpu),
+    )
+    ours, naive, wall = Spread.of(t.cpu, 1000.0), Spread.of(t.naive_cpu, 1000.0), Spread.of(t.wall, 1000.0)
+    p95, naive_p95 = (1000 * float(np.percentile(c, 95)) for c in (t.cpu, t.naive_cpu))
+    what, label = f"{case.task} {case.preset}", f"naive rebuild + full VI ({naive_steps} steps)"
+    note = f"{case.note + '; ' if case.note else ''}{episodes} episodes, {steps} steps; CPU time"
+    wall_note = f"wall: median {wall.median:.3g} ms, total {wall.total:.1f} s"
+    rows = [
+        BenchRow("agent", f"{what} median", ours.median, naive.median, "ms/step", label, False, note,
+                 ours, naive),
+        BenchRow("agent", f"{what} p95", p95, naive_p95, "ms/step", label, False, wall_note, ours, naive),
+        BenchRow("agent", f"{what} backups", t.backups / steps, t.naive_backups / naive_steps, "backups/step",
                  label, False, "state-action backups per step"),
-        BenchRow("agent", f"{what} peak memory", peak, peak, "MiB", "same arrays", False,
+        BenchRow("agent", f"{what} peak memory", t.peak_mib, t.peak_mib, "MiB", "same arrays", False,
                  "tracemalloc peak, agent + first episode"),
     ]  # fmt: skip
+    if case.cpp_ms and episodes == case.episodes:
+        cpp_note = "CPU, the mean (planning steps included); goal <= 0.5x the C++ (speed >= 2x)"
+        rows.append(BenchRow("agent", f"{what} mean, {episodes} episodes", ours.mean, case.cpp_ms, "ms/step",
+                             CPP, False, cpp_note, ours))  # fmt: skip
+    return rows
+
+
+def trial_memory(task: str, preset: str, episodes: int, seed: int) -> dict[str, float]:
+    """Run one trial in this process; its peak resident memory and tracemalloc peak (GiB), CPU seconds."""
+    from pipeline.experiments.runner import run_trial
+
+    tracemalloc.start()
+    agent = make_agent("fitted-rmax", tasks.get_spec(task), seed, {"preset": preset})
+    start = time.process_time()
+    steps = sum(r.steps for r in run_trial(tasks.make(task), agent, episodes, seed))
+    cpu = time.process_time() - start
+    traced = tracemalloc.get_traced_memory()[1]
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # KiB on Linux
+    return {"rss_gib": rss / 2**30, "traced_gib": traced / 2**30, "cpu_s": cpu, "steps": steps}
+
+
+def memory_row(cfg: BenchConfig) -> BenchRow:
+    """mc3d `original`: the peak memory of a fresh process running a trial, against the C++ code's."""
+    episodes = MEMORY_EPISODES
+    code = (
+        "import json; from pipeline.experiments.bench_agent import trial_memory; "
+        f"print(json.dumps(trial_memory('mc3d', 'original', {episodes}, {cfg.seed})))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    got = json.loads(done.stdout.strip().splitlines()[-1])
+    note = (
+        f"goal <= 1 GiB; peak RSS of a process running {episodes} episodes ({got['steps']} steps, "
+        f"{got['cpu_s']:.0f} s CPU); NumPy arrays (tracemalloc) {got['traced_gib']:.2f} GiB"
+    )
+    return BenchRow(
+        "agent", "mc3d original peak memory", got["rss_gib"], CPP_PEAK_GIB, "GiB", CPP, False, note
+    )
 
 
 def _act_query_row(cfg: BenchConfig) -> BenchRow:
@@ -162,4 +239,4 @@ def bench_agent(cfg: BenchConfig) -> list[BenchRow]:
     for case in CASES:
         if case.in_quick or not cfg.quick:
             rows.extend(_run(case, cfg))
-    return rows + sarsa_rows(cfg)
+    return [*rows, *([] if cfg.quick else [memory_row(cfg)]), *sarsa_rows(cfg)]

@@ -9,14 +9,16 @@ Rows, all measured in this process on the same synthetic source:
   batch of mc3d states, against raw `cKDTree.query` of the same projections
   on the plain tree (the cost of action filtering, merging and translating),
   and against a brute-force NumPy search over one action's instances.
-- per step, with and without transfer (`per_step_rows`): Fitted R-MAX on mc3d
-  with a source recorded by Fitted R-MAX on mc2d-standard, one run of a whole
-  1000-episode trial each (as Figure 4a), timed over its first 10 episodes
-  (where the source is used most: the worst case) and over the whole trial
-  (what the paper's "about 2x" wall clock compares). It runs once the
-  agent is registered as `FITTED_RMAX` by `FITTED_RMAX_MODULE`; until then
-  it prints why it is skipped. `--quick` skips it (one Fitted R-MAX episode
-  alone takes tens of seconds).
+- CPU per step, with and without transfer (`per_step_rows`): Fitted R-MAX
+  on mc3d with a 100-episode source recorded by Fitted R-MAX on
+  mc2d-standard, the two runs episode by episode in turn, over the first 20
+  episodes (where the source is used most: the worst case). With `--full`,
+  12 seeds (each its own source) of whole 1000-episode trials, as Figure 4a,
+  timed over their first 20 episodes and over the whole trials (what the
+  paper's "about 2x" compares): about an hour. It runs once the agent is
+  registered as `FITTED_RMAX` by `FITTED_RMAX_MODULE`; until then it prints
+  why it is skipped. `--quick` skips it (one Fitted R-MAX episode alone
+  takes seconds).
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from tqdm import tqdm
 
 from pipeline.agents.base import AGENTS, Agent, Transition, make_agent
 from pipeline.agents.instances import InstanceSource
-from pipeline.experiments.bench import BenchConfig, BenchRow, register_bench
+from pipeline.experiments.bench import BenchConfig, BenchRow, Spread, register_bench
 from pipeline.experiments.runner import EpisodeResult, run_trial
 from pipeline.tasks import get_spec, make
 from pipeline.tasks.physics import step_dynamics
@@ -65,10 +67,12 @@ class Sizes:
     """Best of this many timings."""
     source_episodes: int = 100
     """Per-step rows: source episodes recorded by Fitted R-MAX."""
-    target_episodes: int = 10
+    target_episodes: int = 20
     """Per-step rows: the first mc3d episodes with and without transfer, where the source is used most."""
-    trial_episodes: int = 1000
-    """Per-step rows: a whole trial of Figure 4a (what the paper's "about 2x" wall clock compares)."""
+    trial_episodes: int = 20
+    """Per-step rows: episodes per trial (`FULL`: a whole trial of Figure 4a, 1000)."""
+    seeds: int = 1
+    """Per-step rows: trials, seeds 0, 1, ... (each its own source, as in Figure 4a)."""
     per_step: bool = True
     """Run the per-step rows (a Fitted R-MAX episode takes tens of seconds even when tiny)."""
 
@@ -84,6 +88,8 @@ QUICK = Sizes(
     trial_episodes=1,
     per_step=False,
 )
+FULL = Sizes(trial_episodes=1000, seeds=12)
+"""`--full`: Figure 4a's 12 trials of 1000 episodes, with and without transfer."""
 
 
 def synthetic_source(n: int, cars: int, seed: int) -> SourceInstances:
@@ -167,29 +173,12 @@ def build_rows(source: SourceInstances, sizes: Sizes) -> list[BenchRow]:
     ours = _best(lambda: _ready_index(source), sizes.repeats)
     plain = _best(lambda: _plain_tree(source), sizes.repeats)
     mem_ours, mem_plain = _held(lambda: _ready_index(source)), _held(lambda: _plain_tree(source))
-    n = f"{source.n:,} tuples"
+    n, plain_name = f"{source.n:,} tuples", "one cKDTree over all states"
     return [
-        BenchRow(
-            "transfer",
-            f"index ready, {n}",
-            ours,
-            plain,
-            "s",
-            "one cKDTree over all states",
-            higher_is_better=False,
-            note="goal <= 2 s",
-        ),
-        BenchRow(
-            "transfer",
-            f"index memory, {n}",
-            mem_ours,
-            mem_plain,
-            "MB",
-            "one cKDTree over all states",
-            higher_is_better=False,
-            note=_memory_note(source, mem_ours, mem_plain),
-        ),
-    ]
+        BenchRow("transfer", f"index ready, {n}", ours, plain, "s", plain_name, False, "goal <= 2 s"),
+        BenchRow("transfer", f"index memory, {n}", mem_ours, mem_plain, "MB", plain_name, False,
+                 _memory_note(source, mem_ours, mem_plain)),
+    ]  # fmt: skip
 
 
 def query_rows(source: SourceInstances, sizes: Sizes, seed: int) -> list[BenchRow]:
@@ -299,64 +288,99 @@ def record(task_id: str, agent: str, episodes: int, seed: int) -> SourceInstance
     return hook.instances(task_id)
 
 
-def _interleaved_runs(source: InstanceSource, episodes: int, seed: int) -> tuple[list[EpisodeResult], ...]:
+@dataclass
+class _Runs:
+    """Per-episode CPU seconds and steps of the runs with and without transfer, seed after seed."""
+
+    cpu: tuple[list[list[float]], list[list[float]]] = ([], [])
+    steps: tuple[list[list[int]], list[list[int]]] = ([], [])
+
+    def per_step(self, side: int, episodes: slice) -> tuple[float, Spread]:
+        """CPU ms per step over those episodes of every seed (totals' ratio), and its spread by episode."""
+        cpu = [c for trial in self.cpu[side] for c in trial[episodes]]
+        steps = [n for trial in self.steps[side] for n in trial[episodes]]
+        rates = [1e3 * c / n for c, n in zip(cpu, steps, strict=True)]
+        return 1e3 * sum(cpu) / sum(steps), Spread.of(rates, total=sum(cpu))
+
+    def trial_ratios(self, episodes: slice) -> list[float]:
+        """Per seed: transfer's CPU per step over no transfer's."""
+        return [
+            (sum(a[episodes]) / sum(na[episodes])) / (sum(b[episodes]) / sum(nb[episodes]))
+            for a, b, na, nb in zip(*self.cpu, *self.steps, strict=True)
+        ]
+
+
+def _interleaved_runs(source: InstanceSource, episodes: int, seed: int, runs: _Runs) -> None:
     """One mc3d run with `source` and one without, of `episodes` episodes each, episode by episode in
     turn: a shared machine that slows down for a while slows both runs alike, not one of them."""
     spec = get_spec(TARGET_TASK)
-    runs = [
+    trials = [
         run_trial(make(TARGET_TASK), make_agent(FITTED_RMAX, spec, seed, None, s), episodes, seed)
         for s in (source, None)
     ]
-    results: tuple[list[EpisodeResult], ...] = ([], [])
-    for _ in tqdm(range(episodes), desc=f"{TARGET_TASK}, with and without transfer, in turn"):
-        for run, out in zip(runs, results, strict=True):
-            out.append(next(run))
-    return results
+    for side in (0, 1):
+        runs.cpu[side].append([])
+        runs.steps[side].append([])
+    for _ in tqdm(range(episodes), desc=f"{TARGET_TASK} seed {seed}, with and without transfer, in turn"):
+        for side, trial in enumerate(trials):
+            start = time.process_time()
+            result = next(trial)
+            runs.cpu[side][-1].append(time.process_time() - start)
+            runs.steps[side][-1].append(result.steps)
 
 
-def _ms_per_step(results: list[EpisodeResult]) -> float:
-    """Wall ms per step over these episodes."""
-    return 1e3 * sum(r.seconds for r in results) / sum(r.steps for r in results)
+def _registered() -> bool:
+    """Whether the Fitted R-MAX agent is registered (imported here if its module exists)."""
+    if importlib.util.find_spec(FITTED_RMAX_MODULE) is not None:
+        importlib.import_module(FITTED_RMAX_MODULE)
+    if FITTED_RMAX in AGENTS:
+        return True
+    print(
+        f"bench transfer: per-step rows skipped: no agent {FITTED_RMAX!r} registered "
+        f"(module {FITTED_RMAX_MODULE} not found)",
+        file=sys.stderr,
+    )
+    return False
 
 
 def per_step_rows(sizes: Sizes, seed: int) -> list[BenchRow]:
-    """Hook for the Fitted R-MAX branch: ms per mc3d step with a recorded source vs without."""
+    """CPU ms per mc3d step with a recorded source vs without: the first episodes, and whole trials."""
     if not sizes.per_step:
         print("bench transfer: per-step rows skipped (--quick)", file=sys.stderr)
         return []
-    if importlib.util.find_spec(FITTED_RMAX_MODULE) is not None:
-        importlib.import_module(FITTED_RMAX_MODULE)
-    if FITTED_RMAX not in AGENTS:
-        print(
-            f"bench transfer: per-step rows skipped: no agent {FITTED_RMAX!r} registered "
-            f"(module {FITTED_RMAX_MODULE} not found)",
-            file=sys.stderr,
-        )
+    if not _registered():
         return []
-    source = record(SOURCE_TASK, FITTED_RMAX, sizes.source_episodes, seed)
-    index: InstanceSource = SourceIndex(find_mapping(source.task, get_spec(TARGET_TASK)), source)
+    runs = _Runs(([], []), ([], []))
     episodes = max(sizes.target_episodes, sizes.trial_episodes)
-    with_source, without = _interleaved_runs(index, episodes, seed)
-    n = sizes.target_episodes
-    first, first_without = _ms_per_step(with_source[:n]), _ms_per_step(without[:n])
-    whole, whole_without = _ms_per_step(with_source), _ms_per_step(without)
+    for s in range(seed, seed + sizes.seeds):
+        source = record(SOURCE_TASK, FITTED_RMAX, sizes.source_episodes, s)
+        index: InstanceSource = SourceIndex(find_mapping(source.task, get_spec(TARGET_TASK)), source)
+        _interleaved_runs(index, episodes, s, runs)
+    trials = f"{sizes.seeds} seeds" if sizes.seeds > 1 else f"seed {seed}"
 
-    def row(what: str, ours: float, baseline: float, note: str) -> BenchRow:
+    def row(what: str, part: slice, goal: str, note: str) -> BenchRow:
+        (ours, spread), (base, base_spread) = runs.per_step(0, part), runs.per_step(1, part)
+        if sizes.seeds > 1:
+            ratios = runs.trial_ratios(part)
+            note += f"; per-trial ratio median {np.median(ratios):.2f}x ({min(ratios):.2f}-{max(ratios):.2f})"
         return BenchRow(
-            "transfer", what, ours, baseline, "ms/step", "Fitted R-MAX without transfer",
-            higher_is_better=False, note=f"{note}; goal: cost <= 1.3x (speed >= 0.77x)",
+            "transfer", what, ours, base, "ms/step", "Fitted R-MAX without transfer", False,
+            f"{trials}, CPU; {note}; goal: cost <= {goal}", spread, base_spread,
         )  # fmt: skip
 
-    first_note = f"source {sizes.source_episodes} episodes; where the source is used most"
-    rows = [row(f"mc3d transfer, first {sizes.target_episodes} episodes", first, first_without, first_note)]
-    if episodes > sizes.target_episodes:
-        whole_note = "the same runs; what the paper's 'about 2x' wall clock compares"
-        rows.append(row(f"mc3d transfer, {episodes}-episode trial", whole, whole_without, whole_note))
+    n = sizes.target_episodes
+    first = f"source {sizes.source_episodes} episodes; where the source is used most"
+    rows = [row(f"mc3d transfer, first {n} episodes", slice(0, n), "1.3x (speed >= 0.77x)", first)]
+    if episodes > n:
+        whole = "the same runs; what the paper's 'about 2x' compares"
+        rows.append(
+            row(f"mc3d transfer, {episodes}-episode trials", slice(0, None), "1.1x (speed >= 0.91x)", whole)
+        )
     return rows
 
 
 @register_bench("transfer")
 def bench_transfer(cfg: BenchConfig) -> list[BenchRow]:
-    sizes = QUICK if cfg.quick else Sizes()
+    sizes = QUICK if cfg.quick else FULL if cfg.full else Sizes()
     source = synthetic_source(sizes.tuples, sizes.cars, cfg.seed)
     return [*build_rows(source, sizes), *query_rows(source, sizes, cfg.seed), *per_step_rows(sizes, cfg.seed)]

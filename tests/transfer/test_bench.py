@@ -99,16 +99,17 @@ def test_per_step_hook_runs_with_a_registered_learner(monkeypatch: pytest.Monkey
     assert made[1].asked > 0
     # A longer trial adds its whole-run row, from the same two runs, run episode by episode in turn.
     made.clear()
-    sizes = replace(bench_transfer.QUICK, per_step=True, target_episodes=1, trial_episodes=3)
+    sizes = replace(bench_transfer.QUICK, per_step=True, target_episodes=1, trial_episodes=3, seeds=2)
     monkeypatch.setattr(AsksTheSource, "ended", [])
     rows = bench_transfer.per_step_rows(sizes, seed=0)
-    assert AsksTheSource.ended[-6:] == [True, False] * 3
+    assert AsksTheSource.ended[-12:] == [True, False] * 6
     assert [r.what for r in rows] == [
         "mc3d transfer, first 1 episodes",
-        "mc3d transfer, 3-episode trial",
+        "mc3d transfer, 3-episode trials",
     ]
-    assert [m.source is not None for m in made] == [False, True, False]
+    assert [m.source is not None for m in made] == [False, True, False] * 2  # each seed its own source
     assert all(r.ours > 0 and r.baseline > 0 for r in rows)
+    assert all(r.spread is not None and r.spread.total > 0 for r in rows) and "2 seeds" in rows[1].note
 
 
 def test_table_says_n_a_where_a_ratio_is_undefined() -> None:
