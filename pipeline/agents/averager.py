@@ -12,12 +12,52 @@ passes the cutoff against the whole current sum; it is then inserted and the
 list re-cut. Instances excluded before stay excluded (sums only grow), so
 the lists of every grid point can be kept exactly, capacity
 `floor(1 / min_fraction) + 2`, without ever looking at the other instances.
+
+A grid point's list is allocated only once an instance reaches it (as the
+original C++ code creates grid points only where needed): `Lists.slot[x]`
+is its row in a pool that grows on demand, -1 while no instance reaches x.
+With a `min_weight` an instance reaches only the points within
+`b sqrt(ln(1 / min_weight))`, a few thousand of the `original` preset's
+83,521 on mc3d.
 """
 
 from __future__ import annotations
 
+import math
+from typing import NamedTuple
+
 import numba as nb
 import numpy as np
+
+
+class Lists(NamedTuple):
+    """One action's nearest-first lists of the grid points, allocated where instances reach."""
+
+    slot: np.ndarray
+    """(N,) the row of x's list in `idx` and `dist`, -1 while no instance reaches x."""
+    idx: np.ndarray
+    """(M, K) instance indices, nearest first (a pool of M lists)."""
+    dist: np.ndarray
+    """(M, K) their distances."""
+    cnt: np.ndarray
+    """(N,) how many are included."""
+    wsum: np.ndarray
+    """(N,) their total weight."""
+    reach2: np.ndarray
+    """(N,) -b^2 ln(min_fraction * wsum): within this squared distance a new instance passes on weight."""
+    used: np.ndarray
+    """(1,) pool rows in use."""
+
+
+def reach_bound(points: np.ndarray, b2: float, min_weight: float) -> int:
+    """At most how many grid points one instance reaches: those within the `min_weight` radius
+    (a box bound per variable), or all of them without a `min_weight`."""
+    total = int(np.prod(points))
+    if min_weight <= 0.0:
+        return total
+    r = math.sqrt(b2 * math.log(1.0 / min_weight))
+    per_axis = [min(int(p), math.floor(2.0 * r * (int(p) - 1)) + 2) for p in points]
+    return min(total, math.prod(per_axis))
 
 
 @nb.njit(cache=True)
@@ -46,21 +86,17 @@ def insert_instance(
     b2: float,
     min_fraction: float,
     min_weight: float,
-    lst_idx: np.ndarray,
-    lst_dist: np.ndarray,
-    cnt: np.ndarray,
-    wsum: np.ndarray,
-    reach2: np.ndarray,
+    lists: Lists,
     changed: np.ndarray,
 ) -> int:
     """Offer instance `inst` at scaled state `s` to the lists of every grid point; return how many changed.
 
-    `lst_idx`, `lst_dist` (N, K), `cnt`, `wsum`, `reach2` (N,) are one action's lists;
-    `reach2[x] = -b^2 ln(min_fraction * wsum[x])` is the squared distance within which a new
-    instance passes the cutoff on weight, a prefilter that spares most exponentials (the exact
-    test follows). The changed grid indices are written to `changed[:n]`.
+    `lists.reach2` is a prefilter that spares most exponentials (the exact test follows). A point
+    reached for the first time takes the next free pool row: the caller leaves at least
+    `reach_bound` free. The changed grid indices are written to `changed[:n]`.
     """
-    n_grid, k_cap = lst_idx.shape
+    cnt, wsum, reach2 = lists.cnt, lists.wsum, lists.reach2
+    n_grid, k_cap = grid.shape[0], lists.idx.shape[1]
     dims = s.shape[0]
     n_changed = 0
     for x in range(n_grid):
@@ -69,25 +105,31 @@ def insert_instance(
             t = grid[x, j] - s[j]
             d2 += t * t
         c0 = cnt[x]
-        if c0 > 0 and d2 > reach2[x] * (1.0 + 1e-9) and d2 >= lst_dist[x, c0 - 1] ** 2:
+        row = lists.slot[x]
+        if c0 > 0 and d2 > reach2[x] * (1.0 + 1e-9) and d2 >= lists.dist[row, c0 - 1] ** 2:
             continue
         d = np.sqrt(d2)
         w = weight(d, b2)
         if w < min_weight or (w == 0.0 and cnt[x] > 0):
             continue
         c = cnt[x]
-        if not (c == 0 or d < lst_dist[x, c - 1] or w >= min_fraction * wsum[x]):
+        if not (c == 0 or d < lists.dist[row, c - 1] or w >= min_fraction * wsum[x]):
             continue
+        if row < 0:
+            row = lists.used[0]
+            lists.slot[x] = row
+            lists.used[0] = row + 1
+        lst_idx, lst_dist = lists.idx[row], lists.dist[row]
         pos = c
-        while pos > 0 and lst_dist[x, pos - 1] > d:
+        while pos > 0 and lst_dist[pos - 1] > d:
             pos -= 1
         last = min(c, k_cap - 1)
         for k in range(last, pos, -1):
-            lst_idx[x, k] = lst_idx[x, k - 1]
-            lst_dist[x, k] = lst_dist[x, k - 1]
-        lst_idx[x, pos] = inst
-        lst_dist[x, pos] = d
-        included, total = cutoff(lst_dist[x], min(c + 1, k_cap), b2, min_fraction)
+            lst_idx[k] = lst_idx[k - 1]
+            lst_dist[k] = lst_dist[k - 1]
+        lst_idx[pos] = inst
+        lst_dist[pos] = d
+        included, total = cutoff(lst_dist, min(c + 1, k_cap), b2, min_fraction)
         cnt[x] = included
         wsum[x] = total
         reach2[x] = -b2 * np.log(min_fraction * total) if total > 0 else np.inf

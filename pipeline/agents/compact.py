@@ -23,18 +23,26 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from pipeline.agents.rows import RowArrays
+from pipeline.agents.rows import RowStats, Stencil
 
 
 class CompactRows(NamedTuple):
-    """Every action's rows laid out by state, so that a backup of x reads one contiguous block."""
+    """Every action's rows laid out by state, so that a backup of x reads one contiguous block.
 
+    The entries live in a pool allocated by state where rows have any: `row_slot[x]` is x's block,
+    -1 while every row of x is empty (unknown, or all its mass on x and the terminal).
+    """
+
+    row_slot: np.ndarray
+    """(N,) x's block of the pool, -1: none yet."""
     row_idx: np.ndarray
-    """(N, A, W) successors other than x (stencil, then far entries)."""
+    """(M, A, W) successors other than x (stencil, then far entries)."""
     row_p: np.ndarray
-    """(N, A, W) their probabilities."""
+    """(M, A, W) their probabilities."""
     row_off: np.ndarray
-    """(N, A, W) stencil offset of an entry, -1 for far entries."""
+    """(M, A, W) stencil offset of an entry, -1 for far entries."""
+    used: np.ndarray
+    """(1,) pool blocks in use."""
     row_n: np.ndarray
     """(N, A) entries in use."""
     pself: np.ndarray
@@ -47,117 +55,180 @@ class CompactRows(NamedTuple):
 
 @nb.njit(cache=True)
 def compact_rows(
-    a: int, xs: np.ndarray, dense: RowArrays, nbr: np.ndarray, center: int, rows: CompactRows
-) -> int:
-    """Write the compact rows (x, a), x in xs, from action a's `dense` rows; 0, or the width needed."""
+    a: int, xs: np.ndarray, dense: Stencil, stats: RowStats, nbr: np.ndarray, center: int, rows: CompactRows
+) -> tuple[int, int]:
+    """Write the compact rows (x, a), x in xs, from action a's `dense` rows (entry t: `xs[t]`).
+
+    Returns (0, 0), or (the width needed, pool blocks needed) when the pool is too narrow or too small;
+    nothing is written then.
+    """
     P, far_idx, far_p = dense.P, dense.far_idx, dense.far_p
     row_idx, row_p, row_off, row_n = rows.row_idx, rows.row_p, rows.row_off, rows.row_n
     width = row_idx.shape[2]
     most = 0
-    for x in xs:
-        n = 0
-        for o in range(P.shape[1]):
-            if o != center and P[x, o] != 0.0:
-                n += 1
-        for j in range(far_idx.shape[1]):
-            if far_idx[x, j] < 0:
-                break
-            n += 1
+    new = 0
+    for t in range(xs.shape[0]):
+        n = _entries(P[t], far_idx[t], center)
         most = max(most, n)
-    if most > width:
-        return most
-    for x in xs:
+        new += n > 0 and rows.row_slot[xs[t]] < 0
+    if most > width or rows.used[0] + new > row_idx.shape[0]:
+        return most, rows.used[0] + new
+    for t in range(xs.shape[0]):
+        x = xs[t]
+        s = rows.row_slot[x]
+        if s < 0 and _entries(P[t], far_idx[t], center) > 0:
+            s = rows.used[0]
+            rows.row_slot[x] = s
+            rows.used[0] = s + 1
         n = 0
         for o in range(P.shape[1]):
-            if o != center and P[x, o] != 0.0:
-                row_idx[x, a, n] = nbr[x, o]
-                row_p[x, a, n] = P[x, o]
-                row_off[x, a, n] = o
+            if o != center and P[t, o] != 0.0:
+                row_idx[s, a, n] = nbr[x, o]
+                row_p[s, a, n] = P[t, o]
+                row_off[s, a, n] = o
                 n += 1
         for j in range(far_idx.shape[1]):
-            if far_idx[x, j] < 0:
+            if far_idx[t, j] < 0:
                 break
-            row_idx[x, a, n] = far_idx[x, j]
-            row_p[x, a, n] = far_p[x, j]
-            row_off[x, a, n] = -1
+            row_idx[s, a, n] = far_idx[t, j]
+            row_p[s, a, n] = far_p[t, j]
+            row_off[s, a, n] = -1
             n += 1
         row_n[x, a] = n
-        rows.pself[x, a] = P[x, center]
-        rows.qrew[x, a] = dense.rew[x]
-        rows.qknown[x, a] = dense.known[x]
-    return 0
+        rows.pself[x, a] = P[t, center]
+        rows.qrew[x, a] = stats.rew[x]
+        rows.qknown[x, a] = stats.known[x]
+    return 0, 0
 
 
 @nb.njit(cache=True)
-def update_influence(
-    xs, a, row_idx, row_p, row_off, row_n, inf_p, inf_x, inf_o, inf_n, inf_pos, dirty, clear
-) -> None:
+def _entries(P: np.ndarray, far_idx: np.ndarray, center: int) -> int:
+    """Entries of one dense row in its compact form: non-zero stencil offsets but x, and far entries."""
+    n = 0
+    for o in range(P.shape[0]):
+        if o != center and P[o] != 0.0:
+            n += 1
+    for j in range(far_idx.shape[0]):
+        if far_idx[j] < 0:
+            break
+        n += 1
+    return n
+
+
+class Influence(NamedTuple):
+    """Every state's stencil predecessors, allocated by state where it has any (as the rows are)."""
+
+    slot: np.ndarray
+    """(N,) y's block of the pool, -1 while y has no predecessor."""
+    p: np.ndarray
+    """(M, 3^k, A) P(y | x, a) of y's k-th predecessor x."""
+    x: np.ndarray
+    """(M, 3^k) int32 that predecessor."""
+    o: np.ndarray
+    """(M, 3^k) int32 its stencil offset (the list is sorted by it)."""
+    pos: np.ndarray
+    """(M, 3^k) int16 where offset o sits in y's list, -1: not in it."""
+    n: np.ndarray
+    """(N,) predecessors listed."""
+    used: np.ndarray
+    """(1,) pool blocks in use."""
+    dirty: np.ndarray
+    """(1 + 2N,) states whose lists may hold all-zero entries: a count, flags, the states."""
+
+
+@nb.njit(cache=True)
+def update_influence(xs, a, rows: CompactRows, inf: Influence, clear: bool) -> None:
     """Write (or, with `clear`, zero) P(y | x, a) in y's predecessor list for the stencil entries of (x, a).
 
     Called with `clear` on the old compact rows before they are rewritten, then on the new ones, so
-    only the entries that were or become non-zero are touched. `inf_pos[y, o]` is the slot of offset
-    o in y's list (-1: none). A new predecessor is inserted in offset order; clearing only zeroes, and
-    appends y to `dirty` (`dirty[0]` counts, `dirty[1 + y]` flags) for `prune_influence`.
+    only the entries that were or become non-zero are touched. A new predecessor is inserted in offset
+    order (a y listed for the first time takes a pool block: the caller leaves enough free); clearing
+    only zeroes, and marks y `dirty` for `prune_influence`.
     """
-    n_states = inf_n.shape[0]
+    n_states, dirty = inf.n.shape[0], inf.dirty
     for x in xs:
-        for j in range(row_n[x, a]):
-            o = row_off[x, a, j]
+        s = rows.row_slot[x]
+        for j in range(rows.row_n[x, a]):
+            o = rows.row_off[s, a, j]
             if o < 0:
                 continue
-            y = row_idx[x, a, j]
-            k = inf_pos[y, o]
+            y = rows.row_idx[s, a, j]
+            b = inf.slot[y]
+            k = inf.pos[b, o] if b >= 0 else -1
             if clear:
                 if k >= 0:
-                    inf_p[y, k, a] = 0.0
+                    inf.p[b, k, a] = 0.0
                     if not dirty[1 + y]:
                         dirty[1 + y] = 1
                         dirty[1 + n_states + dirty[0]] = y
                         dirty[0] += 1
                 continue
+            if b < 0:
+                b = inf.used[0]
+                inf.slot[y] = b
+                inf.used[0] = b + 1
             if k < 0:
-                n = inf_n[y]
-                k = n
-                while k > 0 and inf_o[y, k - 1] > o:
-                    inf_p[y, k] = inf_p[y, k - 1]
-                    inf_x[y, k], inf_o[y, k] = inf_x[y, k - 1], inf_o[y, k - 1]
-                    inf_pos[y, inf_o[y, k]] = k
-                    k -= 1
-                inf_p[y, k] = 0.0
-                inf_x[y, k], inf_o[y, k] = x, o
-                inf_pos[y, o] = k
-                inf_n[y] = n + 1
-            inf_p[y, k, a] = row_p[x, a, j]
+                k = _insert(inf, b, inf.n[y], x, o)
+                inf.n[y] += 1
+            inf.p[b, k, a] = rows.row_p[s, a, j]
 
 
 @nb.njit(cache=True)
-def prune_influence(inf_p, inf_x, inf_o, inf_n, inf_pos, dirty) -> None:
+def _insert(inf: Influence, b: int, n: int, x: int, o: int) -> int:
+    """Insert predecessor x at offset o into the n-entry list in block b, in offset order; its index."""
+    k = n
+    while k > 0 and inf.o[b, k - 1] > o:
+        inf.p[b, k] = inf.p[b, k - 1]
+        inf.x[b, k], inf.o[b, k] = inf.x[b, k - 1], inf.o[b, k - 1]
+        inf.pos[b, inf.o[b, k]] = k
+        k -= 1
+    inf.p[b, k] = 0.0
+    inf.x[b, k], inf.o[b, k] = x, o
+    inf.pos[b, o] = k
+    return k
+
+
+@nb.njit(cache=True)
+def prune_influence(inf: Influence) -> None:
     """Drop the predecessors whose every action went to zero from the lists of the `dirty` states."""
-    n_states, n_actions = inf_n.shape[0], inf_p.shape[2]
+    n_states, n_actions, dirty = inf.n.shape[0], inf.p.shape[2], inf.dirty
     for i in range(dirty[0]):
         y = dirty[1 + n_states + i]
         dirty[1 + y] = 0
+        b = inf.slot[y]
         kept = 0
-        for k in range(inf_n[y]):
+        for k in range(inf.n[y]):
             empty = True
-            for b in range(n_actions):
-                empty &= inf_p[y, k, b] == 0.0
+            for c in range(n_actions):
+                empty &= inf.p[b, k, c] == 0.0
             if empty:
-                inf_pos[y, inf_o[y, k]] = -1
+                inf.pos[b, inf.o[b, k]] = -1
                 continue
             if kept != k:
-                inf_p[y, kept] = inf_p[y, k]
-                inf_x[y, kept], inf_o[y, kept] = inf_x[y, k], inf_o[y, k]
-                inf_pos[y, inf_o[y, kept]] = kept
+                inf.p[b, kept] = inf.p[b, k]
+                inf.x[b, kept], inf.o[b, kept] = inf.x[b, k], inf.o[b, k]
+                inf.pos[b, inf.o[b, kept]] = kept
             kept += 1
-        inf_n[y] = kept
+        inf.n[y] = kept
     dirty[0] = 0
 
 
-def empty_influence(n: int, width: int, n_actions: int) -> tuple[np.ndarray, ...]:
-    """Empty predecessor lists (inf_p, inf_x, inf_o, inf_n, inf_pos) and the `dirty` buffer."""
-    return (
-        np.zeros((n, width, n_actions)), np.zeros((n, width), dtype=np.int32),
-        np.zeros((n, width), dtype=np.int32), np.zeros(n, dtype=np.int64),
-        np.full((n, width), -1, dtype=np.int16), np.zeros(1 + 2 * n, dtype=np.int64),
+def empty_influence(n: int, width: int, n_actions: int, blocks: int = 0) -> Influence:
+    """Empty predecessor lists of n states, with a pool of `blocks` blocks (`grow_influence` adds more)."""
+    return grow_influence(
+        Influence(
+            np.full(n, -1, dtype=np.int64), np.zeros((0, width, n_actions)), np.zeros((0, width), np.int32),
+            np.zeros((0, width), np.int32), np.zeros((0, width), np.int16), np.zeros(n, dtype=np.int64),
+            np.zeros(1, dtype=np.int64), np.zeros(1 + 2 * n, dtype=np.int64),
+        ),
+        blocks,
+    )  # fmt: skip
+
+
+def grow_influence(inf: Influence, blocks: int) -> Influence:
+    """The same lists with `blocks` more pool blocks."""
+    more = ((0, blocks), (0, 0))
+    return inf._replace(
+        p=np.pad(inf.p, (*more, (0, 0))), x=np.pad(inf.x, more), o=np.pad(inf.o, more),
+        pos=np.pad(inf.pos, more, constant_values=-1),
     )  # fmt: skip

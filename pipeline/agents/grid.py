@@ -47,11 +47,13 @@ class StateGrid:
         self.neighbours = self._neighbours()
 
     def _neighbours(self) -> np.ndarray:
-        """(size, 3^k) flat index of x + offset, -1 outside the grid."""
-        idx = self.index[:, None, :] + self.offsets[None, :, :]
-        inside = np.all((idx >= 0) & (idx < self.points), axis=2)
-        flat = (idx * self.strides).sum(axis=2)
-        return np.where(inside, flat, -1).astype(np.int64)
+        """(size, 3^k) flat index of x + offset, -1 outside the grid (int32, like the compact rows)."""
+        out = np.empty((self.size, self.width), dtype=np.int32)
+        for o, offset in enumerate(self.offsets):  # one offset at a time: no (size, 3^k, k) temporary
+            idx = self.index + offset
+            inside = np.all((idx >= 0) & (idx < self.points), axis=1)
+            out[:, o] = np.where(inside, idx @ self.strides, -1)
+        return out
 
     def flat(self, index: np.ndarray) -> np.ndarray:
         """Flat index of integer grid coordinates (..., dims)."""

@@ -19,12 +19,13 @@ import numba as nb
 import numpy as np
 
 from pipeline.agents import farindex
-from pipeline.agents.averager import insert_instance, nearest_first, weight
+from pipeline.agents.averager import Lists, insert_instance, nearest_first, reach_bound, weight
 from pipeline.agents.buckets import BucketIndex, bucket_nearest_first
 from pipeline.agents.compact import (
     CompactRows,
     compact_rows,
     empty_influence,
+    grow_influence,
     prune_influence,
     update_influence,
 )
@@ -33,11 +34,11 @@ from pipeline.agents.instances import InstanceSource
 from pipeline.agents.planner import PlannerModel
 from pipeline.agents.rmax_config import FittedRMaxConfig
 from pipeline.agents.rows import (
-    Included,
     InstanceArrays,
-    RowArrays,
     RowGrid,
     RowParams,
+    RowStats,
+    Stencil,
     build_rows,
     with_source,
 )
@@ -86,15 +87,16 @@ class FittedModel:
         n, na, k = self.grid.size, task.n_actions, cfg.max_included
         self.b2 = cfg.breadth**2
         self.data = [_Instances(task.n_dims) for _ in range(na)]
-        self.lst_idx = np.zeros((na, n, k), dtype=np.int64)
-        self.lst_dist = np.full((na, n, k), np.inf)
+        # Nearest-first lists where instances reach (`averager.Lists`): per action a pool, grown on demand.
+        self.lst_slot = np.full((na, n), -1, dtype=np.int64)
+        self.lst_used = np.zeros(na, dtype=np.int64)
+        self.lst_idx = [np.zeros((0, k), dtype=np.int64) for _ in range(na)]
+        self.lst_dist = [np.full((0, k), np.inf) for _ in range(na)]
+        self._reach = reach_bound(g.points, self.b2, cfg.min_weight)
         self.cnt = np.zeros((na, n), dtype=np.int64)
         self.wsum = np.zeros((na, n))
         self.reach2 = np.full((na, n), np.inf)
-        self.P = np.zeros((na, n, self.grid.width))
-        far = 1 << task.n_dims  # grows on demand (`_grow_far`)
-        self.far_idx = np.full((na, n, far), -1, dtype=np.int64)
-        self.far_p = np.zeros((na, n, far))
+        self._far = 1 << task.n_dims  # far entries a dense row being rebuilt can hold; grows on demand
         self.rev_code = np.zeros((n, 4), dtype=np.int64)
         self.rev_p = np.zeros((n, 4))
         self.rev_n = np.zeros(n, dtype=np.int64)
@@ -102,11 +104,14 @@ class FittedModel:
         self.rew = np.zeros((na, n))
         self.known = np.zeros((na, n), dtype=np.bool_)
         self.nsrc = np.zeros((na, n), dtype=np.int64)
-        inf = empty_influence(n, self.grid.width, na)
-        self.inf_p, self.inf_x, self.inf_o, self.inf_n, self.inf_pos, self._dirty = inf
-        self.row_idx = np.zeros((n, na, 2 << task.n_dims), dtype=np.int32)  # grows on demand
-        self.row_p = np.zeros((n, na, 2 << task.n_dims))
-        self.row_off = np.zeros((n, na, 2 << task.n_dims), dtype=np.int32)
+        self.inf = empty_influence(n, self.grid.width, na)  # allocated where rows lead, grown on demand
+        # Compact rows (`compact.CompactRows`): a pool of blocks by state where rows have entries, its
+        # number of blocks and their width grown on demand.
+        self.row_slot = np.full(n, -1, dtype=np.int64)
+        self.row_used = np.zeros(1, dtype=np.int64)
+        self.row_idx: np.ndarray = np.zeros((0, na, 2 << task.n_dims), dtype=np.int32)
+        self.row_p: np.ndarray = np.zeros((0, na, 2 << task.n_dims))
+        self.row_off: np.ndarray = np.zeros((0, na, 2 << task.n_dims), dtype=np.int32)
         self.row_n = np.zeros((n, na), dtype=np.int64)
         self.pself = np.zeros((n, na))
         self.qrew = np.zeros((n, na))
@@ -133,61 +138,83 @@ class FittedModel:
         s = (state - self._low) / self._span
         delta = (next_state - self._low) / self._span - s
         inst = self.data[action].append(s, delta, reward, term)
-        a = action
+        a, c = action, self.cfg
+        self._reserve_lists(a, min(self._reach, self.grid.size - int(self.lst_used[a])))
         m = insert_instance(
-            self.grid.states, s, inst, self.b2, self.cfg.min_fraction, self.cfg.min_weight,
-            self.lst_idx[a], self.lst_dist[a], self.cnt[a], self.wsum[a], self.reach2[a], self._changed,
-        )  # fmt: skip
+            self.grid.states, s, inst, self.b2, c.min_fraction, c.min_weight, self._lists(a), self._changed
+        )
         return self._rebuild(a, self._changed[:m].copy())
+
+    def _lists(self, a: int) -> Lists:
+        return Lists(
+            self.lst_slot[a], self.lst_idx[a], self.lst_dist[a], self.cnt[a], self.wsum[a], self.reach2[a],
+            self.lst_used[a : a + 1],
+        )  # fmt: skip
+
+    def _reserve_lists(self, a: int, free: int) -> None:
+        """Make room in action a's list pool for `free` more grid points."""
+        have, used = self.lst_idx[a].shape[0], int(self.lst_used[a])
+        if have - used >= free:
+            return
+        grow = min(max(used + free, 2 * have), self.grid.size) - have
+        self.lst_idx[a] = np.concatenate([self.lst_idx[a], np.zeros((grow, self.cfg.max_included), np.int64)])
+        self.lst_dist[a] = np.concatenate([self.lst_dist[a], np.full((grow, self.cfg.max_included), np.inf)])
 
     def _rebuild(self, a: int, xs: np.ndarray) -> np.ndarray:
         if self.source is not None:
             self._fetch_source(a, xs)
-        d = self.data[a]
+        d, c, g, na = self.data[a], self.cfg, self.grid, self.task.n_actions
         self._replan[xs] = False
-        na = self.task.n_actions
-        farindex.remove(xs, a, na, self.far_idx[a], self.rev_code, self.rev_p, self.rev_n)
-        lists = Included(self.lst_idx[a], self.cnt[a], self.wsum[a])
+        farindex.remove(xs, a, na, self._rows(), *self._rev())
         own = InstanceArrays(d.state, d.delta, d.reward, d.term)
         src = InstanceArrays(self.src_state[a], self.src_delta[a], self.src_reward[a], self.src_term[a])
-        c = self.cfg
         params = RowParams(self.b2, c.threshold, c.max_source_instances, int(self.src_round[a]))
-        while (
-            build_rows(xs, self._grid, lists, own, self.src_cnt[a], src, params, self._dense(a), self._replan)
-            >= 0
-        ):
-            self.far_idx, self.far_p = _grow(self.far_idx, -1), _grow(self.far_p, 0.0)
-        while (need := farindex.add(xs, a, na, self.far_idx[a], self.far_p[a], *self._rev())) > 0:
+        stats = RowStats(self.pterm[a], self.rew[a], self.known[a], self.nsrc[a])
+        while True:
+            m = len(xs)
+            dense = Stencil(
+                np.zeros((m, g.width)), np.full((m, self._far), -1, np.int64), np.zeros((m, self._far))
+            )
+            if build_rows(xs, self._grid, self._lists(a), own, self.src_cnt[a], src, params, dense, stats,
+                          self._replan) < 0:  # fmt: skip
+                break
+            self._far *= 2
+        while (need := farindex.add(xs, a, na, dense.far_idx, dense.far_p, *self._rev())) > 0:
             grow = max(need, 2 * self.rev_code.shape[1]) - self.rev_code.shape[1]
             self.rev_code = np.pad(self.rev_code, ((0, 0), (0, grow)))
             self.rev_p = np.pad(self.rev_p, ((0, 0), (0, grow)))
         changed = xs[self._replan[xs]]
-        update_influence(changed, a, *self._rows()[:4], *self._influence(), True)
-        self._compact(a, xs)
-        update_influence(changed, a, *self._rows()[:4], *self._influence(), False)
-        prune_influence(*self._influence())
+        update_influence(changed, a, self._rows(), self.inf, True)
+        while (short := compact_rows(a, xs, dense, stats, g.neighbours, g.center, self._rows())) != (0, 0):
+            self._grow_rows(*short)
+        self._reserve_influence(int(self.row_n[changed, a].sum()))
+        update_influence(changed, a, self._rows(), self.inf, False)
+        prune_influence(self.inf)
         return changed
 
-    def _dense(self, a: int) -> RowArrays:
-        return RowArrays(
-            self.P[a], self.far_idx[a], self.far_p[a], self.pterm[a], self.rew[a], self.known[a], self.nsrc[a]
-        )
+    def _reserve_influence(self, entries: int) -> None:
+        """Make room for the predecessor lists of up to `entries` states not listed yet."""
+        have, used = self.inf.p.shape[0], int(self.inf.used[0])
+        free = min(entries, self.grid.size - used)
+        if have - used < free:
+            self.inf = grow_influence(self.inf, min(max(used + free, 2 * have), self.grid.size) - have)
 
     def _rows(self) -> CompactRows:
         return CompactRows(
-            self.row_idx, self.row_p, self.row_off, self.row_n, self.pself, self.qrew, self.qknown
+            self.row_slot, self.row_idx, self.row_p, self.row_off, self.row_used, self.row_n, self.pself,
+            self.qrew, self.qknown,
+        )  # fmt: skip
+
+    def _grow_rows(self, width: int, blocks: int) -> None:
+        """Widen the compact rows' pool to `width` entries (and an eighth: widths grow seldom, and every
+        block pays for the width) and lengthen it to `blocks` (at least doubling)."""
+        have_blocks, have_width = self.row_idx.shape[0], self.row_idx.shape[2]
+        more = min(max(blocks, 2 * have_blocks), self.grid.size) - have_blocks if blocks > have_blocks else 0
+        wider = width + width // 8 - have_width if width > have_width else 0
+        pad = ((0, more), (0, 0), (0, wider))
+        self.row_idx, self.row_p, self.row_off = (
+            np.pad(r, pad) for r in (self.row_idx, self.row_p, self.row_off)
         )
-
-    def _compact(self, a: int, xs: np.ndarray) -> None:
-        g = self.grid
-        while need := compact_rows(a, xs, self._dense(a), g.neighbours, g.center, self._rows()):
-            grow = max(need, 2 * self.row_idx.shape[2]) - self.row_idx.shape[2]
-            self.row_idx = np.pad(self.row_idx, ((0, 0), (0, 0), (0, grow)))
-            self.row_p = np.pad(self.row_p, ((0, 0), (0, 0), (0, grow)))
-            self.row_off = np.pad(self.row_off, ((0, 0), (0, 0), (0, grow)))
-
-    def _influence(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        return self.inf_p, self.inf_x, self.inf_o, self.inf_n, self.inf_pos, self._dirty
 
     def _rev(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self.rev_code, self.rev_p, self.rev_n
@@ -195,8 +222,8 @@ class FittedModel:
     def mdp(self) -> PlannerModel:
         """The arrays the planner reads (see `planner.py`)."""
         return PlannerModel(
-            self.row_idx, self.row_p, self.row_n, self.pself, self.qrew, self.qknown,
-            self.inf_p, self.inf_x, self.inf_n, self.rev_code, self.rev_p, self.rev_n,
+            self.row_slot, self.row_idx, self.row_p, self.row_n, self.pself, self.qrew, self.qknown,
+            self.inf.slot, self.inf.p, self.inf.x, self.inf.n, self.rev_code, self.rev_p, self.rev_n,
         )  # fmt: skip
 
     def _fetch_source(self, a: int, xs: np.ndarray) -> None:
@@ -272,7 +299,12 @@ class FittedModel:
                     idx,
                     dist,
                 )
-                self.lst_idx[a, x], self.lst_dist[a, x] = idx, dist
+                if inc > 0 and self.lst_slot[a, x] < 0:
+                    self._reserve_lists(a, 1)
+                    self.lst_slot[a, x] = self.lst_used[a]
+                    self.lst_used[a] += 1
+                if self.lst_slot[a, x] >= 0:
+                    self.lst_idx[a][self.lst_slot[a, x]], self.lst_dist[a][self.lst_slot[a, x]] = idx, dist
                 self.cnt[a, x], self.wsum[a, x] = inc, total
                 self.reach2[a, x] = -self.b2 * np.log(self.cfg.min_fraction * total) if total > 0 else np.inf
             self.known[a] = False
@@ -286,11 +318,6 @@ class FittedModel:
             "source_rows": float((self.nsrc > 0).sum()),
             "source_instances": float(self.nsrc.sum()),
         }
-
-
-def _grow(a: np.ndarray, fill: float) -> np.ndarray:
-    """Double the last axis of a far-entry array, padding with `fill`."""
-    return np.pad(a, ((0, 0), (0, 0), (0, a.shape[2])), constant_values=fill)
 
 
 _NO_SOURCE = (np.zeros((0, 1)), np.zeros((0, 1)), np.zeros(0), np.zeros(0, dtype=np.bool_))

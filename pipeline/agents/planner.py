@@ -17,8 +17,7 @@ reverse index, `farindex.py`), and x is queued if its Bellman residual
 budget. Rows that changed have their sums recomputed exactly first. When the
 queue is empty every Bellman residual is at most the budget.
 
-`mdp` below is a `PlannerModel`, the model's compact rows and reverse
-indexes as `FittedModel.mdp()` holds them (`compact.py`, `farindex.py`).
+`mdp` below is a `PlannerModel` (`FittedModel.mdp()`).
 
 Where exits are rare, V converges slowly: undiscounted, a region that leaves
 with probability p per step is worth about -1/p, and plain backups approach
@@ -38,17 +37,17 @@ from typing import NamedTuple
 
 import numba as nb
 import numpy as np
-import scipy.sparse
-import scipy.sparse.linalg
 
 
 class PlannerModel(NamedTuple):
     """The arrays the planner reads, named as `FittedModel` names them."""
 
+    row_slot: np.ndarray
+    """(N,) x's block of `row_idx` and `row_p` (-1: every row of x is empty)."""
     row_idx: np.ndarray
-    """(N, A, W) successors of row (x, a) other than x: stencil and far entries."""
+    """(M, A, W) successors of row (x, a) other than x: stencil and far entries."""
     row_p: np.ndarray
-    """(N, A, W) their probabilities."""
+    """(M, A, W) their probabilities."""
     row_n: np.ndarray
     """(N, A) entries in use."""
     pself: np.ndarray
@@ -57,16 +56,17 @@ class PlannerModel(NamedTuple):
     """(N, A) R(x, a)."""
     qknown: np.ndarray
     """(N, A) bool: (x, a) is known (else worth V_max)."""
+    inf_slot: np.ndarray
+    """(N,) y's block of `inf_p` and `inf_x` (-1: y has no stencil predecessor)."""
     inf_p: np.ndarray
-    """(N, W3, A) P(y | x, a) of y's stencil predecessors x (`compact.py`)."""
+    """(M, W3, A) P(y | x, a) of y's stencil predecessors x (`compact.Influence`)."""
     inf_x: np.ndarray
-    """(N, W3) those predecessors."""
+    """(M, W3) those predecessors."""
     inf_n: np.ndarray
     """(N,) predecessors listed."""
     rev_code: np.ndarray
-    """(N, F) far predecessors of y as `x * A + a` (`farindex.py`)."""
+    """(N, F) far predecessors of y as `x * A + a` (`farindex.py`); `rev_p`: their probabilities."""
     rev_p: np.ndarray
-    """(N, F) their probabilities."""
     rev_n: np.ndarray
     """(N,) far predecessors listed."""
 
@@ -76,8 +76,9 @@ def _q_parts(x: int, a: int, V: np.ndarray, mdp: PlannerModel) -> tuple[float, f
     """(c, p_self) of row (x, a): Q = c + p_self * V(x)."""
     row_idx, row_p, row_n = mdp.row_idx, mdp.row_p, mdp.row_n
     c = mdp.qrew[x, a]
+    s = mdp.row_slot[x]
     for j in range(row_n[x, a]):
-        c += row_p[x, a, j] * V[row_idx[x, a, j]]
+        c += row_p[s, a, j] * V[row_idx[s, a, j]]
     return c, mdp.pself[x, a]
 
 
@@ -211,12 +212,12 @@ def plan_worklist(
         V[x] = new
         if change == 0.0:
             continue
-        m = inf_n[x]
+        m, b = inf_n[x], mdp.inf_slot[x]
         for e in range(m + rev_n[x]):
             if e < m:
-                xp = inf_x[x, e]
+                xp = inf_x[b, e]
                 for a in range(n_actions):
-                    C[xp, a] += inf_p[x, e, a] * change
+                    C[xp, a] += inf_p[b, e, a] * change
             else:
                 code = rev_code[x, e - m]
                 xp = code // n_actions
@@ -277,7 +278,7 @@ def no_exit_states(mdp: PlannerModel, policy: np.ndarray, exit_mass: float = 1e-
             if policy[x] == -2 or policy[x] == a:
                 mass = pself[x, a]
                 for j in range(row_n[x, a]):
-                    mass += row_p[x, a, j]
+                    mass += row_p[mdp.row_slot[x], a, j]
                 if not known[x, a] or 1.0 - mass > exit_mass:
                     reach[x] = True
         if reach[x]:
@@ -287,11 +288,11 @@ def no_exit_states(mdp: PlannerModel, policy: np.ndarray, exit_mass: float = 1e-
     while head < tail:
         y = queue[head]
         head += 1
-        m = inf_n[y]
+        m, b = inf_n[y], mdp.inf_slot[y]
         for e in range(m + rev_n[y]):
             if e < m:
-                x = inf_x[y, e]
-                allowed = policy[x] == -2 or (policy[x] >= 0 and inf_p[y, e, policy[x]] > 0.0)
+                x = inf_x[b, e]
+                allowed = policy[x] == -2 or (policy[x] >= 0 and inf_p[b, e, policy[x]] > 0.0)
             else:
                 code = rev_code[y, e - m]
                 x = code // n_actions
@@ -343,8 +344,9 @@ def policy_system(
             continue
         vals[k], rhs[x] = 1.0 - pself[x, a], rew[x, a]
         k += 1
+        s = mdp.row_slot[x]
         for j in range(row_n[x, a]):
-            rows[k], cols[k], vals[k] = x, row_idx[x, a, j], -row_p[x, a, j]
+            rows[k], cols[k], vals[k] = x, row_idx[s, a, j], -row_p[s, a, j]
             k += 1
     return rows, cols, vals, rhs
 
@@ -381,6 +383,9 @@ def plan_with_jumps(
 def jump_to_policy_value(V: np.ndarray, C: np.ndarray, mdp: PlannerModel, v_max: float, floor: float) -> None:
     """V <- the exact value of V's greedy policy, made proper (closed loops quit at the floor), floored;
     the warm sums C are recomputed."""
+    import scipy.sparse  # here: half a second of import that only a jump needs
+    import scipy.sparse.linalg
+
     policy = greedy_policy(V, mdp, v_max, floor)
     policy[no_exit_states(mdp, policy)] = -1
     rows, cols, vals, rhs = policy_system(policy, mdp, v_max, floor)

@@ -19,7 +19,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from pipeline.agents.averager import weight
+from pipeline.agents.averager import Lists, weight
 
 
 @nb.njit(cache=True)
@@ -103,17 +103,6 @@ class RowGrid(NamedTuple):
     """(k,) flat-index strides."""
 
 
-class Included(NamedTuple):
-    """One action's nearest-first lists per grid point (`averager.insert_instance`)."""
-
-    idx: np.ndarray
-    """(N, K) instance indices, nearest first."""
-    cnt: np.ndarray
-    """(N,) how many are included."""
-    wsum: np.ndarray
-    """(N,) their total weight."""
-
-
 class InstanceArrays(NamedTuple):
     """Scaled instances: one action's own (n, ...), or the source ones cached per point (N, S, ...)."""
 
@@ -135,15 +124,21 @@ class RowParams(NamedTuple):
     """Source instances are added this many at a time (`Neighbours.round_size`)."""
 
 
-class RowArrays(NamedTuple):
-    """One action's rows over the grid, as `build_rows` writes them."""
+class Stencil(NamedTuple):
+    """Rows being rebuilt, densely: entry t is the row of `xs[t]` (scratch between `build_rows` and
+    `compact.compact_rows`; the compact rows are what the model keeps)."""
 
     P: np.ndarray
-    """(N, 3^k) probability at each stencil offset around x."""
+    """(T, 3^k) probability at each stencil offset around x."""
     far_idx: np.ndarray
-    """(N, F) flat index of successors beyond the stencil, -1 past the last."""
+    """(T, F) flat index of successors beyond the stencil, -1 past the last."""
     far_p: np.ndarray
-    """(N, F) their probabilities."""
+    """(T, F) their probabilities."""
+
+
+class RowStats(NamedTuple):
+    """One action's row figures per grid point."""
+
     pterm: np.ndarray
     """(N,) terminal mass."""
     rew: np.ndarray
@@ -158,15 +153,17 @@ class RowArrays(NamedTuple):
 def build_rows(
     xs: np.ndarray,
     grid: RowGrid,
-    lists: Included,
+    lists: Lists,
     own: InstanceArrays,
     src_cnt: np.ndarray,
     src: InstanceArrays,
     params: RowParams,
-    out: RowArrays,
+    out: Stencil,
+    stats: RowStats,
     replan: np.ndarray,
 ) -> int:
-    """Recompute the rows of grid points `xs` for one action; return -1, or an x whose far list overflowed.
+    """Recompute the rows of grid points `xs` for one action into `out` (entry t: `xs[t]`) and `stats`;
+    return -1, or an x whose far list overflowed.
 
     `src` holds the cached source instances per grid point, `src_cnt[x]` of them (0: none); they are
     added `params.round_size` at a time. `replan[x]` is set where the row may have changed for planning.
@@ -178,29 +175,29 @@ def build_rows(
     for t in range(xs.shape[0]):
         x = xs[t]
         g = grid.states[x]
-        was_known = out.known[x]
+        out.P[t, :] = 0.0
+        out.far_idx[t, :] = -1
+        out.far_p[t, :] = 0.0
+        was_known = stats.known[x]
         total, n_src = with_source(
             g, lists.wsum[x], src.state[x], min(src_cnt[x], params.max_src), params.b2, params.threshold,
             params.round_size,
         )  # fmt: skip
         is_known = total >= params.threshold
-        out.known[x] = is_known
+        stats.known[x] = is_known
         replan[x] = was_known or is_known
-        out.nsrc[x] = n_src if is_known else 0
+        stats.nsrc[x] = n_src if is_known else 0
         if not replan[x]:
-            continue  # unknown before and after: the row is already all zero
-        out.P[x, :] = 0.0
-        out.far_idx[x, :] = -1
-        out.far_p[x, :] = 0.0
-        out.pterm[x] = 0.0
-        out.rew[x] = 0.0
+            continue  # unknown before and after: the row is still all zero
+        stats.pterm[x] = 0.0
+        stats.rew[x] = 0.0
         if not is_known:
             continue
         r = 0.0
-        cnt = lists.cnt[x]
+        cnt, row = lists.cnt[x], lists.slot[x]
         for j in range(cnt + n_src):
             own_j = j < cnt
-            i = lists.idx[x, j] if own_j else j - cnt
+            i = lists.idx[row, j] if own_j else j - cnt
             s_i = own.state[i] if own_j else src.state[x, i]
             delta = own.delta[i] if own_j else src.delta[x, i]
             d2 = 0.0
@@ -210,15 +207,15 @@ def build_rows(
             p = weight(np.sqrt(d2), params.b2) / total
             r += p * (own.reward[i] if own_j else src.reward[x, i])
             if own.term[i] if own_j else src.term[x, i]:
-                out.pterm[x] += p
+                stats.pterm[x] += p
                 continue
             for d in range(k):
                 y[d] = g[d] + delta[d]
             ok = add_successor(
-                out.P[x], out.far_idx[x], out.far_p[x], y, grid.coords[x], grid.points, grid.strides, p,
+                out.P[t], out.far_idx[t], out.far_p[t], y, grid.coords[x], grid.points, grid.strides, p,
                 lows, fracs,
             )  # fmt: skip
             if not ok:
                 return x
-        out.rew[x] = r
+        stats.rew[x] = r
     return -1

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.agents.averager import cutoff, insert_instance, nearest_first
+from pipeline.agents.averager import Lists, cutoff, insert_instance, nearest_first, reach_bound
 from pipeline.agents.buckets import SUB, BucketIndex, bucket_nearest_first
 from pipeline.agents.model import BUCKET_CELLS
 
@@ -58,18 +58,34 @@ def test_incremental_lists_equal_brute_force() -> None:
     grid = rng.random((40, 3))
     b, mf = 0.3, 0.1
     k = int(np.floor(1 / mf)) + 2
-    lst_idx = np.zeros((40, k), dtype=np.int64)
-    lst_dist = np.full((40, k), np.inf)
-    cnt, wsum = np.zeros(40, dtype=np.int64), np.zeros(40)
+    lists = Lists(
+        np.full(40, -1, dtype=np.int64), np.zeros((40, k), dtype=np.int64), np.full((40, k), np.inf),
+        np.zeros(40, dtype=np.int64), np.zeros(40), np.full(40, np.inf), np.zeros(1, dtype=np.int64),
+    )  # fmt: skip
     changed = np.zeros(40, dtype=np.int64)
-    reach2 = np.full(40, np.inf)
     states = rng.random((300, 3))
     for i, s in enumerate(states):
-        insert_instance(grid, s, i, b * b, mf, 0.0, lst_idx, lst_dist, cnt, wsum, reach2, changed)
+        insert_instance(grid, s, i, b * b, mf, 0.0, lists, changed)
+    assert sorted(lists.slot) == list(range(40)) and lists.used[0] == 40  # every point reached, once
     for x in range(40):
         idx, total = _brute(grid[x], states, b, mf)
-        assert lst_idx[x, : cnt[x]].tolist() == idx
-        assert np.isclose(wsum[x], total)
+        assert lists.idx[lists.slot[x], : lists.cnt[x]].tolist() == idx
+        assert np.isclose(lists.wsum[x], total)
+
+
+def test_lists_are_allocated_only_where_instances_reach() -> None:
+    b, mw = 1 / 16, 0.01
+    grid = np.linspace(0.0, 1.0, 17)[:, None]
+    lists = Lists(
+        np.full(17, -1, dtype=np.int64), np.zeros((17, 5), dtype=np.int64), np.full((17, 5), np.inf),
+        np.zeros(17, dtype=np.int64), np.zeros(17), np.full(17, np.inf), np.zeros(1, dtype=np.int64),
+    )  # fmt: skip
+    changed = np.zeros(17, dtype=np.int64)
+    n = insert_instance(grid, np.array([0.5]), 0, b * b, 0.01, mw, lists, changed)
+    reached = sorted(changed[:n])
+    assert reached == [6, 7, 8, 9, 10]  # within b sqrt(ln 100) = 0.134 of 0.5
+    assert lists.used[0] == 5 and (lists.slot >= 0).sum() == 5
+    assert n <= reach_bound(np.array([17]), b * b, mw) < 17
 
 
 def test_total_weight_below_the_threshold_makes_x_a_optimistic() -> None:

@@ -69,23 +69,24 @@ def test_a_seeded_run_is_deterministic() -> None:
 
 
 def _packed_influence(m: FittedModel) -> tuple[np.ndarray, ...]:
-    """The predecessor lists (inf_p, inf_x, inf_o, inf_n, inf_pos) built straight from the rows: a dense
+    """The predecessor lists (p, x, o, n, pos by state) built straight from the rows: a dense
     rinfl[y, o, a] = P(y | x, a) for the stencil predecessor x of y at offset o, packed by offset."""
     n, width, na = m.grid.size, m.grid.width, m.task.n_actions
     rinfl = np.zeros((n, width, na))
     for x in range(n):
+        s = m.row_slot[x]
         for a in range(na):
             for j in range(m.row_n[x, a]):
-                if m.row_off[x, a, j] >= 0:
-                    rinfl[m.row_idx[x, a, j], m.row_off[x, a, j], a] = m.row_p[x, a, j]
-    inf_p, inf_x, inf_o, inf_n, inf_pos, _ = empty_influence(n, width, na)
+                if m.row_off[s, a, j] >= 0:
+                    rinfl[m.row_idx[s, a, j], m.row_off[s, a, j], a] = m.row_p[s, a, j]
+    inf = empty_influence(n, width, na, blocks=n)
     for y in range(n):
         offsets = np.flatnonzero(rinfl[y].max(axis=1))
         k = len(offsets)
-        inf_p[y, :k], inf_o[y, :k], inf_n[y] = rinfl[y, offsets], offsets, k
-        inf_x[y, :k] = m.grid.neighbours[y, width - 1 - offsets]
-        inf_pos[y, offsets] = np.arange(k)
-    return inf_p, inf_x, inf_o, inf_n, inf_pos
+        inf.p[y, :k], inf.o[y, :k], inf.n[y] = rinfl[y, offsets], offsets, k
+        inf.x[y, :k] = m.grid.neighbours[y, width - 1 - offsets]
+        inf.pos[y, offsets] = np.arange(k)
+    return inf.p, inf.x, inf.o, inf.n, inf.pos
 
 
 @pytest.mark.parametrize("task", ["mc2d-standard", "mc3d"])
@@ -94,13 +95,15 @@ def test_the_predecessor_lists_match_the_rows_after_many_row_changes(task: str) 
     _steps(agent, 2 if task == "mc3d" else 4, seed=3, task=task)
     m = agent.model
     want_p, want_x, want_o, want_n, want_pos = _packed_influence(m)
-    assert np.array_equal(m.inf_n, want_n) and want_n.max() > 1
-    assert np.array_equal(m.inf_pos, want_pos)
-    for y in range(m.grid.size):
-        k = want_n[y]
-        assert np.array_equal(m.inf_o[y, :k], want_o[y, :k]), y
-        assert np.array_equal(m.inf_x[y, :k], want_x[y, :k]), y
-        assert np.array_equal(m.inf_p[y, :k], want_p[y, :k]), y
+    assert np.array_equal(m.inf.n, want_n) and want_n.max() > 1
+    listed = m.inf.slot >= 0
+    assert not want_n[~listed].any() and listed.sum() == m.inf.used[0]  # lists only where needed
+    for y in np.flatnonzero(listed):
+        b, k = m.inf.slot[y], want_n[y]
+        assert np.array_equal(m.inf.pos[b], want_pos[y]), y
+        assert np.array_equal(m.inf.o[b, :k], want_o[y, :k]), y
+        assert np.array_equal(m.inf.x[b, :k], want_x[y, :k]), y
+        assert np.array_equal(m.inf.p[b, :k], want_p[y, :k]), y
 
 
 @pytest.mark.parametrize("task", ["mc2d-standard", "mc3d"])
@@ -136,9 +139,8 @@ def test_incremental_model_and_planning_equal_the_naive_rebuild() -> None:
     _steps(agent, 2, seed=1)
     assert agent.residual() <= 1e-7
     m = agent.model
-    before = {
-        k: getattr(m, k).copy() for k in ("P", "far_idx", "far_p", "pterm", "rew", "known", "cnt", "wsum")
-    }
+    names = ("row_slot", "row_idx", "row_p", "row_off", "row_n", "pself", "qrew", "qknown")
+    before = {k: getattr(m, k).copy() for k in (*names, "pterm", "rew", "known", "cnt", "wsum", "lst_slot")}
     V_incremental = agent.V.copy()
     V_scratch = agent.plan_from_scratch(theta=1e-9)
     for name, value in before.items():

@@ -15,7 +15,7 @@ from pipeline.agents.planner import (
     plan_worklist,
     value_iteration,
 )
-from pipeline.agents.rows import RowArrays
+from pipeline.agents.rows import RowStats, Stencil
 
 V_MAX, FLOOR = 0.0, -1e4
 
@@ -52,26 +52,25 @@ def loop_mdp(leak: float = 0.0) -> tuple[PlannerModel, StateGrid]:
 def build_mdp(grid: StateGrid, P: np.ndarray, known: np.ndarray) -> PlannerModel:
     """The planner's arrays for stencil rows P (actions, states, 3^k), reward -1 where known, 0 else."""
     na, n, w = P.shape
-    far_idx, far_p = np.full((na, n, 1), -1, dtype=np.int64), np.zeros((na, n, 1))
     rew = np.where(known, -1.0, 0.0)
     rows = CompactRows(
-        np.zeros((n, na, 4), dtype=np.int32), np.zeros((n, na, 4)), np.zeros((n, na, 4), dtype=np.int32),
-        np.zeros((n, na), dtype=np.int64), np.zeros((n, na)), np.zeros((n, na)),
-        np.zeros((n, na), dtype=np.bool_),
+        np.full(n, -1, dtype=np.int64), np.zeros((n, na, 4), dtype=np.int32), np.zeros((n, na, 4)),
+        np.zeros((n, na, 4), dtype=np.int32), np.zeros(1, dtype=np.int64), np.zeros((n, na), dtype=np.int64),
+        np.zeros((n, na)), np.zeros((n, na)), np.zeros((n, na), dtype=np.bool_),
     )  # fmt: skip
     xs = np.arange(n, dtype=np.int64)
     for a in range(na):
-        dense = RowArrays(
-            P[a], far_idx[a], far_p[a], np.zeros(n), rew[a], known[a], np.zeros(n, dtype=np.int64)
-        )
-        assert compact_rows(a, xs, dense, grid.neighbours, grid.center, rows) == 0
-    inf = empty_influence(n, w, na)
+        dense = Stencil(P[a], np.full((n, 1), -1, dtype=np.int64), np.zeros((n, 1)))
+        stats = RowStats(np.zeros(n), rew[a], known[a], np.zeros(n, dtype=np.int64))
+        assert compact_rows(a, xs, dense, stats, grid.neighbours, grid.center, rows) == (0, 0)
+    inf = empty_influence(n, w, na, blocks=n)
     for a in range(na):
-        update_influence(xs, a, rows.row_idx, rows.row_p, rows.row_off, rows.row_n, *inf, False)
+        update_influence(xs, a, rows, inf, False)
     rev = (np.zeros((n, 1), dtype=np.int64), np.zeros((n, 1)), np.zeros(n, dtype=np.int64))
     return PlannerModel(
-        rows.row_idx, rows.row_p, rows.row_n, rows.pself, rows.qrew, rows.qknown, inf[0], inf[1], inf[3], *rev
-    )
+        rows.row_slot, rows.row_idx, rows.row_p, rows.row_n, rows.pself, rows.qrew, rows.qknown,
+        inf.slot, inf.p, inf.x, inf.n, *rev,
+    )  # fmt: skip
 
 
 _SUMS: dict[int, np.ndarray] = {}
