@@ -60,9 +60,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from pipeline.bench.table import BenchConfig, main
 
-    main(
-        list(args.names), BenchConfig(quick=args.quick, seed=args.seed, progress=cli_args.show_progress(args))
-    )
+    cfg = BenchConfig(quick=args.quick, seed=args.seed, progress=cli_args.show_progress(args), full=args.full)
+    main(list(args.names), cfg)
     return 0
 
 

@@ -16,25 +16,34 @@ data never change) and drop out by themselves as own weight grows.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numba as nb
 import numpy as np
 
 from pipeline.agents import farindex
-from pipeline.agents.averager import insert_instance, nearest_first, weight
+from pipeline.agents.averager import Lists, insert_instance, nearest_first, reach_bound, weight
 from pipeline.agents.base import check_memory
 from pipeline.agents.buckets import BucketIndex, bucket_nearest_first
 from pipeline.agents.compact import (
+    CompactRows,
     compact_rows,
     empty_influence,
-    pack_influence,
+    grow_influence,
     prune_influence,
     update_influence,
 )
 from pipeline.agents.grid import StateGrid, interpolate
+from pipeline.agents.planner import PlannerModel
 from pipeline.agents.rmax_config import FittedRMaxConfig
-from pipeline.agents.rows import build_rows, with_source
+from pipeline.agents.rows import (
+    InstanceArrays,
+    RowGrid,
+    RowParams,
+    RowStats,
+    Stencil,
+    build_rows,
+    with_source,
+)
 from pipeline.core.instances import InstanceSource
 from pipeline.tasks.spec import TaskSpec
 
@@ -50,13 +59,6 @@ class _Instances:
         self.term = np.zeros(64, dtype=np.bool_)
         self.cells = BUCKET_CELLS.get(dims, 4)
         self.index = BucketIndex(dims, self.cells)
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        """Unpickle, also a checkpoint from before the index could split cells (plain lists then)."""
-        self.__dict__.update(state)
-        if "index" not in state:
-            del self.__dict__["head"], self.__dict__["next"]
-            self.index = BucketIndex.of(self.state, self.n, self.cells)
 
     def append(self, s: np.ndarray, delta: np.ndarray, r: float, term: bool) -> int:
         if self.n == len(self.reward):
@@ -83,11 +85,11 @@ def grid_temporary_bytes(task: TaskSpec, cfg: FittedRMaxConfig) -> int:
 
 
 def model_bytes(task: TaskSpec, cfg: FittedRMaxConfig, with_source: bool) -> int:
-    """Peak bytes of building the grid, the model's tables and the agent's values (before any instance).
+    """At most the bytes of the grid, the model's tables and the agent's values once instances reach every
+    grid point: the dense layout that the model's pools (allocated where instances reach) stay within.
 
-    Mirrors the allocations of `StateGrid`, `FittedModel.__init__` and `FittedRMaxAgent`, in Python
-    integers (a huge grid must not overflow before it is refused); `tests/agents/test_memory.py` checks
-    it against the arrays really allocated.
+    In Python integers (a huge grid must not overflow before it is refused); `tests/agents/test_memory.py`
+    checks it against the arrays really allocated, fresh and with a source that reaches everywhere.
     """
     n, na, d = math.prod(cfg.points(task)), task.n_actions, task.n_dims
     width, k, far, rows = 3**d, cfg.max_included, 1 << d, 2 << d
@@ -119,18 +121,21 @@ class FittedModel:
         self.task, self.cfg, self.source = task, cfg, source
         self._low, self._span = task.low, task.high - task.low
         self.grid = StateGrid(cfg.points(task))
+        g = self.grid
+        self._grid = RowGrid(g.states, g.index, g.points, g.strides)
         n, na, k = self.grid.size, task.n_actions, cfg.max_included
         self.b2 = cfg.breadth**2
         self.data = [_Instances(task.n_dims) for _ in range(na)]
-        self.lst_idx = np.zeros((na, n, k), dtype=np.int64)
-        self.lst_dist = np.full((na, n, k), np.inf)
+        # Nearest-first lists where instances reach (`averager.Lists`): per action a pool, grown on demand.
+        self.lst_slot = np.full((na, n), -1, dtype=np.int64)
+        self.lst_used = np.zeros(na, dtype=np.int64)
+        self.lst_idx = [np.zeros((0, k), dtype=np.int64) for _ in range(na)]
+        self.lst_dist = [np.full((0, k), np.inf) for _ in range(na)]
+        self._reach = reach_bound(g.points, self.b2, cfg.min_weight)
         self.cnt = np.zeros((na, n), dtype=np.int64)
         self.wsum = np.zeros((na, n))
         self.reach2 = np.full((na, n), np.inf)
-        self.P = np.zeros((na, n, self.grid.width))
-        far = 1 << task.n_dims  # grows on demand (`_grow_far`)
-        self.far_idx = np.full((na, n, far), -1, dtype=np.int64)
-        self.far_p = np.zeros((na, n, far))
+        self._far = 1 << task.n_dims  # far entries a dense row being rebuilt can hold; grows on demand
         self.rev_code = np.zeros((n, 4), dtype=np.int64)
         self.rev_p = np.zeros((n, 4))
         self.rev_n = np.zeros(n, dtype=np.int64)
@@ -138,11 +143,14 @@ class FittedModel:
         self.rew = np.zeros((na, n))
         self.known = np.zeros((na, n), dtype=np.bool_)
         self.nsrc = np.zeros((na, n), dtype=np.int64)
-        inf = empty_influence(n, self.grid.width, na)
-        self.inf_p, self.inf_x, self.inf_o, self.inf_n, self.inf_pos, self._dirty = inf
-        self.row_idx = np.zeros((n, na, 2 << task.n_dims), dtype=np.int32)  # grows on demand
-        self.row_p = np.zeros((n, na, 2 << task.n_dims))
-        self.row_off = np.zeros((n, na, 2 << task.n_dims), dtype=np.int32)
+        self.inf = empty_influence(n, self.grid.width, na)  # allocated where rows lead, grown on demand
+        # Compact rows (`compact.CompactRows`): a pool of blocks by state where rows have entries, its
+        # number of blocks and their width grown on demand.
+        self.row_slot = np.full(n, -1, dtype=np.int64)
+        self.row_used = np.zeros(1, dtype=np.int64)
+        self.row_idx: np.ndarray = np.zeros((0, na, 2 << task.n_dims), dtype=np.int32)
+        self.row_p: np.ndarray = np.zeros((0, na, 2 << task.n_dims))
+        self.row_off: np.ndarray = np.zeros((0, na, 2 << task.n_dims), dtype=np.int32)
         self.row_n = np.zeros((n, na), dtype=np.int64)
         self.pself = np.zeros((n, na))
         self.qrew = np.zeros((n, na))
@@ -161,16 +169,6 @@ class FittedModel:
             for a in range(na):
                 self._rebuild(a, np.arange(n, dtype=np.int64))
 
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        """Unpickle, also a checkpoint from before the predecessor lists (a dense `rinfl` then) or
-        before source rounds (one instance at a time then)."""
-        self.__dict__.update(state)
-        self.__dict__.setdefault("src_round", np.ones(self.task.n_actions, dtype=np.int64))
-        if "rinfl" in state:
-            rinfl = self.__dict__.pop("rinfl")
-            inf = pack_influence(rinfl, self.grid.neighbours)
-            self.inf_p, self.inf_x, self.inf_o, self.inf_n, self.inf_pos, self._dirty = inf
-
     # --- learning ------------------------------------------------------------
     def add(
         self, state: np.ndarray, action: int, reward: float, next_state: np.ndarray, term: bool
@@ -179,69 +177,92 @@ class FittedModel:
         s = (state - self._low) / self._span
         delta = (next_state - self._low) / self._span - s
         inst = self.data[action].append(s, delta, reward, term)
-        a = action
+        a, c = action, self.cfg
+        self._reserve_lists(a, min(self._reach, self.grid.size - int(self.lst_used[a])))
         m = insert_instance(
-            self.grid.states, s, inst, self.b2, self.cfg.min_fraction, self.cfg.min_weight,
-            self.lst_idx[a], self.lst_dist[a], self.cnt[a], self.wsum[a], self.reach2[a], self._changed,
-        )  # fmt: skip
+            self.grid.states, s, inst, self.b2, c.min_fraction, c.min_weight, self._lists(a), self._changed
+        )
         return self._rebuild(a, self._changed[:m].copy())
+
+    def _lists(self, a: int) -> Lists:
+        return Lists(
+            self.lst_slot[a], self.lst_idx[a], self.lst_dist[a], self.cnt[a], self.wsum[a], self.reach2[a],
+            self.lst_used[a : a + 1],
+        )  # fmt: skip
+
+    def _reserve_lists(self, a: int, free: int) -> None:
+        """Make room in action a's list pool for `free` more grid points."""
+        have, used = self.lst_idx[a].shape[0], int(self.lst_used[a])
+        if have - used >= free:
+            return
+        grow = min(max(used + free, 2 * have), self.grid.size) - have
+        self.lst_idx[a] = np.concatenate([self.lst_idx[a], np.zeros((grow, self.cfg.max_included), np.int64)])
+        self.lst_dist[a] = np.concatenate([self.lst_dist[a], np.full((grow, self.cfg.max_included), np.inf)])
 
     def _rebuild(self, a: int, xs: np.ndarray) -> np.ndarray:
         if self.source is not None:
             self._fetch_source(a, xs)
-        d = self.data[a]
+        d, c, g, na = self.data[a], self.cfg, self.grid, self.task.n_actions
         self._replan[xs] = False
-        na = self.task.n_actions
-        farindex.remove(xs, a, na, self.far_idx[a], self.rev_code, self.rev_p, self.rev_n)
+        farindex.remove(xs, a, na, self._rows(), *self._rev())
+        own = InstanceArrays(d.state, d.delta, d.reward, d.term)
+        src = InstanceArrays(self.src_state[a], self.src_delta[a], self.src_reward[a], self.src_term[a])
+        params = RowParams(self.b2, c.threshold, c.max_source_instances, int(self.src_round[a]))
+        stats = RowStats(self.pterm[a], self.rew[a], self.known[a], self.nsrc[a])
         while True:
-            full = build_rows(
-                xs, self.grid.states, self.grid.index, self.grid.points, self.grid.strides,
-                self.lst_idx[a], self.cnt[a], self.wsum[a],
-                d.state, d.delta, d.reward, d.term,
-                (self.src_cnt[a], self.src_state[a], self.src_delta[a], self.src_reward[a], self.src_term[a]),
-                self.b2, self.cfg.threshold, self.cfg.max_source_instances, self.src_round[a],
-                self.P[a], self.far_idx[a], self.far_p[a], self.pterm[a], self.rew[a], self.known[a],
-                self.nsrc[a], self._replan,
-            )  # fmt: skip
-            if full < 0:
+            m = len(xs)
+            dense = Stencil(
+                np.zeros((m, g.width)), np.full((m, self._far), -1, np.int64), np.zeros((m, self._far))
+            )
+            if build_rows(xs, self._grid, self._lists(a), own, self.src_cnt[a], src, params, dense, stats,
+                          self._replan) < 0:  # fmt: skip
                 break
-            self.far_idx, self.far_p = _grow(self.far_idx, -1), _grow(self.far_p, 0.0)
-        while (need := farindex.add(xs, a, na, self.far_idx[a], self.far_p[a], *self._rev())) > 0:
+            self._far *= 2
+        while (need := farindex.add(xs, a, na, dense.far_idx, dense.far_p, *self._rev())) > 0:
             grow = max(need, 2 * self.rev_code.shape[1]) - self.rev_code.shape[1]
             self.rev_code = np.pad(self.rev_code, ((0, 0), (0, grow)))
             self.rev_p = np.pad(self.rev_p, ((0, 0), (0, grow)))
         changed = xs[self._replan[xs]]
-        rows = (self.row_idx, self.row_p, self.row_off, self.row_n)
-        update_influence(changed, a, *rows, *self._influence(), True)
-        self._compact(a, xs)
-        rows = (self.row_idx, self.row_p, self.row_off, self.row_n)
-        update_influence(changed, a, *rows, *self._influence(), False)
-        prune_influence(*self._influence())
+        update_influence(changed, a, self._rows(), self.inf, True)
+        while (short := compact_rows(a, xs, dense, stats, g.neighbours, g.center, self._rows())) != (0, 0):
+            self._grow_rows(*short)
+        self._reserve_influence(int(self.row_n[changed, a].sum()))
+        update_influence(changed, a, self._rows(), self.inf, False)
+        prune_influence(self.inf)
         return changed
 
-    def _compact(self, a: int, xs: np.ndarray) -> None:
-        g = self.grid
-        while need := compact_rows(
-            a, xs, self.P[a], self.far_idx[a], self.far_p[a], self.rew[a], self.known[a], g.neighbours,
-            g.center,
-            (self.row_idx, self.row_p, self.row_off, self.row_n, self.pself, self.qrew, self.qknown),
-        ):  # fmt: skip
-            grow = max(need, 2 * self.row_idx.shape[2]) - self.row_idx.shape[2]
-            self.row_idx = np.pad(self.row_idx, ((0, 0), (0, 0), (0, grow)))
-            self.row_p = np.pad(self.row_p, ((0, 0), (0, 0), (0, grow)))
-            self.row_off = np.pad(self.row_off, ((0, 0), (0, 0), (0, grow)))
+    def _reserve_influence(self, entries: int) -> None:
+        """Make room for the predecessor lists of up to `entries` states not listed yet."""
+        have, used = self.inf.p.shape[0], int(self.inf.used[0])
+        free = min(entries, self.grid.size - used)
+        if have - used < free:
+            self.inf = grow_influence(self.inf, min(max(used + free, 2 * have), self.grid.size) - have)
 
-    def _influence(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        return self.inf_p, self.inf_x, self.inf_o, self.inf_n, self.inf_pos, self._dirty
+    def _rows(self) -> CompactRows:
+        return CompactRows(
+            self.row_slot, self.row_idx, self.row_p, self.row_off, self.row_used, self.row_n, self.pself,
+            self.qrew, self.qknown,
+        )  # fmt: skip
+
+    def _grow_rows(self, width: int, blocks: int) -> None:
+        """Widen the compact rows' pool to `width` entries (and an eighth: widths grow seldom, and every
+        block pays for the width) and lengthen it to `blocks` (at least doubling)."""
+        have_blocks, have_width = self.row_idx.shape[0], self.row_idx.shape[2]
+        more = min(max(blocks, 2 * have_blocks), self.grid.size) - have_blocks if blocks > have_blocks else 0
+        wider = width + width // 8 - have_width if width > have_width else 0
+        pad = ((0, more), (0, 0), (0, wider))
+        self.row_idx, self.row_p, self.row_off = (
+            np.pad(r, pad) for r in (self.row_idx, self.row_p, self.row_off)
+        )
 
     def _rev(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self.rev_code, self.rev_p, self.rev_n
 
-    def mdp(self) -> tuple[np.ndarray, ...]:
+    def mdp(self) -> PlannerModel:
         """The arrays the planner reads (see `planner.py`)."""
-        return (
-            self.grid.neighbours, self.row_idx, self.row_p, self.row_n, self.pself, self.qrew, self.qknown,
-            self.inf_p, self.inf_x, self.inf_n, self.rev_code, self.rev_p, self.rev_n,
+        return PlannerModel(
+            self.row_slot, self.row_idx, self.row_p, self.row_n, self.pself, self.qrew, self.qknown,
+            self.inf.slot, self.inf.p, self.inf.x, self.inf.n, self.rev_code, self.rev_p, self.rev_n,
         )  # fmt: skip
 
     def _fetch_source(self, a: int, xs: np.ndarray) -> None:
@@ -317,7 +338,12 @@ class FittedModel:
                     idx,
                     dist,
                 )
-                self.lst_idx[a, x], self.lst_dist[a, x] = idx, dist
+                if inc > 0 and self.lst_slot[a, x] < 0:
+                    self._reserve_lists(a, 1)
+                    self.lst_slot[a, x] = self.lst_used[a]
+                    self.lst_used[a] += 1
+                if self.lst_slot[a, x] >= 0:
+                    self.lst_idx[a][self.lst_slot[a, x]], self.lst_dist[a][self.lst_slot[a, x]] = idx, dist
                 self.cnt[a, x], self.wsum[a, x] = inc, total
                 self.reach2[a, x] = -self.b2 * np.log(self.cfg.min_fraction * total) if total > 0 else np.inf
             self.known[a] = False
@@ -331,11 +357,6 @@ class FittedModel:
             "source_rows": float((self.nsrc > 0).sum()),
             "source_instances": float(self.nsrc.sum()),
         }
-
-
-def _grow(a: np.ndarray, fill: float) -> np.ndarray:
-    """Double the last axis of a far-entry array, padding with `fill`."""
-    return np.pad(a, ((0, 0), (0, 0), (0, a.shape[2])), constant_values=fill)
 
 
 _NO_SOURCE = (np.zeros((0, 1)), np.zeros((0, 1)), np.zeros(0), np.zeros(0, dtype=np.bool_))

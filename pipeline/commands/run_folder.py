@@ -13,7 +13,6 @@
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -24,6 +23,7 @@ import pyarrow.parquet as pq
 
 from pipeline.core.agent import Agent
 from pipeline.core.loop import EpisodeResult
+from pipeline.experiments.trials import write_parquet
 
 TABLE = "episodes.parquet"
 CHECKPOINT = "checkpoint.pkl"
@@ -113,9 +113,7 @@ def write_table(columns: Mapping[str, list[Any]], path: Path) -> None:
     table = pa.table(
         {name: pa.array(values, TYPES.get(name, pa.float64())) for name, values in columns.items()}
     )
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
+    write_parquet(table, path)
 
 
 def read_table(path: Path) -> dict[str, list[Any]]:

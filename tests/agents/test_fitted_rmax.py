@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import pickle
-
 import numpy as np
 import pytest
 
 from pipeline import tasks
 from pipeline.agents import AGENTS, make_agent
-from pipeline.agents.compact import pack_influence
+from pipeline.agents.compact import empty_influence
 from pipeline.agents.fitted_rmax import FittedRMaxAgent
 from pipeline.agents.model import FittedModel
 from pipeline.agents.rmax_config import PRESETS, FittedRMaxConfig, resolve_config
@@ -70,46 +68,25 @@ def test_a_seeded_run_is_deterministic() -> None:
     assert np.array_equal(a.V, b.V)
 
 
-def test_a_checkpoint_from_before_the_jump_count_resumes_the_same_run() -> None:
-    a, b = _agent(), _agent()
-    _steps(a, 2, seed=5)
-    _steps(b, 2, seed=5)
-    del b._episode["jumps"]  # as pickled by the code before plan_with_jumps
-    old = pickle.loads(pickle.dumps(b))
-    env_a, env_b = tasks.make("mc2d-standard", seed=5), tasks.make("mc2d-standard", seed=5)
-    assert [r.steps for r in run_trial(env_a, a, 2, 5, first_episode=2)] == [
-        r.steps for r in run_trial(env_b, old, 2, 5, first_episode=2)
-    ]
-    assert np.array_equal(a.V, old.V) and old.end_episode()["jumps"] == 0.0
-
-
-def test_a_checkpoint_from_before_cells_could_split_acts_the_same() -> None:
-    a = _agent()
-    _steps(a, 2, seed=6)
-    old = pickle.loads(pickle.dumps(a))
-    for d in old.model.data:  # as pickled before `BucketIndex`: plain per-cell lists
-        d.__dict__["head"], d.__dict__["next"] = d.index.head, d.index.next
-        del d.__dict__["index"]
-    old = pickle.loads(pickle.dumps(old))
-    assert all(not hasattr(d, "head") and d.index.count.sum() == d.n for d in old.model.data)
-    env_a, env_b = tasks.make("mc2d-standard", seed=6), tasks.make("mc2d-standard", seed=6)
-    assert [r.steps for r in run_trial(env_a, a, 2, 6, first_episode=2)] == [
-        r.steps for r in run_trial(env_b, old, 2, 6, first_episode=2)
-    ]
-    assert np.array_equal(a.V, old.V)
-
-
-def _dense_influence(m: FittedModel) -> np.ndarray:
-    """rinfl[y, o, a] = P(y | x, a) for the stencil predecessor x of y at offset o, straight from the rows."""
-    na = m.task.n_actions
-    rinfl = np.zeros((m.grid.size, m.grid.width, na + 1))
-    for x in range(m.grid.size):
+def _packed_influence(m: FittedModel) -> tuple[np.ndarray, ...]:
+    """The predecessor lists (p, x, o, n, pos by state) built straight from the rows: a dense
+    rinfl[y, o, a] = P(y | x, a) for the stencil predecessor x of y at offset o, packed by offset."""
+    n, width, na = m.grid.size, m.grid.width, m.task.n_actions
+    rinfl = np.zeros((n, width, na))
+    for x in range(n):
+        s = m.row_slot[x]
         for a in range(na):
             for j in range(m.row_n[x, a]):
-                if m.row_off[x, a, j] >= 0:
-                    rinfl[m.row_idx[x, a, j], m.row_off[x, a, j], a] = m.row_p[x, a, j]
-    rinfl[:, :, na] = rinfl[:, :, :na].max(axis=2)
-    return rinfl
+                if m.row_off[s, a, j] >= 0:
+                    rinfl[m.row_idx[s, a, j], m.row_off[s, a, j], a] = m.row_p[s, a, j]
+    inf = empty_influence(n, width, na, blocks=n)
+    for y in range(n):
+        offsets = np.flatnonzero(rinfl[y].max(axis=1))
+        k = len(offsets)
+        inf.p[y, :k], inf.o[y, :k], inf.n[y] = rinfl[y, offsets], offsets, k
+        inf.x[y, :k] = m.grid.neighbours[y, width - 1 - offsets]
+        inf.pos[y, offsets] = np.arange(k)
+    return inf.p, inf.x, inf.o, inf.n, inf.pos
 
 
 @pytest.mark.parametrize("task", ["mc2d-standard", "mc3d"])
@@ -117,31 +94,16 @@ def test_the_predecessor_lists_match_the_rows_after_many_row_changes(task: str) 
     agent = _agent(task)
     _steps(agent, 2 if task == "mc3d" else 4, seed=3, task=task)
     m = agent.model
-    want_p, want_x, want_o, want_n, want_pos, _ = pack_influence(_dense_influence(m), m.grid.neighbours)
-    assert np.array_equal(m.inf_n, want_n) and want_n.max() > 1
-    assert np.array_equal(m.inf_pos, want_pos)
-    for y in range(m.grid.size):
-        k = want_n[y]
-        assert np.array_equal(m.inf_o[y, :k], want_o[y, :k]), y
-        assert np.array_equal(m.inf_x[y, :k], want_x[y, :k]), y
-        assert np.array_equal(m.inf_p[y, :k], want_p[y, :k]), y
-
-
-def test_a_checkpoint_from_before_the_predecessor_lists_acts_the_same() -> None:
-    a = _agent()
-    _steps(a, 2, seed=7)
-    old = pickle.loads(pickle.dumps(a))
-    m = old.model
-    m.__dict__["rinfl"] = _dense_influence(m)  # as pickled before: a dense stencil per state
-    for name in ("inf_p", "inf_x", "inf_o", "inf_n", "inf_pos", "_dirty"):
-        del m.__dict__[name]
-    old = pickle.loads(pickle.dumps(old))
-    assert not hasattr(old.model, "rinfl") and np.array_equal(old.model.inf_n, a.model.inf_n)
-    env_a, env_b = tasks.make("mc2d-standard", seed=7), tasks.make("mc2d-standard", seed=7)
-    assert [r.steps for r in run_trial(env_a, a, 2, 7, first_episode=2)] == [
-        r.steps for r in run_trial(env_b, old, 2, 7, first_episode=2)
-    ]
-    assert np.array_equal(a.V, old.V)
+    want_p, want_x, want_o, want_n, want_pos = _packed_influence(m)
+    assert np.array_equal(m.inf.n, want_n) and want_n.max() > 1
+    listed = m.inf.slot >= 0
+    assert not want_n[~listed].any() and listed.sum() == m.inf.used[0]  # lists only where needed
+    for y in np.flatnonzero(listed):
+        b, k = m.inf.slot[y], want_n[y]
+        assert np.array_equal(m.inf.pos[b], want_pos[y]), y
+        assert np.array_equal(m.inf.o[b, :k], want_o[y, :k]), y
+        assert np.array_equal(m.inf.x[b, :k], want_x[y, :k]), y
+        assert np.array_equal(m.inf.p[b, :k], want_p[y, :k]), y
 
 
 @pytest.mark.parametrize("task", ["mc2d-standard", "mc3d"])
@@ -177,9 +139,8 @@ def test_incremental_model_and_planning_equal_the_naive_rebuild() -> None:
     _steps(agent, 2, seed=1)
     assert agent.residual() <= 1e-7
     m = agent.model
-    before = {
-        k: getattr(m, k).copy() for k in ("P", "far_idx", "far_p", "pterm", "rew", "known", "cnt", "wsum")
-    }
+    names = ("row_slot", "row_idx", "row_p", "row_off", "row_n", "pself", "qrew", "qknown")
+    before = {k: getattr(m, k).copy() for k in (*names, "pterm", "rew", "known", "cnt", "wsum", "lst_slot")}
     V_incremental = agent.V.copy()
     V_scratch = agent.plan_from_scratch(theta=1e-9)
     for name, value in before.items():

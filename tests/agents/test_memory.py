@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from pipeline import tasks
+from pipeline.agents import make_agent
 from pipeline.agents.fitted_rmax import FittedRMaxAgent
 from pipeline.agents.model import grid_temporary_bytes, model_bytes
 from pipeline.agents.rmax_config import FittedRMaxConfig
@@ -30,12 +31,27 @@ def allocated(*objects: object) -> int:
         ("mc2d-standard", FittedRMaxConfig(position_points=30, velocity_points=20, min_fraction=0.02)),
     ],
 )
-def test_the_estimate_matches_the_arrays_allocated(task: str, cfg: FittedRMaxConfig) -> None:
+def test_the_estimate_bounds_the_arrays_allocated(task: str, cfg: FittedRMaxConfig) -> None:
+    """Fresh, the model allocates its pools only where instances reach: far below the bound."""
     spec = tasks.get_spec(task)
     agent = FittedRMaxAgent(spec, cfg)
     real = allocated(agent, agent.model, agent.model.grid) - agent.model.grid.offsets.nbytes
     estimate = model_bytes(spec, cfg, with_source=False) - grid_temporary_bytes(spec, cfg)
-    assert abs(estimate - real) <= 0.01 * real, (estimate, real)
+    assert real <= estimate, (estimate, real)
+
+
+def test_the_estimate_bounds_a_model_whose_source_reaches_every_grid_point() -> None:
+    """A source answers at every (x, a): every pool is filled at construction, still within the bound."""
+    from tests.agents.test_source import OPTIONS, SPEC, StubSource
+
+    agent = make_agent("fitted-rmax", SPEC, 0, OPTIONS, StubSource(w=0.3))
+    assert isinstance(agent, FittedRMaxAgent)
+    model = agent.model
+    pools = [a for name in ("lst_idx", "lst_dist") for a in getattr(model, name)]
+    real = allocated(agent, model, model.grid) + sum(a.nbytes for a in pools) - model.grid.offsets.nbytes
+    cfg = agent.cfg
+    estimate = model_bytes(SPEC, cfg, with_source=True) - grid_temporary_bytes(SPEC, cfg)
+    assert 0 < real <= estimate, (estimate, real)
 
 
 def test_a_huge_grid_is_estimated_without_overflow() -> None:
