@@ -82,7 +82,7 @@ def test_readme_block_runs(lang: str, line: int, body: str, tmp_path: Path) -> N
         run([*TIMBREL, *argv[1:]] if argv[0] == "timbrel" else argv, tmp_path, where)
 
 
-PENDING = {"docs/datasets.md", "docs/guard.md", "docs/performance.md"}
+PENDING = {"docs/guard.md"}
 """Docs the README links that are being written on other branches; empty this once they are merged."""
 
 

@@ -11,9 +11,7 @@ states x = y - o of the stencil whose rows give y some probability. Per y
 they are kept as a short list (`inf_n[y]` entries, about 31 of 81 offsets on
 `mc3d`): the predecessor `inf_x[y, k]`, its offset `inf_o[y, k]` and
 `inf_p[y, k, a] = P(y | x, a)`, sorted by offset. A backup reads one short
-contiguous block instead of the whole dense stencil: on 47 planning calls
-captured from an `mc3d` transfer run, 7.7 ms per call instead of 12.4, the
-same values to the bit.
+contiguous block instead of the whole dense stencil (docs/performance.md).
 """
 
 from __future__ import annotations

@@ -21,8 +21,7 @@ queue is empty every Bellman residual is at most the budget.
 
 Where exits are rare, V converges slowly: undiscounted, a region that leaves
 with probability p per step is worth about -1/p, and plain backups approach
-that at rate 1 - p (a TIMBREL trial whose own data had overruled most of its
-translated goals spent 1.5e9 backups, 300 s, per episode). The agent then
+that at rate 1 - p (docs/performance.md has a TIMBREL trial's case). The agent then
 jumps (`plan_with_jumps`): `policy_system` gives the linear system of
 the greedy policy of V, whose exact solution (a sparse solve) replaces V, and
 the worklist goes on from there: modified policy iteration, the same fixed
@@ -391,7 +390,7 @@ def jump_to_policy_value(V: np.ndarray, C: np.ndarray, mdp: PlannerModel, v_max:
     rows, cols, vals, rhs = policy_system(policy, mdp, v_max, floor)
     n = V.shape[0]
     system = scipy.sparse.csr_matrix((vals, (rows, cols)), shape=(n, n))
-    # BiCGSTAB from the current V: about 30 ms on mc3d where a direct solve takes 0.6 s.
+    # BiCGSTAB from the current V: far cheaper on mc3d than a direct solve (docs/performance.md).
     value, info = scipy.sparse.linalg.bicgstab(system, rhs, x0=V.copy(), rtol=1e-12, maxiter=2000)
     if info != 0 or not np.all(np.isfinite(value)):
         value = scipy.sparse.linalg.spsolve(system.tocsc(), rhs)

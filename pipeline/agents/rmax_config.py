@@ -3,7 +3,7 @@
 Presets live in a registry dict (`PRESETS`) keyed by name; `resolve_config`
 turns a task and the factory's options (config field names plus `preset`)
 into a validated config. How the 2D preset was chosen is in its docstring
-below and in README.md ("Fitted R-MAX").
+below and in docs/reproduction.md.
 """
 
 from __future__ import annotations
@@ -113,8 +113,8 @@ PRESETS: dict[str, Preset] = {
     "mc2d": Preset(
         {"position_points": 7, "velocity_points": 7, "breadth": 0.25, "threshold": 8.0},
         "Chosen for mc2d-standard (the paper does not print its 2D values): a 7x7 grid, b = 0.25, "
-        "threshold 8. Of about 25 settings tried (12 seeds x 100 episodes for the finalists; README "
-        "'Fitted R-MAX'), the one within 25% of all four of the paper's figures (422, 298, 238 steps "
+        "threshold 8. Of about 25 settings tried (12 seeds x 100 episodes for the finalists; "
+        "docs/reproduction.md), the one within 25% of all four of the paper's figures (422, 298, 238 steps "
         "per episode over episodes 1-5, 1-10, 1-20; 24,480 transitions in 100 episodes) with every "
         "trial reaching the goal.",
         ("mc2d-standard", "mc2d-nogoal", "mc2d-highpower"),

@@ -35,7 +35,7 @@ from pipeline.tasks.spec import TaskSpec
 
 @dataclass(frozen=True)
 class SarsaConfig:
-    """Sarsa(lambda)/CMAC parameters; the defaults are the paper's (SPEC section 5)."""
+    """Sarsa(lambda)/CMAC parameters; the defaults are the paper's (Section 4.3)."""
 
     alpha: float = 0.5
     """Step size, split over the tilings: each active tile's weight moves by alpha / n_tilings."""

@@ -13,7 +13,7 @@ Peak memory is the tracemalloc peak (NumPy arrays) while building the agent
 and running its first episode.
 
 Two rows compare with the original C++ code, which cannot run here: its
-figures are constants measured once on this machine (SPEC.md, section 9),
+figures are constants measured once on this machine (docs/reproduction.md),
 labelled so. `original` on mc2d-standard: mean CPU per step over 100
 episodes against its 0.334 ms. `original` on mc3d: the peak resident memory
 of a fresh process running a trial (`trial_memory`) against its 4.2 GB.
@@ -56,7 +56,7 @@ class AgentCase:
     in_quick: bool = True
     """Also run with `--quick` (the 3D original preset is large: not in smoke runs)."""
     cpp_ms: float = 0.0
-    """The C++ code's mean CPU ms per step on this case, measured once (SPEC.md); 0: none."""
+    """The C++ code's mean CPU ms per step on this case, measured once (docs/reproduction.md); 0: none."""
 
 
 CASES = (
@@ -65,10 +65,10 @@ CASES = (
     AgentCase("mc2d-standard", "original", 100, 2, 10, cpp_ms=0.334),
     AgentCase("mc3d", "original", 4, 1, 1, "C++ original 12.5-13.7 ms/step", in_quick=False),
 )
-CPP = "C++, measured once (SPEC.md)"
+CPP = "C++, measured once (docs/reproduction.md)"
 """How the rows against the original C++ code name their baseline."""
 CPP_PEAK_GIB = 4.2e9 / 2**30
-"""The C++ code's peak memory on mc3d at its defaults: 4.2 GB (SPEC.md, section 9)."""
+"""The C++ code's peak memory on mc3d at its defaults: 4.2 GB (docs/reproduction.md)."""
 MEMORY_EPISODES = 10
 """Episodes of the mc3d `original` trial whose peak memory is measured (not with `--quick`)."""
 

@@ -5,7 +5,7 @@ a `replay.RerunLogger` writing a `.rrd` file, interleaved, best of 5; the rows
 are the wall time and the CPU time (all threads) of both and their ratio
 (goal: logging costs at most 1.2x, i.e. the printed speed is >= 0.83x).
 
-Two agents: Fitted R-MAX learning from scratch (the issue's goal is about
+Two agents: Fitted R-MAX learning from scratch (the goal is about
 learning time; its value function and status maps are drawn every episode),
 and the bang-bang policy, whose steps cost almost nothing: the worst case for
 the logger's share.

@@ -16,7 +16,7 @@ What each row times, on the same 1,000,000 synthetic tuples (2,000 episodes of 5
 - `parquet write, 1 call/episode`: the same through 2,000 `write_episode` calls,
   as when recording, against that same one-call baseline, and against pyarrow's
   own streaming `ParquetWriter` writing one row group per episode (no crash
-  safety; the same options). The issue's 0.8 goal is for the one-call rows,
+  safety; the same options). The 0.8 goal is for the one-call rows,
   the like-for-like comparison with one `write_table` of the same arrays:
   recording pays its per-episode checks and journal flush (100-200 us an
   episode) 2,000 times here, but a recording agent spends milliseconds on

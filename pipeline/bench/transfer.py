@@ -52,7 +52,7 @@ class Sizes:
     """How big each measurement is."""
 
     tuples: int = 1_000_000
-    """Source tuples (the issue's 1,000,000)."""
+    """Source tuples (a million: a large recorded source)."""
     cars: int = 2000
     """Cars simulated side by side to generate them."""
     grid: int = 8

@@ -1,12 +1,12 @@
 """Removing a big file without waiting for the kernel to free it.
 
 Unlinking a file only removes its name; the kernel frees its pages and blocks
-when the last reference goes, and that is what costs: 7 ms for the 40 MB
-Parquet file of 1,000,000 tuples just written, 3 ms for its journal, on the
-writer's critical path. `unlink_later` keeps a descriptor open across the
-unlink, so the name is gone at once (a new file may take it) and the freeing
-happens when a daemon thread closes the descriptor. If the process ends first,
-the kernel closes it: nothing is left behind either way.
+when the last reference goes, and that is what costs, on the writer's
+critical path, for a big file just written (docs/performance.md).
+`unlink_later` keeps a descriptor open across the unlink, so the name is gone
+at once (a new file may take it) and the freeing happens when a daemon thread
+closes the descriptor. If the process ends first, the kernel closes it:
+nothing is left behind either way.
 """
 
 from __future__ import annotations
