@@ -97,7 +97,8 @@ def add_learn(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--set", action="append", default=[], metavar="NAME=VALUE",
-        help="override a Fitted R-MAX config field, e.g. --set breadth=0.3 (repeatable)",
+        help="override a Fitted R-MAX config field, e.g. --set breadth=0.3 (repeatable); with --source, "
+        "--set transfer_guard=none turns the negative-transfer guard off (the paper's TIMBREL)",
     )  # fmt: skip
     p.add_argument(
         "--trials", type=int, default=0,
@@ -162,9 +163,12 @@ def add_experiment(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "Rerunning the same command resumes: finished trials are never run again. "
         "fig3: Fitted R-MAX vs Sarsa on mc3d; fig4a: no transfer vs TIMBREL from 100 mc2d-standard "
         "episodes; fig5a: sources of 5, 10, 20, 100 episodes; fig5b: sources mc2d-nogoal and "
-        "mc2d-highpower; all: the four; smoke: a small check of the machinery (random, bang-bang, Sarsa).",
+        "mc2d-highpower; all: the four; guard: the negative-transfer guard against no transfer and the "
+        "paper's TIMBREL (issue #21, docs/guard.md); smoke: a small check of the machinery (random, "
+        "bang-bang, Sarsa). The figures run the paper's TIMBREL (transfer_guard=none); --set "
+        "transfer_guard=on runs them with the guard.",
     )
-    p.add_argument("name", help="fig3, fig4a, fig5a, fig5b, all, or smoke")
+    p.add_argument("name", help="fig3, fig4a, fig5a, fig5b, all, guard, or smoke")
     p.add_argument("--trials", type=int, default=None, help="trials per condition (default: the paper's 12)")
     p.add_argument(
         "--episodes", type=int, default=None,

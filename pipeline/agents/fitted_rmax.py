@@ -4,8 +4,10 @@ After every observed transition the instance joins D^a, the rows of the
 (x, a) it reaches are rebuilt (`model.py`) and the values are re-planned
 warm from the changed states until the Bellman residual is <= 0.01
 (`planner.py`). The action is greedy on Q computed at the actual continuous
-state, ties to the lowest action index. The agent draws no random numbers;
-`seed` is kept only for its parameters.
+state, ties to the lowest action index. With a source, the negative-transfer
+guard (`guard.py`, `FittedRMaxConfig.transfer_guard`) may drop translated
+instances, switch the source off, or (its `tie` part) break ties at the value
+floor with `np.random.default_rng(seed)`, the only random numbers it draws.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.agents.base import Transition, register_agent
+from pipeline.agents.guard import at_floor
 from pipeline.agents.instances import InstanceSource
 from pipeline.agents.model import FittedModel
 from pipeline.agents.planner import bellman_residual, exact_sums, plan_with_jumps, value_iteration
@@ -45,6 +48,8 @@ class FittedRMaxAgent:
         self._dirty: list[np.ndarray] = []
         self._converged = False  # the last planning call converged: the next scans its seeds only
         self._steps = 0
+        self._episodes = self._episode_steps = 0  # where the guard acted (GuardLog.off_at)
+        self.rng = np.random.default_rng(seed)  # the guard's `tie` only
         self._episode = {"backups": 0.0, "planning_calls": 0.0, "capped": 0.0, "jumps": 0.0}
         # Source instances per row at the start of the episode running / just ended (for value_snapshot).
         self._src_start = self._src_episode = self.model.nsrc.copy()
@@ -57,28 +62,63 @@ class FittedRMaxAgent:
         self.__dict__.update(state)
         self._episode.setdefault("jumps", 0.0)
         self.__dict__.setdefault("_converged", False)
+        self.__dict__.setdefault("rng", np.random.default_rng(self.seed))
+        self.__dict__.setdefault("_episodes", 0)
+        self.__dict__.setdefault("_episode_steps", 0)
 
     # --- Agent protocol -------------------------------------------------------
     def act(self, state: np.ndarray) -> int:
-        """argmax_a Q(s, a) at the actual state (first index on ties)."""
-        return int(np.argmax(self.model.evaluate(state, self.V)))
+        """argmax_a Q(s, a) at the actual state (first index on ties; the guard may intervene)."""
+        q = self.model.evaluate(state, self.V)
+        guard, c = self.model.guard, self.cfg
+        if not guard.active or not at_floor(float(q.max()), c.v_max, c.value_floor):
+            return int(np.argmax(q))
+        if guard.floor and self.model.source is not None and (self.model.nsrc > 0).any():
+            self._switch_off_source()
+            q = self.model.evaluate(state, self.V)
+        ties = np.flatnonzero(q == q.max())
+        if guard.tie and len(ties) > 1 and at_floor(float(q.max()), c.v_max, c.value_floor):
+            self.model.guard_log.ties += 1
+            return int(self.rng.choice(ties))
+        return int(ties[0])
+
+    def _switch_off_source(self) -> None:
+        """The guard's `floor`: own data alone from now on, values re-planned from V_max."""
+        m, c = self.model, self.cfg
+        m.switch_off_source()
+        m.guard_log.off_at = (self._episodes, self._episode_steps)
+        self.V[:] = c.v_max
+        everywhere = np.arange(m.grid.size, dtype=np.int64)
+        exact_sums(everywhere, self.V, self.C, m.mdp(), m.grid.center)
+        self._dirty.append(everywhere)
+        self._converged = False
+        self.plan()
 
     def observe(self, transition: Transition) -> None:
         t = transition
         changed = self.model.add(t.state, t.action, t.reward, t.next_state, t.terminated)
         self._dirty.append(changed)
         self._steps += 1
+        self._episode_steps += 1
         if self._steps % self.cfg.plan_every == 0 or t.terminated or t.truncated:
             self.plan()
 
     def end_episode(self) -> dict[str, float]:
         stats = {**self._episode, **self.model.stats()}
+        if self.model.guard.active:
+            stats.update(self.model.guard_log.stats())
         self._episode = dict.fromkeys(self._episode, 0.0)
+        self._episodes += 1
+        self._episode_steps = 0
         self._src_episode, self._src_start = self._src_start, self.model.nsrc.copy()
         return stats
 
     def params(self) -> dict[str, Any]:
         return {"preset": self.preset, "seed": self.seed, **self.cfg.to_dict()}
+
+    def guard_note(self) -> str | None:
+        """One line on what the transfer guard did to transfer, and why (None: nothing)."""
+        return self.model.guard_log.note(self.task) if self.model.guard.active else None
 
     def value_snapshot(self) -> ValueGrid:
         """Q, known and source flags over the grid as of the last planning call (drawn by `replay`).

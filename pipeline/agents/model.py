@@ -31,7 +31,8 @@ from pipeline.agents.compact import (
     update_influence,
 )
 from pipeline.agents.grid import StateGrid, interpolate
-from pipeline.agents.instances import InstanceSource
+from pipeline.agents.guard import Guard, GuardLog, drop_goal_contradictions, guard_of
+from pipeline.agents.instances import InstanceSource, Neighbours
 from pipeline.agents.rmax_config import FittedRMaxConfig
 from pipeline.agents.rows import build_rows, with_source
 from pipeline.tasks.spec import TaskSpec
@@ -119,6 +120,8 @@ class FittedModel:
         self.src_round = np.ones(na, dtype=np.int64)  # per action: the source's `Neighbours.round_size`
         self._changed = np.zeros(n, dtype=np.int64)
         self._replan = np.zeros(n, dtype=np.bool_)
+        self.guard = guard_of(cfg.transfer_guard) if source is not None else Guard()
+        self.guard_log = GuardLog()
         if source is not None:
             for a in range(na):
                 self._rebuild(a, np.arange(n, dtype=np.int64))
@@ -128,6 +131,8 @@ class FittedModel:
         before source rounds (one instance at a time then)."""
         self.__dict__.update(state)
         self.__dict__.setdefault("src_round", np.ones(self.task.n_actions, dtype=np.int64))
+        self.__dict__.setdefault("guard", Guard())  # checkpoints from before the guard: the paper's TIMBREL
+        self.__dict__.setdefault("guard_log", GuardLog())
         if "rinfl" in state:
             rinfl = self.__dict__.pop("rinfl")
             inf = pack_influence(rinfl, self.grid.neighbours)
@@ -213,9 +218,10 @@ class FittedModel:
         if len(need) == 0 or self.cfg.max_source_instances == 0:
             self.src_cnt[a, need] = 0
             return
-        nb_ = self.source.neighbours(
-            self.task.unscale(self.grid.states[need]), a, self.cfg.max_source_instances
-        )
+        at = self.task.unscale(self.grid.states[need])
+        nb_ = self.source.neighbours(at, a, self.cfg.max_source_instances)
+        self.guard_log.fetched += int(nb_.valid.sum())
+        nb_ = self._guarded(at, nb_, count=True)
         k = nb_.valid.shape[1]
         states = self.task.scale(nb_.states)
         self.src_state[a, need, :k] = states
@@ -225,6 +231,22 @@ class FittedModel:
         self.src_round[a] = nb_.round_size
         # Padded arrays: valid entries come first (in the source's order), so the count is the number valid.
         self.src_cnt[a, need] = nb_.valid.sum(axis=1)
+
+    def _guarded(self, at: np.ndarray, nb_: Neighbours, count: bool = False) -> Neighbours:
+        """The source's answer for the raw states `at` as the guard lets it through (`guard.py`)."""
+        if not self.guard.goal:
+            return nb_
+        nb_, dropped = drop_goal_contradictions(self.task, at, nb_)
+        if count:
+            self.guard_log.dropped += int(dropped.sum())
+        return nb_
+
+    def switch_off_source(self) -> None:
+        """Rebuild every row from own data alone and never ask the source again (the guard's `floor`)."""
+        self.source = None
+        self.src_cnt[:] = 0
+        for a in range(self.task.n_actions):
+            self._rebuild(a, np.arange(self.grid.size, dtype=np.int64))
 
     # --- the model at a continuous state --------------------------------------
     def evaluate(self, state: np.ndarray, V: np.ndarray) -> np.ndarray:
@@ -250,7 +272,8 @@ class FittedModel:
         k = self.cfg.max_source_instances
         if k == 0:
             return _NO_SOURCE
-        nb_ = self.source.neighbours(np.asarray(state, dtype=np.float64)[None, :], a, k)
+        at = np.asarray(state, dtype=np.float64)[None, :]
+        nb_ = self._guarded(at, self.source.neighbours(at, a, k))
         self.src_round[a] = nb_.round_size
         valid = nb_.valid[0]
         states = self.task.scale(nb_.states[0][valid])

@@ -14,6 +14,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from pipeline.agents.guard import GUARDS
 from pipeline.tasks.spec import TaskSpec
 
 
@@ -48,6 +49,9 @@ class FittedRMaxConfig:
     greedy policy's exact value (a sparse solve) and goes on: same fixed point, reached sooner."""
     plan_every: int = 1
     """Plan after every `plan_every` steps (1: Algorithm 1, after every step)."""
+    transfer_guard: str = "on"
+    """With a source: the negative-transfer guard (`guard.GUARDS`): `on` (switch the source off once the
+    value where the agent acts is at the value floor), `none` (the paper's TIMBREL)."""
 
     def __post_init__(self) -> None:
         checks: list[tuple[bool, str]] = [
@@ -63,6 +67,7 @@ class FittedRMaxConfig:
             (self.max_backups > 0, "max_backups must be positive"),
             (self.jump_sweeps > 0, "jump_sweeps must be positive"),
             (self.plan_every >= 1, "plan_every must be >= 1"),
+            (self.transfer_guard in GUARDS, f"transfer_guard must be one of {', '.join(GUARDS)}"),
         ]
         for ok, message in checks:
             if not ok:

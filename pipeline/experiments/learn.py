@@ -4,10 +4,10 @@
 
 writes to the output folder `episodes.parquet` (episode, steps, return,
 goal, wall seconds, fraction of (x, a) known, planning backups and jumps, source
-statistics), `config.json` (this config and the agent's parameters),
-`task.json` (the TaskSpec) and `curve.png`. With `--trials N` it runs seeds
-0..N-1 into `OUT/seed-K` and prints (and writes to `OUT/summary.json`) the
-figures the paper reports: mean steps per episode over episodes 1-5, 1-10,
+statistics, and with a source what the transfer guard did: `guard_*`),
+`config.json` (this config and the agent's parameters), `task.json` (the
+TaskSpec) and `curve.png`. With `--trials N` it runs seeds 0..N-1 into
+`OUT/seed-K` and prints (and writes to `OUT/summary.json`) the figures the paper reports: mean steps per episode over episodes 1-5, 1-10,
 1-20 and the last 20, transitions in the first 100 episodes, and the episode
 of each trial's first goal.
 """
@@ -15,6 +15,7 @@ of each trial's first goal.
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Sequence
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field, replace
@@ -34,6 +35,8 @@ from pipeline.experiments.runner import EpisodeResult, RunHook, run_trial
 
 COLUMNS = ("known_fraction", "backups", "planning_calls", "jumps", "source_rows", "source_instances")
 """Agent statistics stored per episode (0 where the agent does not report them)."""
+GUARD_COLUMNS = ("guard_dropped", "guard_dropped_share", "guard_source_off", "guard_ties")
+"""What the transfer guard did (`pipeline.agents.guard.GuardLog`), stored when the agent reports it."""
 
 
 @dataclass
@@ -45,7 +48,8 @@ class LearnConfig:
     episodes: int = 200
     """Number of episodes."""
     seed: int = 0
-    """Seed of the task's start perturbation (the agent itself draws no random numbers)."""
+    """Seed of the task's start perturbation and of the agent (Fitted R-MAX draws random numbers only in
+    its transfer guard's `tie` part)."""
     out: Path = field(default_factory=lambda: Path("runs/learn"))
     """Output folder (created; existing files in it are overwritten)."""
     agent: str = "fitted-rmax"
@@ -113,6 +117,9 @@ def main(cfg: LearnConfig, source: InstanceSource | None = None) -> list[Episode
             goals += result.goal
             bar.set_postfix(steps=result.steps, goals=goals)
             bar.update()
+    note = getattr(agent, "guard_note", lambda: None)()
+    if note:
+        print(f"timbrel: {note}", file=sys.stderr)
     write_table(results, cfg.out / "episodes.parquet")
     plot_curve(results, cfg.out / "curve.png", f"{cfg.agent} on {cfg.task}, seed {cfg.seed}")
     return results
@@ -129,6 +136,9 @@ def write_table(results: list[EpisodeResult], path: Path) -> None:
     }
     for name in COLUMNS:
         columns[name] = pa.array([float(r.stats.get(name, 0.0)) for r in results], pa.float64())
+    for name in GUARD_COLUMNS:
+        if any(name in r.stats for r in results):
+            columns[name] = pa.array([float(r.stats.get(name, 0.0)) for r in results], pa.float64())
     pq.write_table(pa.table(columns), path)
 
 

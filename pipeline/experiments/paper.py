@@ -61,12 +61,19 @@ class Experiment:
 NO_TRANSFER = "No transfer"
 
 
-def _rmax(label: str, source: SourceRecipe | None = None) -> Condition:
-    return Condition(label=label, task="mc3d", agent="fitted-rmax", episodes=1000, source=source)
+def _rmax(label: str, source: SourceRecipe | None = None, guard: str = "none") -> Condition:
+    """mc3d, the paper's Fitted R-MAX; with a source, TIMBREL with `guard` (the figures: `none`, the
+    paper's, which keeps their trials' fingerprints as they were before the guard existed)."""
+    options = {"transfer_guard": guard} if source is not None else {}
+    return Condition(
+        label=label, task="mc3d", agent="fitted-rmax", episodes=1000, source=source, options=options
+    )
 
 
-def _timbrel(task: str, episodes: int) -> Condition:
-    return _rmax(f"TIMBREL from {episodes} {task} episodes", SourceRecipe(task, "fitted-rmax", episodes))
+def _timbrel(task: str, episodes: int, guard: str = "none") -> Condition:
+    recipe = SourceRecipe(task, "fitted-rmax", episodes)
+    label = f"TIMBREL from {episodes} {task} episodes" + (", guard" if guard != "none" else "")
+    return _rmax(label, recipe, guard)
 
 
 FIG3 = Experiment(
@@ -191,6 +198,46 @@ FIG5B = Experiment(
     ),
 )
 
+_GUARDED = tuple(_timbrel(task, 100, "on") for task in ("mc2d-nogoal", "mc2d-highpower", "mc2d-standard"))
+GUARD = Experiment(
+    name="guard",
+    title="The negative-transfer guard: sources of 100 mc2d-nogoal, -highpower, -standard episodes, mc3d",
+    conditions=(_rmax(NO_TRANSFER), *_GUARDED, _T100, _NOGOAL, _HIGHPOWER),
+    baseline=NO_TRANSFER,
+    claims=(
+        Claim(
+            "(issue #21, run with --episodes 200) No-goal source, guard: >= 11 of 12 trials reach the goal",
+            "reach_goal",
+            (_GUARDED[0].label,),
+            11 / 12,
+            ">= 11/12",
+        ),
+        Claim(
+            "No-goal source, guard: mean steps within 10% of no transfer",
+            "mean_within",
+            (_GUARDED[0].label, NO_TRANSFER),
+            0.10,
+            "<= 1.10x",
+        ),
+        Claim(
+            "High-power source, guard: not worse than no transfer (one-sided Welch p >= 0.05)",
+            "not_worse",
+            (_GUARDED[1].label, NO_TRANSFER),
+            0.05,
+            "p >= 0.05",
+        ),
+        Claim(
+            "Standard source, guard: episodes 1-20 at most 2% above the paper's TIMBREL",
+            "early20_within",
+            (_GUARDED[2].label, _T100.label),
+            0.02,
+            "<= 1.02x",
+        ),
+    ),
+    hidden=True,
+)
+"""Issue #21's test of the guard (not a paper figure): `timbrel experiment guard --episodes 200`."""
+
 SMOKE = Experiment(
     name="smoke",
     title="Smoke test of the trial runner: bang-bang, random and Sarsa on mc2d-standard",
@@ -212,7 +259,7 @@ SMOKE = Experiment(
     hidden=True,
 )
 
-EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (FIG3, FIG4A, FIG5A, FIG5B, SMOKE)}
+EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (FIG3, FIG4A, FIG5A, FIG5B, GUARD, SMOKE)}
 """The experiments by name; `all` runs every one that is not hidden."""
 
 

@@ -180,6 +180,53 @@ def early_mean(claim: Claim, results: Results, window: int) -> tuple[str, bool |
     return text, bool(a.mean() < b.mean() and test.pvalue < 0.05)
 
 
+def _per_trial_means(claim: Claim, results: Results, n: int | None) -> tuple[np.ndarray, np.ndarray]:
+    a, b = (np.nanmean(results[label].steps[:, :n], axis=1) for label in claim.labels[:2])
+    return a, b
+
+
+@metric("reach_goal")
+def reach_goal(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
+    """Trials that reach the goal at least once; agrees if at least the paper's (the issue's) fraction."""
+    r = results[claim.labels[0]]
+    found = sum(f is not None for f in r.first_goals)
+    return f"{found}/{r.n} trials", bool(r.n and found / r.n >= claim.paper - 1e-9)
+
+
+def _within(claim: Claim, results: Results, n: int | None) -> tuple[str, bool | None]:
+    a, b = _per_trial_means(claim, results, n)
+    if len(a) < 2 or len(b) < 2:
+        return f"needs 2 trials of each ({len(a)} and {len(b)})", None
+    ratio = a.mean() / b.mean()
+    return f"{a.mean():.1f} vs {b.mean():.1f} steps per episode ({ratio:.3f}x)", bool(
+        ratio <= 1 + claim.paper
+    )
+
+
+@metric("mean_within")
+def mean_within(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
+    """Mean steps per episode over all episodes; agrees if at most (1 + paper) x the second condition's."""
+    return _within(claim, results, None)
+
+
+@metric("early20_within")
+def early20_within(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
+    """Mean steps per episode over episodes 1-20; agrees if at most (1 + paper) x the second condition's."""
+    return _within(claim, results, 20)
+
+
+@metric("not_worse")
+def not_worse(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
+    """Mean steps over all episodes, one-sided Welch test of "more steps"; agrees if p >= the paper's."""
+    a, b = _per_trial_means(claim, results, None)
+    if len(a) < 2 or len(b) < 2:
+        return f"needs 2 trials of each ({len(a)} and {len(b)})", None
+    p = float(scipy.stats.ttest_ind(a, b, equal_var=False, alternative="greater").pvalue)
+    return f"{a.mean():.1f} vs {b.mean():.1f} steps per episode (one-sided p = {p:.3g})", bool(
+        p >= claim.paper
+    )
+
+
 @metric("wall_ratio")
 def wall_ratio(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
     """Mean wall time per trial, first condition over second; agrees within [0.7, 1.5] x the paper's."""

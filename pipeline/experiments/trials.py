@@ -108,13 +108,30 @@ class Condition:
 
         A transfer condition records the source index settings in effect, defaults included, so a
         change of default never passes an older trial off as this one; one without transfer has none.
+        Likewise Fitted R-MAX's transfer guard in effect is recorded under `guard`, except the paper's
+        `none`: trials from before the guard existed ran without one, so a condition that asks for none
+        keeps their fingerprint, and without transfer the guard does nothing and is left out.
         """
         data = asdict(self)
+        if self.agent == "fitted-rmax":
+            data["options"] = {k: v for k, v in self.options.items() if k != "transfer_guard"}
         if self.transfers:
             data["index"] = index_settings(self.index)
+            guard = self.guard_setting()
+            if guard is not None and guard != "none":
+                data["guard"] = guard
         else:
             del data["index"]
         return dict(json.loads(json.dumps(data, default=str)))
+
+    def guard_setting(self) -> str | None:
+        """The Fitted R-MAX transfer guard this condition runs with (its default included); None: no such
+        agent."""
+        if self.agent != "fitted-rmax":
+            return None
+        from pipeline.agents.rmax_config import FittedRMaxConfig
+
+        return str(self.options.get("transfer_guard", FittedRMaxConfig().transfer_guard))
 
 
 @dataclass(frozen=True)

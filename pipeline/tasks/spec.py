@@ -112,6 +112,14 @@ class TaskSpec:
                 f"task {self.id!r} has no action {name!r}; it has {', '.join(self.action_names)}"
             ) from None
 
+    def at_goal(self, states: np.ndarray) -> np.ndarray:
+        """Whether each raw state (..., d) meets the goal (all False for a task without one)."""
+        states = np.asarray(states, dtype=np.float64)
+        at = np.full(states.shape[:-1], self.goal is not None)
+        for name, threshold in self.goal or ():
+            at &= states[..., self.index(name)] >= threshold
+        return at
+
     def scale(self, states: np.ndarray) -> np.ndarray:
         """Map raw states onto the unit hypercube (by each variable's range)."""
         return (np.asarray(states, dtype=np.float64) - self.low) / (self.high - self.low)

@@ -81,12 +81,7 @@ def _terminal_as_recorded(terminated: np.ndarray, next_states: np.ndarray, targe
 
 
 def _terminal_at_target_goal(terminated: np.ndarray, next_states: np.ndarray, target: TaskSpec) -> np.ndarray:
-    if target.goal is None:
-        return np.zeros_like(terminated)
-    at_goal = np.ones_like(terminated)
-    for name, threshold in target.goal:
-        at_goal &= next_states[..., target.index(name)] >= threshold
-    return terminated & at_goal
+    return terminated & target.at_goal(next_states)
 
 
 TERMINALS: dict[str, Callable[[np.ndarray, np.ndarray, TaskSpec], np.ndarray]] = {

@@ -265,3 +265,27 @@ def test_a_transfer_condition_is_identified_by_its_index_settings(tmp_path: Path
     cfg = dataclasses.replace(_cfg(tmp_path / "other", workers=1), index_options={"merge": "nearest"})
     conditions, _, _ = plan(both, cfg)
     assert conditions[0].index == {"merge": "nearest"} and conditions[1] == plain
+
+
+def test_the_papers_figures_run_without_the_guard_and_keep_their_committed_trials() -> None:
+    from pipeline.experiments.paper import EXPERIMENTS, GUARD
+
+    # The figures' transfer conditions ask for the paper's TIMBREL, and their fingerprints are what
+    # they were before the guard existed (no `guard` key, empty options): committed trials still count.
+    for exp in (EXPERIMENTS[n] for n in ("fig4a", "fig5a", "fig5b")):
+        for c in exp.conditions:
+            assert c.guard_setting() == "none" or not c.transfers
+            assert c.fingerprint()["options"] == {} and "guard" not in c.fingerprint()
+    committed = Path(pipeline.__file__).parents[1] / "datasets/results/fig5b"
+    for c in EXPERIMENTS["fig5b"].conditions:
+        marker = json.loads((committed / c.slug / "trial-00.json").read_text())
+        assert marker["condition"] == c.fingerprint()
+    # A transfer condition with the default guard, or one set by --set, says so; without transfer the
+    # guard does nothing and leaves no trace.
+    recipe = SourceRecipe("mc2d-nogoal", "fitted-rmax", 100)
+    default = Condition(label="T", task="mc3d", agent="fitted-rmax", episodes=1, source=recipe)
+    assert default.fingerprint()["guard"] == "on"
+    plain = Condition(label="N", task="mc3d", agent="fitted-rmax", options={"transfer_guard": "on"})
+    assert plain.fingerprint()["options"] == {} and "guard" not in plain.fingerprint()
+    guarded = [c for c in GUARD.conditions if c.label.endswith(", guard")]
+    assert len(guarded) == 3 and all(c.fingerprint()["guard"] == "on" for c in guarded)
