@@ -7,8 +7,9 @@ goal, wall seconds, fraction of (x, a) known, planning backups and jumps, source
 statistics, and with a source what the transfer guard did: `guard_*`),
 `config.json` (this config and the agent's parameters), `task.json` (the
 TaskSpec) and `curve.png`. With `--trials N` it runs seeds 0..N-1 into
-`OUT/seed-K` and prints (and writes to `OUT/summary.json`) the figures the paper reports: mean steps per episode over episodes 1-5, 1-10,
-1-20 and the last 20, transitions in the first 100 episodes, and the episode
+`OUT/seed-K` and prints (and writes to `OUT/summary.json`) the figures the
+paper reports: mean steps per episode over episodes 1-5, 1-10, 1-20 and the
+last 20, transitions in the first 100 episodes, and the episode
 of each trial's first goal.
 """
 
