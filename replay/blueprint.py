@@ -31,7 +31,11 @@ def default_blueprint(task: TaskSpec, plane: Plane, value_views: bool = False) -
     left = rrb.Vertical(
         mountain,
         rrb.TimeSeriesView(origin="episode", name="Per episode"),
-        rrb.Tabs(rrb.TimeSeriesView(origin="agent", name="Agent"), rrb.TextDocumentView(origin="run")),
+        rrb.Tabs(
+            rrb.TimeSeriesView(origin="agent", name="Agent"),
+            rrb.TimeSeriesView(origin="guard", name="Transfer guard"),
+            rrb.TextDocumentView(origin="run"),
+        ),
         row_shares=[3, 2, 1],
     )
     return rrb.Blueprint(

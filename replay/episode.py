@@ -165,13 +165,24 @@ def log_episode_return(rec: rr.RecordingStream, eps: Episodes) -> None:
     rec.send_columns("episode/return", indexes=eps.per_episode(at_end=True), columns=columns)
 
 
+GUARD_PREFIX = "guard_"
+"""Statistics of the negative-transfer guard (`pipeline.agents.guard`): logged under `guard/`."""
+
+
+def stat_entity(name: str) -> str:
+    """Where a statistic goes: `guard/<rest>` for the transfer guard's, else `agent/<name>`."""
+    if name.startswith(GUARD_PREFIX):
+        return f"guard/{rr.escape_entity_path_part(name.removeprefix(GUARD_PREFIX))}"
+    return f"agent/{rr.escape_entity_path_part(name)}"
+
+
 def log_agent_stats(rec: rr.RecordingStream, eps: Episodes) -> None:
-    """`agent/<name>`: each statistic the agent reported at the episodes' ends."""
+    """`agent/<name>` (and `guard/<name>`): each statistic the agent reported at the episodes' ends."""
     names = sorted({name for e in eps.logs for name in e.stats})
     for name in names:
         logs = [e for e in eps.logs if name in e.stats]
         columns = rr.Scalars.columns(scalars=[float(e.stats[name]) for e in logs])
-        path = f"agent/{rr.escape_entity_path_part(name)}"
+        path = stat_entity(name)
         rec.send_columns(path, indexes=eps.per_episode(at_end=True, logs=logs), columns=columns)
 
 

@@ -123,3 +123,18 @@ def test_the_switch_is_a_config_field_with_clear_errors() -> None:
     assert FittedRMaxConfig(transfer_guard="none").to_dict()["transfer_guard"] == "none"
     with pytest.raises(ValueError, match="transfer_guard must be one of on, none"):
         FittedRMaxConfig(transfer_guard="maybe")
+
+
+def test_a_checkpoint_from_before_the_guard_resumes_as_the_papers_timbrel() -> None:
+    import pickle
+
+    from pipeline.agents.guard import Guard
+
+    _, agent = run("on", "mc2d-standard", 1)
+    for name in ("rng", "_episodes", "_episode_steps"):
+        del agent.__dict__[name]
+    for name in ("guard", "guard_log"):
+        del agent.model.__dict__[name]
+    old = pickle.loads(pickle.dumps(agent))
+    assert old.model.guard == Guard() and old.guard_note() is None
+    assert "guard_source_off" not in old.end_episode()

@@ -134,3 +134,27 @@ def test_learn_with_a_source_uses_translated_instances(tmp_path: Path) -> None:
         bad = timbrel("learn", "--episodes", "1", "--out", str(tmp_path / "bad"), *args)
         assert bad.returncode == 2, bad.stdout
         assert message in bad.stderr and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+
+
+def test_learn_says_when_the_guard_switched_transfer_off(tmp_path: Path) -> None:
+    source = tmp_path / "nogoal"
+    done = timbrel(
+        "record", "--task", "mc2d-nogoal", "--agent", "fitted-rmax", "--episodes", "2", "--out", str(source)
+    )
+    assert done.returncode == 0, done.stderr
+    small = ("--task", "mc3d", "--episodes", "1", "--set", "position_points=3", "--set", "velocity_points=3")
+    guarded, paper = tmp_path / "guarded", tmp_path / "paper"
+    done = timbrel("learn", *small, "--source", str(source), "--out", str(guarded), "--no-progress")
+    assert done.returncode == 0, done.stderr
+    notes = [line for line in done.stderr.splitlines() if "transfer guard" in line]
+    assert len(notes) == 1 and "switched the source off in episode 1, step 0" in notes[0], done.stderr
+    row = pq.read_table(guarded / "episodes.parquet").to_pylist()[0]
+    assert row["guard_source_off"] == 1.0 and row["source_rows"] == 0
+    assert json.loads((guarded / "config.json").read_text())["agent"]["transfer_guard"] == "on"
+    # The paper's TIMBREL, one switch away: recorded, silent, no guard columns.
+    off = ("--set", "transfer_guard=none")
+    done = timbrel("learn", *small, *off, "--source", str(source), "--out", str(paper), "--no-progress")
+    assert done.returncode == 0 and "transfer guard" not in done.stderr, done.stderr
+    row = pq.read_table(paper / "episodes.parquet").to_pylist()[0]
+    assert row["source_rows"] > 0 and not any(k.startswith("guard") for k in row)
+    assert json.loads((paper / "config.json").read_text())["agent"]["transfer_guard"] == "none"

@@ -134,7 +134,7 @@ def test_value_snapshot_does_not_change_learning() -> None:
 
 def test_transfer_snapshot_shows_the_source_instances_used(rrd: Callable[[str], Path]) -> None:
     source = StubSource(w=0.3)  # four instances per (x, a) fill every row before any own data
-    agent = _tiny_agent(source, OPTIONS)
+    agent = _tiny_agent(source, {**OPTIONS, "transfer_guard": "none"})  # the paper's TIMBREL: it stays
     spec = agent.task
     before = agent.value_snapshot()
     assert before.from_source.all() and before.known.all()
@@ -178,3 +178,15 @@ def test_learn_trials_write_one_recording_per_seed(tmp_path: Path, rrd: Callable
     assert not (tmp_path / "run.rrd").exists()
     for path in paths:
         assert read_summary(path).episodes == 1
+
+
+def test_the_transfer_guard_has_its_own_plots(rrd: Callable[[str], Path]) -> None:
+    # The stub's instances never end an episode: the values sink to the floor, and the default guard
+    # switches the source off at the first step; the recording shows it under `guard/`.
+    agent = _tiny_agent(StubSource(w=0.3), OPTIONS)
+    path = rrd("guard.rrd")
+    with open_logger(path, agent.task, LoggerConfig(plane_size=20), agent=agent) as logger:
+        list(run_trial(pipeline.tasks.make(agent.task.id, seed=0), agent, 2, 0, [logger]))
+    assert [s[0] for s in columns(path, "guard/source_off")["Scalars:scalars"]] == [1.0, 1.0]
+    assert [s[0] for s in columns(path, "guard/dropped")["Scalars:scalars"]] == [0.0, 0.0]
+    assert not any(entity.startswith("/agent/guard") for entity in read_summary(path).rows)
