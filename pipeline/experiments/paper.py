@@ -4,7 +4,9 @@ Defaults are the paper's: 12 trials per condition, 1000 target episodes,
 sources of 100 episodes (5, 10, 20 for Figure 5a). Figure 3 runs Sarsa for
 20,000 episodes, long enough to pass the ~10,000 the paper needed to find the
 goal. Every claim names the metric in `pipeline.experiments.report.METRICS`
-that measures it on our results; nothing here is a result.
+that measures it on our results; nothing here is a result. Their transfer
+conditions run the paper's TIMBREL (`transfer_guard=none`); `guard` (not a
+figure) tests the negative-transfer guard against it (docs/guard.md).
 """
 
 from __future__ import annotations
@@ -55,7 +57,7 @@ class Experiment:
     claims: tuple[Claim, ...] = ()
     """What the paper reports for this figure."""
     hidden: bool = False
-    """Left out of `all` (machinery checks)."""
+    """Left out of `all` (machinery checks, and tests of our own that are not paper figures)."""
 
 
 NO_TRANSFER = "No transfer"
