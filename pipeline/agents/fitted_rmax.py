@@ -70,9 +70,10 @@ class FittedRMaxAgent:
     def act(self, state: np.ndarray) -> int:
         """argmax_a Q(s, a) at the actual state (first index on ties; the guard may intervene)."""
         q = self.model.evaluate(state, self.V)
+        best = int(np.argmax(q))
         guard, c = self.model.guard, self.cfg
-        if not guard.active or not at_floor(float(q.max()), c.v_max, c.value_floor):
-            return int(np.argmax(q))
+        if not guard.active or not at_floor(float(q[best]), c.v_max, c.value_floor):
+            return best
         if guard.floor and self.model.source is not None and (self.model.nsrc > 0).any():
             self._switch_off_source()
             q = self.model.evaluate(state, self.V)
