@@ -195,7 +195,8 @@ def add_learn(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--set", action="append", default=[], metavar="NAME=VALUE",
-        help="override a Fitted R-MAX config field, e.g. --set breadth=0.3 (repeatable)",
+        help="override a Fitted R-MAX config field, e.g. --set breadth=0.3 (repeatable); with --source, "
+        "--set transfer_guard=none turns the negative-transfer guard off (the paper's TIMBREL)",
     )  # fmt: skip
     p.add_argument(
         "--trials", type=count(1), default=None,
@@ -274,10 +275,12 @@ def add_experiment(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "baseline's first-goal episode) over exploration threshold 1, 2, 4, 8 x breadth 0.2, 0.4 on the "
         "paper's grid plus the original C++ preset, 12 trials x 50 episodes per condition, from 100 "
         "mc2d-standard source episodes; it writes sensitivity.csv, sensitivity-1-20.png, "
-        "sensitivity-1-50.png and report.md; smoke: a small check of the machinery (random, bang-bang, "
-        "Sarsa).",
+        "sensitivity-1-50.png and report.md; guard: the negative-transfer guard against no transfer and "
+        "the paper's TIMBREL (docs/guard.md); smoke: a small check of the machinery (random, bang-bang, "
+        "Sarsa). The figures run the paper's TIMBREL (transfer_guard=none); --set transfer_guard=on runs "
+        "them with the guard.",
     )
-    p.add_argument("name", help="fig3, fig4a, fig5a, fig5b, all, sensitivity, or smoke")
+    p.add_argument("name", help="fig3, fig4a, fig5a, fig5b, all, sensitivity, guard, or smoke")
     p.add_argument(
         "--trials", type=count(1), default=None, help="trials per condition (default: the paper's 12)"
     )

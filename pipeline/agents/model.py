@@ -15,8 +15,6 @@ data never change) and drop out by themselves as own weight grows.
 
 from __future__ import annotations
 
-import math
-
 import numba as nb
 import numpy as np
 
@@ -33,6 +31,8 @@ from pipeline.agents.compact import (
     update_influence,
 )
 from pipeline.agents.grid import StateGrid, interpolate
+from pipeline.agents.guard import Guard, GuardLog, drop_goal_contradictions, guard_of
+from pipeline.agents.memory import model_bytes
 from pipeline.agents.planner import PlannerModel
 from pipeline.agents.rmax_config import FittedRMaxConfig
 from pipeline.agents.rows import (
@@ -44,7 +44,7 @@ from pipeline.agents.rows import (
     build_rows,
     with_source,
 )
-from pipeline.core.instances import InstanceSource
+from pipeline.core.instances import InstanceSource, Neighbours
 from pipeline.tasks.spec import TaskSpec
 
 
@@ -76,36 +76,6 @@ class _Instances:
 
 BUCKET_CELLS = {1: 64, 2: 32, 3: 12, 4: 8}
 """Bucket cells per variable by the number of state variables (about 1,000-4,000 cells)."""
-
-
-def grid_temporary_bytes(task: TaskSpec, cfg: FittedRMaxConfig) -> int:
-    """Bytes of the temporaries `StateGrid` needs for its neighbour table (freed once it is built)."""
-    width = 3**task.n_dims
-    return math.prod(cfg.points(task)) * width * (8 * task.n_dims + 9)  # idx, inside, flat
-
-
-def model_bytes(task: TaskSpec, cfg: FittedRMaxConfig, with_source: bool) -> int:
-    """At most the bytes of the grid, the model's tables and the agent's values once instances reach every
-    grid point: the dense layout that the model's pools (allocated where instances reach) stay within.
-
-    In Python integers (a huge grid must not overflow before it is refused); `tests/agents/test_memory.py`
-    checks it against the arrays really allocated, fresh and with a source that reaches everywhere.
-    """
-    n, na, d = math.prod(cfg.points(task)), task.n_actions, task.n_dims
-    width, k, far, rows = 3**d, cfg.max_included, 1 << d, 2 << d
-    s = max(cfg.max_source_instances, 1) if with_source else 1
-    per_pair = (
-        16 * k + 8 * 3 + 8 * width + 16 * far  # lst_idx/dist, cnt, wsum, reach2, P, far_idx/p
-        + 8 * 2 + 1 + 8  # pterm, rew, known, nsrc
-        + 16 * rows + 8 + 8 * 2 + 8 * 2 + 1  # row_idx/p/off, row_n, pself, qrew, qknown
-        + 8 + s * (16 * d + 9)  # src_cnt, src_state/delta/reward/term
-    )  # fmt: skip
-    per_point = (
-        16 * d + 8 * width  # the grid's index, states and neighbours
-        + 32 + 32 + 8 + width * (8 * na + 10) + 8 + 16 + 8 + 1  # rev_*, inf_*, dirty, _changed, _replan
-        + 8 + 8 * na  # the agent's V and C
-    )  # fmt: skip
-    return n * (na * per_pair + per_point) + grid_temporary_bytes(task, cfg)
 
 
 class FittedModel:
@@ -165,6 +135,8 @@ class FittedModel:
         self.src_round = np.ones(na, dtype=np.int64)  # per action: the source's `Neighbours.round_size`
         self._changed = np.zeros(n, dtype=np.int64)
         self._replan = np.zeros(n, dtype=np.bool_)
+        self.guard = guard_of(cfg.transfer_guard) if source is not None else Guard()
+        self.guard_log = GuardLog()
         if source is not None:
             for a in range(na):
                 self._rebuild(a, np.arange(n, dtype=np.int64))
@@ -272,9 +244,10 @@ class FittedModel:
         if len(need) == 0 or self.cfg.max_source_instances == 0:
             self.src_cnt[a, need] = 0
             return
-        nb_ = self.source.neighbours(
-            self.task.unscale(self.grid.states[need]), a, self.cfg.max_source_instances
-        )
+        at = self.task.unscale(self.grid.states[need])
+        nb_ = self.source.neighbours(at, a, self.cfg.max_source_instances)
+        self.guard_log.fetched += int(nb_.valid.sum())
+        nb_ = self._guarded(at, nb_, count=True)
         k = nb_.valid.shape[1]
         states = self.task.scale(nb_.states)
         self.src_state[a, need, :k] = states
@@ -284,6 +257,22 @@ class FittedModel:
         self.src_round[a] = nb_.round_size
         # Padded arrays: valid entries come first (in the source's order), so the count is the number valid.
         self.src_cnt[a, need] = nb_.valid.sum(axis=1)
+
+    def _guarded(self, at: np.ndarray, nb_: Neighbours, count: bool = False) -> Neighbours:
+        """The source's answer for the raw states `at` as the guard lets it through (`guard.py`)."""
+        if not self.guard.goal:
+            return nb_
+        nb_, dropped = drop_goal_contradictions(self.task, at, nb_)
+        if count:
+            self.guard_log.dropped += int(dropped.sum())
+        return nb_
+
+    def switch_off_source(self) -> None:
+        """Rebuild every row from own data alone and never ask the source again (the guard's `floor`)."""
+        self.source = None
+        self.src_cnt[:] = 0
+        for a in range(self.task.n_actions):
+            self._rebuild(a, np.arange(self.grid.size, dtype=np.int64))
 
     # --- the model at a continuous state --------------------------------------
     def evaluate(self, state: np.ndarray, V: np.ndarray) -> np.ndarray:
@@ -309,7 +298,8 @@ class FittedModel:
         k = self.cfg.max_source_instances
         if k == 0:
             return _NO_SOURCE
-        nb_ = self.source.neighbours(np.asarray(state, dtype=np.float64)[None, :], a, k)
+        at = np.asarray(state, dtype=np.float64)[None, :]
+        nb_ = self._guarded(at, self.source.neighbours(at, a, k))
         self.src_round[a] = nb_.round_size
         valid = nb_.valid[0]
         states = self.task.scale(nb_.states[0][valid])

@@ -4,11 +4,12 @@
 
 writes to the output folder `episodes.parquet` (episode, steps, return,
 goal, wall seconds, fraction of (x, a) known, planning backups and jumps, source
-statistics), `config.json` (this config and the agent's parameters),
-`task.json` (the TaskSpec) and `curve.png`. With `--trials N` it runs seeds
-0..N-1 into `OUT/seed-K` and prints (and writes to `OUT/summary.json`) the
-figures the paper reports: mean steps per episode over episodes 1-5, 1-10,
-1-20 and the last 20, transitions in the first 100 episodes, and the episode
+statistics, and with a source what the transfer guard did: `guard_*`),
+`config.json` (this config and the agent's parameters), `task.json` (the
+TaskSpec) and `curve.png`. With `--trials N` it runs seeds 0..N-1 into
+`OUT/seed-K` and prints (and writes to `OUT/summary.json`) the figures the
+paper reports: mean steps per episode over episodes 1-5, 1-10, 1-20 and the
+last 20, transitions in the first 100 episodes, and the episode
 of each trial's first goal.
 
 The table is rewritten after every episode and the agent checkpointed every
@@ -51,7 +52,8 @@ class LearnConfig:
     episodes: int = 200
     """Number of episodes."""
     seed: int = 0
-    """Seed of the task's start perturbation (the agent itself draws no random numbers)."""
+    """Seed of the task's start perturbation and of the agent (Fitted R-MAX draws random numbers only in
+    its transfer guard's `tie` part)."""
     out: Path = field(default_factory=lambda: Path("runs/learn"))
     """Output folder (created); one holding a run is refused unless `overwrite` or `resume`."""
     agent: str = "fitted-rmax"
@@ -185,6 +187,9 @@ def _run(cfg: LearnConfig, ckpt: Checkpoint) -> None:
                 f"interrupted: {table.path} keeps the {len(columns['episode'])} finished episodes; "
                 "add --resume to the same command to continue from the last checkpoint"
             ) from None
+    note = getattr(agent, "guard_note", lambda: None)()
+    if note:
+        print(f"timbrel: {note}", file=sys.stderr)
 
 
 def _checkpoint(cfg: LearnConfig, ckpt: Checkpoint, table: run_folder.TableHook) -> None:

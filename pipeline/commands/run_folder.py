@@ -33,6 +33,8 @@ NOT_THE_RUN = ("out", "progress", "overwrite", "resume", "checkpoint_seconds", "
 """`LearnConfig` fields that do not change what the run computes (episodes: a run can be extended)."""
 STATS = ("known_fraction", "backups", "planning_calls", "jumps", "source_rows", "source_instances")
 """Agent statistics stored per episode (0 where the agent does not report them)."""
+GUARD_STATS = ("guard_dropped", "guard_dropped_share", "guard_source_off", "guard_ties")
+"""What the transfer guard did (`pipeline.agents.guard.GuardLog`): columns only of runs that report them."""
 TYPES = {"episode": pa.int32(), "steps": pa.int32(), "return": pa.float64(), "goal": pa.bool_()}
 
 
@@ -93,6 +95,11 @@ def append(columns: dict[str, list[Any]], result: EpisodeResult) -> None:
     columns["seconds"].append(result.seconds)
     for name in STATS:
         columns[name].append(float(result.stats.get(name, 0.0)))
+    for name in GUARD_STATS:
+        if name in result.stats and name not in columns:
+            columns[name] = [0.0] * (len(columns["episode"]) - 1)
+        if name in columns:
+            columns[name].append(float(result.stats.get(name, 0.0)))
 
 
 def results(columns: Mapping[str, list[Any]]) -> list[EpisodeResult]:
@@ -102,7 +109,7 @@ def results(columns: Mapping[str, list[Any]]) -> list[EpisodeResult]:
         EpisodeResult(
             int(columns["episode"][i]), int(columns["steps"][i]), float(columns["return"][i]),
             bool(columns["goal"][i]), float(columns["seconds"][i]),
-            {name: float(columns[name][i]) for name in STATS},
+            {name: float(columns[name][i]) for name in (*STATS, *GUARD_STATS) if name in columns},
         )
         for i in range(n)
     ]  # fmt: skip
@@ -122,7 +129,8 @@ def read_table(path: Path) -> dict[str, list[Any]]:
     missing = sorted(set(empty_columns()) - set(table.column_names))
     if missing:
         raise ValueError(f"{path}: not a timbrel learn table (no column {', '.join(missing)})")
-    return {name: table.column(name).to_pylist() for name in empty_columns()}
+    names = [*empty_columns(), *(n for n in GUARD_STATS if n in table.column_names)]
+    return {name: table.column(name).to_pylist() for name in names}
 
 
 class TableHook:

@@ -8,7 +8,7 @@ import pytest
 from pipeline import tasks
 from pipeline.agents import make_agent
 from pipeline.agents.fitted_rmax import FittedRMaxAgent
-from pipeline.agents.model import grid_temporary_bytes, model_bytes
+from pipeline.agents.memory import grid_temporary_bytes, model_bytes
 from pipeline.agents.rmax_config import FittedRMaxConfig
 
 
