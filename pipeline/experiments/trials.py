@@ -42,6 +42,7 @@ from pipeline.agents.base import Agent
 from pipeline.agents.instances import InstanceSource
 from pipeline.experiments.hooks import hook
 from pipeline.experiments.runner import EpisodeResult, run_episode
+from pipeline.experiments.settings import index_settings, transfer_guard
 
 BASE_COLUMNS = ("episode", "steps", "return", "goal", "seconds")
 
@@ -62,14 +63,6 @@ class SourceRecipe:
     @property
     def slug(self) -> str:
         return slugify(f"{self.task}-{self.agent}-{self.episodes}ep-{_options_slug(self.options)}")
-
-
-def index_settings(overrides: Mapping[str, Any]) -> dict[str, Any]:
-    """The source index settings that shape a trial's results: `IndexConfig`'s defaults, then `overrides`."""
-    from pipeline.transfer import IndexConfig
-
-    config = IndexConfig(**overrides)
-    return {"merge": config.merge, "terminal": config.terminal}
 
 
 @dataclass(frozen=True)
@@ -108,30 +101,19 @@ class Condition:
 
         A transfer condition records the source index settings in effect, defaults included, so a
         change of default never passes an older trial off as this one; one without transfer has none.
-        Likewise Fitted R-MAX's transfer guard in effect is recorded under `guard`, except the paper's
-        `none`: trials from before the guard existed ran without one, so a condition that asks for none
-        keeps their fingerprint, and without transfer the guard does nothing and is left out.
+        So is the transfer guard in effect (`guard`), but for the paper's `none`: the trials from before
+        the guard ran without one and keep their fingerprints; without transfer it does nothing.
         """
         data = asdict(self)
-        if self.agent == "fitted-rmax":
-            data["options"] = {k: v for k, v in self.options.items() if k != "transfer_guard"}
+        data["options"] = {k: v for k, v in self.options.items() if k != "transfer_guard"}
+        guard = transfer_guard(self.agent, self.options) if self.transfers else None
+        if guard not in (None, "none"):
+            data["guard"] = guard
         if self.transfers:
             data["index"] = index_settings(self.index)
-            guard = self.guard_setting()
-            if guard is not None and guard != "none":
-                data["guard"] = guard
         else:
             del data["index"]
         return dict(json.loads(json.dumps(data, default=str)))
-
-    def guard_setting(self) -> str | None:
-        """The Fitted R-MAX transfer guard this condition runs with (its default included); None: no such
-        agent."""
-        if self.agent != "fitted-rmax":
-            return None
-        from pipeline.agents.rmax_config import FittedRMaxConfig
-
-        return str(self.options.get("transfer_guard", FittedRMaxConfig().transfer_guard))
 
 
 @dataclass(frozen=True)

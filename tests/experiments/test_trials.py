@@ -269,12 +269,13 @@ def test_a_transfer_condition_is_identified_by_its_index_settings(tmp_path: Path
 
 def test_the_papers_figures_run_without_the_guard_and_keep_their_committed_trials() -> None:
     from pipeline.experiments.paper import EXPERIMENTS, GUARD
+    from pipeline.experiments.settings import transfer_guard
 
     # The figures' transfer conditions ask for the paper's TIMBREL, and their fingerprints are what
     # they were before the guard existed (no `guard` key, empty options): committed trials still count.
     for exp in (EXPERIMENTS[n] for n in ("fig4a", "fig5a", "fig5b")):
         for c in exp.conditions:
-            assert c.guard_setting() == "none" or not c.transfers
+            assert transfer_guard(c.agent, c.options) == "none" or not c.transfers
             assert c.fingerprint()["options"] == {} and "guard" not in c.fingerprint()
     committed = Path(pipeline.__file__).parents[1] / "datasets/results/fig5b"
     for c in EXPERIMENTS["fig5b"].conditions:

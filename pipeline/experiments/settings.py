@@ -1,0 +1,27 @@
+"""Settings that shape a trial's results beyond its condition's own fields, for its fingerprint.
+
+Defaults are written out (so a later change of default never passes an
+older trial off as one run with the new default).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+
+def index_settings(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """The source index settings that shape a trial's results: `IndexConfig`'s defaults, then `overrides`."""
+    from pipeline.transfer import IndexConfig
+
+    config = IndexConfig(**overrides)
+    return {"merge": config.merge, "terminal": config.terminal}
+
+
+def transfer_guard(agent: str, options: Mapping[str, Any]) -> str | None:
+    """Fitted R-MAX's transfer guard under `options`, its default included; None for any other agent."""
+    if agent != "fitted-rmax":
+        return None
+    from pipeline.agents.rmax_config import FittedRMaxConfig
+
+    return str(options.get("transfer_guard", FittedRMaxConfig().transfer_guard))
