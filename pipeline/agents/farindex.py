@@ -19,9 +19,10 @@ def remove(xs: np.ndarray, a: int, n_actions: int, rows, rev_code, rev_p, rev_n)
     for x in xs:
         code = x * n_actions + a
         s = rows.row_slot[x]
-        for j in range(rows.row_n[x, a]):
-            if rows.row_off[s, a, j] >= 0:
-                continue
+        first = rows.row_n[x, a]
+        while first > 0 and rows.row_off[s, a, first - 1] < 0:  # far entries come last, in their order
+            first -= 1
+        for j in range(first, rows.row_n[x, a]):
             t = rows.row_idx[s, a, j]
             for e in range(rev_n[t]):
                 if rev_code[t, e] == code:

@@ -75,6 +75,10 @@ BUCKET_CELLS = {1: 64, 2: 32, 3: 12, 4: 8}
 """Bucket cells per variable by the number of state variables (about 1,000-4,000 cells)."""
 
 
+DENSE_BYTES = 64 * 2**20
+"""Grids whose nearest-first lists alone would take at most this much are allocated whole at once."""
+
+
 class FittedModel:
     """phi^S and phi^X over a grid for every action, rows kept up to date incrementally."""
 
@@ -113,6 +117,7 @@ class FittedModel:
         self.row_p: np.ndarray = np.zeros((0, na, 2 << task.n_dims))
         self.row_off: np.ndarray = np.zeros((0, na, 2 << task.n_dims), dtype=np.int32)
         self.row_n = np.zeros((n, na), dtype=np.int64)
+        self._rows_cache: CompactRows | None = None
         self.pself = np.zeros((n, na))
         self.qrew = np.zeros((n, na))
         self.qknown = np.zeros((n, na), dtype=np.bool_)
@@ -126,9 +131,24 @@ class FittedModel:
         self.src_round = np.ones(na, dtype=np.int64)  # per action: the source's `Neighbours.round_size`
         self._changed = np.zeros(n, dtype=np.int64)
         self._replan = np.zeros(n, dtype=np.bool_)
+        if self._reach >= n or n * na * k * 16 <= DENSE_BYTES:
+            self._allocate_all()
         if source is not None:
             for a in range(na):
                 self._rebuild(a, np.arange(n, dtype=np.int64))
+
+    def _allocate_all(self) -> None:
+        """Every grid point's lists, rows and predecessor lists at once, block x for point x: where one
+        instance reaches every point (no `min_weight`) or the grid is small, pools save nothing, and the
+        grid's own order keeps neighbours close in memory for the planner."""
+        n = self.grid.size
+        for a in range(self.task.n_actions):
+            self._reserve_lists(a, n)
+        self.lst_slot[:], self.lst_used[:] = np.arange(n), n
+        self._grow_rows(self.row_idx.shape[2], n)
+        self.row_slot[:], self.row_used[0] = np.arange(n), n
+        self.inf = grow_influence(self.inf, n)
+        self.inf.slot[:], self.inf.used[0] = np.arange(n), n
 
     # --- learning ------------------------------------------------------------
     def add(
@@ -200,10 +220,12 @@ class FittedModel:
             self.inf = grow_influence(self.inf, min(max(used + free, 2 * have), self.grid.size) - have)
 
     def _rows(self) -> CompactRows:
-        return CompactRows(
-            self.row_slot, self.row_idx, self.row_p, self.row_off, self.row_used, self.row_n, self.pself,
-            self.qrew, self.qknown,
-        )  # fmt: skip
+        if self._rows_cache is None or self._rows_cache.row_idx is not self.row_idx:  # rebuilt on growth
+            self._rows_cache = CompactRows(
+                self.row_slot, self.row_idx, self.row_p, self.row_off, self.row_used, self.row_n, self.pself,
+                self.qrew, self.qknown,
+            )  # fmt: skip
+        return self._rows_cache
 
     def _grow_rows(self, width: int, blocks: int) -> None:
         """Widen the compact rows' pool to `width` entries (and an eighth: widths grow seldom, and every

@@ -102,7 +102,8 @@ def test_per_step_hook_runs_with_a_registered_learner(monkeypatch: pytest.Monkey
     sizes = replace(bench_transfer.QUICK, per_step=True, target_episodes=1, trial_episodes=3, seeds=2)
     monkeypatch.setattr(AsksTheSource, "ended", [])
     rows = bench_transfer.per_step_rows(sizes, seed=0)
-    assert AsksTheSource.ended[-12:] == [True, False] * 6
+    seed = [False] + [True, False] * 3  # recording the source, then the two runs in turn
+    assert AsksTheSource.ended[-14:] == seed * 2
     assert [r.what for r in rows] == [
         "mc3d transfer, first 1 episodes",
         "mc3d transfer, 3-episode trials",
