@@ -324,3 +324,33 @@ def bucket_nearest_first(
                 if i >= 0 and u != own and _sub_gap2(q, qc, off, u, m) <= reach * reach:
                     count, reach = _scan(i, q, states, nxt, b2, min_weight, out_idx, out_dist, count, reach)
     return cutoff(out_dist, count, b2, min_fraction)
+
+
+class ActionInstances:
+    """Growing arrays of one action's instances, in scaled units, with their bucket index."""
+
+    def __init__(self, dims: int) -> None:
+        self.n = 0
+        self.state = np.zeros((64, dims))
+        self.delta = np.zeros((64, dims))
+        self.reward = np.zeros(64)
+        self.term = np.zeros(64, dtype=np.bool_)
+        self.cells = BUCKET_CELLS.get(dims, 4)
+        self.index = BucketIndex(dims, self.cells)
+
+    def append(self, s: np.ndarray, delta: np.ndarray, r: float, term: bool) -> int:
+        if self.n == len(self.reward):
+            grow = len(self.reward)
+            self.state = np.concatenate([self.state, np.zeros_like(self.state[:grow])])
+            self.delta = np.concatenate([self.delta, np.zeros_like(self.delta[:grow])])
+            self.reward = np.concatenate([self.reward, np.zeros(grow)])
+            self.term = np.concatenate([self.term, np.zeros(grow, dtype=np.bool_)])
+        i = self.n
+        self.state[i], self.delta[i], self.reward[i], self.term[i] = s, delta, r, term
+        self.index.add(self.state, i)
+        self.n += 1
+        return i
+
+
+BUCKET_CELLS = {1: 64, 2: 32, 3: 12, 4: 8}
+"""Bucket cells per variable by the number of state variables (about 1,000-4,000 cells)."""

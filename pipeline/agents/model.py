@@ -21,7 +21,7 @@ import numpy as np
 from pipeline.agents import farindex
 from pipeline.agents.averager import Lists, insert_instance, nearest_first, reach_bound, weight
 from pipeline.agents.base import check_memory
-from pipeline.agents.buckets import BucketIndex, bucket_nearest_first
+from pipeline.agents.buckets import ActionInstances, bucket_nearest_first
 from pipeline.agents.compact import (
     CompactRows,
     compact_rows,
@@ -47,35 +47,8 @@ from pipeline.agents.rows import (
 from pipeline.core.instances import InstanceSource, Neighbours
 from pipeline.tasks.spec import TaskSpec
 
-
-class _Instances:
-    """Growing arrays of one action's instances, in scaled units, with their bucket index."""
-
-    def __init__(self, dims: int) -> None:
-        self.n = 0
-        self.state = np.zeros((64, dims))
-        self.delta = np.zeros((64, dims))
-        self.reward = np.zeros(64)
-        self.term = np.zeros(64, dtype=np.bool_)
-        self.cells = BUCKET_CELLS.get(dims, 4)
-        self.index = BucketIndex(dims, self.cells)
-
-    def append(self, s: np.ndarray, delta: np.ndarray, r: float, term: bool) -> int:
-        if self.n == len(self.reward):
-            grow = len(self.reward)
-            self.state = np.concatenate([self.state, np.zeros_like(self.state[:grow])])
-            self.delta = np.concatenate([self.delta, np.zeros_like(self.delta[:grow])])
-            self.reward = np.concatenate([self.reward, np.zeros(grow)])
-            self.term = np.concatenate([self.term, np.zeros(grow, dtype=np.bool_)])
-        i = self.n
-        self.state[i], self.delta[i], self.reward[i], self.term[i] = s, delta, r, term
-        self.index.add(self.state, i)
-        self.n += 1
-        return i
-
-
-BUCKET_CELLS = {1: 64, 2: 32, 3: 12, 4: 8}
-"""Bucket cells per variable by the number of state variables (about 1,000-4,000 cells)."""
+DENSE_BYTES = 64 * 2**20
+"""Grids whose nearest-first lists alone would take at most this much are allocated whole at once."""
 
 
 class FittedModel:
@@ -95,7 +68,7 @@ class FittedModel:
         self._grid = RowGrid(g.states, g.index, g.points, g.strides)
         n, na, k = self.grid.size, task.n_actions, cfg.max_included
         self.b2 = cfg.breadth**2
-        self.data = [_Instances(task.n_dims) for _ in range(na)]
+        self.data = [ActionInstances(task.n_dims) for _ in range(na)]
         # Nearest-first lists where instances reach (`averager.Lists`): per action a pool, grown on demand.
         self.lst_slot = np.full((na, n), -1, dtype=np.int64)
         self.lst_used = np.zeros(na, dtype=np.int64)
@@ -122,6 +95,7 @@ class FittedModel:
         self.row_p: np.ndarray = np.zeros((0, na, 2 << task.n_dims))
         self.row_off: np.ndarray = np.zeros((0, na, 2 << task.n_dims), dtype=np.int32)
         self.row_n = np.zeros((n, na), dtype=np.int64)
+        self._rows_cache: CompactRows | None = None
         self.pself = np.zeros((n, na))
         self.qrew = np.zeros((n, na))
         self.qknown = np.zeros((n, na), dtype=np.bool_)
@@ -137,9 +111,24 @@ class FittedModel:
         self._replan = np.zeros(n, dtype=np.bool_)
         self.guard = guard_of(cfg.transfer_guard) if source is not None else Guard()
         self.guard_log = GuardLog()
+        if self._reach >= n or n * na * k * 16 <= DENSE_BYTES:
+            self._allocate_all()
         if source is not None:
             for a in range(na):
                 self._rebuild(a, np.arange(n, dtype=np.int64))
+
+    def _allocate_all(self) -> None:
+        """Every grid point's lists, rows and predecessor lists at once, block x for point x: where one
+        instance reaches every point (no `min_weight`) or the grid is small, pools save nothing, and the
+        grid's own order keeps neighbours close in memory for the planner."""
+        n = self.grid.size
+        for a in range(self.task.n_actions):
+            self._reserve_lists(a, n)
+        self.lst_slot[:], self.lst_used[:] = np.arange(n), n
+        self._grow_rows(self.row_idx.shape[2], n)
+        self.row_slot[:], self.row_used[0] = np.arange(n), n
+        self.inf = grow_influence(self.inf, n)
+        self.inf.slot[:], self.inf.used[0] = np.arange(n), n
 
     # --- learning ------------------------------------------------------------
     def add(
@@ -211,10 +200,12 @@ class FittedModel:
             self.inf = grow_influence(self.inf, min(max(used + free, 2 * have), self.grid.size) - have)
 
     def _rows(self) -> CompactRows:
-        return CompactRows(
-            self.row_slot, self.row_idx, self.row_p, self.row_off, self.row_used, self.row_n, self.pself,
-            self.qrew, self.qknown,
-        )  # fmt: skip
+        if self._rows_cache is None or self._rows_cache.row_idx is not self.row_idx:  # rebuilt on growth
+            self._rows_cache = CompactRows(
+                self.row_slot, self.row_idx, self.row_p, self.row_off, self.row_used, self.row_n, self.pself,
+                self.qrew, self.qknown,
+            )  # fmt: skip
+        return self._rows_cache
 
     def _grow_rows(self, width: int, blocks: int) -> None:
         """Widen the compact rows' pool to `width` entries (and an eighth: widths grow seldom, and every

@@ -35,9 +35,8 @@ import numpy as np
 from pipeline import tasks
 from pipeline.agents import make_agent
 from pipeline.agents.averager import nearest_first
-from pipeline.agents.buckets import BucketIndex, bucket_nearest_first
+from pipeline.agents.buckets import BUCKET_CELLS, BucketIndex, bucket_nearest_first
 from pipeline.agents.fitted_rmax import FittedRMaxAgent
-from pipeline.agents.model import BUCKET_CELLS
 from pipeline.bench.sarsa import sarsa_rows
 from pipeline.bench.table import BenchConfig, BenchRow, Spread, register_bench
 from pipeline.core.agent import Transition

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from pipeline.agents.averager import Lists, cutoff, insert_instance, nearest_first, reach_bound
-from pipeline.agents.buckets import SUB, BucketIndex, bucket_nearest_first
-from pipeline.agents.model import BUCKET_CELLS
+from pipeline.agents.buckets import BUCKET_CELLS, SUB, BucketIndex, bucket_nearest_first
 
 
 def _brute(
