@@ -10,9 +10,10 @@ is a few whole-array NumPy operations, so readers run them on every open:
   they are computed, never stored);
 - actions are indices of the task's actions; every reward is the task's reward;
 - episodes: ids count up from 0, steps from 0 without gaps, `next_state`
-  chains into the next `state`, at most `max_episode_steps` steps, `truncated`
-  only at that limit, `terminated` exactly where the goal condition holds on
-  the next state (never, for a task without a goal);
+  chains into the next `state`, at most `max_episode_steps` steps (an episode
+  may be truncated sooner: another recorder's time limit), `terminated` exactly
+  where the goal condition holds on the next state (never, for a task without
+  a goal);
 - the counts (episodes, tuples, per-episode lengths and goals) equal the
   manifest's, and the task, agent and counts a file stores in its own metadata
   equal the manifest's.
@@ -106,14 +107,15 @@ def goal_reached(next_state: np.ndarray, task: TaskSpec) -> np.ndarray:
 
 
 def ending_problem(t: TupleArrays, task: TaskSpec) -> str:
-    """Episodes longer than the step limit, truncated before it, terminated off the goal or not at it."""
+    """Episodes longer than the step limit, terminated off the goal or not at it.
+
+    An episode may be truncated before the limit: data recorded elsewhere (a Minari dataset of
+    Gymnasium's 200-step MountainCar-v0, a collection stopped mid-episode) ends its episodes at its own
+    time limit; the episode structure check refuses a flag off an episode's last row."""
     limit = task.max_episode_steps
     if len(t) and int(t.step.max()) >= limit:
         beyond = int(np.argmax(t.step >= limit))
         return f"step beyond task {task.id}'s {limit}-step limit at {at_row(t, beyond)}"
-    early = _first(t.truncated & (t.step != limit - 1))
-    if early is not None:
-        return f"truncated before task {task.id}'s {limit}-step limit at {at_row(t, early)}"
     row = _first(t.terminated != goal_reached(t.next_state, task))
     if row is None:
         return ""

@@ -143,7 +143,9 @@ TUPLE_CORRUPTIONS = [
     Corruption(
         "early-end-flag", _at("truncated", 17, True), "terminated/truncated is set on a row that is not"
     ),
-    Corruption("truncated-early", _truncated_early, "truncated before task mc2d-highpower's 500-step limit"),
+    Corruption(
+        "truncated-early", _truncated_early, "reaches the goal (x >= 0.5) but the episode is not terminated"
+    ),
     Corruption(
         "terminated-off-goal",
         _at("terminated", 499, True),
