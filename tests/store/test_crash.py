@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -86,9 +85,7 @@ def test_ctrl_c_leaves_an_incomplete_dataset_and_says_how_to_repair(tmp_path: Pa
     out = tmp_path / "interrupted"
     proc = subprocess.Popen(
         [
-            sys.executable,
-            "-m",
-            "pipeline.cli",
+            *TIMBREL,
             "record",
             "--episodes",
             "100000",
