@@ -33,7 +33,7 @@ lint: install-dev
 	$(BIN)/lint-imports
 
 test: lint
-	$(BIN)/pytest -n 2 pipeline replay tests
+	$(BIN)/pytest -n 2 --dist worksteal --durations=15 pipeline replay tests
 
 clean:
 	rm -rf $(VENV) build *.egg-info
