@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -17,4 +18,16 @@ def timbrel(*args: str | Path, timeout: float = 300) -> subprocess.CompletedProc
         capture_output=True,
         text=True,
         timeout=timeout,
+    )
+
+
+def start(*args: str | Path) -> subprocess.Popen[str]:
+    """`timbrel ARGS...` started, its output captured, with the default SIGINT handling (a shell that
+    runs the suite in the background ignores SIGINT, and the child would inherit that)."""
+    return subprocess.Popen(
+        [*TIMBREL, *map(str, args)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )

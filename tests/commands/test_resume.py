@@ -16,7 +16,7 @@ import pytest
 
 from pipeline import cli
 from pipeline.commands.learn import LearnConfig, main
-from tests.conftest import TIMBREL
+from tests.conftest import TIMBREL, start
 
 RUN = ("learn", "--task", "mc2d-standard", "--seed", "1", "--quiet")
 EPISODES = 8
@@ -28,18 +28,6 @@ def rows(table: Path) -> int:
         return pq.read_metadata(table).num_rows
     except OSError:
         return 0
-
-
-def start(*args: str) -> subprocess.Popen[str]:
-    """`timbrel ARGS...` started, its output captured, with the default SIGINT handling (a shell that
-    runs the suite in the background ignores SIGINT, and the child would inherit that)."""
-    return subprocess.Popen(
-        [*TIMBREL, *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )
 
 
 def start_and_wait(out: Path, episodes: int, until: int) -> subprocess.Popen[str]:

@@ -16,7 +16,7 @@ from pipeline.store import STORAGES, open_dataset
 from pipeline.store.manifest import read_manifest
 from pipeline.store.repair import repair
 from pipeline.store.verify import verify
-from tests.conftest import TIMBREL, timbrel
+from tests.conftest import TIMBREL, start, timbrel
 
 
 def finished_episodes(folder: Path) -> dict[str, int]:
@@ -83,22 +83,13 @@ def test_kill_9_mid_recording_loses_only_the_episode_in_progress(tmp_path: Path)
 
 def test_ctrl_c_leaves_an_incomplete_dataset_and_says_how_to_repair(tmp_path: Path) -> None:
     out = tmp_path / "interrupted"
-    proc = subprocess.Popen(
-        [
-            *TIMBREL,
-            "record",
-            "--episodes",
-            "100000",
-            "--out",
-            str(out),
-            "--quiet",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        # A shell running the suite in the background (`make test &`, nohup) ignores SIGINT, and the
-        # child would inherit that and never see the Ctrl-C: give it the default disposition back.
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    proc = start(
+        "record",
+        "--episodes",
+        "100000",
+        "--out",
+        str(out),
+        "--quiet",
     )
     deadline = time.monotonic() + 120
     while min(finished_episodes(out).values(), default=0) < 2:
