@@ -230,6 +230,23 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_summarize(args: argparse.Namespace) -> int:
+    from pipeline.analysis.readings import summarize, write_summary
+
+    root = (args.root or args.out.parent).resolve()
+    for folder in args.folders:
+        if not folder.is_dir():
+            raise CliError(f"{folder}: no such results folder")
+        if not folder.resolve().is_relative_to(root):
+            raise CliError(f"{folder}: not under {root}; pass --root with a folder that holds it")
+    rows = summarize([f.resolve() for f in args.folders], root)
+    if not rows:
+        raise CliError(f"{', '.join(map(str, args.folders))}: no transfer condition with finished trials")
+    write_summary(rows, args.out)
+    print(f"{args.out}: {len(rows)} rows from {len(args.folders)} folder(s)")
+    return 0
+
+
 # --- Minari interop (`timbrel export`, `timbrel import`; `learn --source minari:NAME`) -------------
 
 
@@ -286,6 +303,7 @@ def build_parser() -> argparse.ArgumentParser:
         cli_store_args.add_convert: cmd_convert,
         cli_store_args.add_verify: cmd_verify,
         cli_args.add_experiment: cmd_experiment,
+        cli_args.add_summarize: cmd_summarize,
         cli_store_args.add_export: cmd_export,
         cli_store_args.add_import: cmd_import,
     }

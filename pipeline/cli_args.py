@@ -321,3 +321,27 @@ def add_experiment(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     add_merge(p, default=None)
     add_quiet(p)
     return p
+
+
+def add_summarize(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """`timbrel summarize`."""
+    p = sub.add_parser(
+        "summarize",
+        help="fold results folders into one CSV row per transfer condition against its baseline",
+        description="For every condition folder with finished trials under FOLDER (searched recursively), "
+        "pair each transfer condition with the condition without transfer beside it and write one row: "
+        "mean steps over episodes 1-20 (and 11-20, and the last 10) with and without transfer, Welch's p, "
+        "trials reaching the goal, median first-goal episodes, the settings and the commits the trials "
+        "ran with. Rows of folders already in OUT are replaced, others kept: a probe's numbers survive "
+        "its raw trials being deleted.",
+    )
+    p.add_argument("folders", type=path, nargs="+", metavar="FOLDER", help="results folder(s)")
+    p.add_argument(
+        "--out", type=path, default=Path("datasets/results/readings.csv"),
+        help="summary CSV to write or extend (default: datasets/results/readings.csv)",
+    )  # fmt: skip
+    p.add_argument(
+        "--root", type=path, default=None,
+        help="folder names in the CSV are relative to this (default: the CSV's folder)",
+    )  # fmt: skip
+    return p

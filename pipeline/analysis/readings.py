@@ -1,0 +1,186 @@
+"""Results folders folded into one summary CSV: each transfer condition against its folder's baseline.
+
+A reading of the paper (another merge, another threshold, another goal
+handling...) is a results folder whose raw trials need not stay in the tree
+once its numbers are known. `summarize` walks the given folders, finds every
+condition folder (one holding `trial-k.json` done markers), pairs each
+transfer condition with the condition without transfer beside it, and
+writes one row per pair: the early means and Welch's p, the goal counts, the
+settings and the commit the trials were run with, so that a row still says
+how to rerun it after the trials are gone.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow.parquet as pq
+import scipy.stats
+
+from pipeline.analysis import stats
+
+HEADER = [
+    "folder",
+    "condition",
+    "episodes",
+    "trials",
+    "trials_none",
+    "settings",
+    "none_1_20",
+    "transfer_1_20",
+    "p_1_20",
+    "none_11_20",
+    "transfer_11_20",
+    "none_last_10",
+    "transfer_last_10",
+    "goal_trials_none",
+    "goal_trials_transfer",
+    "first_goal_none",
+    "first_goal_transfer",
+    "commit",
+]
+"""The columns of the summary CSV, in order."""
+
+
+@dataclass(frozen=True)
+class Line:
+    """The finished trials of one condition folder."""
+
+    folder: Path
+    condition: dict[str, Any]
+    """The condition's fingerprint, from its first done marker."""
+    steps: np.ndarray
+    """(trials, episodes) steps per episode, NaN-padded."""
+    first_goals: tuple[int | None, ...]
+    """Per trial: the first episode (1-based) at the goal, None if none."""
+    settings: dict[str, Any]
+    """The agent's parameters, from the first done marker."""
+    commits: tuple[str, ...]
+    """The distinct commits the trials were run with."""
+
+    @property
+    def transfers(self) -> bool:
+        c = self.condition
+        return c.get("source") is not None or c.get("source_dataset") is not None
+
+    def mean(self, first: int, last: int) -> np.ndarray:
+        """Per trial: mean steps over episodes `first`-`last` (1-based, inclusive)."""
+        return np.nanmean(self.steps[:, first - 1 : last], axis=1)
+
+    def last(self, n: int) -> np.ndarray:
+        """Per trial: mean steps over its last `n` episodes."""
+        return np.array([np.mean(row[~np.isnan(row)][-n:]) for row in self.steps])
+
+    def goal_trials(self) -> int:
+        return sum(f is not None for f in self.first_goals)
+
+    def median_first_goal(self) -> float:
+        """Median first-goal episode (a trial that never got there counts as infinite)."""
+        return float(np.median([np.inf if f is None else f for f in self.first_goals]))
+
+
+def read_line(folder: Path) -> Line:
+    """Read every finished trial (table with a done marker) of a condition folder."""
+    markers = [json.loads(p.read_text()) for p in sorted(folder.glob("trial-*.json"))]
+    curves = [
+        pq.read_table(folder / f"trial-{m['trial']:02d}.parquet", columns=["steps"])
+        .column("steps")
+        .to_numpy()
+        .astype(float)
+        for m in markers
+    ]
+    firsts = tuple(None if (f := m["first_goal_episode"]) is None else int(f) + 1 for m in markers)
+    commits = tuple(sorted({str(m.get("commit", "")) for m in markers}))
+    first = markers[0]
+    return Line(folder, first["condition"], stats.stack(curves), firsts, first["agent_params"], commits)
+
+
+def condition_folders(root: Path) -> list[Path]:
+    """Every folder under `root` (itself included) that holds done markers, sorted."""
+    found = {p.parent for p in root.rglob("trial-*.json")}
+    return sorted(found)
+
+
+def _fmt(x: float, spec: str = ".1f") -> str:
+    return "" if np.isnan(x) else ("never" if np.isinf(x) else format(x, spec))
+
+
+def _changed(line: Line, base: Line) -> str:
+    """What the transfer line's settings are, beyond the defaults every line shares: its options and index."""
+    c = line.condition
+    options = {**base.condition.get("options", {}), **c.get("options", {})}
+    parts = [f"{k}={v}" for k, v in sorted(options.items())]
+    parts += [f"{k}={v}" for k, v in sorted(c.get("index", {}).items())]
+    if c.get("guard"):
+        parts.append(f"guard={c['guard']}")
+    if "jump_sweeps" in line.settings and "jump_sweeps" not in c.get("options", {}):
+        parts.append(f"jump_sweeps={line.settings['jump_sweeps']:g}")  # absent: code from before the jump
+    return "; ".join(parts)
+
+
+def pair_row(root: Path, line: Line, base: Line) -> list[object]:
+    """One CSV row: `line` (with transfer) against `base` (without), over the episodes both have."""
+    episodes = min(line.steps.shape[1], base.steps.shape[1])
+    early = [x.mean(1, min(20, episodes)) for x in (base, line)]
+    p = np.nan
+    if min(map(len, early)) > 1:
+        with warnings.catch_warnings():  # identical per-trial means (a guard that switched transfer off)
+            warnings.simplefilter("ignore", RuntimeWarning)
+            p = scipy.stats.ttest_ind(early[1], early[0], equal_var=False).pvalue
+    row: list[object] = [
+        str(line.folder.parent.relative_to(root)),
+        line.condition["label"],
+        episodes,
+        len(line.first_goals),
+        len(base.first_goals),
+        _changed(line, base),
+        _fmt(early[0].mean()),
+        _fmt(early[1].mean()),
+        _fmt(float(p), ".4g"),
+    ]
+    row += [_fmt(x.mean(11, min(20, episodes)).mean()) for x in (base, line)]
+    row += [_fmt(x.last(10).mean()) for x in (base, line)]
+    row += [base.goal_trials(), line.goal_trials()]
+    row += [_fmt(x.median_first_goal(), "g") for x in (base, line)]
+    row.append(" ".join(c[:10] for c in sorted(set(line.commits) | set(base.commits)) if c))
+    return row
+
+
+def summarize(folders: list[Path], root: Path) -> list[list[object]]:
+    """A row per transfer condition under `folders`, against the condition without transfer beside it.
+
+    A folder whose conditions include no baseline (or more than one) is skipped, named in the error.
+    """
+    rows: list[list[object]] = []
+    for top in folders:
+        groups: dict[Path, list[Line]] = {}
+        for folder in condition_folders(top):
+            groups.setdefault(folder.parent, []).append(read_line(folder))
+        for parent, lines in sorted(groups.items()):
+            bases = [x for x in lines if not x.transfers]
+            if len(bases) != 1:
+                raise ValueError(f"{parent}: {len(bases)} conditions without transfer; need exactly one")
+            rows += [pair_row(root, x, bases[0]) for x in lines if x.transfers]
+    return rows
+
+
+def write_summary(rows: list[list[object]], path: Path) -> Path:
+    """Write (or extend: rows of folders already in the file are replaced) the summary CSV."""
+    kept: list[list[str]] = []
+    if path.exists():
+        with path.open(newline="") as f:
+            old = list(csv.reader(f))
+        new_folders = {r[0] for r in rows}
+        kept = [r for r in old[1:] if r and r[0] not in new_folders]
+    merged = sorted([*kept, *([str(v) for v in r] for r in rows)], key=lambda r: (r[0], r[1]))
+    tmp = path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as f:
+        csv.writer(f).writerows([HEADER, *merged])
+    tmp.replace(path)
+    return path
