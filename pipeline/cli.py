@@ -247,6 +247,18 @@ def cmd_summarize(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from pipeline.experiments.reproduce import reproduce
+
+    differ = 0
+    for marker in args.markers:
+        done = reproduce(marker, args.episodes)
+        verdict = "identical" if done.difference is None else f"DIFFERS: {done.difference}"
+        print(f"{marker}: {done.episodes} episodes, {len(done.columns)} columns: {verdict}")
+        differ += done.difference is not None
+    return 1 if differ else 0
+
+
 # --- Minari interop (`timbrel export`, `timbrel import`; `learn --source minari:NAME`) -------------
 
 
@@ -304,6 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
         cli_store_args.add_verify: cmd_verify,
         cli_args.add_experiment: cmd_experiment,
         cli_args.add_summarize: cmd_summarize,
+        cli_args.add_reproduce: cmd_reproduce,
         cli_store_args.add_export: cmd_export,
         cli_store_args.add_import: cmd_import,
     }

@@ -345,3 +345,22 @@ def add_summarize(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="folder names in the CSV are relative to this (default: the CSV's folder)",
     )  # fmt: skip
     return p
+
+
+def add_reproduce(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """`timbrel reproduce`."""
+    p = sub.add_parser(
+        "reproduce",
+        help="run a committed trial again from its done marker and compare the tables",
+        description="Rebuild the condition and seed a trial's done marker (trial-k.json) records, run the "
+        "trial again in a temporary folder (its source recorded afresh) and compare every column of the "
+        "new table with the committed trial-k.parquet but seconds. Prints 'identical' or the first "
+        "difference; exits 1 if any trial differs. Example: timbrel reproduce "
+        "datasets/results/fig4a/no-transfer/trial-03.json --episodes 50",
+    )
+    p.add_argument("markers", type=path, nargs="+", metavar="TRIAL.json", help="done marker(s)")
+    p.add_argument(
+        "--episodes", type=count(1), default=None,
+        help="compare only the first N episodes (default: all of them)",
+    )  # fmt: skip
+    return p
