@@ -3,7 +3,18 @@
 from pipeline.agents.kernel_cache import keyed_numba_cache
 
 with keyed_numba_cache():  # every module with kernels is imported here, before any other can be
-    from pipeline.agents import buckets, compact, farindex, grid, planner, rows, tiles  # noqa: F401
+    from pipeline.agents import (  # noqa: F401
+        acting,
+        buckets,
+        compact,
+        farindex,
+        grid,
+        jumps,
+        planner,
+        rebuild,
+        rows,
+        tiles,
+    )
     from pipeline.agents import fitted_rmax as _fitted_rmax  # noqa: F401  (registers its agent)
     from pipeline.agents import sarsa as _sarsa  # noqa: F401  (registers its agents)
     from pipeline.agents import simple as _simple  # noqa: F401  (registers its agents)

@@ -103,9 +103,13 @@ class BucketIndex:
         self.count = np.zeros(m**dims, dtype=np.int64)
         self.sub_of = np.full(m**dims, -1, dtype=np.int64)
         self.sub_head = np.full((4, SUB**dims), -1, dtype=np.int64)
+        self._arrays = (self.head, self.next, self.count, self.sub_of, self.sub_head)
 
     def arrays(self) -> tuple[np.ndarray, ...]:
-        return self.head, self.next, self.count, self.sub_of, self.sub_head
+        """(head, next, count, sub_of, sub_head): a new tuple only after one of them grew."""
+        if self._arrays[1] is not self.next or self._arrays[4] is not self.sub_head:
+            self._arrays = (self.head, self.next, self.count, self.sub_of, self.sub_head)
+        return self._arrays
 
     def add(self, states: np.ndarray, i: int) -> None:
         """Index instance i, whose scaled state is states[i]."""
@@ -337,6 +341,15 @@ class ActionInstances:
         self.term = np.zeros(64, dtype=np.bool_)
         self.cells = BUCKET_CELLS.get(dims, 4)
         self.index = BucketIndex(dims, self.cells)
+        self._arrays: tuple | None = None
+
+    def arrays(self) -> tuple:
+        """(states, deltas, rewards, terminated, bucket index arrays, cells), as `acting.q_all` reads them
+        (kept until an array grows)."""
+        index = self.index.arrays()
+        if self._arrays is None or self._arrays[4] is not index:
+            self._arrays = (self.state, self.delta, self.reward, self.term, index, self.cells)
+        return self._arrays
 
     def append(self, s: np.ndarray, delta: np.ndarray, r: float, term: bool) -> int:
         if self.n == len(self.reward):
@@ -345,6 +358,7 @@ class ActionInstances:
             self.delta = np.concatenate([self.delta, np.zeros_like(self.delta[:grow])])
             self.reward = np.concatenate([self.reward, np.zeros(grow)])
             self.term = np.concatenate([self.term, np.zeros(grow, dtype=np.bool_)])
+            self._arrays = None
         i = self.n
         self.state[i], self.delta[i], self.reward[i], self.term[i] = s, delta, r, term
         self.index.add(self.state, i)

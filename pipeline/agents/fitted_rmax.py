@@ -19,8 +19,9 @@ import numpy as np
 
 from pipeline.agents.base import register_agent
 from pipeline.agents.guard import at_floor
+from pipeline.agents.jumps import plan_with_jumps
 from pipeline.agents.model import FittedModel
-from pipeline.agents.planner import bellman_residual, exact_sums, plan_with_jumps, value_iteration
+from pipeline.agents.planner import bellman_residual, exact_sums, value_iteration
 from pipeline.agents.rmax_config import FittedRMaxConfig, resolve_config
 from pipeline.agents.value_grid import ValueGrid, value_grid
 from pipeline.core.agent import Transition
@@ -46,7 +47,7 @@ class FittedRMaxAgent:
         self.model = FittedModel(task, self.cfg, source)
         self.V = np.full(self.model.grid.size, self.cfg.v_max)
         self.C = np.zeros((self.model.grid.size, task.n_actions))  # warm sums, see planner.py
-        self._dirty: list[np.ndarray] = []
+        self._dirty: list[np.ndarray] = []  # states whose rows changed since the last plan, each sorted
         self._converged = False  # the last planning call converged: the next scans its seeds only
         self._steps = 0
         self._episodes = self._episode_steps = 0  # where the guard acted (GuardLog.off_at)
@@ -128,11 +129,10 @@ class FittedRMaxAgent:
     # --- planning -------------------------------------------------------------
     def plan(self) -> int:
         """Re-plan from the changed states until every Bellman residual is <= cfg.residual."""
-        seeds = np.unique(np.concatenate(self._dirty)) if self._dirty else np.zeros(0, dtype=np.int64)
-        self._dirty.clear()
+        seeds = self._seeds()
         m, c = self.model, self.cfg
         backups, jumps = plan_with_jumps(
-            self.V, self.C, seeds.astype(np.int64), m.mdp(), c.v_max, c.value_floor,
+            self.V, self.C, seeds, m.mdp(), c.v_max, c.value_floor,
             c.residual, c.max_backups, int(c.jump_sweeps * m.grid.size * self.task.n_actions),
             not self._converged,
         )  # fmt: skip
@@ -142,6 +142,13 @@ class FittedRMaxAgent:
         self._episode["capped"] += float(backups >= c.max_backups)
         self._episode["jumps"] += jumps
         return backups
+
+    def _seeds(self) -> np.ndarray:
+        """The states changed since the last planning call, sorted (each entry of `_dirty` is)."""
+        dirty, self._dirty = self._dirty, []
+        if len(dirty) == 1:
+            return dirty[0]
+        return np.unique(np.concatenate(dirty)).astype(np.int64) if dirty else np.zeros(0, dtype=np.int64)
 
     def residual(self) -> float:
         """The current Bellman residual of V on the model (for tests and checks)."""

@@ -71,35 +71,59 @@ def corner_weights(
     k = y.shape[0]
     lows = np.empty(k, dtype=np.int64)
     fracs = np.empty(k)
-    for d in range(k):
-        n1 = points[d] - 1
-        u = min(max(y[d], 0.0), 1.0) * n1
-        lo = min(int(np.floor(u)), n1 - 1)
-        lows[d] = lo
-        fracs[d] = u - lo
+    _cell_of(y, points, lows, fracs)
     for c in range(1 << k):
-        w = 1.0
-        f = 0
-        for d in range(k):
-            if (c >> d) & 1:
-                w *= fracs[d]
-                f += (lows[d] + 1) * strides[d]
-            else:
-                w *= 1.0 - fracs[d]
-                f += lows[d] * strides[d]
-        out_idx[c] = f
-        out_w[c] = w
+        out_w[c], out_idx[c] = _corner(c, lows, fracs, strides)
 
 
 @nb.njit(cache=True)
 def interpolate(values: np.ndarray, y: np.ndarray, points: np.ndarray, strides: np.ndarray) -> float:
     """phi^X: the multilinear interpolation of grid `values` at the scaled point y."""
     k = y.shape[0]
-    idx = np.empty(1 << k, dtype=np.int64)
-    w = np.empty(1 << k)
-    corner_weights(y, points, strides, idx, w)
+    return interpolate_with(values, y, points, strides, np.empty(k, dtype=np.int64), np.empty(k))
+
+
+@nb.njit(cache=True)
+def interpolate_with(
+    values: np.ndarray,
+    y: np.ndarray,
+    points: np.ndarray,
+    strides: np.ndarray,
+    lows: np.ndarray,
+    fracs: np.ndarray,
+) -> float:
+    """`interpolate` with its scratch given (k entries each): no allocation, for the per-instance loop of
+    acting."""
+    _cell_of(y, points, lows, fracs)
     total = 0.0
-    for c in range(1 << k):
-        if w[c] != 0.0:
-            total += w[c] * values[idx[c]]
+    for c in range(1 << y.shape[0]):
+        w, f = _corner(c, lows, fracs, strides)
+        if w != 0.0:
+            total += w * values[f]
     return total
+
+
+@nb.njit(cache=True)
+def _cell_of(y: np.ndarray, points: np.ndarray, lows: np.ndarray, fracs: np.ndarray) -> None:
+    """The grid cell around y (clamped to [0, 1]): its lowest corner's coordinates, y's fractions in it."""
+    for d in range(y.shape[0]):
+        n1 = points[d] - 1
+        u = min(max(y[d], 0.0), 1.0) * n1
+        lo = min(int(np.floor(u)), n1 - 1)
+        lows[d] = lo
+        fracs[d] = u - lo
+
+
+@nb.njit(cache=True)
+def _corner(c: int, lows: np.ndarray, fracs: np.ndarray, strides: np.ndarray) -> tuple[float, int]:
+    """Corner c of that cell (bit d: upper in variable d): its multilinear weight and flat index."""
+    w = 1.0
+    f = 0
+    for d in range(lows.shape[0]):
+        if (c >> d) & 1:
+            w *= fracs[d]
+            f += (lows[d] + 1) * strides[d]
+        else:
+            w *= 1.0 - fracs[d]
+            f += lows[d] * strides[d]
+    return w, f

@@ -1,10 +1,10 @@
 """Where the agents' compiled numba kernels are cached: a folder per version of their sources.
 
 Numba checks a cached kernel against the stamp of its own source file only.
-A kernel that calls kernels of other modules (`model._q_at` calls
+A kernel that calls kernels of other modules (`acting.q_at` calls
 `buckets.bucket_nearest_first`, which calls `averager.cutoff`) has them
 compiled into its cached machine code, so after an edit to `buckets.py` it
-silently keeps running the old search until `model.py` changes too. Keying
+silently keeps running the old search until `acting.py` changes too. Keying
 the cache folder by a hash of every source file of this package makes any
 edit start from a fresh cache (a few seconds of compiling, once).
 

@@ -2,9 +2,10 @@
 
 `FittedModel.add` takes one observed instance, updates the nearest-first
 lists of the grid points it reaches (`averager.insert_instance`), rebuilds
-only those rows (`rows.build_rows`) and returns the grid states whose rows
-changed for planning. `evaluate` is the model at an arbitrary continuous
-state (Algorithm 1, line 7). `rebuild_from_scratch` recomputes every row by
+only those rows (`rows.build_rows`), all in one compiled call that stops
+where a table must grow (`rebuild.py`), and returns the grid states whose
+rows changed for planning. `evaluate` is the model at an arbitrary
+continuous state (Algorithm 1, line 7; `acting.py`). `rebuild_from_scratch` recomputes every row by
 brute force: the naive reference of the tests and of `timbrel bench agent`.
 
 Source instances (TIMBREL) come from an `InstanceSource`, only for rows whose
@@ -15,35 +16,20 @@ data never change) and drop out by themselves as own weight grows.
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
-from pipeline.agents import farindex
-from pipeline.agents.averager import Lists, insert_instance, nearest_first, reach_bound, weight
+from pipeline.agents import rebuild
+from pipeline.agents.acting import NO_SOURCE, q_all, q_one
+from pipeline.agents.averager import nearest_first, reach_bound
 from pipeline.agents.base import check_memory
-from pipeline.agents.buckets import ActionInstances, bucket_nearest_first
-from pipeline.agents.compact import (
-    CompactRows,
-    compact_rows,
-    empty_influence,
-    grow_influence,
-    prune_influence,
-    update_influence,
-)
-from pipeline.agents.grid import StateGrid, interpolate
+from pipeline.agents.buckets import ActionInstances
+from pipeline.agents.compact import empty_influence, grow_influence
+from pipeline.agents.grid import StateGrid
 from pipeline.agents.guard import Guard, GuardLog, drop_goal_contradictions, guard_of
 from pipeline.agents.memory import model_bytes
 from pipeline.agents.planner import PlannerModel
+from pipeline.agents.rebuild import dense_scratch
 from pipeline.agents.rmax_config import FittedRMaxConfig
-from pipeline.agents.rows import (
-    InstanceArrays,
-    RowGrid,
-    RowParams,
-    RowStats,
-    Stencil,
-    build_rows,
-    with_source,
-)
 from pipeline.core.instances import InstanceSource, Neighbours
 from pipeline.tasks.spec import TaskSpec
 
@@ -65,7 +51,7 @@ class FittedModel:
         self._low, self._span = task.low, task.high - task.low
         self.grid = StateGrid(cfg.points(task))
         g = self.grid
-        self._grid = RowGrid(g.states, g.index, g.points, g.strides)
+        self._grid = (g.states, g.index, g.points, g.strides, g.neighbours, g.center)
         n, na, k = self.grid.size, task.n_actions, cfg.max_included
         self.b2 = cfg.breadth**2
         self.data = [ActionInstances(task.n_dims) for _ in range(na)]
@@ -95,7 +81,6 @@ class FittedModel:
         self.row_p: np.ndarray = np.zeros((0, na, 2 << task.n_dims))
         self.row_off: np.ndarray = np.zeros((0, na, 2 << task.n_dims), dtype=np.int32)
         self.row_n = np.zeros((n, na), dtype=np.int64)
-        self._rows_cache: CompactRows | None = None
         self.pself = np.zeros((n, na))
         self.qrew = np.zeros((n, na))
         self.qknown = np.zeros((n, na), dtype=np.bool_)
@@ -107,8 +92,14 @@ class FittedModel:
         self.src_reward = np.zeros(shape)
         self.src_term = np.zeros(shape, dtype=np.bool_)
         self.src_round = np.ones(na, dtype=np.int64)  # per action: the source's `Neighbours.round_size`
-        self._changed = np.zeros(n, dtype=np.int64)
+        self._source_arrays = (self.src_cnt, self.src_state, self.src_delta, self.src_reward, self.src_term,
+                               self.src_round)  # fmt: skip
+        self._changed = np.zeros(n, dtype=np.int64)  # the rows being rebuilt (`rebuild.update_rows`)
+        self._out = np.zeros(n, dtype=np.int64)  # those that changed for planning
         self._replan = np.zeros(n, dtype=np.bool_)
+        self._dense = dense_scratch(min(self._reach, n), g.width, self._far)  # for the rows of one step
+        self._tables: tuple | None = None  # the update's arrays as tuples, rebuilt when one grows
+        self._mdp: PlannerModel | None = None  # likewise the planner's
         self.guard = guard_of(cfg.transfer_guard) if source is not None else Guard()
         self.guard_log = GuardLog()
         if self._reach >= n or n * na * k * 16 <= DENSE_BYTES:
@@ -138,18 +129,8 @@ class FittedModel:
         s = (state - self._low) / self._span
         delta = (next_state - self._low) / self._span - s
         inst = self.data[action].append(s, delta, reward, term)
-        a, c = action, self.cfg
-        self._reserve_lists(a, min(self._reach, self.grid.size - int(self.lst_used[a])))
-        m = insert_instance(
-            self.grid.states, s, inst, self.b2, c.min_fraction, c.min_weight, self._lists(a), self._changed
-        )
-        return self._rebuild(a, self._changed[:m].copy())
-
-    def _lists(self, a: int) -> Lists:
-        return Lists(
-            self.lst_slot[a], self.lst_idx[a], self.lst_dist[a], self.cnt[a], self.wsum[a], self.reach2[a],
-            self.lst_used[a : a + 1],
-        )  # fmt: skip
+        self._reserve_lists(action, min(self._reach, self.grid.size - int(self.lst_used[action])))
+        return self._update(action, rebuild.INSERT, 0, s, inst)
 
     def _reserve_lists(self, a: int, free: int) -> None:
         """Make room in action a's list pool for `free` more grid points."""
@@ -161,51 +142,60 @@ class FittedModel:
         self.lst_dist[a] = np.concatenate([self.lst_dist[a], np.full((grow, self.cfg.max_included), np.inf)])
 
     def _rebuild(self, a: int, xs: np.ndarray) -> np.ndarray:
+        """Rebuild the rows (x, a), x in xs; return those that changed for planning."""
+        self._changed[: len(xs)] = xs
         if self.source is not None:
             self._fetch_source(a, xs)
-        d, c, g, na = self.data[a], self.cfg, self.grid, self.task.n_actions
-        self._replan[xs] = False
-        farindex.remove(xs, a, na, self._rows(), *self._rev())
-        own = InstanceArrays(d.state, d.delta, d.reward, d.term)
-        src = InstanceArrays(self.src_state[a], self.src_delta[a], self.src_reward[a], self.src_term[a])
-        params = RowParams(self.b2, c.threshold, c.max_source_instances, int(self.src_round[a]))
-        stats = RowStats(self.pterm[a], self.rew[a], self.known[a], self.nsrc[a])
+        return self._update(a, rebuild.START, len(xs))
+
+    def _update(self, a: int, phase: int, m: int, s: np.ndarray | None = None, inst: int = -1) -> np.ndarray:
+        """`rebuild.update_rows` from `phase` on, making room or fetching source instances where it stops."""
+        c = self.cfg
+        params = (self.b2, c.min_fraction, c.min_weight, c.threshold, c.max_source_instances,
+                  self.source is not None)  # fmt: skip
+        lists = (self.lst_slot, self.lst_idx[a], self.lst_dist[a], self.cnt, self.wsum, self.reach2,
+                 self.lst_used)  # fmt: skip
         while True:
-            m = len(xs)
-            dense = Stencil(
-                np.zeros((m, g.width)), np.full((m, self._far), -1, np.int64), np.zeros((m, self._far))
-            )
-            if build_rows(xs, self._grid, self._lists(a), own, self.src_cnt[a], src, params, dense, stats,
-                          self._replan) < 0:  # fmt: skip
-                break
+            model, scratch = self._arrays(m)
+            phase, m, u, v = rebuild.update_rows(
+                phase, a, m, self._grid[0][0] if s is None else s, inst, lists, self.data[a].arrays(),
+                self._source_arrays, model, scratch, params,
+            )  # fmt: skip
+            if phase == rebuild.DONE:
+                return self._out[:u].copy()
+            self._make_room(a, phase, m, u, v)
+
+    def _make_room(self, a: int, phase: int, m: int, u: int, v: int) -> None:
+        """What `rebuild.update_rows` stopped for: grow that table (or fetch), so that it can resume."""
+        if phase == rebuild.FETCH:
+            self._fetch_source(a, self._changed[:m])
+        elif phase == rebuild.BUILD:  # a far list overflowed
             self._far *= 2
-        while (need := farindex.add(xs, a, na, dense.far_idx, dense.far_p, *self._rev())) > 0:
-            grow = max(need, 2 * self.rev_code.shape[1]) - self.rev_code.shape[1]
+            self._dense = dense_scratch(self._dense[0].shape[0], self.grid.width, self._far)
+        elif phase == rebuild.FAR:
+            grow = max(u, 2 * self.rev_code.shape[1]) - self.rev_code.shape[1]
             self.rev_code = np.pad(self.rev_code, ((0, 0), (0, grow)))
             self.rev_p = np.pad(self.rev_p, ((0, 0), (0, grow)))
-        changed = xs[self._replan[xs]]
-        update_influence(changed, a, self._rows(), self.inf, True)
-        while (short := compact_rows(a, xs, dense, stats, g.neighbours, g.center, self._rows())) != (0, 0):
-            self._grow_rows(*short)
-        self._reserve_influence(int(self.row_n[changed, a].sum()))
-        update_influence(changed, a, self._rows(), self.inf, False)
-        prune_influence(self.inf)
-        return changed
-
-    def _reserve_influence(self, entries: int) -> None:
-        """Make room for the predecessor lists of up to `entries` states not listed yet."""
-        have, used = self.inf.p.shape[0], int(self.inf.used[0])
-        free = min(entries, self.grid.size - used)
-        if have - used < free:
+        elif phase == rebuild.COMPACT:
+            self._grow_rows(u, v)
+        elif phase == rebuild.INFLUENCE:
+            have, used = self.inf.p.shape[0], int(self.inf.used[0])
+            free = min(u, self.grid.size - used)
             self.inf = grow_influence(self.inf, min(max(used + free, 2 * have), self.grid.size) - have)
+        self._tables = self._mdp = None
 
-    def _rows(self) -> CompactRows:
-        if self._rows_cache is None or self._rows_cache.row_idx is not self.row_idx:  # rebuilt on growth
-            self._rows_cache = CompactRows(
-                self.row_slot, self.row_idx, self.row_p, self.row_off, self.row_used, self.row_n, self.pself,
-                self.qrew, self.qknown,
-            )  # fmt: skip
-        return self._rows_cache
+    def _arrays(self, m: int) -> tuple[tuple, tuple]:
+        """The model's tables and the scratch for m rows, as `rebuild.update_rows` takes them."""
+        if self._tables is None:
+            stats = (self.pterm, self.rew, self.known, self.nsrc)
+            rows = (self.row_slot, self.row_idx, self.row_p, self.row_off, self.row_used, self.row_n,
+                    self.pself, self.qrew, self.qknown)  # fmt: skip
+            model = (self._grid, stats, rows, tuple(self.inf), (self.rev_code, self.rev_p, self.rev_n))
+            self._tables = model, (*self._dense, self._changed, self._out, self._replan)
+        if m <= self._dense[0].shape[0]:
+            return self._tables
+        # More rows than one step rebuilds (every row at once): scratch for this call only.
+        return self._tables[0], (*dense_scratch(m, self.grid.width, self._far), *self._tables[1][3:])
 
     def _grow_rows(self, width: int, blocks: int) -> None:
         """Widen the compact rows' pool to `width` entries (and an eighth: widths grow seldom, and every
@@ -218,15 +208,14 @@ class FittedModel:
             np.pad(r, pad) for r in (self.row_idx, self.row_p, self.row_off)
         )
 
-    def _rev(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return self.rev_code, self.rev_p, self.rev_n
-
     def mdp(self) -> PlannerModel:
-        """The arrays the planner reads (see `planner.py`)."""
-        return PlannerModel(
-            self.row_slot, self.row_idx, self.row_p, self.row_n, self.pself, self.qrew, self.qknown,
-            self.inf.slot, self.inf.p, self.inf.x, self.inf.n, self.rev_code, self.rev_p, self.rev_n,
-        )  # fmt: skip
+        """The arrays the planner reads (see `planner.py`), kept until one of them grows."""
+        if self._mdp is None:
+            self._mdp = PlannerModel(
+                self.row_slot, self.row_idx, self.row_p, self.row_n, self.pself, self.qrew, self.qknown,
+                self.inf.slot, self.inf.p, self.inf.x, self.inf.n, self.rev_code, self.rev_p, self.rev_n,
+            )  # fmt: skip
+        return self._mdp
 
     def _fetch_source(self, a: int, xs: np.ndarray) -> None:
         """Fetch (once) the source instances of rows whose own weight is short of the threshold."""
@@ -268,27 +257,28 @@ class FittedModel:
     # --- the model at a continuous state --------------------------------------
     def evaluate(self, state: np.ndarray, V: np.ndarray) -> np.ndarray:
         """Q(s, a) for every action at the actual state s: unknown actions are worth V_max."""
-        q = (state - self._low) / self._span
-        out = np.empty(self.task.n_actions)
         c, g = self.cfg, self.grid
         params = (self.b2, c.min_fraction, c.min_weight, c.threshold, c.v_max)
-        for a, d in enumerate(self.data):
-            data = (d.state, d.delta, d.reward, d.term, d.index.arrays(), d.cells)
-            value, short = _q_at(q, data, _NO_SOURCE, V, g.points, g.strides, params, (0, 1), c.max_included)
-            if short and self.source is not None and c.max_source_instances > 0:
-                # Own weight is short of the threshold: only now ask the source (the same answer as
-                # asking first, without a k-d tree query per action and step once own data suffice).
-                src = self._source_at(state, a)
-                cap = (c.max_source_instances, int(self.src_round[a]))
-                value = _q_at(q, data, src, V, g.points, g.strides, params, cap, c.max_included)[0]
-            out[a] = value
+        datas = tuple(d.arrays() for d in self.data)
+        out, short = q_all(
+            state, self._low, self._span, datas, V, g.points, g.strides, params, c.max_included
+        )
+        if self.source is None or c.max_source_instances == 0 or not short.any():
+            return out
+        q = (state - self._low) / self._span
+        for a in map(int, np.flatnonzero(short)):
+            # Own weight is short of the threshold: only now ask the source (the same answer as
+            # asking first, without a k-d tree query per action and step once own data suffice).
+            src = self._source_at(state, a)
+            cap = (c.max_source_instances, int(self.src_round[a]))
+            out[a] = q_one(q, datas[a], src, V, g.points, g.strides, params, cap, c.max_included)[0]
         return out
 
     def _source_at(self, state: np.ndarray, a: int) -> tuple[np.ndarray, ...]:
         assert self.source is not None
         k = self.cfg.max_source_instances
         if k == 0:
-            return _NO_SOURCE
+            return NO_SOURCE
         at = np.asarray(state, dtype=np.float64)[None, :]
         nb_ = self._guarded(at, self.source.neighbours(at, a, k))
         self.src_round[a] = nb_.round_size
@@ -338,39 +328,3 @@ class FittedModel:
             "source_rows": float((self.nsrc > 0).sum()),
             "source_instances": float(self.nsrc.sum()),
         }
-
-
-_NO_SOURCE = (np.zeros((0, 1)), np.zeros((0, 1)), np.zeros(0), np.zeros(0, dtype=np.bool_))
-
-
-@nb.njit(cache=True)
-def _q_at(q, data, src, V, points, strides, params, cap, k_cap):
-    """Q(s, a) at the scaled continuous state q from own instances (and source ones below threshold).
-
-    data = (states, deltas, rewards, terminated, bucket index arrays, cells);
-    params = (b^2, min_fraction, min_weight, threshold, V_max); cap = (at most this many source
-    instances, added this many at a time). Returns (Q, whether the own instances alone weigh less
-    than the threshold).
-    """
-    max_src, round_size = cap
-    states, deltas, rewards, terms, index, cells = data
-    b2, min_fraction, min_weight, threshold, v_max = params
-    idx = np.zeros(k_cap, dtype=np.int64)
-    dist = np.full(k_cap, np.inf)
-    inc, total = bucket_nearest_first(q, states, index, cells, b2, min_fraction, min_weight, idx, dist)
-    s_state, s_delta, s_reward, s_term = src
-    short = total < threshold
-    total, n_src = with_source(q, total, s_state, min(s_state.shape[0], max_src), b2, threshold, round_size)
-    if total < threshold:
-        return v_max, short
-    y = np.empty(q.shape[0])
-    value = 0.0
-    for j in range(inc + n_src):
-        own = j < inc
-        i = idx[j] if own else j - inc
-        p = (weight(dist[j], b2) if own else weight(np.sqrt(np.sum((s_state[i] - q) ** 2)), b2)) / total
-        value += p * (rewards[i] if own else s_reward[i])
-        if not (terms[i] if own else s_term[i]):
-            y[:] = q + (deltas[i] if own else s_delta[i])
-            value += p * interpolate(V, y, points, strides)
-    return value, short

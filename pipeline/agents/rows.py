@@ -9,7 +9,7 @@ A row is stored densely over the 3^k stencil of offsets around x (see
 `grid.py`), where nearly all its mass lies; corners farther away (a wall
 resets the velocity: a jump of up to half the range) go to a short padded
 "far" list of (flat index, probability), merged by target. A row whose far
-list overflows is reported (the caller raises a clear error).
+list overflows is reported (the caller widens the far lists and repeats the call).
 """
 
 from __future__ import annotations
@@ -166,7 +166,8 @@ def build_rows(
     return -1, or an x whose far list overflowed.
 
     `src` holds the cached source instances per grid point, `src_cnt[x]` of them (0: none); they are
-    added `params.round_size` at a time. `replan[x]` is set where the row may have changed for planning.
+    added `params.round_size` at a time. `replan[x]` is set where the row may have changed for planning
+    (the caller clears it for xs before the first call, not before a repeated one).
     """
     k = grid.states.shape[1]
     y = np.empty(k)
@@ -185,7 +186,8 @@ def build_rows(
         )  # fmt: skip
         is_known = total >= params.threshold
         stats.known[x] = is_known
-        replan[x] = was_known or is_known
+        # Or-ed in: a call repeated after a far list overflowed reads `known` as the first call left it.
+        replan[x] = replan[x] or was_known or is_known
         stats.nsrc[x] = n_src if is_known else 0
         if not replan[x]:
             continue  # unknown before and after: the row is still all zero

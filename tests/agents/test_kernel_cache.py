@@ -11,7 +11,7 @@ from pathlib import Path
 import numba
 
 import pipeline
-from pipeline.agents import model
+from pipeline.agents import acting
 from pipeline.agents.kernel_cache import sources_digest
 
 CALLER = """
@@ -77,7 +77,7 @@ def test_the_digest_follows_every_source_file(tmp_path: Path) -> None:
 
 
 def test_agent_kernels_cache_under_their_version_and_the_setting_is_restored() -> None:
-    digest = sources_digest(Path(model.__file__).parent)
-    path = Path(model._q_at._cache._cache_path)  # type: ignore[attr-defined]  # numba internals: where this kernel's cache lives
+    digest = sources_digest(Path(acting.__file__).parent)
+    path = Path(acting.q_at._cache._cache_path)  # type: ignore[attr-defined]  # numba internals: where this kernel's cache lives
     assert f"numba-{digest}" in path.parts
     assert f"numba-{digest}" not in str(numba.config.CACHE_DIR)  # type: ignore[attr-defined]

@@ -7,14 +7,8 @@ import pytest
 
 from pipeline.agents.compact import CompactRows, compact_rows, empty_influence, update_influence
 from pipeline.agents.grid import StateGrid
-from pipeline.agents.planner import (
-    PlannerModel,
-    bellman_residual,
-    no_exit_states,
-    plan_with_jumps,
-    plan_worklist,
-    value_iteration,
-)
+from pipeline.agents.jumps import no_exit_states, plan_with_jumps
+from pipeline.agents.planner import PlannerModel, bellman_residual, plan_worklist, value_iteration
 from pipeline.agents.rows import RowStats, Stencil
 
 V_MAX, FLOOR = 0.0, -1e4

@@ -1,0 +1,138 @@
+"""One step's model update in one compiled call: a new instance's lists, then the rows it changed.
+
+`FittedModel.add` used to make seven kernel calls a step from Python (the
+nearest-first lists, the far index out and in, the dense rows, the
+predecessor lists out, the compact rows, the predecessor lists in), each
+handing numba its NamedTuples of arrays anew, which costs microseconds per
+call (docs/performance.md). `update_rows` makes them from compiled code, in
+the same order, taking its arrays as plain tuples.
+
+Where a table runs short (a far list, the far index, the compact rows' pool,
+the predecessor lists' pool) or the source must be asked (Python code), the
+call stops at a phase boundary and returns the phase; the model makes room,
+or fetches, and calls again from that phase. Every phase either completes or
+leaves the tables as they were, so a resumed call does exactly what one call
+with enough room would have done.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from pipeline.agents import farindex
+from pipeline.agents.averager import Lists, insert_instance
+from pipeline.agents.compact import CompactRows, Influence, compact_rows, prune_influence, update_influence
+from pipeline.agents.rows import InstanceArrays, RowGrid, RowParams, RowStats, Stencil, build_rows
+
+INSERT = 0
+"""Offer the new instance to the grid points' lists; the points it changes are the rows to rebuild."""
+FETCH = 1
+"""Some of those rows need their source instances fetched first (the model does it, then resumes)."""
+START = 2
+"""Clear the replan flags and drop the rows' far entries from the far index."""
+BUILD = 3
+"""Rebuild the dense rows (stops if a far list overflows: the model widens the scratch)."""
+FAR = 4
+"""Add the new far entries to the far index (stops if it is too narrow)."""
+COMPACT = 5
+"""Write the compact rows, clearing their old predecessor entries (stops if the pool is short)."""
+INFLUENCE = 6
+"""Write the new predecessor entries (stops if their pool is short) and prune the emptied ones."""
+DONE = 7
+
+
+@nb.njit(cache=True)
+def update_rows(phase, a, m, s, inst, lists_t, own_t, src_t, model_t, scratch_t, params):
+    """Run action a's update from `phase` on; return (phase stopped at or DONE, rows, u, v).
+
+    lists_t: (slot, idx, dist, cnt, wsum, reach2, used), idx and dist action a's pool, the others
+    by action; own_t: `ActionInstances.arrays()`; src_t: (src_cnt, state, delta, reward, term, round)
+    by action; model_t: (grid, stats by action, `CompactRows`, `Influence`, (rev_code, rev_p, rev_n))
+    as tuples, grid = (states, coords, points, strides, neighbours, center); scratch_t: (P, far_idx,
+    far_p, xs, changed, replan), at least `m` rows; params: (b^2, min_fraction, min_weight,
+    threshold, max_source_instances, has_source).
+
+    The rows are xs[:m] (INSERT writes them). At DONE, u is how many of them changed for planning,
+    listed in changed[:u]; a stop says what is short: FETCH (u, v unused), BUILD (the far list),
+    FAR (u: the far index capacity needed), COMPACT (u: width, v: blocks), INFLUENCE (u: entries).
+    """
+    slot, lst_idx, lst_dist, cnt, wsum, reach2, used = lists_t
+    lists = Lists(slot[a], lst_idx, lst_dist, cnt[a], wsum[a], reach2[a], used[a : a + 1])
+    grid_t, stats_t, rows_t, inf_t, rev_t = model_t
+    P, far_idx, far_p, xs_buf, changed, replan = scratch_t
+    b2, min_fraction, min_weight, threshold, max_src, has_source = params
+    if phase == INSERT:
+        m = insert_instance(grid_t[0], s, inst, b2, min_fraction, min_weight, lists, xs_buf)
+        if has_source and _needs_source(xs_buf[:m], src_t[0][a], lists.wsum, threshold):
+            return FETCH, m, 0, 0
+        phase = START
+    xs = xs_buf[:m]
+    rows, inf = CompactRows(*rows_t), Influence(*inf_t)
+    rev_code, rev_p, rev_n = rev_t
+    n_actions = rows.row_n.shape[1]
+    if phase <= START:
+        replan[xs] = False
+        farindex.remove(xs, a, n_actions, rows, rev_code, rev_p, rev_n)
+    dense = Stencil(P, far_idx, far_p)
+    stats = RowStats(stats_t[0][a], stats_t[1][a], stats_t[2][a], stats_t[3][a])
+    if phase <= BUILD:
+        own = InstanceArrays(own_t[0], own_t[1], own_t[2], own_t[3])
+        src = InstanceArrays(src_t[1][a], src_t[2][a], src_t[3][a], src_t[4][a])
+        grid = RowGrid(grid_t[0], grid_t[1], grid_t[2], grid_t[3])
+        row_params = RowParams(b2, threshold, max_src, src_t[5][a])
+        if build_rows(xs, grid, lists, own, src_t[0][a], src, row_params, dense, stats, replan) >= 0:
+            return BUILD, m, 0, 0
+    if phase <= FAR:
+        need = farindex.add(xs, a, n_actions, far_idx, far_p, rev_code, rev_p, rev_n)
+        if need > 0:
+            return FAR, m, need, 0
+    n_changed = _changed(xs, replan, changed)
+    if phase <= COMPACT:
+        update_influence(changed[:n_changed], a, rows, inf, True)
+        width, blocks = compact_rows(a, xs, dense, stats, grid_t[4], grid_t[5], rows)
+        if width != 0 or blocks != 0:
+            return COMPACT, m, width, blocks
+    entries = _influence_room(changed[:n_changed], a, rows, inf)
+    if entries > 0:
+        return INFLUENCE, m, entries, 0
+    update_influence(changed[:n_changed], a, rows, inf, False)
+    prune_influence(inf)
+    return DONE, m, n_changed, 0
+
+
+@nb.njit(cache=True)
+def _needs_source(xs, src_cnt, wsum, threshold) -> bool:
+    """Whether a row of xs has not fetched its source instances yet and its own weight is short."""
+    for x in xs:  # noqa: SIM110  (a loop that numba compiles)
+        if src_cnt[x] < 0 and wsum[x] < threshold:
+            return True
+    return False
+
+
+@nb.njit(cache=True)
+def _changed(xs, replan, out) -> int:
+    """Write the rows of xs that may have changed for planning to out[:n]; return n."""
+    n = 0
+    for x in xs:
+        if replan[x]:
+            out[n] = x
+            n += 1
+    return n
+
+
+@nb.njit(cache=True)
+def _influence_room(changed, a, rows, inf) -> int:
+    """0 if the predecessor lists' pool has room for the entries of rows (x, a), x in changed, else
+    how many entries they have (the model then makes room for that many states not listed yet)."""
+    entries = 0
+    for x in changed:
+        entries += rows.row_n[x, a]
+    have, in_use = inf.p.shape[0], inf.used[0]
+    free = min(entries, inf.n.shape[0] - in_use)
+    return entries if have - in_use < free else 0
+
+
+def dense_scratch(rows: int, width: int, far: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(P, far_idx, far_p) for `rows` dense rows of `width` stencil entries and `far` far entries."""
+    return np.zeros((rows, width)), np.full((rows, far), -1, np.int64), np.zeros((rows, far))
