@@ -14,6 +14,7 @@ with keyed_numba_cache():  # every module with kernels is imported here, before 
         rebuild,
         rows,
         tiles,
+        topk,
     )
     from pipeline.agents import fitted_rmax as _fitted_rmax  # noqa: F401  (registers its agent)
     from pipeline.agents import sarsa as _sarsa  # noqa: F401  (registers its agents)

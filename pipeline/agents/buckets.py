@@ -15,8 +15,8 @@ cells); each cell is an append-only linked list (`head`, `next`). A cell
 that fills up with `SPLIT` instances (late in a run, along the path the
 agent keeps taking) is split into `SUB` sub-cells per variable, each its own
 list, so that a query scans only the sub-cells within its radius. The answer
-does not depend on which list an instance sits in: the top-K buffer is
-sorted by (distance, index) whatever the order it is offered in.
+does not depend on which list an instance sits in: the top-K buffer
+(`topk.py`) orders by (distance, index) whatever the order it is offered in.
 
 The index is the tuple `(head, next, count, sub_of, sub_head)` that
 `BucketIndex` owns and grows.
@@ -28,6 +28,7 @@ import numba as nb
 import numpy as np
 
 from pipeline.agents.averager import cutoff
+from pipeline.agents.topk import offer, sort_ascending
 
 
 @nb.njit(cache=True)
@@ -133,31 +134,14 @@ class BucketIndex:
 
 
 @nb.njit(cache=True)
-def _offer(i: int, d: float, idx: np.ndarray, dist: np.ndarray, m_: int) -> int:
-    """Insert (d, i) into the sorted top-K buffer holding m_ entries; return the new count."""
-    k_cap = idx.shape[0]
-    if m_ == k_cap and (d > dist[m_ - 1] or (d == dist[m_ - 1] and i > idx[m_ - 1])):
-        return m_
-    pos = m_ if m_ < k_cap else k_cap - 1
-    while pos > 0 and (dist[pos - 1] > d or (dist[pos - 1] == d and idx[pos - 1] > i)):
-        pos -= 1
-    last = m_ if m_ < k_cap else k_cap - 1
-    for k in range(last, pos, -1):
-        idx[k] = idx[k - 1]
-        dist[k] = dist[k - 1]
-    idx[pos] = i
-    dist[pos] = d
-    return min(m_ + 1, k_cap)
-
-
-@nb.njit(cache=True)
-def _radius(out_dist: np.ndarray, count: int, spread: float, max_d: float) -> float:
-    """How far an instance can lie and still be included, given the `count` nearest found so far."""
+def _radius(nearest: float, out_dist: np.ndarray, count: int, spread: float, max_d: float) -> float:
+    """How far an instance can lie and still be included, given the `count` found so far (the heap
+    of `topk.py`, its farthest first) and the nearest of them."""
     if count == 0:
         return max_d
-    radius = min(np.sqrt(out_dist[0] ** 2 + spread), max_d)
+    radius = min(np.sqrt(nearest**2 + spread), max_d)
     if count == out_dist.shape[0]:
-        radius = min(radius, out_dist[count - 1])
+        radius = min(radius, out_dist[0])
     return radius
 
 
@@ -186,9 +170,10 @@ def _cell_gap2(q: np.ndarray, qc: np.ndarray, off: np.ndarray, m: int, h: float)
 @nb.njit(cache=True)
 def _scan(
     i: int, q: np.ndarray, states: np.ndarray, nxt: np.ndarray, b2: float, min_weight: float,
-    out_idx: np.ndarray, out_dist: np.ndarray, count: int, reach: float,
-) -> tuple[int, float]:  # fmt: skip
-    """Offer every instance of the list starting at i that lies within `reach`; returns (count, reach)."""
+    out_idx: np.ndarray, out_dist: np.ndarray, count: int, reach: float, nearest: float,
+) -> tuple[int, float, float]:  # fmt: skip
+    """Offer every instance of the list starting at i that lies within `reach`; returns (count, reach,
+    the nearest distance offered so far)."""
     k = q.shape[0]
     while i >= 0:
         d2 = 0.0
@@ -196,11 +181,13 @@ def _scan(
             diff = states[i, d] - q[d]
             d2 += diff * diff
         if d2 <= reach * reach and np.exp(-d2 / b2) >= min_weight:
-            count = _offer(i, np.sqrt(d2), out_idx, out_dist, count)
+            dist = np.sqrt(d2)
+            nearest = min(nearest, dist)
+            count = offer(i, dist, out_idx, out_dist, count)
             if count == out_idx.shape[0]:
-                reach = min(reach, _reach(out_dist[count - 1]))
+                reach = min(reach, _reach(out_dist[0]))
         i = nxt[i]
-    return count, reach
+    return count, reach, nearest
 
 
 @nb.njit(cache=True)
@@ -287,12 +274,12 @@ def bucket_nearest_first(
         qc[d] = min(max(int(q[d] * m), 0), m - 1)
     spread = b2 * np.log(1.0 / min_fraction)
     max_d = np.sqrt(-b2 * np.log(min_weight)) if min_weight > 0 else np.inf
-    count = 0
+    count, nearest = 0, np.inf
     off = np.empty(k, dtype=np.int64)
     lo_v = np.empty(k, dtype=np.int64)
     hi_v = np.empty(k, dtype=np.int64)
     for r in range(m):
-        radius = _radius(out_dist, count, spread, max_d)
+        radius = _radius(nearest, out_dist, count, spread, max_d)
         lower = (r - 1) * h if r > 0 else 0.0
         if lower > radius:
             break
@@ -301,22 +288,25 @@ def bucket_nearest_first(
             c = _ring_cell(t, r, qc, m, off)
             if c < 0:
                 continue
-            reach = _reach(_radius(out_dist, count, spread, max_d))
+            reach = _reach(_radius(nearest, out_dist, count, spread, max_d))
             if _cell_gap2(q, qc, off, m, h) > reach * reach:
                 continue
             slot = sub_of[c]
             if slot < 0:
-                count, reach = _scan(head[c], q, states, nxt, b2, min_weight, out_idx, out_dist, count, reach)
+                count, reach, nearest = _scan(
+                    head[c], q, states, nxt, b2, min_weight, out_idx, out_dist, count, reach, nearest
+                )
                 continue
             # q's own sub-cell first (its instances are the likeliest nearest: the reach shrinks
             # early), then the box of sub-cells that overlaps [q - reach, q + reach], each checked
             # against the reach as it shrinks.
             own = sub_of_state(q, m) if r == 0 else -1
             if own >= 0 and sub_head[slot, own] >= 0:
-                count, reach = _scan(
-                    sub_head[slot, own], q, states, nxt, b2, min_weight, out_idx, out_dist, count, reach
-                )
-                reach = min(reach, _reach(_radius(out_dist, count, spread, max_d)))
+                count, reach, nearest = _scan(
+                    sub_head[slot, own], q, states, nxt, b2, min_weight, out_idx, out_dist, count, reach,
+                    nearest,
+                )  # fmt: skip
+                reach = min(reach, _reach(_radius(nearest, out_dist, count, spread, max_d)))
             for t in range(_sub_box(q, qc, off, m, reach, lo_v, hi_v)):
                 u = 0
                 rest = t
@@ -326,7 +316,10 @@ def bucket_nearest_first(
                     rest //= span
                 i = sub_head[slot, u]
                 if i >= 0 and u != own and _sub_gap2(q, qc, off, u, m) <= reach * reach:
-                    count, reach = _scan(i, q, states, nxt, b2, min_weight, out_idx, out_dist, count, reach)
+                    count, reach, nearest = _scan(
+                        i, q, states, nxt, b2, min_weight, out_idx, out_dist, count, reach, nearest
+                    )
+    sort_ascending(out_idx, out_dist, count)
     return cutoff(out_dist, count, b2, min_fraction)
 
 

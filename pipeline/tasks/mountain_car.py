@@ -219,4 +219,4 @@ class MountainCarEnv(gym.Env[np.ndarray, np.int64]):
         if self._goal is None:
             return False
         idx, thresholds = self._goal
-        return bool(np.all(np.asarray(state)[idx] >= thresholds))
+        return all(state[i] >= t for i, t in zip(idx, thresholds, strict=True))

@@ -36,13 +36,14 @@ def step_dynamics(
     Works elementwise, so the arrays may hold one dimension each of one car or
     many cars at once.
     """
+    # np.minimum(np.maximum(...)) is np.clip without its Python overhead, which dominates a one-car step.
     velocity = velocity + force * push - gravity * np.cos(3.0 * position)
-    velocity = np.clip(velocity, -SPEED_MAX, SPEED_MAX)
-    position = np.clip(position + velocity, POSITION_MIN, POSITION_MAX)
+    velocity = np.minimum(np.maximum(velocity, -SPEED_MAX), SPEED_MAX)
+    position = np.minimum(np.maximum(position + velocity, POSITION_MIN), POSITION_MAX)
     stopped = (position == POSITION_MIN) & (velocity < 0)
     if right_wall:
         stopped |= (position == POSITION_MAX) & (velocity > 0)
-    velocity = np.where(stopped, 0.0, velocity)
+    velocity[stopped] = 0.0  # this call's own array
     return position, velocity
 
 
