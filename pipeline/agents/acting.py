@@ -27,8 +27,7 @@ def q_all(state, low, span, datas, V, points, strides, params, k_cap):
     """Q(s, a) from own instances for every action at the raw state, and whether each action's own
     instances weigh less than the threshold (there the caller may add source instances, `q_at`).
 
-    datas[a] = (states, deltas, rewards, terminated, bucket index arrays, cells) of action a
-    (`ActionInstances.arrays`); params as `q_at`'s.
+    datas[a] = action a's `ActionInstances.arrays()`; params as `q_at`'s.
     """
     q = (state - low) / span
     n_actions = len(datas)
@@ -60,13 +59,13 @@ def q_one(q, data, src, V, points, strides, params, cap, k_cap):
 def q_at(q, data, src, V, points, strides, params, cap, scratch):
     """Q(s, a) at the scaled continuous state q from own instances (and source ones below threshold).
 
-    data = (states, deltas, rewards, terminated, bucket index arrays, cells);
+    data = `ActionInstances.arrays()` (states, deltas, rewards, terminated, bucket index, cells, ...);
     params = (b^2, min_fraction, min_weight, threshold, V_max); cap = (at most this many source
     instances, added this many at a time); scratch from `_scratch`. Returns (Q, whether the own
     instances alone weigh less than the threshold).
     """
     max_src, round_size = cap
-    states, deltas, rewards, terms, index, cells = data
+    states, deltas, rewards, terms, index, cells, _used = data
     b2, min_fraction, min_weight, threshold, v_max = params
     idx, dist, y, lows, fracs = scratch
     idx[:] = 0

@@ -94,11 +94,24 @@ def split_cell(index: tuple, states: np.ndarray, c: int, slot: int, m: int) -> N
     sub_of[c] = slot
 
 
+@nb.njit(cache=True)
+def bucket_insert(index: tuple, used: np.ndarray, states: np.ndarray, i: int, m: int) -> None:
+    """Add instance i (its scaled state is states[i]) and split its cell if it just filled up.
+
+    `used[0]` counts the sub_head slots in use; the owner leaves one free (`BucketIndex.reserve`).
+    """
+    c = bucket_add(index, states[i], i, m)
+    if c >= 0:
+        split_cell(index, states, c, used[0], m)
+        used[0] += 1
+
+
 class BucketIndex:
     """One action's bucket index: the arrays the kernels take, grown here as instances arrive."""
 
     def __init__(self, dims: int, m: int, capacity: int = 64) -> None:
-        self.m, self.splits = m, 0
+        self.m = m
+        self.used = np.zeros(1, dtype=np.int64)  # sub_head slots in use: the cells split so far
         self.head = np.full(m**dims, -1, dtype=np.int64)
         self.next = np.full(capacity, -1, dtype=np.int64)
         self.count = np.zeros(m**dims, dtype=np.int64)
@@ -112,17 +125,23 @@ class BucketIndex:
             self._arrays = (self.head, self.next, self.count, self.sub_of, self.sub_head)
         return self._arrays
 
-    def add(self, states: np.ndarray, i: int) -> None:
-        """Index instance i, whose scaled state is states[i]."""
+    @property
+    def splits(self) -> int:
+        """Cells split into sub-cells so far."""
+        return int(self.used[0])
+
+    def reserve(self, i: int) -> None:
+        """Make room to index instance i (and to split the cell it fills up)."""
         if i >= len(self.next):
             grow = max(i + 1, 2 * len(self.next)) - len(self.next)
             self.next = np.concatenate([self.next, np.full(grow, -1, dtype=np.int64)])
-        c = bucket_add(self.arrays(), states[i], i, self.m)
-        if c >= 0:
-            if self.splits == len(self.sub_head):
-                self.sub_head = np.concatenate([self.sub_head, np.full_like(self.sub_head, -1)])
-            split_cell(self.arrays(), states, c, self.splits, self.m)
-            self.splits += 1
+        if self.used[0] == len(self.sub_head):
+            self.sub_head = np.concatenate([self.sub_head, np.full_like(self.sub_head, -1)])
+
+    def add(self, states: np.ndarray, i: int) -> None:
+        """Index instance i, whose scaled state is states[i]."""
+        self.reserve(i)
+        bucket_insert(self.arrays(), self.used, states, i, self.m)
 
     @classmethod
     def of(cls, states: np.ndarray, n: int, m: int) -> BucketIndex:
@@ -337,14 +356,23 @@ class ActionInstances:
         self._arrays: tuple | None = None
 
     def arrays(self) -> tuple:
-        """(states, deltas, rewards, terminated, bucket index arrays, cells), as `acting.q_all` reads them
-        (kept until an array grows)."""
+        """(states, deltas, rewards, terminated, bucket index arrays, cells, the index's `used`), as the
+        kernels read them (`acting.q_all`, `store_instance`); kept until an array grows."""
         index = self.index.arrays()
         if self._arrays is None or self._arrays[4] is not index:
-            self._arrays = (self.state, self.delta, self.reward, self.term, index, self.cells)
+            self._arrays = (
+                self.state,
+                self.delta,
+                self.reward,
+                self.term,
+                index,
+                self.cells,
+                self.index.used,
+            )
         return self._arrays
 
-    def append(self, s: np.ndarray, delta: np.ndarray, r: float, term: bool) -> int:
+    def claim(self) -> int:
+        """Make room for one more instance and return its index; `store_instance` fills it in."""
         if self.n == len(self.reward):
             grow = len(self.reward)
             self.state = np.concatenate([self.state, np.zeros_like(self.state[:grow])])
@@ -352,11 +380,22 @@ class ActionInstances:
             self.reward = np.concatenate([self.reward, np.zeros(grow)])
             self.term = np.concatenate([self.term, np.zeros(grow, dtype=np.bool_)])
             self._arrays = None
-        i = self.n
-        self.state[i], self.delta[i], self.reward[i], self.term[i] = s, delta, r, term
-        self.index.add(self.state, i)
+        self.index.reserve(self.n)
         self.n += 1
-        return i
+        return self.n - 1
+
+
+@nb.njit(cache=True)
+def store_instance(data: tuple, i: int, raw: tuple) -> None:
+    """Store instance i, raw = (s, s', low, span, r, terminated) in the task's units, scaled by (x - low)
+    / span, and index it; data is `ActionInstances.arrays()` after `claim`."""
+    state, next_state, low, span, reward, term = raw
+    states, deltas, rewards, terms, index, cells, used = data
+    s = (state - low) / span
+    states[i] = s
+    deltas[i] = (next_state - low) / span - s
+    rewards[i], terms[i] = reward, term
+    bucket_insert(index, used, states, i, cells)
 
 
 BUCKET_CELLS = {1: 64, 2: 32, 3: 12, 4: 8}

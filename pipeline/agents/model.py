@@ -49,6 +49,7 @@ class FittedModel:
         )
         self.task, self.cfg, self.source = task, cfg, source
         self._low, self._span = task.low, task.high - task.low
+        self._no_instance = (self._low, self._low, self._low, self._span, 0.0, False)  # `rebuild` past INSERT
         self.grid = StateGrid(cfg.points(task))
         g = self.grid
         self._grid = (g.states, g.index, g.points, g.strides, g.neighbours, g.center)
@@ -100,6 +101,7 @@ class FittedModel:
         self._dense = dense_scratch(min(self._reach, n), g.width, self._far)  # for the rows of one step
         self._tables: tuple | None = None  # the update's arrays as tuples, rebuilt when one grows
         self._mdp: PlannerModel | None = None  # likewise the planner's
+        self._datas: tuple | None = None  # and acting's (`ActionInstances.arrays()` by action)
         self.guard = guard_of(cfg.transfer_guard) if source is not None else Guard()
         self.guard_log = GuardLog()
         if self._reach >= n or n * na * k * 16 <= DENSE_BYTES:
@@ -126,11 +128,13 @@ class FittedModel:
         self, state: np.ndarray, action: int, reward: float, next_state: np.ndarray, term: bool
     ) -> np.ndarray:
         """Add one instance; return the grid states whose rows changed for planning."""
-        s = (state - self._low) / self._span
-        delta = (next_state - self._low) / self._span - s
-        inst = self.data[action].append(s, delta, reward, term)
+        inst = self.data[action].claim()
+        if self._datas is not None and self.data[action].arrays() is not self._datas[action]:
+            self._datas = None  # an array grew
         self._reserve_lists(action, min(self._reach, self.grid.size - int(self.lst_used[action])))
-        return self._update(action, rebuild.INSERT, 0, s, inst)
+        raw = (np.asarray(state, np.float64), np.asarray(next_state, np.float64), self._low, self._span,
+               float(reward), bool(term))  # fmt: skip
+        return self._update(action, rebuild.INSERT, 0, inst, raw)
 
     def _reserve_lists(self, a: int, free: int) -> None:
         """Make room in action a's list pool for `free` more grid points."""
@@ -148,7 +152,7 @@ class FittedModel:
             self._fetch_source(a, xs)
         return self._update(a, rebuild.START, len(xs))
 
-    def _update(self, a: int, phase: int, m: int, s: np.ndarray | None = None, inst: int = -1) -> np.ndarray:
+    def _update(self, a: int, phase: int, m: int, inst: int = -1, raw: tuple | None = None) -> np.ndarray:
         """`rebuild.update_rows` from `phase` on, making room or fetching source instances where it stops."""
         c = self.cfg
         params = (self.b2, c.min_fraction, c.min_weight, c.threshold, c.max_source_instances,
@@ -158,7 +162,7 @@ class FittedModel:
         while True:
             model, scratch = self._arrays(m)
             phase, m, u, v = rebuild.update_rows(
-                phase, a, m, self._grid[0][0] if s is None else s, inst, lists, self.data[a].arrays(),
+                phase, a, m, inst, raw or self._no_instance, lists, self.data[a].arrays(),
                 self._source_arrays, model, scratch, params,
             )  # fmt: skip
             if phase == rebuild.DONE:
@@ -259,7 +263,9 @@ class FittedModel:
         """Q(s, a) for every action at the actual state s: unknown actions are worth V_max."""
         c, g = self.cfg, self.grid
         params = (self.b2, c.min_fraction, c.min_weight, c.threshold, c.v_max)
-        datas = tuple(d.arrays() for d in self.data)
+        if self._datas is None:
+            self._datas = tuple(d.arrays() for d in self.data)
+        datas = self._datas
         out, short = q_all(
             state, self._low, self._span, datas, V, g.points, g.strides, params, c.max_included
         )

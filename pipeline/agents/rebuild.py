@@ -22,6 +22,7 @@ import numpy as np
 
 from pipeline.agents import farindex
 from pipeline.agents.averager import Lists, insert_instance
+from pipeline.agents.buckets import store_instance
 from pipeline.agents.compact import CompactRows, Influence, compact_rows, prune_influence, update_influence
 from pipeline.agents.rows import InstanceArrays, RowGrid, RowParams, RowStats, Stencil, build_rows
 
@@ -43,15 +44,18 @@ DONE = 7
 
 
 @nb.njit(cache=True)
-def update_rows(phase, a, m, s, inst, lists_t, own_t, src_t, model_t, scratch_t, params):
+def update_rows(phase, a, m, inst, raw, lists_t, own_t, src_t, model_t, scratch_t, params):
     """Run action a's update from `phase` on; return (phase stopped at or DONE, rows, u, v).
 
+    INSERT stores instance `inst` of action a first, raw = (s, s', low, span, r, terminated)
+    (`buckets.store_instance`; `claim` made room).
+
     lists_t: (slot, idx, dist, cnt, wsum, reach2, used), idx and dist action a's pool, the others
-    by action; own_t: `ActionInstances.arrays()`; src_t: (src_cnt, state, delta, reward, term, round)
-    by action; model_t: (grid, stats by action, `CompactRows`, `Influence`, (rev_code, rev_p, rev_n))
-    as tuples, grid = (states, coords, points, strides, neighbours, center); scratch_t: (P, far_idx,
-    far_p, xs, changed, replan), at least `m` rows; params: (b^2, min_fraction, min_weight,
-    threshold, max_source_instances, has_source).
+    by action; own_t: action a's `ActionInstances.arrays()`; src_t: (src_cnt, state, delta, reward,
+    term, round) by action; model_t: (grid, stats by action, `CompactRows`, `Influence`, (rev_code,
+    rev_p, rev_n)) as tuples, grid = (states, coords, points, strides, neighbours, center);
+    scratch_t: (P, far_idx, far_p, xs, changed, replan), at least `m` rows; params: (b^2,
+    min_fraction, min_weight, threshold, max_source_instances, has_source).
 
     The rows are xs[:m] (INSERT writes them). At DONE, u is how many of them changed for planning,
     listed in changed[:u]; a stop says what is short: FETCH (u, v unused), BUILD (the far list),
@@ -63,7 +67,8 @@ def update_rows(phase, a, m, s, inst, lists_t, own_t, src_t, model_t, scratch_t,
     P, far_idx, far_p, xs_buf, changed, replan = scratch_t
     b2, min_fraction, min_weight, threshold, max_src, has_source = params
     if phase == INSERT:
-        m = insert_instance(grid_t[0], s, inst, b2, min_fraction, min_weight, lists, xs_buf)
+        store_instance(own_t, inst, raw)
+        m = insert_instance(grid_t[0], own_t[0][inst], inst, b2, min_fraction, min_weight, lists, xs_buf)
         if has_source and _needs_source(xs_buf[:m], src_t[0][a], lists.wsum, threshold):
             return FETCH, m, 0, 0
         phase = START
