@@ -70,6 +70,16 @@ def add_successor(
 
 
 @nb.njit(cache=True)
+def _distance(g: np.ndarray, s: np.ndarray) -> float:
+    """|g - s| (Euclidean), summed in variable order."""
+    d2 = 0.0
+    for d in range(g.shape[0]):
+        u = g[d] - s[d]
+        d2 += u * u
+    return np.sqrt(d2)
+
+
+@nb.njit(cache=True)
 def with_source(
     g: np.ndarray, total: float, states: np.ndarray, n: int, b2: float, threshold: float, round_size: int
 ) -> tuple[float, int]:
@@ -79,11 +89,7 @@ def with_source(
     n_src = 0
     if total < threshold:
         for j in range(n):
-            d2 = 0.0
-            for d in range(g.shape[0]):
-                u = g[d] - states[j, d]
-                d2 += u * u
-            total += weight(np.sqrt(d2), b2)
+            total += weight(_distance(g, states[j]), b2)
             n_src = j + 1
             if total >= threshold and (n_src % round_size == 0 or n_src == n):
                 break
@@ -200,13 +206,9 @@ def build_rows(
         for j in range(cnt + n_src):
             own_j = j < cnt
             i = lists.idx[row, j] if own_j else j - cnt
-            s_i = own.state[i] if own_j else src.state[x, i]
             delta = own.delta[i] if own_j else src.delta[x, i]
-            d2 = 0.0
-            for d in range(k):
-                u = g[d] - s_i[d]
-                d2 += u * u
-            p = weight(np.sqrt(d2), params.b2) / total
+            # An own instance's distance is the list's (`insert_instance` computed it the same way).
+            p = weight(lists.dist[row, j] if own_j else _distance(g, src.state[x, i]), params.b2) / total
             r += p * (own.reward[i] if own_j else src.reward[x, i])
             if own.term[i] if own_j else src.term[x, i]:
                 stats.pterm[x] += p
