@@ -10,6 +10,7 @@ with keyed_numba_cache():  # every module with kernels is imported here, before 
         farindex,
         grid,
         jumps,
+        own_instances,
         planner,
         rebuild,
         rows,

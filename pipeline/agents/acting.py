@@ -23,21 +23,18 @@ NO_SOURCE = (np.zeros((0, 1)), np.zeros((0, 1)), np.zeros(0), np.zeros(0, dtype=
 
 
 @nb.njit(cache=True)
-def q_all(state, low, span, datas, V, points, strides, params, k_cap):
-    """Q(s, a) from own instances for every action at the raw state, and whether each action's own
-    instances weigh less than the threshold (there the caller may add source instances, `q_at`).
+def q_all(state, low, span, datas, V, points, strides, params, k_cap, out, short) -> None:
+    """Q(s, a) from own instances for every action at the raw state into out[a], and into short[a]
+    whether action a's own instances weigh less than the threshold (there the caller may add source
+    instances, `q_at`). Writing into the caller's arrays: a returned array costs microseconds.
 
     datas[a] = action a's `ActionInstances.arrays()`; params as `q_at`'s.
     """
     q = (state - low) / span
-    n_actions = len(datas)
-    out = np.empty(n_actions)
-    short = np.empty(n_actions, dtype=np.bool_)
     scratch = _scratch(q.shape[0], k_cap)
     empty = (np.zeros((0, q.shape[0])), np.zeros((0, q.shape[0])), np.zeros(0), np.zeros(0, dtype=np.bool_))
-    for a in range(n_actions):
+    for a in range(len(datas)):
         out[a], short[a] = q_at(q, datas[a], empty, V, points, strides, params, (0, 1), scratch)
-    return out, short
 
 
 @nb.njit(cache=True)

@@ -188,18 +188,27 @@ def _cell_gap2(q: np.ndarray, qc: np.ndarray, off: np.ndarray, m: int, h: float)
 
 @nb.njit(cache=True)
 def _scan(
-    i: int, q: np.ndarray, states: np.ndarray, nxt: np.ndarray, b2: float, min_weight: float,
+    i: int, q: np.ndarray, states: np.ndarray, nxt: np.ndarray, b2: float, floor: tuple[float, float],
     out_idx: np.ndarray, out_dist: np.ndarray, count: int, reach: float, nearest: float,
 ) -> tuple[int, float, float]:  # fmt: skip
-    """Offer every instance of the list starting at i that lies within `reach`; returns (count, reach,
-    the nearest distance offered so far)."""
+    """Offer every instance of the list starting at i that lies within `reach` and weighs at least
+    min_weight, floor = (min_weight, its log); returns (count, reach, the nearest distance offered so far).
+
+    The weight test `exp(-d^2 / b^2) >= min_weight` is decided on the exponent where it lies more than
+    1e-9 from log(min_weight), far beyond the rounding of exp and log, and computed only between.
+    """
     k = q.shape[0]
+    min_weight, log_w = floor
     while i >= 0:
         d2 = 0.0
         for d in range(k):
             diff = states[i, d] - q[d]
             d2 += diff * diff
-        if d2 <= reach * reach and np.exp(-d2 / b2) >= min_weight:
+        if d2 > reach * reach:
+            i = nxt[i]
+            continue
+        e = -d2 / b2
+        if e >= log_w + 1e-9 or (e > log_w - 1e-9 and np.exp(e) >= min_weight):
             dist = np.sqrt(d2)
             nearest = min(nearest, dist)
             count = offer(i, dist, out_idx, out_dist, count)
@@ -293,6 +302,7 @@ def bucket_nearest_first(
         qc[d] = min(max(int(q[d] * m), 0), m - 1)
     spread = b2 * np.log(1.0 / min_fraction)
     max_d = np.sqrt(-b2 * np.log(min_weight)) if min_weight > 0 else np.inf
+    floor = (min_weight, np.log(min_weight) if min_weight > 0 else -np.inf)
     count, nearest = 0, np.inf
     off = np.empty(k, dtype=np.int64)
     lo_v = np.empty(k, dtype=np.int64)
@@ -313,7 +323,7 @@ def bucket_nearest_first(
             slot = sub_of[c]
             if slot < 0:
                 count, reach, nearest = _scan(
-                    head[c], q, states, nxt, b2, min_weight, out_idx, out_dist, count, reach, nearest
+                    head[c], q, states, nxt, b2, floor, out_idx, out_dist, count, reach, nearest
                 )
                 continue
             # q's own sub-cell first (its instances are the likeliest nearest: the reach shrinks
@@ -322,7 +332,7 @@ def bucket_nearest_first(
             own = sub_of_state(q, m) if r == 0 else -1
             if own >= 0 and sub_head[slot, own] >= 0:
                 count, reach, nearest = _scan(
-                    sub_head[slot, own], q, states, nxt, b2, min_weight, out_idx, out_dist, count, reach,
+                    sub_head[slot, own], q, states, nxt, b2, floor, out_idx, out_dist, count, reach,
                     nearest,
                 )  # fmt: skip
                 reach = min(reach, _reach(_radius(nearest, out_dist, count, spread, max_d)))
@@ -336,66 +346,10 @@ def bucket_nearest_first(
                 i = sub_head[slot, u]
                 if i >= 0 and u != own and _sub_gap2(q, qc, off, u, m) <= reach * reach:
                     count, reach, nearest = _scan(
-                        i, q, states, nxt, b2, min_weight, out_idx, out_dist, count, reach, nearest
+                        i, q, states, nxt, b2, floor, out_idx, out_dist, count, reach, nearest
                     )
     sort_ascending(out_idx, out_dist, count)
     return cutoff(out_dist, count, b2, min_fraction)
-
-
-class ActionInstances:
-    """Growing arrays of one action's instances, in scaled units, with their bucket index."""
-
-    def __init__(self, dims: int) -> None:
-        self.n = 0
-        self.state = np.zeros((64, dims))
-        self.delta = np.zeros((64, dims))
-        self.reward = np.zeros(64)
-        self.term = np.zeros(64, dtype=np.bool_)
-        self.cells = BUCKET_CELLS.get(dims, 4)
-        self.index = BucketIndex(dims, self.cells)
-        self._arrays: tuple | None = None
-
-    def arrays(self) -> tuple:
-        """(states, deltas, rewards, terminated, bucket index arrays, cells, the index's `used`), as the
-        kernels read them (`acting.q_all`, `store_instance`); kept until an array grows."""
-        index = self.index.arrays()
-        if self._arrays is None or self._arrays[4] is not index:
-            self._arrays = (
-                self.state,
-                self.delta,
-                self.reward,
-                self.term,
-                index,
-                self.cells,
-                self.index.used,
-            )
-        return self._arrays
-
-    def claim(self) -> int:
-        """Make room for one more instance and return its index; `store_instance` fills it in."""
-        if self.n == len(self.reward):
-            grow = len(self.reward)
-            self.state = np.concatenate([self.state, np.zeros_like(self.state[:grow])])
-            self.delta = np.concatenate([self.delta, np.zeros_like(self.delta[:grow])])
-            self.reward = np.concatenate([self.reward, np.zeros(grow)])
-            self.term = np.concatenate([self.term, np.zeros(grow, dtype=np.bool_)])
-            self._arrays = None
-        self.index.reserve(self.n)
-        self.n += 1
-        return self.n - 1
-
-
-@nb.njit(cache=True)
-def store_instance(data: tuple, i: int, raw: tuple) -> None:
-    """Store instance i, raw = (s, s', low, span, r, terminated) in the task's units, scaled by (x - low)
-    / span, and index it; data is `ActionInstances.arrays()` after `claim`."""
-    state, next_state, low, span, reward, term = raw
-    states, deltas, rewards, terms, index, cells, used = data
-    s = (state - low) / span
-    states[i] = s
-    deltas[i] = (next_state - low) / span - s
-    rewards[i], terms[i] = reward, term
-    bucket_insert(index, used, states, i, cells)
 
 
 BUCKET_CELLS = {1: 64, 2: 32, 3: 12, 4: 8}

@@ -22,11 +22,11 @@ from pipeline.agents import rebuild
 from pipeline.agents.acting import NO_SOURCE, q_all, q_one
 from pipeline.agents.averager import nearest_first, reach_bound
 from pipeline.agents.base import check_memory
-from pipeline.agents.buckets import ActionInstances
 from pipeline.agents.compact import empty_influence, grow_influence
 from pipeline.agents.grid import StateGrid
 from pipeline.agents.guard import Guard, GuardLog, drop_goal_contradictions, guard_of
 from pipeline.agents.memory import model_bytes
+from pipeline.agents.own_instances import ActionInstances
 from pipeline.agents.planner import PlannerModel
 from pipeline.agents.rebuild import dense_scratch
 from pipeline.agents.rmax_config import FittedRMaxConfig
@@ -102,6 +102,7 @@ class FittedModel:
         self._tables: tuple | None = None  # the update's arrays as tuples, rebuilt when one grows
         self._mdp: PlannerModel | None = None  # likewise the planner's
         self._datas: tuple | None = None  # and acting's (`ActionInstances.arrays()` by action)
+        self._short = np.zeros(na, dtype=np.bool_)  # acting: which actions' own weight is short
         self.guard = guard_of(cfg.transfer_guard) if source is not None else Guard()
         self.guard_log = GuardLog()
         if self._reach >= n or n * na * k * 16 <= DENSE_BYTES:
@@ -266,9 +267,8 @@ class FittedModel:
         if self._datas is None:
             self._datas = tuple(d.arrays() for d in self.data)
         datas = self._datas
-        out, short = q_all(
-            state, self._low, self._span, datas, V, g.points, g.strides, params, c.max_included
-        )
+        out, short, state = np.empty(self.task.n_actions), self._short, np.asarray(state, np.float64)
+        q_all(state, self._low, self._span, datas, V, g.points, g.strides, params, c.max_included, out, short)
         if self.source is None or c.max_source_instances == 0 or not short.any():
             return out
         q = (state - self._low) / self._span

@@ -22,8 +22,8 @@ import numpy as np
 
 from pipeline.agents import farindex
 from pipeline.agents.averager import Lists, insert_instance
-from pipeline.agents.buckets import store_instance
 from pipeline.agents.compact import CompactRows, Influence, compact_rows, prune_influence, update_influence
+from pipeline.agents.own_instances import store_instance
 from pipeline.agents.rows import InstanceArrays, RowGrid, RowParams, RowStats, Stencil, build_rows
 
 INSERT = 0
@@ -48,7 +48,7 @@ def update_rows(phase, a, m, inst, raw, lists_t, own_t, src_t, model_t, scratch_
     """Run action a's update from `phase` on; return (phase stopped at or DONE, rows, u, v).
 
     INSERT stores instance `inst` of action a first, raw = (s, s', low, span, r, terminated)
-    (`buckets.store_instance`; `claim` made room).
+    (`own_instances.store_instance`; `claim` made room).
 
     lists_t: (slot, idx, dist, cnt, wsum, reach2, used), idx and dist action a's pool, the others
     by action; own_t: action a's `ActionInstances.arrays()`; src_t: (src_cnt, state, delta, reward,
