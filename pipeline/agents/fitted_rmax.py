@@ -63,7 +63,7 @@ class FittedRMaxAgent:
     def act(self, state: np.ndarray) -> int:
         """argmax_a Q(s, a) at the actual state (first index on ties; the guard may intervene)."""
         q = self.model.evaluate(state, self.V)
-        best = int(np.argmax(q))
+        best = int(q.argmax())
         guard, c = self.model.guard, self.cfg
         if not guard.active or not at_floor(float(q[best]), c.v_max, c.value_floor):
             return best

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from pipeline.tasks.physics import POSITION_MAX, POSITION_MIN, SPEED_MAX, step_dynamics
+from pipeline.tasks.physics import POSITION_MAX, POSITION_MIN, SPEED_MAX, step_one
 from pipeline.tasks.spec import Action, TaskSpec, Variable
 
 _START = -math.pi / 6
@@ -149,12 +149,9 @@ class MountainCarEnv(gym.Env[np.ndarray, np.int64]):
         self.action_space = spaces.Discrete(spec.n_actions)
         self._positions = np.array([i for i, v in enumerate(spec.variables) if v.unit == "position"])
         self._velocities = self._positions + 1
-        self._pushes = np.array([a.push for a in spec.actions], dtype=np.float64)
-        self._goal = (
-            None
-            if spec.goal is None
-            else (np.array([spec.index(n) for n, _ in spec.goal]), np.array([t for _, t in spec.goal]))
-        )
+        self._dims = list(zip(self._positions.tolist(), self._velocities.tolist(), strict=True))
+        self._push_of = [tuple(float(p) for p in a.push) for a in spec.actions]
+        self._goal = None if spec.goal is None else [(spec.index(n), float(t)) for n, t in spec.goal]
         self._start: np.ndarray | None = None
         self._state = np.array(spec.start, dtype=np.float64)
 
@@ -199,17 +196,12 @@ class MountainCarEnv(gym.Env[np.ndarray, np.int64]):
         a = int(action)
         if not 0 <= a < self.task.n_actions:
             raise ValueError(f"{self.task.id}: action {action!r} is not in 0..{self.task.n_actions - 1}")
-        pos, vel = step_dynamics(
-            self._state[self._positions],
-            self._state[self._velocities],
-            self._pushes[a],
-            self.task.force,
-            self.task.gravity,
-            right_wall=self.task.walls == "both",
-        )
-        state = np.empty_like(self._state)
-        state[self._positions] = pos
-        state[self._velocities] = vel
+        state, right_wall = self._state.copy(), self.task.walls == "both"
+        for d, (ip, iv) in enumerate(self._dims):
+            state[ip], state[iv] = step_one(
+                float(state[ip]), float(state[iv]), self._push_of[a][d], self.task.force, self.task.gravity,
+                right_wall,
+            )  # fmt: skip
         self._state = state
         terminated = self.reached_goal(state)
         return state.copy(), self.task.reward, terminated, False, {}
@@ -218,5 +210,4 @@ class MountainCarEnv(gym.Env[np.ndarray, np.int64]):
         """True when `state` satisfies every goal condition of the task."""
         if self._goal is None:
             return False
-        idx, thresholds = self._goal
-        return all(state[i] >= t for i, t in zip(idx, thresholds, strict=True))
+        return all(state[i] >= threshold for i, threshold in self._goal)

@@ -47,6 +47,20 @@ def step_dynamics(
     return position, velocity
 
 
+def step_one(
+    position: float, velocity: float, push: float, force: float, gravity: float, right_wall: bool
+) -> tuple[float, float]:
+    """`step_dynamics` for one spatial dimension of one car, in Python floats: the same operations in
+    the same order (NumPy's own `cos`), without NumPy's per-call overhead on one-element arrays."""
+    velocity = velocity + force * push - gravity * float(np.cos(3.0 * position))
+    velocity = min(max(velocity, -SPEED_MAX), SPEED_MAX)
+    position = min(max(position + velocity, POSITION_MIN), POSITION_MAX)
+    at_wall = (position == POSITION_MIN and velocity < 0) or (
+        right_wall and position == POSITION_MAX and velocity > 0
+    )
+    return position, 0.0 if at_wall else velocity
+
+
 def height(position: np.ndarray) -> np.ndarray:
     """Height of the mountain above a position: `sin(3 p)` (summed over dimensions in 3D)."""
     return np.sin(3.0 * np.asarray(position))
