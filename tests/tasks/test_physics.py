@@ -10,6 +10,7 @@ import pytest
 from pipeline.agents.simple import BangBangAgent
 from pipeline.core.loop import run_episode
 from pipeline.tasks import get_spec, make
+from pipeline.tasks.physics import GRAVITY, step_dynamics, step_one
 
 
 def _env(task_id: str):
@@ -145,3 +146,19 @@ def test_bad_reset_state_3d_names_the_variable() -> None:
     env = make("mc3d")
     with pytest.raises(ValueError, match="'y_dot'"):
         env.reset(options={"state": [0.0, 0.0, 0.0, float("inf")]})
+
+
+@pytest.mark.parametrize("right_wall", [False, True])
+def test_one_car_step_equals_the_vectorized_dynamics_bit_for_bit(right_wall: bool) -> None:
+    """`step_one` (the environments' step) against `step_dynamics` (many cars), walls included."""
+    rng = np.random.default_rng(0)
+    n = 5000
+    p, v = rng.uniform(-1.2, 0.6, n), rng.uniform(-0.07, 0.07, n)
+    p[:50], v[:50], p[50:100], v[50:100] = -1.19, -0.05, 0.59, 0.05  # into each wall
+    push = rng.choice([-1.0, 0.0, 1.0], n)
+    want_p, want_v = step_dynamics(p, v, push, 0.001, GRAVITY, right_wall=right_wall)
+    cars = zip(p.tolist(), v.tolist(), push.tolist(), strict=True)
+    got = np.array([step_one(a, b, c, 0.001, GRAVITY, right_wall) for a, b, c in cars])
+    assert np.array_equal(got[:, 0], want_p) and np.array_equal(got[:, 1], want_v)
+    assert np.array_equal(np.signbit(got[:, 1]), np.signbit(want_v))
+    assert (want_v[:50] == 0.0).all() and (want_v[50:100] == 0.0).all() == right_wall
