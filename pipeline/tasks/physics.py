@@ -36,14 +36,29 @@ def step_dynamics(
     Works elementwise, so the arrays may hold one dimension each of one car or
     many cars at once.
     """
+    # np.minimum(np.maximum(...)) is np.clip without its Python overhead, which dominates a one-car step.
     velocity = velocity + force * push - gravity * np.cos(3.0 * position)
-    velocity = np.clip(velocity, -SPEED_MAX, SPEED_MAX)
-    position = np.clip(position + velocity, POSITION_MIN, POSITION_MAX)
+    velocity = np.minimum(np.maximum(velocity, -SPEED_MAX), SPEED_MAX)
+    position = np.minimum(np.maximum(position + velocity, POSITION_MIN), POSITION_MAX)
     stopped = (position == POSITION_MIN) & (velocity < 0)
     if right_wall:
         stopped |= (position == POSITION_MAX) & (velocity > 0)
-    velocity = np.where(stopped, 0.0, velocity)
+    velocity[stopped] = 0.0  # this call's own array
     return position, velocity
+
+
+def step_one(
+    position: float, velocity: float, push: float, force: float, gravity: float, right_wall: bool
+) -> tuple[float, float]:
+    """`step_dynamics` for one spatial dimension of one car, in Python floats: the same operations in
+    the same order (NumPy's own `cos`), without NumPy's per-call overhead on one-element arrays."""
+    velocity = velocity + force * push - gravity * float(np.cos(3.0 * position))
+    velocity = min(max(velocity, -SPEED_MAX), SPEED_MAX)
+    position = min(max(position + velocity, POSITION_MIN), POSITION_MAX)
+    at_wall = (position == POSITION_MIN and velocity < 0) or (
+        right_wall and position == POSITION_MAX and velocity > 0
+    )
+    return position, 0.0 if at_wall else velocity
 
 
 def height(position: np.ndarray) -> np.ndarray:
