@@ -15,6 +15,7 @@ import queue
 import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any
 
@@ -147,7 +148,7 @@ def run_local(jobs: Sequence[TrialJob], cfg: BackendConfig, progress: Progress, 
                 _drain(q, progress, reported)
                 for future in finished:
                     job = pending.pop(future)
-                    outcome = future.result()
+                    outcome = _result(future, job)
                     on_done(job, outcome)
                     progress.trial_done(job, outcome, reported.get(job.key, 0))
         except KeyboardInterrupt:  # Ctrl-C reaches the workers too (one process group); SIGTERM does not
@@ -155,6 +156,17 @@ def run_local(jobs: Sequence[TrialJob], cfg: BackendConfig, progress: Progress, 
             raise
         finally:  # a failed trial or Ctrl-C: do not start the queued ones
             pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _result(future: Future[TrialOutcome], job: TrialJob) -> TrialOutcome:
+    """A finished trial's outcome; a worker killed under it (out of memory, kill -9) is a one-line error."""
+    try:
+        return future.result()
+    except BrokenProcessPool:
+        raise ChildProcessError(
+            f"{job.key}: its worker process was killed (by the system when out of memory, or by a signal); "
+            f"finished trials are kept: rerun the command to resume, with fewer --workers if memory ran out"
+        ) from None
 
 
 def _stop_workers(pool: ProcessPoolExecutor) -> None:

@@ -291,3 +291,20 @@ def test_the_papers_figures_run_without_the_guard_and_keep_their_committed_trial
     assert plain.fingerprint()["options"] == {} and "guard" not in plain.fingerprint()
     guarded = [c for c in GUARD.conditions if c.label.endswith(", guard")]
     assert len(guarded) == 3 and all(c.fingerprint()["guard"] == "on" for c in guarded)
+
+
+def test_a_worker_killed_under_a_trial_is_a_one_line_error_naming_it(tmp_path: Path) -> None:
+    from concurrent.futures import Future
+    from concurrent.futures.process import BrokenProcessPool
+
+    from pipeline.cli_errors import error_line
+    from pipeline.experiments.backends import _result
+
+    job = TrialJob(TINY.conditions[0], 3, 3, tmp_path / "random", tmp_path / "sources")
+    future: Future[object] = Future()
+    future.set_exception(BrokenProcessPool("A process in the process pool was terminated abruptly"))
+    with pytest.raises(ChildProcessError) as caught:
+        _result(future, job)  # type: ignore[arg-type]
+    line = error_line(caught.value)
+    assert line.startswith(f"{job.key}: its worker process was killed") and "rerun the command" in line
+    assert isinstance(caught.value, OSError)  # the CLI's "machine's state" errors: exit 2, no traceback
