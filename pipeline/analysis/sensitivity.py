@@ -86,16 +86,28 @@ def write_csv(cells: list[CellResult], path: Path) -> None:
         csv.writer(f).writerows([header, *rows])
 
 
+def _p(p: float) -> str:
+    """A p-value for a reader: three decimals, or its order of magnitude below 0.001."""
+    return "" if np.isnan(p) else (f"{p:.3f}" if p >= 0.001 else f"{p:.0e}")
+
+
+def _annotation(c: CellResult, episodes: int) -> str:
+    """A heatmap cell's text: the benefit and its p, the baseline's first goal, trials (if not all in)."""
+    if not (c.plain.n and c.transfer.n):
+        return f"not run yet\n{c.plain.n} + {c.transfer.n} trials"
+    diff, p = c.benefit(episodes)
+    base = c.first_goal(c.plain)
+    goal = f"none in {c.plain.steps.shape[1]} ep." if np.isinf(base) else f"ep. {base:g}"
+    return f"{diff:+.1f}\np {_p(p)}\nbase 1st goal:\n{goal}\nn = {c.plain.n} + {c.transfer.n}"
+
+
 def _panel(ax: plt.Axes, cells: list[list[CellResult | None]], episodes: int, limit: float) -> object:
     """One heatmap panel: a cell per entry of `cells` (rows x columns), annotated; None: not run."""
     values = np.array([[np.nan if c is None else c.benefit(episodes)[0] for c in row] for row in cells])
     image = ax.imshow(values, cmap="RdYlGn_r", vmin=-limit, vmax=limit, aspect="auto")
     for (i, j), c in np.ndenumerate(np.array(cells, dtype=object)):
         if c is not None:
-            diff, p = c.benefit(episodes)
-            base = _fmt(c.first_goal(c.plain), "g")
-            ax.text(j, i, f"{_fmt(diff, '+.1f')}\np {_fmt(p, '.3f')}\nbase 1st goal {base}", ha="center",
-                    va="center", fontsize=7)  # fmt: skip
+            ax.text(j, i, _annotation(c, episodes), ha="center", va="center", fontsize=7)
     return image
 
 
@@ -134,17 +146,19 @@ def write_report(cells: list[CellResult], folder: Path, pngs: list[Path]) -> Pat
         "transfer's (negative: transfer helps); p: Welch's t-test over the per-trial means; goals: trials "
         "that ever reached the goal; base 1st goal: the no-transfer trials' median first-goal episode.",
         "",
-        "| cell | base 1st goal | "
+        "| cell | trials, none + TIMBREL | base 1st goal | none, 1-20 | "
         + " | ".join(f"benefit 1-{n} (p)" for n in MEASURES)
-        + " | goals none / TIMBREL |",
-        "|---|---|" + "---|" * len(MEASURES) + "---|",
+        + " | reached the goal, none / TIMBREL |",
+        "|---|---|---|---|" + "---|" * len(MEASURES) + "---|",
     ]
     for c in cells:
         benefits = [c.benefit(n) for n in MEASURES]
         goals = [sum(f is not None for f in r.first_goals) for r in (c.plain, c.transfer)]
+        base = c.early(c.plain, MEASURES[0]).mean() if c.plain.n else float("nan")
+        first = _fmt(c.first_goal(c.plain), "g")
         lines.append(
-            f"| {c.cell.name} | {_fmt(c.first_goal(c.plain), 'g')} | "
-            + " | ".join(f"{_fmt(d, '+.1f')} ({_fmt(p, '.3f')})" for d, p in benefits)
+            f"| {c.cell.name} | {c.plain.n} + {c.transfer.n} | {first} | {_fmt(base)} | "
+            + " | ".join(f"{d:+.1f} ({_p(p)})" if np.isfinite(d) else "not run" for d, p in benefits)
             + f" | {goals[0]}/{c.plain.n} / {goals[1]}/{c.transfer.n} |"
         )
     lines += ["", *(f"![{p.stem}]({p.name})" for p in pngs), ""]
