@@ -82,7 +82,7 @@ class Line:
 
     def median_first_goal(self) -> float:
         """Median first-goal episode (a trial that never got there counts as infinite)."""
-        return float(np.median([np.inf if f is None else f for f in self.first_goals]))
+        return stats.median_first_goal(self.first_goals)
 
 
 def read_line(folder: Path) -> Line:
@@ -105,10 +105,6 @@ def condition_folders(root: Path) -> list[Path]:
     """Every folder under `root` (itself included) that holds done markers, sorted."""
     found = {p.parent for p in root.rglob("trial-*.json")}
     return sorted(found)
-
-
-def _fmt(x: float, spec: str = ".1f") -> str:
-    return "" if np.isnan(x) else ("never" if np.isinf(x) else format(x, spec))
 
 
 def _changed(line: Line, base: Line) -> str:
@@ -140,14 +136,14 @@ def pair_row(root: Path, line: Line, base: Line) -> list[object]:
         len(line.first_goals),
         len(base.first_goals),
         _changed(line, base),
-        _fmt(early[0].mean()),
-        _fmt(early[1].mean()),
-        _fmt(float(p), ".4g"),
+        stats.fmt(early[0].mean()),
+        stats.fmt(early[1].mean()),
+        stats.fmt(float(p), ".4g"),
     ]
-    row += [_fmt(x.mean(11, min(20, episodes)).mean()) for x in (base, line)]
-    row += [_fmt(x.last(10).mean()) for x in (base, line)]
+    row += [stats.fmt(x.mean(11, min(20, episodes)).mean()) for x in (base, line)]
+    row += [stats.fmt(x.last(10).mean()) for x in (base, line)]
     row += [base.goal_trials(), line.goal_trials()]
-    row += [_fmt(x.median_first_goal(), "g") for x in (base, line)]
+    row += [stats.fmt(x.median_first_goal(), "g") for x in (base, line)]
     row.append(" ".join(c[:10] for c in sorted(set(line.commits) | set(base.commits)) if c))
     return row
 

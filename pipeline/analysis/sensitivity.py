@@ -21,6 +21,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import scipy.stats
 
+from pipeline.analysis import stats
 from pipeline.analysis.report import ConditionResults, analyse, load_condition
 from pipeline.experiments.paper import Experiment
 from pipeline.experiments.sensitivity import BREADTHS, CELLS, THRESHOLDS, Cell
@@ -53,12 +54,7 @@ class CellResult:
     @staticmethod
     def first_goal(r: ConditionResults) -> float:
         """Median first-goal episode over the trials (a trial that never got there counts as infinite)."""
-        found = [np.inf if f is None else f for f in r.first_goals]
-        return float(np.median(found)) if found else float("nan")
-
-
-def _fmt(x: float, spec: str = ".1f") -> str:
-    return "" if np.isnan(x) else ("never" if np.isinf(x) else format(x, spec))
+        return stats.median_first_goal(r.first_goals)
 
 
 def write_csv(cells: list[CellResult], path: Path) -> None:
@@ -78,9 +74,9 @@ def write_csv(cells: list[CellResult], path: Path) -> None:
         for n in MEASURES:
             diff, p = c.benefit(n)
             means = [c.early(r, n).mean() if r.n else float("nan") for r in (c.plain, c.transfer)]
-            row += [_fmt(means[0]), _fmt(means[1]), _fmt(diff), _fmt(p, ".4f")]
+            row += [stats.fmt(means[0]), stats.fmt(means[1]), stats.fmt(diff), stats.fmt(p, ".4f")]
         row += [sum(f is not None for f in r.first_goals) for r in (c.plain, c.transfer)]
-        row += [_fmt(c.first_goal(c.plain), "g"), _fmt(c.first_goal(c.transfer), "g")]
+        row += [stats.fmt(c.first_goal(c.plain), "g"), stats.fmt(c.first_goal(c.transfer), "g")]
         rows.append(row)
     with path.open("w", newline="") as f:
         csv.writer(f).writerows([header, *rows])
@@ -155,9 +151,9 @@ def write_report(cells: list[CellResult], folder: Path, pngs: list[Path]) -> Pat
         benefits = [c.benefit(n) for n in MEASURES]
         goals = [sum(f is not None for f in r.first_goals) for r in (c.plain, c.transfer)]
         base = c.early(c.plain, MEASURES[0]).mean() if c.plain.n else float("nan")
-        first = _fmt(c.first_goal(c.plain), "g")
+        first = stats.fmt(c.first_goal(c.plain), "g")
         lines.append(
-            f"| {c.cell.name} | {c.plain.n} + {c.transfer.n} | {first} | {_fmt(base)} | "
+            f"| {c.cell.name} | {c.plain.n} + {c.transfer.n} | {first} | {stats.fmt(base)} | "
             + " | ".join(f"{d:+.1f} ({_p(p)})" if np.isfinite(d) else "not run" for d, p in benefits)
             + f" | {goals[0]}/{c.plain.n} / {goals[1]}/{c.transfer.n} |"
         )

@@ -102,6 +102,17 @@ def successes(final_goals: Sequence[bool]) -> int:
     return sum(bool(g) for g in final_goals)
 
 
+def median_first_goal(first_goals: Sequence[int | None]) -> float:
+    """Median first-goal episode over trials (one that never got there counts as infinite); NaN if none."""
+    found = [np.inf if f is None else f for f in first_goals]
+    return float(np.median(found)) if found else float("nan")
+
+
+def fmt(x: float, spec: str = ".1f") -> str:
+    """A number for a table: empty if NaN, "never" if infinite (a first goal never reached)."""
+    return "" if np.isnan(x) else ("never" if np.isinf(x) else format(x, spec))
+
+
 @contextmanager
 def _quiet_nanmean() -> Iterator[None]:
     """Silence numpy's 'mean of empty slice' warnings, which NaN padding makes expected."""

@@ -15,7 +15,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pyarrow.parquet as pq
 
 from pipeline.experiments.trials import Condition, SourceRecipe, TrialJob, run_trial_job
@@ -65,9 +64,7 @@ def compare(ours: dict[str, list[Any]], committed: dict[str, list[Any]], episode
     if missing:
         return Comparison(episodes, tuple(names), f"column {missing[0]} is not written by this code")
     for name in names:
-        a = np.asarray(ours[name][:episodes], dtype=object)
-        b = np.asarray(committed[name][:episodes], dtype=object)
-        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+        for i, (x, y) in enumerate(zip(ours[name][:episodes], committed[name][:episodes], strict=True)):
             if not (x == y or (_is_nan(x) and _is_nan(y))):
                 where = f"column {name}, episode {i + 1}: {x} here, {y} committed"
                 return Comparison(episodes, tuple(names), where)
