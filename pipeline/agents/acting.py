@@ -70,7 +70,10 @@ def q_at(q, data, src, V, points, strides, params, cap, scratch):
     inc, total = bucket_nearest_first(q, states, index, cells, b2, min_fraction, min_weight, idx, dist)
     s_state, s_delta, s_reward, s_term = src
     short = total < threshold
-    total, n_src = with_source(q, total, s_state, min(s_state.shape[0], max_src), b2, threshold, round_size)
+    n_given = s_state.shape[0]
+    total, n_src = with_source(
+        q, total, s_state, np.arange(n_given), min(n_given, max_src), b2, threshold, round_size
+    )
     if total < threshold:
         return v_max, short
     value = 0.0

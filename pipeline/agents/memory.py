@@ -25,10 +25,10 @@ def model_bytes(task: TaskSpec, cfg: FittedRMaxConfig, with_source: bool) -> int
     width, k, far, rows = 3**d, cfg.max_included, 1 << d, 2 << d
     s = max(cfg.max_source_instances, 1) if with_source else 1
     per_pair = (
-        16 * k + 8 * 3 + 8 * width + 16 * far  # lst_idx/dist, cnt, wsum, reach2, P, far_idx/p
+        12 * k + 8 * 3 + 8 * width + 16 * far  # lst_idx (int32)/dist, cnt, wsum, reach2, P, far_idx/p
         + 8 * 2 + 1 + 8  # pterm, rew, known, nsrc
         + 16 * rows + 8 + 8 * 2 + 8 * 2 + 1  # row_idx/p/off, row_n, pself, qrew, qknown
-        + 8 + s * (16 * d + 9)  # src_cnt, src_state/delta/reward/term
+        + 8 + s * (4 + 16 * d + 9)  # src_cnt, src_idx, and at worst a pool entry per slot
     )  # fmt: skip
     per_point = (
         16 * d + 8 * width  # the grid's index, states and neighbours

@@ -11,7 +11,8 @@ brute force: the naive reference of the tests and of `timbrel bench agent`.
 Source instances (TIMBREL) come from an `InstanceSource`, only for rows whose
 own weight is below the threshold, nearest first, at most
 `max_source_instances`; they are fetched lazily once per (x, a) (the source
-data never change) and drop out by themselves as own weight grows.
+data never change), kept once each in a `SourcePool` that the rows index,
+and drop out by themselves as own weight grows.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from pipeline.agents.own_instances import ActionInstances
 from pipeline.agents.planner import PlannerModel
 from pipeline.agents.rebuild import dense_scratch
 from pipeline.agents.rmax_config import FittedRMaxConfig
+from pipeline.agents.source_pool import SourcePool
 from pipeline.core.instances import InstanceSource, Neighbours
 from pipeline.tasks.spec import TaskSpec
 
@@ -59,7 +61,7 @@ class FittedModel:
         # Nearest-first lists where instances reach (`averager.Lists`): per action a pool, grown on demand.
         self.lst_slot = np.full((na, n), -1, dtype=np.int64)
         self.lst_used = np.zeros(na, dtype=np.int64)
-        self.lst_idx = [np.zeros((0, k), dtype=np.int64) for _ in range(na)]
+        self.lst_idx = [np.zeros((0, k), dtype=np.int32) for _ in range(na)]  # instance numbers
         self.lst_dist = [np.full((0, k), np.inf) for _ in range(na)]
         self._reach = reach_bound(g.points, self.b2, cfg.min_weight)
         self.cnt = np.zeros((na, n), dtype=np.int64)
@@ -88,13 +90,10 @@ class FittedModel:
         s = max(cfg.max_source_instances, 1) if source is not None else 1
         shape = (na, n, s)
         self.src_cnt = np.full((na, n), -1 if source is not None else 0, dtype=np.int64)
-        self.src_state = np.zeros((*shape, task.n_dims))
-        self.src_delta = np.zeros((*shape, task.n_dims))
-        self.src_reward = np.zeros(shape)
-        self.src_term = np.zeros(shape, dtype=np.bool_)
+        self.src_idx = np.zeros(shape, dtype=np.int32)  # into the pool: each distinct instance once
+        self.src_pool = SourcePool(task.n_dims)
         self.src_round = np.ones(na, dtype=np.int64)  # per action: the source's `Neighbours.round_size`
-        self._source_arrays = (self.src_cnt, self.src_state, self.src_delta, self.src_reward, self.src_term,
-                               self.src_round)  # fmt: skip
+        self._source_arrays = (self.src_cnt, self.src_idx, *self.src_pool.arrays(), self.src_round)
         self._changed = np.zeros(n, dtype=np.int64)  # the rows being rebuilt (`rebuild.update_rows`)
         self._out = np.zeros(n, dtype=np.int64)  # those that changed for planning
         self._replan = np.zeros(n, dtype=np.bool_)
@@ -143,15 +142,25 @@ class FittedModel:
         if have - used >= free:
             return
         grow = min(max(used + free, 2 * have), self.grid.size) - have
-        self.lst_idx[a] = np.concatenate([self.lst_idx[a], np.zeros((grow, self.cfg.max_included), np.int64)])
+        self.lst_idx[a] = np.concatenate([self.lst_idx[a], np.zeros((grow, self.cfg.max_included), np.int32)])
         self.lst_dist[a] = np.concatenate([self.lst_dist[a], np.full((grow, self.cfg.max_included), np.inf)])
 
     def _rebuild(self, a: int, xs: np.ndarray) -> np.ndarray:
-        """Rebuild the rows (x, a), x in xs; return those that changed for planning."""
-        self._changed[: len(xs)] = xs
+        """Rebuild the rows (x, a), x in xs; return those that changed for planning.
+
+        As many rows at a time as one step rebuilds at most, in the scratch of a step. Every row at
+        once (the first fill from a source) took scratch for all of them, `far` entries wide, allocated
+        afresh on each call: a call resumed after the far index or a pool grew then compacted zeroed
+        rows (at the `original` preset 80% of the rows a source filled had no entries).
+        """
         if self.source is not None:
             self._fetch_source(a, xs)
-        return self._update(a, rebuild.START, len(xs))
+        chunk, changed = self._dense[0].shape[0], []
+        for start in range(0, len(xs), chunk):
+            part = xs[start : start + chunk]
+            self._changed[: len(part)] = part
+            changed.append(self._update(a, rebuild.START, len(part)))
+        return np.concatenate(changed) if changed else np.zeros(0, dtype=np.int64)
 
     def _update(self, a: int, phase: int, m: int, inst: int = -1, raw: tuple | None = None) -> np.ndarray:
         """`rebuild.update_rows` from `phase` on, making room or fetching source instances where it stops."""
@@ -161,10 +170,11 @@ class FittedModel:
         lists = (self.lst_slot, self.lst_idx[a], self.lst_dist[a], self.cnt, self.wsum, self.reach2,
                  self.lst_used)  # fmt: skip
         while True:
-            model, scratch = self._arrays(m)
+            # The tables are handed over directly: no name here keeps them alive while `_make_room`
+            # replaces one, so that the old one is freed before the next grows (a lower peak).
             phase, m, u, v = rebuild.update_rows(
                 phase, a, m, inst, raw or self._no_instance, lists, self.data[a].arrays(),
-                self._source_arrays, model, scratch, params,
+                self._source_arrays, *self._arrays(), params,
             )  # fmt: skip
             if phase == rebuild.DONE:
                 return self._out[:u].copy()
@@ -172,6 +182,7 @@ class FittedModel:
 
     def _make_room(self, a: int, phase: int, m: int, u: int, v: int) -> None:
         """What `rebuild.update_rows` stopped for: grow that table (or fetch), so that it can resume."""
+        self._tables = self._mdp = None  # first: they hold the tables about to be replaced
         if phase == rebuild.FETCH:
             self._fetch_source(a, self._changed[:m])
         elif phase == rebuild.BUILD:  # a far list overflowed
@@ -187,20 +198,16 @@ class FittedModel:
             have, used = self.inf.p.shape[0], int(self.inf.used[0])
             free = min(u, self.grid.size - used)
             self.inf = grow_influence(self.inf, min(max(used + free, 2 * have), self.grid.size) - have)
-        self._tables = self._mdp = None
 
-    def _arrays(self, m: int) -> tuple[tuple, tuple]:
-        """The model's tables and the scratch for m rows, as `rebuild.update_rows` takes them."""
+    def _arrays(self) -> tuple[tuple, tuple]:
+        """The model's tables and the scratch of one step's rows, as `rebuild.update_rows` takes them."""
         if self._tables is None:
             stats = (self.pterm, self.rew, self.known, self.nsrc)
             rows = (self.row_slot, self.row_idx, self.row_p, self.row_off, self.row_used, self.row_n,
                     self.pself, self.qrew, self.qknown)  # fmt: skip
             model = (self._grid, stats, rows, tuple(self.inf), (self.rev_code, self.rev_p, self.rev_n))
             self._tables = model, (*self._dense, self._changed, self._out, self._replan)
-        if m <= self._dense[0].shape[0]:
-            return self._tables
-        # More rows than one step rebuilds (every row at once): scratch for this call only.
-        return self._tables[0], (*dense_scratch(m, self.grid.width, self._far), *self._tables[1][3:])
+        return self._tables
 
     def _grow_rows(self, width: int, blocks: int) -> None:
         """Widen the compact rows' pool to `width` entries (and an eighth: widths grow seldom, and every
@@ -209,9 +216,10 @@ class FittedModel:
         more = min(max(blocks, 2 * have_blocks), self.grid.size) - have_blocks if blocks > have_blocks else 0
         wider = width + width // 8 - have_width if width > have_width else 0
         pad = ((0, more), (0, 0), (0, wider))
-        self.row_idx, self.row_p, self.row_off = (
-            np.pad(r, pad) for r in (self.row_idx, self.row_p, self.row_off)
-        )
+        # One at a time, so that each old array is freed before the next is copied.
+        self.row_idx = np.pad(self.row_idx, pad)
+        self.row_p = np.pad(self.row_p, pad)
+        self.row_off = np.pad(self.row_off, pad)
 
     def mdp(self) -> PlannerModel:
         """The arrays the planner reads (see `planner.py`), kept until one of them grows."""
@@ -233,12 +241,13 @@ class FittedModel:
         nb_ = self.source.neighbours(at, a, self.cfg.max_source_instances)
         self.guard_log.fetched += int(nb_.valid.sum())
         nb_ = self._guarded(at, nb_, count=True)
-        k = nb_.valid.shape[1]
+        k, valid = nb_.valid.shape[1], nb_.valid
         states = self.task.scale(nb_.states)
-        self.src_state[a, need, :k] = states
-        self.src_delta[a, need, :k] = self.task.scale(nb_.next_states) - states
-        self.src_reward[a, need, :k] = nb_.rewards
-        self.src_term[a, need, :k] = nb_.terminated
+        delta = self.task.scale(nb_.next_states) - states
+        idx = np.zeros(valid.shape, dtype=np.int32)
+        idx[valid] = self.src_pool.add(states[valid], delta[valid], nb_.rewards[valid], nb_.terminated[valid])
+        self.src_idx[a, need, :k] = idx
+        self._source_arrays = (self.src_cnt, self.src_idx, *self.src_pool.arrays(), self.src_round)
         self.src_round[a] = nb_.round_size
         # Padded arrays: valid entries come first (in the source's order), so the count is the number valid.
         self.src_cnt[a, need] = nb_.valid.sum(axis=1)

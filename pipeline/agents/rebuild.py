@@ -51,9 +51,10 @@ def update_rows(phase, a, m, inst, raw, lists_t, own_t, src_t, model_t, scratch_
     (`own_instances.store_instance`; `claim` made room).
 
     lists_t: (slot, idx, dist, cnt, wsum, reach2, used), idx and dist action a's pool, the others
-    by action; own_t: action a's `ActionInstances.arrays()`; src_t: (src_cnt, state, delta, reward,
-    term, round) by action; model_t: (grid, stats by action, `CompactRows`, `Influence`, (rev_code,
-    rev_p, rev_n)) as tuples, grid = (states, coords, points, strides, neighbours, center);
+    by action; own_t: action a's `ActionInstances.arrays()`; src_t: (src_cnt, src_idx, state, delta,
+    reward, term, round), src_cnt, src_idx and round by action, the others the pool of source
+    instances that src_idx points into; model_t: (grid, stats by action, `CompactRows`, `Influence`,
+    (rev_code, rev_p, rev_n)) as tuples, grid = (states, coords, points, strides, neighbours, center);
     scratch_t: (P, far_idx, far_p, xs, changed, replan), at least `m` rows; params: (b^2,
     min_fraction, min_weight, threshold, max_source_instances, has_source).
 
@@ -83,10 +84,11 @@ def update_rows(phase, a, m, inst, raw, lists_t, own_t, src_t, model_t, scratch_
     stats = RowStats(stats_t[0][a], stats_t[1][a], stats_t[2][a], stats_t[3][a])
     if phase <= BUILD:
         own = InstanceArrays(own_t[0], own_t[1], own_t[2], own_t[3])
-        src = InstanceArrays(src_t[1][a], src_t[2][a], src_t[3][a], src_t[4][a])
+        src = InstanceArrays(src_t[2], src_t[3], src_t[4], src_t[5])
         grid = RowGrid(grid_t[0], grid_t[1], grid_t[2], grid_t[3])
-        row_params = RowParams(b2, threshold, max_src, src_t[5][a])
-        if build_rows(xs, grid, lists, own, src_t[0][a], src, row_params, dense, stats, replan) >= 0:
+        row_params = RowParams(b2, threshold, max_src, src_t[6][a])
+        src_cnt, src_idx = src_t[0][a], src_t[1][a]
+        if build_rows(xs, grid, lists, own, src_cnt, src_idx, src, row_params, dense, stats, replan) >= 0:
             return BUILD, m, 0, 0
     if phase <= FAR:
         need = farindex.add(xs, a, n_actions, far_idx, far_p, rev_code, rev_p, rev_n)

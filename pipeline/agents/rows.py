@@ -81,15 +81,22 @@ def _distance(g: np.ndarray, s: np.ndarray) -> float:
 
 @nb.njit(cache=True)
 def with_source(
-    g: np.ndarray, total: float, states: np.ndarray, n: int, b2: float, threshold: float, round_size: int
+    g: np.ndarray,
+    total: float,
+    states: np.ndarray,
+    pick: np.ndarray,
+    n: int,
+    b2: float,
+    threshold: float,
+    round_size: int,
 ) -> tuple[float, int]:
     """(total weight, source instances used) at the scaled state g (a grid point, or the state acting
-    asks at): own weight `total`, then the first of the n source `states`, whole rounds of
-    `round_size` at a time, until the threshold is met (none when own data already meet it)."""
+    asks at): own weight `total`, then the first of the n source states `states[pick[j]]`, whole rounds
+    of `round_size` at a time, until the threshold is met (none when own data already meet it)."""
     n_src = 0
     if total < threshold:
         for j in range(n):
-            total += weight(_distance(g, states[j]), b2)
+            total += weight(_distance(g, states[pick[j]]), b2)
             n_src = j + 1
             if total >= threshold and (n_src % round_size == 0 or n_src == n):
                 break
@@ -110,7 +117,7 @@ class RowGrid(NamedTuple):
 
 
 class InstanceArrays(NamedTuple):
-    """Scaled instances: one action's own (n, ...), or the source ones cached per point (N, S, ...)."""
+    """Scaled instances (n, ...): one action's own, or the model's pool of source instances."""
 
     state: np.ndarray
     delta: np.ndarray
@@ -162,6 +169,7 @@ def build_rows(
     lists: Lists,
     own: InstanceArrays,
     src_cnt: np.ndarray,
+    src_idx: np.ndarray,
     src: InstanceArrays,
     params: RowParams,
     out: Stencil,
@@ -171,7 +179,8 @@ def build_rows(
     """Recompute the rows of grid points `xs` for one action into `out` (entry t: `xs[t]`) and `stats`;
     return -1, or an x whose far list overflowed.
 
-    `src` holds the cached source instances per grid point, `src_cnt[x]` of them (0: none); they are
+    The source instances fetched for grid point x are `src_cnt[x]` (0: none) entries of the pool `src`,
+    rows `src_idx[x, :src_cnt[x]]` in the source's order (points share most of theirs); they are
     added `params.round_size` at a time. `replan[x]` is set where the row may have changed for planning
     (the caller clears it for xs before the first call, not before a repeated one).
     """
@@ -187,8 +196,8 @@ def build_rows(
         out.far_p[t, :] = 0.0
         was_known = stats.known[x]
         total, n_src = with_source(
-            g, lists.wsum[x], src.state[x], min(src_cnt[x], params.max_src), params.b2, params.threshold,
-            params.round_size,
+            g, lists.wsum[x], src.state, src_idx[x], min(src_cnt[x], params.max_src), params.b2,
+            params.threshold, params.round_size,
         )  # fmt: skip
         is_known = total >= params.threshold
         stats.known[x] = is_known
@@ -205,12 +214,12 @@ def build_rows(
         cnt, row = lists.cnt[x], lists.slot[x]
         for j in range(cnt + n_src):
             own_j = j < cnt
-            i = lists.idx[row, j] if own_j else j - cnt
-            delta = own.delta[i] if own_j else src.delta[x, i]
+            i = lists.idx[row, j] if own_j else src_idx[x, j - cnt]
+            delta = own.delta[i] if own_j else src.delta[i]
             # An own instance's distance is the list's (`insert_instance` computed it the same way).
-            p = weight(lists.dist[row, j] if own_j else _distance(g, src.state[x, i]), params.b2) / total
-            r += p * (own.reward[i] if own_j else src.reward[x, i])
-            if own.term[i] if own_j else src.term[x, i]:
+            p = weight(lists.dist[row, j] if own_j else _distance(g, src.state[i]), params.b2) / total
+            r += p * (own.reward[i] if own_j else src.reward[i])
+            if own.term[i] if own_j else src.term[i]:
                 stats.pterm[x] += p
                 continue
             for d in range(k):

@@ -66,8 +66,8 @@ def _used_sources(model: FittedModel, used: np.ndarray) -> tuple[np.ndarray, np.
     d = model.task.n_dims
     if model.source is None or not used.any():
         return np.zeros((0, d)), np.zeros(0, dtype=np.int64)
-    slots = np.arange(model.src_state.shape[2])
+    slots = np.arange(model.src_idx.shape[2])
     mask = slots[None, None, :] < used[:, :, None]
     actions = np.broadcast_to(np.arange(used.shape[0])[:, None, None], mask.shape)[mask]
-    rows = np.unique(np.column_stack([actions, model.src_state[mask]]), axis=0)
+    rows = np.unique(np.column_stack([actions, model.src_pool.state[model.src_idx[mask]]]), axis=0)
     return model.task.unscale(rows[:, 1:]), rows[:, 0].astype(np.int64)

@@ -16,7 +16,8 @@ Two rows compare with the original C++ code, which cannot run here: its
 figures are constants measured once on this machine (docs/reproduction.md),
 labelled so. `original` on mc2d-standard: mean CPU per step over 100
 episodes against its 0.334 ms. `original` on mc3d: the peak resident memory
-of a fresh process running a trial (`trial_memory`) against its 4.2 GB.
+of a fresh process running a trial (`trial_memory`) against its 4.2 GB, and
+the same trial with Figure 4a's source against it without, in the same run.
 """
 
 from __future__ import annotations
@@ -25,9 +26,11 @@ import json
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 import tracemalloc
 from dataclasses import dataclass
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -40,6 +43,7 @@ from pipeline.agents.fitted_rmax import FittedRMaxAgent
 from pipeline.bench.sarsa import sarsa_rows
 from pipeline.bench.table import BenchConfig, BenchRow, Spread, register_bench
 from pipeline.core.agent import Transition
+from pipeline.core.instances import InstanceSource
 
 
 @dataclass(frozen=True)
@@ -159,12 +163,18 @@ def _run(case: AgentCase, cfg: BenchConfig) -> list[BenchRow]:
     return rows
 
 
-def trial_memory(task: str, preset: str, episodes: int, seed: int) -> dict[str, float]:
-    """Run one trial in this process; its peak resident memory and tracemalloc peak (GiB), CPU seconds."""
+def trial_memory(task: str, preset: str, episodes: int, seed: int, sources: str = "") -> dict[str, float]:
+    """Run one trial in this process; its peak resident memory and tracemalloc peak (GiB), CPU seconds.
+
+    With `sources` (a folder), the trial is Figure 4a's TIMBREL (100 mc2d-standard episodes, recorded
+    there first if absent: `memory_source`), the source's index built in this process too.
+    """
     from pipeline.core.loop import run_trial
 
+    source = memory_source(seed, sources) if sources else None
     tracemalloc.start()
-    agent = make_agent("fitted-rmax", tasks.get_spec(task), seed, {"preset": preset})
+    options = {"preset": preset, **({"transfer_guard": "none"} if source is not None else {})}
+    agent = make_agent("fitted-rmax", tasks.get_spec(task), seed, options, source)
     start = time.process_time()
     steps = sum(r.steps for r in run_trial(tasks.make(task), agent, episodes, seed))
     cpu = time.process_time() - start
@@ -173,22 +183,47 @@ def trial_memory(task: str, preset: str, episodes: int, seed: int) -> dict[str, 
     return {"rss_gib": rss / 2**30, "traced_gib": traced / 2**30, "cpu_s": cpu, "steps": steps}
 
 
-def memory_row(cfg: BenchConfig) -> BenchRow:
-    """mc3d `original`: the peak memory of a fresh process running a trial, against the C++ code's."""
-    episodes = MEMORY_EPISODES
-    code = (
-        "import json; from pipeline.bench.agent import trial_memory; "
-        f"print(json.dumps(trial_memory('mc3d', 'original', {episodes}, {cfg.seed})))"
-    )
+def memory_source(seed: int, sources: str) -> InstanceSource | None:
+    """Figure 4a's source for mc3d (100 mc2d-standard episodes of `seed`), recorded into `sources`
+    unless it is there, and indexed as a trial indexes it."""
+    from pipeline.experiments.paper import FIG4A
+    from pipeline.experiments.sources import source_for
+    from pipeline.experiments.trials import TrialJob
+
+    cond = next(c for c in FIG4A.conditions if c.transfers)
+    return source_for(TrialJob(cond, 0, seed, Path(sources) / "trial", Path(sources)))
+
+
+def _child(code: str) -> dict[str, float]:
+    """Run `code` (which prints one JSON object last) in a fresh Python; its object."""
     done = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
-    got = json.loads(done.stdout.strip().splitlines()[-1])
+    return dict(json.loads(done.stdout.strip().splitlines()[-1]))
+
+
+def memory_rows(cfg: BenchConfig) -> list[BenchRow]:
+    """mc3d `original`: the peak memory of a fresh process running a trial, against the C++ code's;
+    then the same trial with a source (Figure 4a's TIMBREL), against the one without, in this run."""
+    episodes, seed = MEMORY_EPISODES, cfg.seed
+    run = "import json; from pipeline.bench.agent import trial_memory, memory_source; "
+    got = _child(run + f"print(json.dumps(trial_memory('mc3d', 'original', {episodes}, {seed})))")
     note = (
         f"goal <= 1 GiB; peak RSS of a process running {episodes} episodes ({got['steps']} steps, "
         f"{got['cpu_s']:.0f} s CPU); NumPy arrays (tracemalloc) {got['traced_gib']:.2f} GiB"
     )
-    return BenchRow(
-        "agent", "mc3d original peak memory", got["rss_gib"], CPP_PEAK_GIB, "GiB", CPP, False, note
+    rows = [
+        BenchRow("agent", "mc3d original peak memory", got["rss_gib"], CPP_PEAK_GIB, "GiB", CPP, False, note)
+    ]
+    with tempfile.TemporaryDirectory(prefix="timbrel-bench-") as tmp:
+        _child(run + f"memory_source({seed}, {tmp!r}); print('{{}}')")  # recorded in a process of its own
+        measure = f"trial_memory('mc3d', 'original', {episodes}, {seed}, {tmp!r})"
+        src = _child(run + f"print(json.dumps({measure}))")
+    note = (
+        f"goal <= 1 GiB; the same trial with Figure 4a's 100-episode mc2d-standard source "
+        f"({src['steps']} steps, {src['cpu_s']:.0f} s CPU); NumPy arrays {src['traced_gib']:.2f} GiB"
     )
+    rows.append(BenchRow("agent", "mc3d original peak memory, with a source", src["rss_gib"], got["rss_gib"],
+                         "GiB", "no source, this run", False, note))  # fmt: skip
+    return rows
 
 
 def _act_query_row(cfg: BenchConfig) -> BenchRow:
@@ -238,4 +273,4 @@ def bench_agent(cfg: BenchConfig) -> list[BenchRow]:
     for case in CASES:
         if case.in_quick or not cfg.quick:
             rows.extend(_run(case, cfg))
-    return [*rows, *([] if cfg.quick else [memory_row(cfg)]), *sarsa_rows(cfg)]
+    return [*rows, *([] if cfg.quick else memory_rows(cfg)), *sarsa_rows(cfg)]

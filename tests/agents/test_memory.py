@@ -48,7 +48,8 @@ def test_the_estimate_bounds_a_model_whose_source_reaches_every_grid_point() -> 
     assert isinstance(agent, FittedRMaxAgent)
     model = agent.model
     pools = [a for name in ("lst_idx", "lst_dist") for a in getattr(model, name)]
-    real = allocated(agent, model, model.grid) + sum(a.nbytes for a in pools) - model.grid.offsets.nbytes
+    real = allocated(agent, model, model.grid, model.src_pool) + sum(a.nbytes for a in pools)
+    real -= model.grid.offsets.nbytes
     cfg = agent.cfg
     estimate = model_bytes(SPEC, cfg, with_source=True) - grid_temporary_bytes(SPEC, cfg)
     assert 0 < real <= estimate, (estimate, real)

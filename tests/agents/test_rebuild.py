@@ -7,9 +7,13 @@ points near the wall get several successors beyond their stencil.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
+import pytest
 
 from pipeline import tasks
+from pipeline.agents import model
 from pipeline.agents.model import FittedModel
 from pipeline.agents.rebuild import dense_scratch
 from pipeline.agents.rmax_config import FittedRMaxConfig
@@ -96,3 +100,24 @@ def test_rows_that_become_unknown_in_an_overflowing_rebuild_are_cleared() -> Non
     _add_wall_hits(own_only)
     assert own_only.known[0].any() and not own_only.known[0].all()
     _assert_same_tables(with_source, own_only)
+
+
+def test_a_source_filling_every_row_at_once_gives_the_rows_of_a_model_with_room(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A source's first fill rebuilds every row, growing the pools as it goes: the rows must be those
+    of a model allocated whole. (Such a call once resumed with fresh scratch after a pool grew and
+    compacted zeroed rows: rows known from the source, with no successors.)"""
+    cfg = dataclasses.replace(CFG, min_weight=0.01)  # an instance reaches a few points: pools pay
+    whole = FittedModel(SPEC, cfg, StubSource(w=0.3))
+    monkeypatch.setattr(model, "DENSE_BYTES", 0)
+    grown = FittedModel(SPEC, cfg, StubSource(w=0.3))
+    assert grown._reach < grown.grid.size
+    assert grown.known.all()
+    mass = np.array([sum(p) for _, p, _ in _rows_in_use(grown)]).reshape(grown.row_n.shape)
+    assert np.allclose(mass + grown.pself + grown.pterm.T, 1.0)  # every row a distribution
+    for name in TABLES[1:]:  # row_slot: where each row sits differs
+        assert np.array_equal(getattr(grown, name), getattr(whole, name)), name
+    assert _rows_in_use(grown) == _rows_in_use(whole)
+    assert np.array_equal(_influence_by_state(grown), _influence_by_state(whole))
+    assert _far_index(grown) == _far_index(whole)
