@@ -50,13 +50,13 @@ def no_exit_states(mdp: PlannerModel, policy: np.ndarray, exit_mass: float = 1e-
     while head < tail:
         y = queue[head]
         head += 1
-        m, b = inf_n[y], mdp.inf_slot[y]
+        m, b, r = inf_n[y], mdp.inf_slot[y], mdp.rev_slot[y]
         for e in range(m + rev_n[y]):
             if e < m:
                 x = inf_x[b, e]
                 allowed = policy[x] == -2 or (policy[x] >= 0 and inf_p[b, e, policy[x]] > 0.0)
             else:
-                code = rev_code[y, e - m]
+                code = rev_code[r, e - m]
                 x = code // n_actions
                 allowed = policy[x] == -2 or policy[x] == code % n_actions
             if allowed and not reach[x]:

@@ -32,7 +32,7 @@ def model_bytes(task: TaskSpec, cfg: FittedRMaxConfig, with_source: bool) -> int
     )  # fmt: skip
     per_point = (
         16 * d + 8 * width  # the grid's index, states and neighbours
-        + 32 + 32 + 8 + width * (8 * na + 10) + 8 + 16 + 8 + 1  # rev_*, inf_*, dirty, _changed, _replan
+        + 8 + 32 + 32 + 8 + width * (8 * na + 10) + 8 + 16 + 8 + 1  # rev.*, inf_*, dirty, _changed, _replan
         + 8 + 8 * na  # the agent's V and C
     )  # fmt: skip
     return n * (na * per_pair + per_point) + grid_temporary_bytes(task, cfg)

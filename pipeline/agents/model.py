@@ -24,6 +24,7 @@ from pipeline.agents.acting import NO_SOURCE, q_all, q_one
 from pipeline.agents.averager import nearest_first, reach_bound
 from pipeline.agents.base import check_memory
 from pipeline.agents.compact import empty_influence, grow_influence
+from pipeline.agents.farindex import empty_far_index, grow_far_index
 from pipeline.agents.grid import StateGrid
 from pipeline.agents.guard import Guard, GuardLog, drop_goal_contradictions, guard_of
 from pipeline.agents.memory import model_bytes
@@ -68,9 +69,7 @@ class FittedModel:
         self.wsum = np.zeros((na, n))
         self.reach2 = np.full((na, n), np.inf)
         self._far = 1 << task.n_dims  # far entries a dense row being rebuilt can hold; grows on demand
-        self.rev_code = np.zeros((n, 4), dtype=np.int64)
-        self.rev_p = np.zeros((n, 4))
-        self.rev_n = np.zeros(n, dtype=np.int64)
+        self.rev = empty_far_index(n)  # far predecessors by target, blocks where a target has any
         self.pterm = np.zeros((na, n))
         self.rew = np.zeros((na, n))
         self.known = np.zeros((na, n), dtype=np.bool_)
@@ -189,9 +188,7 @@ class FittedModel:
             self._far *= 2
             self._dense = dense_scratch(self._dense[0].shape[0], self.grid.width, self._far)
         elif phase == rebuild.FAR:
-            grow = max(u, 2 * self.rev_code.shape[1]) - self.rev_code.shape[1]
-            self.rev_code = np.pad(self.rev_code, ((0, 0), (0, grow)))
-            self.rev_p = np.pad(self.rev_p, ((0, 0), (0, grow)))
+            self.rev = grow_far_index(self.rev, u, v)
         elif phase == rebuild.COMPACT:
             self._grow_rows(u, v)
         elif phase == rebuild.INFLUENCE:
@@ -205,7 +202,7 @@ class FittedModel:
             stats = (self.pterm, self.rew, self.known, self.nsrc)
             rows = (self.row_slot, self.row_idx, self.row_p, self.row_off, self.row_used, self.row_n,
                     self.pself, self.qrew, self.qknown)  # fmt: skip
-            model = (self._grid, stats, rows, tuple(self.inf), (self.rev_code, self.rev_p, self.rev_n))
+            model = (self._grid, stats, rows, tuple(self.inf), tuple(self.rev))
             self._tables = model, (*self._dense, self._changed, self._out, self._replan)
         return self._tables
 
@@ -226,7 +223,7 @@ class FittedModel:
         if self._mdp is None:
             self._mdp = PlannerModel(
                 self.row_slot, self.row_idx, self.row_p, self.row_n, self.pself, self.qrew, self.qknown,
-                self.inf.slot, self.inf.p, self.inf.x, self.inf.n, self.rev_code, self.rev_p, self.rev_n,
+                self.inf.slot, self.inf.p, self.inf.x, self.inf.n, *self.rev[:4],
             )  # fmt: skip
         return self._mdp
 

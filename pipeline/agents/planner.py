@@ -56,8 +56,10 @@ class PlannerModel(NamedTuple):
     """(M, W3) those predecessors."""
     inf_n: np.ndarray
     """(N,) predecessors listed."""
+    rev_slot: np.ndarray
+    """(N,) y's block of `rev_code` and `rev_p` (`farindex.FarIndex`; -1: none)."""
     rev_code: np.ndarray
-    """(N, F) far predecessors of y as `x * A + a` (`farindex.py`); `rev_p`: their probabilities."""
+    """(B, F) far predecessors of y as `x * A + a`; `rev_p`: their probabilities."""
     rev_p: np.ndarray
     rev_n: np.ndarray
     """(N,) far predecessors listed."""
@@ -204,16 +206,16 @@ def plan_worklist(
         V[x] = new
         if change == 0.0:
             continue
-        m, b = inf_n[x], mdp.inf_slot[x]
+        m, b, r = inf_n[x], mdp.inf_slot[x], mdp.rev_slot[x]
         for e in range(m + rev_n[x]):
             if e < m:
                 xp = inf_x[b, e]
                 for a in range(n_actions):
                     C[xp, a] += inf_p[b, e, a] * change
             else:
-                code = rev_code[x, e - m]
+                code = rev_code[r, e - m]
                 xp = code // n_actions
-                C[xp, code % n_actions] += rev_p[x, e - m] * change
+                C[xp, code % n_actions] += rev_p[r, e - m] * change
             if not inq[xp]:
                 gap = _residual_at(xp, V, C, mdp, v_max, floor)
                 if gap > theta:

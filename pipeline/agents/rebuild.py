@@ -54,13 +54,13 @@ def update_rows(phase, a, m, inst, raw, lists_t, own_t, src_t, model_t, scratch_
     by action; own_t: action a's `ActionInstances.arrays()`; src_t: (src_cnt, src_idx, state, delta,
     reward, term, round), src_cnt, src_idx and round by action, the others the pool of source
     instances that src_idx points into; model_t: (grid, stats by action, `CompactRows`, `Influence`,
-    (rev_code, rev_p, rev_n)) as tuples, grid = (states, coords, points, strides, neighbours, center);
+    `farindex.FarIndex`) as tuples, grid = (states, coords, points, strides, neighbours, center);
     scratch_t: (P, far_idx, far_p, xs, changed, replan), at least `m` rows; params: (b^2,
     min_fraction, min_weight, threshold, max_source_instances, has_source).
 
     The rows are xs[:m] (INSERT writes them). At DONE, u is how many of them changed for planning,
     listed in changed[:u]; a stop says what is short: FETCH (u, v unused), BUILD (the far list),
-    FAR (u: the far index capacity needed), COMPACT (u: width, v: blocks), INFLUENCE (u: entries).
+    FAR (u: the far index width needed, v: new blocks), COMPACT (u: width, v: blocks), INFLUENCE (u: entries).
     """
     slot, lst_idx, lst_dist, cnt, wsum, reach2, used = lists_t
     lists = Lists(slot[a], lst_idx, lst_dist, cnt[a], wsum[a], reach2[a], used[a : a + 1])
@@ -75,11 +75,11 @@ def update_rows(phase, a, m, inst, raw, lists_t, own_t, src_t, model_t, scratch_
         phase = START
     xs = xs_buf[:m]
     rows, inf = CompactRows(*rows_t), Influence(*inf_t)
-    rev_code, rev_p, rev_n = rev_t
+    far_index = farindex.FarIndex(*rev_t)
     n_actions = rows.row_n.shape[1]
     if phase <= START:
         replan[xs] = False
-        farindex.remove(xs, a, n_actions, rows, rev_code, rev_p, rev_n)
+        farindex.remove(xs, a, n_actions, rows, far_index)
     dense = Stencil(P, far_idx, far_p)
     stats = RowStats(stats_t[0][a], stats_t[1][a], stats_t[2][a], stats_t[3][a])
     if phase <= BUILD:
@@ -91,9 +91,9 @@ def update_rows(phase, a, m, inst, raw, lists_t, own_t, src_t, model_t, scratch_
         if build_rows(xs, grid, lists, own, src_cnt, src_idx, src, row_params, dense, stats, replan) >= 0:
             return BUILD, m, 0, 0
     if phase <= FAR:
-        need = farindex.add(xs, a, n_actions, far_idx, far_p, rev_code, rev_p, rev_n)
-        if need > 0:
-            return FAR, m, need, 0
+        width, blocks = farindex.add(xs, a, n_actions, far_idx, far_p, far_index)
+        if width > 0:
+            return FAR, m, width, blocks
     n_changed = _changed(xs, replan, changed)
     if phase <= COMPACT:
         update_influence(changed[:n_changed], a, rows, inf, True)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from pipeline.agents.compact import CompactRows, compact_rows, empty_influence, update_influence
+from pipeline.agents.farindex import empty_far_index
 from pipeline.agents.grid import StateGrid
 from pipeline.agents.jumps import no_exit_states, plan_with_jumps
 from pipeline.agents.planner import PlannerModel, bellman_residual, plan_worklist, value_iteration
@@ -60,10 +61,10 @@ def build_mdp(grid: StateGrid, P: np.ndarray, known: np.ndarray) -> PlannerModel
     inf = empty_influence(n, w, na, blocks=n)
     for a in range(na):
         update_influence(xs, a, rows, inf, False)
-    rev = (np.zeros((n, 1), dtype=np.int64), np.zeros((n, 1)), np.zeros(n, dtype=np.int64))
+    rev = empty_far_index(n)  # no far entries
     return PlannerModel(
         rows.row_slot, rows.row_idx, rows.row_p, rows.row_n, rows.pself, rows.qrew, rows.qknown,
-        inf.slot, inf.p, inf.x, inf.n, *rev,
+        inf.slot, inf.p, inf.x, inf.n, rev.slot, rev.code, rev.p, rev.n,
     )  # fmt: skip
 
 

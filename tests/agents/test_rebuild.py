@@ -66,7 +66,8 @@ def _rows_in_use(m: FittedModel) -> list[tuple[list[int], list[float], list[int]
 
 
 def _far_index(m: FittedModel) -> list[list[tuple[int, float]]]:
-    return [sorted(zip(m.rev_code[y, : m.rev_n[y]], m.rev_p[y, : m.rev_n[y]], strict=True))
+    r = m.rev
+    return [sorted(zip(r.code[r.slot[y], : r.n[y]], r.p[r.slot[y], : r.n[y]], strict=True)) if r.n[y] else []
             for y in range(m.grid.size)]  # fmt: skip
 
 
