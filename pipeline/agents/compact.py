@@ -25,22 +25,28 @@ from pipeline.agents.rows import RowStats, Stencil
 
 
 class CompactRows(NamedTuple):
-    """Every action's rows laid out by state, so that a backup of x reads one contiguous block.
+    """Every action's rows laid out by state, so that a backup of x reads one contiguous stretch.
 
-    The entries live in a pool allocated by state where rows have any: `row_slot[x]` is x's block,
-    -1 while every row of x is empty (unknown, or all its mass on x and the terminal).
+    The entries live in one heap: x's rows, action by action, fill an extent of it that x gets when
+    its rows first have entries and moves from (to the heap's end) when they outgrow it. Rows are
+    short and uneven (at the `original` preset 6 entries on average, a few near the walls 90): a block
+    per state as wide as the longest row was 94% padding.
     """
 
-    row_slot: np.ndarray
-    """(N,) x's block of the pool, -1: none yet."""
+    row_start: np.ndarray
+    """(N, A) where row (x, a)'s entries begin in the heap (`row_n[x, a]` of them)."""
+    ext: np.ndarray
+    """(N,) where x's extent begins, -1: none yet."""
+    ext_cap: np.ndarray
+    """(N,) its length (0: none)."""
     row_idx: np.ndarray
-    """(M, A, W) successors other than x (stencil, then far entries)."""
+    """(H,) int32 successors other than x (per row: stencil, then far entries)."""
     row_p: np.ndarray
-    """(M, A, W) their probabilities."""
+    """(H,) their probabilities."""
     row_off: np.ndarray
-    """(M, A, W) stencil offset of an entry, -1 for far entries."""
+    """(H,) int32 stencil offset of an entry, -1 for far entries."""
     used: np.ndarray
-    """(1,) pool blocks in use."""
+    """(1,) the heap's end: entries past it are free."""
     row_n: np.ndarray
     """(N, A) entries in use."""
     pself: np.ndarray
@@ -52,51 +58,101 @@ class CompactRows(NamedTuple):
 
 
 @nb.njit(cache=True)
+def extent_for(entries: int) -> int:
+    """The extent a state whose rows have `entries` entries in all gets: room for them to grow by half."""
+    return entries + entries // 2 + 2 if entries > 0 else 0
+
+
+@nb.njit(cache=True)
 def compact_rows(
     a: int, xs: np.ndarray, dense: Stencil, stats: RowStats, nbr: np.ndarray, center: int, rows: CompactRows
 ) -> tuple[int, int]:
     """Write the compact rows (x, a), x in xs, from action a's `dense` rows (entry t: `xs[t]`).
 
-    Returns (0, 0), or (the width needed, pool blocks needed) when the pool is too narrow or too small;
-    nothing is written then.
+    Returns (0, 0), or (the heap length needed, 1) when the heap is too short; nothing is written then.
     """
     P, far_idx, far_p = dense.P, dense.far_idx, dense.far_p
-    row_idx, row_p, row_off, row_n = rows.row_idx, rows.row_p, rows.row_off, rows.row_n
-    width = row_idx.shape[2]
-    most = 0
-    new = 0
-    for t in range(xs.shape[0]):
-        n = _entries(P[t], far_idx[t], center)
-        most = max(most, n)
-        new += n > 0 and rows.row_slot[xs[t]] < 0
-    if most > width or rows.used[0] + new > row_idx.shape[0]:
-        return most, rows.used[0] + new
+    row_n, n_actions = rows.row_n, rows.row_n.shape[1]
+    end = rows.used[0]
     for t in range(xs.shape[0]):
         x = xs[t]
-        s = rows.row_slot[x]
-        if s < 0 and _entries(P[t], far_idx[t], center) > 0:
-            s = rows.used[0]
-            rows.row_slot[x] = s
-            rows.used[0] = s + 1
-        n = 0
-        for o in range(P.shape[1]):
-            if o != center and P[t, o] != 0.0:
-                row_idx[s, a, n] = nbr[x, o]
-                row_p[s, a, n] = P[t, o]
-                row_off[s, a, n] = o
-                n += 1
-        for j in range(far_idx.shape[1]):
-            if far_idx[t, j] < 0:
-                break
-            row_idx[s, a, n] = far_idx[t, j]
-            row_p[s, a, n] = far_p[t, j]
-            row_off[s, a, n] = -1
-            n += 1
-        row_n[x, a] = n
+        total = _entries(P[t], far_idx[t], center) + row_n[x].sum() - row_n[x, a]
+        if total > rows.ext_cap[x]:
+            end += extent_for(total)
+    if end > rows.row_idx.shape[0]:
+        return end, 1
+    # x's rows are gathered here (the new row a between the others), then written to its extent.
+    width = n_actions * (P.shape[1] + far_idx.shape[1])
+    b_idx, b_p, b_off = np.empty(width, np.int32), np.empty(width), np.empty(width, np.int32)
+    for t in range(xs.shape[0]):
+        x = xs[t]
+        k = 0
+        for c in range(n_actions):
+            first = k
+            if c == a:
+                k = _dense_entries(P[t], far_idx[t], far_p[t], center, nbr[x], b_idx, b_p, b_off, k)
+            else:
+                st = rows.row_start[x, c]
+                for j in range(row_n[x, c]):
+                    b_idx[k], b_p[k], b_off[k] = (
+                        rows.row_idx[st + j],
+                        rows.row_p[st + j],
+                        rows.row_off[st + j],
+                    )
+                    k += 1
+            rows.row_start[x, c] = first  # relative until the extent is known
+        if k > rows.ext_cap[x]:
+            rows.ext[x] = rows.used[0]
+            rows.ext_cap[x] = extent_for(k)
+            rows.used[0] += rows.ext_cap[x]
+        s = max(rows.ext[x], 0)
+        rows.row_idx[s : s + k], rows.row_p[s : s + k], rows.row_off[s : s + k] = (
+            b_idx[:k],
+            b_p[:k],
+            b_off[:k],
+        )
+        for c in range(n_actions):
+            row_n[x, c] = (rows.row_start[x, c + 1] if c + 1 < n_actions else k) - rows.row_start[x, c]
+        for c in range(n_actions):
+            rows.row_start[x, c] += s
         rows.pself[x, a] = P[t, center]
         rows.qrew[x, a] = stats.rew[x]
         rows.qknown[x, a] = stats.known[x]
     return 0, 0
+
+
+@nb.njit(cache=True)
+def _dense_entries(P, far_idx, far_p, center, nbr, b_idx, b_p, b_off, k) -> int:
+    """Append one dense row's compact entries (stencil offsets but x's, then far) at k; the new end."""
+    for o in range(P.shape[0]):
+        if o != center and P[o] != 0.0:
+            b_idx[k], b_p[k], b_off[k] = nbr[o], P[o], o
+            k += 1
+    for j in range(far_idx.shape[0]):
+        if far_idx[j] < 0:
+            break
+        b_idx[k], b_p[k], b_off[k] = far_idx[j], far_p[j], -1
+        k += 1
+    return k
+
+
+@nb.njit(cache=True)
+def repack(rows: CompactRows, row_idx: np.ndarray, row_p: np.ndarray, row_off: np.ndarray) -> int:
+    """Copy every state's extent, in state order, into the new heap arrays, dropping the stretches
+    extents moved away from; update the positions; return the new end. The rows are unchanged."""
+    end = 0
+    for x in range(rows.ext.shape[0]):
+        if rows.ext[x] < 0:
+            continue
+        old, cap = rows.ext[x], rows.ext_cap[x]
+        row_idx[end : end + cap] = rows.row_idx[old : old + cap]
+        row_p[end : end + cap] = rows.row_p[old : old + cap]
+        row_off[end : end + cap] = rows.row_off[old : old + cap]
+        for c in range(rows.row_n.shape[1]):
+            rows.row_start[x, c] += end - old
+        rows.ext[x] = end
+        end += cap
+    return end
 
 
 @nb.njit(cache=True)
@@ -145,12 +201,12 @@ def update_influence(xs, a, rows: CompactRows, inf: Influence, clear: bool) -> N
     """
     n_states, dirty = inf.n.shape[0], inf.dirty
     for x in xs:
-        s = rows.row_slot[x]
+        s = rows.row_start[x, a]
         for j in range(rows.row_n[x, a]):
-            o = rows.row_off[s, a, j]
+            o = rows.row_off[s + j]
             if o < 0:
                 continue
-            y = rows.row_idx[s, a, j]
+            y = rows.row_idx[s + j]
             b = inf.slot[y]
             k = inf.pos[b, o] if b >= 0 else -1
             if clear:
@@ -168,7 +224,7 @@ def update_influence(xs, a, rows: CompactRows, inf: Influence, clear: bool) -> N
             if k < 0:
                 k = _insert(inf, b, inf.n[y], x, o)
                 inf.n[y] += 1
-            inf.p[b, k, a] = rows.row_p[s, a, j]
+            inf.p[b, k, a] = rows.row_p[s + j]
 
 
 @nb.njit(cache=True)

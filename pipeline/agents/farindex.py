@@ -60,12 +60,12 @@ def remove(xs: np.ndarray, a: int, n_actions: int, rows, index) -> None:
     """Drop the entries of rows (x, a), x in xs, from the index (rows: `compact.CompactRows`)."""
     for x in xs:
         code = x * n_actions + a
-        s = rows.row_slot[x]
+        s = rows.row_start[x, a]
         first = rows.row_n[x, a]
-        while first > 0 and rows.row_off[s, a, first - 1] < 0:  # far entries come last, in their order
+        while first > 0 and rows.row_off[s + first - 1] < 0:  # far entries come last, in their order
             first -= 1
         for j in range(first, rows.row_n[x, a]):
-            t = rows.row_idx[s, a, j]
+            t = rows.row_idx[s + j]
             b = index.slot[t]
             for e in range(index.n[t]):
                 if index.code[b, e] == code:

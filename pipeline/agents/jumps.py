@@ -39,8 +39,9 @@ def no_exit_states(mdp: PlannerModel, policy: np.ndarray, exit_mass: float = 1e-
         for a in range(n_actions):
             if policy[x] == -2 or policy[x] == a:
                 mass = pself[x, a]
-                for j in range(row_n[x, a]):
-                    mass += row_p[mdp.row_slot[x], a, j]
+                s = mdp.row_start[x, a]
+                for j in range(s, s + row_n[x, a]):
+                    mass += row_p[j]
                 if not known[x, a] or 1.0 - mass > exit_mass:
                     reach[x] = True
         if reach[x]:
@@ -106,9 +107,9 @@ def policy_system(
             continue
         vals[k], rhs[x] = 1.0 - pself[x, a], rew[x, a]
         k += 1
-        s = mdp.row_slot[x]
-        for j in range(row_n[x, a]):
-            rows[k], cols[k], vals[k] = x, row_idx[s, a, j], -row_p[s, a, j]
+        s = mdp.row_start[x, a]
+        for j in range(s, s + row_n[x, a]):
+            rows[k], cols[k], vals[k] = x, row_idx[j], -row_p[j]
             k += 1
     return rows, cols, vals, rhs
 

@@ -27,11 +27,12 @@ def model_bytes(task: TaskSpec, cfg: FittedRMaxConfig, with_source: bool) -> int
     per_pair = (
         12 * k + 8 * 3 + 8 * width + 16 * far  # lst_idx (int32)/dist, cnt, wsum, reach2, P, far_idx/p
         + 8 * 2 + 1 + 8  # pterm, rew, known, nsrc
-        + 16 * rows + 8 + 8 * 2 + 8 * 2 + 1  # row_idx/p/off, row_n, pself, qrew, qknown
+        + 16 * rows + 8 + 8 + 8 * 2 + 8 * 2 + 1  # row heap entries, row_start, row_n, pself, qrew, qknown
         + 8 + s * (4 + 16 * d + 9)  # src_cnt, src_idx, and at worst a pool entry per slot
     )  # fmt: skip
     per_point = (
         16 * d + 8 * width  # the grid's index, states and neighbours
+        + 16  # row_ext, row_cap
         + 8 + 32 + 32 + 8 + width * (8 * na + 10) + 8 + 16 + 8 + 1  # rev.*, inf_*, dirty, _changed, _replan
         + 8 + 8 * na  # the agent's V and C
     )  # fmt: skip

@@ -23,7 +23,7 @@ from pipeline.agents import rebuild
 from pipeline.agents.acting import NO_SOURCE, q_all, q_one
 from pipeline.agents.averager import nearest_first, reach_bound
 from pipeline.agents.base import check_memory
-from pipeline.agents.compact import empty_influence, grow_influence
+from pipeline.agents.compact import CompactRows, empty_influence, grow_influence, repack
 from pipeline.agents.farindex import empty_far_index, grow_far_index
 from pipeline.agents.grid import StateGrid
 from pipeline.agents.guard import Guard, GuardLog, drop_goal_contradictions, guard_of
@@ -75,13 +75,15 @@ class FittedModel:
         self.known = np.zeros((na, n), dtype=np.bool_)
         self.nsrc = np.zeros((na, n), dtype=np.int64)
         self.inf = empty_influence(n, self.grid.width, na)  # allocated where rows lead, grown on demand
-        # Compact rows (`compact.CompactRows`): a pool of blocks by state where rows have entries, its
-        # number of blocks and their width grown on demand.
-        self.row_slot = np.full(n, -1, dtype=np.int64)
+        # Compact rows (`compact.CompactRows`): one heap, an extent of it per state whose rows have
+        # entries, grown (and repacked) on demand.
+        self.row_start = np.zeros((n, na), dtype=np.int64)
+        self.row_ext = np.full(n, -1, dtype=np.int64)
+        self.row_cap = np.zeros(n, dtype=np.int64)
         self.row_used = np.zeros(1, dtype=np.int64)
-        self.row_idx: np.ndarray = np.zeros((0, na, 2 << task.n_dims), dtype=np.int32)
-        self.row_p: np.ndarray = np.zeros((0, na, 2 << task.n_dims))
-        self.row_off: np.ndarray = np.zeros((0, na, 2 << task.n_dims), dtype=np.int32)
+        self.row_idx: np.ndarray = np.zeros(0, dtype=np.int32)
+        self.row_p: np.ndarray = np.zeros(0)
+        self.row_off: np.ndarray = np.zeros(0, dtype=np.int32)
         self.row_n = np.zeros((n, na), dtype=np.int64)
         self.pself = np.zeros((n, na))
         self.qrew = np.zeros((n, na))
@@ -117,8 +119,7 @@ class FittedModel:
         for a in range(self.task.n_actions):
             self._reserve_lists(a, n)
         self.lst_slot[:], self.lst_used[:] = np.arange(n), n
-        self._grow_rows(self.row_idx.shape[2], n)
-        self.row_slot[:], self.row_used[0] = np.arange(n), n
+        self._grow_rows(n * self.task.n_actions * (2 << self.task.n_dims))
         self.inf = grow_influence(self.inf, n)
         self.inf.slot[:], self.inf.used[0] = np.arange(n), n
 
@@ -190,7 +191,7 @@ class FittedModel:
         elif phase == rebuild.FAR:
             self.rev = grow_far_index(self.rev, u, v)
         elif phase == rebuild.COMPACT:
-            self._grow_rows(u, v)
+            self._grow_rows(u)
         elif phase == rebuild.INFLUENCE:
             have, used = self.inf.p.shape[0], int(self.inf.used[0])
             free = min(u, self.grid.size - used)
@@ -200,29 +201,29 @@ class FittedModel:
         """The model's tables and the scratch of one step's rows, as `rebuild.update_rows` takes them."""
         if self._tables is None:
             stats = (self.pterm, self.rew, self.known, self.nsrc)
-            rows = (self.row_slot, self.row_idx, self.row_p, self.row_off, self.row_used, self.row_n,
-                    self.pself, self.qrew, self.qknown)  # fmt: skip
+            rows = self._tables_rows()
             model = (self._grid, stats, rows, tuple(self.inf), tuple(self.rev))
             self._tables = model, (*self._dense, self._changed, self._out, self._replan)
         return self._tables
 
-    def _grow_rows(self, width: int, blocks: int) -> None:
-        """Widen the compact rows' pool to `width` entries (and an eighth: widths grow seldom, and every
-        block pays for the width) and lengthen it to `blocks` (at least doubling)."""
-        have_blocks, have_width = self.row_idx.shape[0], self.row_idx.shape[2]
-        more = min(max(blocks, 2 * have_blocks), self.grid.size) - have_blocks if blocks > have_blocks else 0
-        wider = width + width // 8 - have_width if width > have_width else 0
-        pad = ((0, more), (0, 0), (0, wider))
-        # One at a time, so that each old array is freed before the next is copied.
-        self.row_idx = np.pad(self.row_idx, pad)
-        self.row_p = np.pad(self.row_p, pad)
-        self.row_off = np.pad(self.row_off, pad)
+    def _grow_rows(self, end: int) -> None:
+        """Make the rows' heap at least `end` entries long (at least double what is in use), repacking
+        it: extents in state order (neighbours close in memory), without the stretches left behind."""
+        live = int(self.row_cap.sum())
+        size = max(2 * (live + end - int(self.row_used[0])), end - int(self.row_used[0]) + live, 64)
+        arrays = np.zeros(size, np.int32), np.zeros(size), np.zeros(size, np.int32)
+        self.row_used[0] = repack(CompactRows(*self._tables_rows()), *arrays)
+        self.row_idx, self.row_p, self.row_off = arrays
+
+    def _tables_rows(self) -> tuple[np.ndarray, ...]:
+        return (self.row_start, self.row_ext, self.row_cap, self.row_idx, self.row_p, self.row_off,
+                self.row_used, self.row_n, self.pself, self.qrew, self.qknown)  # fmt: skip
 
     def mdp(self) -> PlannerModel:
         """The arrays the planner reads (see `planner.py`), kept until one of them grows."""
         if self._mdp is None:
             self._mdp = PlannerModel(
-                self.row_slot, self.row_idx, self.row_p, self.row_n, self.pself, self.qrew, self.qknown,
+                self.row_start, self.row_idx, self.row_p, self.row_n, self.pself, self.qrew, self.qknown,
                 self.inf.slot, self.inf.p, self.inf.x, self.inf.n, *self.rev[:4],
             )  # fmt: skip
         return self._mdp

@@ -34,8 +34,8 @@ import numpy as np
 class PlannerModel(NamedTuple):
     """The arrays the planner reads, named as `FittedModel` names them."""
 
-    row_slot: np.ndarray
-    """(N,) x's block of `row_idx` and `row_p` (-1: every row of x is empty)."""
+    row_start: np.ndarray
+    """(N, A) where row (x, a) begins in `row_idx` and `row_p` (`compact.CompactRows`)."""
     row_idx: np.ndarray
     """(M, A, W) successors of row (x, a) other than x: stencil and far entries."""
     row_p: np.ndarray
@@ -70,9 +70,9 @@ def _q_parts(x: int, a: int, V: np.ndarray, mdp: PlannerModel) -> tuple[float, f
     """(c, p_self) of row (x, a): Q = c + p_self * V(x)."""
     row_idx, row_p, row_n = mdp.row_idx, mdp.row_p, mdp.row_n
     c = mdp.qrew[x, a]
-    s = mdp.row_slot[x]
-    for j in range(row_n[x, a]):
-        c += row_p[s, a, j] * V[row_idx[s, a, j]]
+    s = mdp.row_start[x, a]
+    for j in range(s, s + row_n[x, a]):
+        c += row_p[j] * V[row_idx[j]]
     return c, mdp.pself[x, a]
 
 

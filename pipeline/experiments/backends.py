@@ -167,6 +167,11 @@ def _result(future: Future[TrialOutcome], job: TrialJob) -> TrialOutcome:
             f"{job.key}: its worker process was killed (by the system when out of memory, or by a signal); "
             f"finished trials are kept: rerun the command to resume, with fewer --workers if memory ran out"
         ) from None
+    except MemoryError as exc:  # an allocation refused (a memory limit, `ulimit -v`) inside the worker
+        raise ChildProcessError(
+            f"{job.key}: out of memory in its worker ({exc}); finished trials are kept: rerun the command "
+            f"to resume, with fewer --workers or a higher memory limit"
+        ) from None
 
 
 def _stop_workers(pool: ProcessPoolExecutor) -> None:

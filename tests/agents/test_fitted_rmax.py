@@ -74,11 +74,11 @@ def _packed_influence(m: FittedModel) -> tuple[np.ndarray, ...]:
     n, width, na = m.grid.size, m.grid.width, m.task.n_actions
     rinfl = np.zeros((n, width, na))
     for x in range(n):
-        s = m.row_slot[x]
         for a in range(na):
-            for j in range(m.row_n[x, a]):
-                if m.row_off[s, a, j] >= 0:
-                    rinfl[m.row_idx[s, a, j], m.row_off[s, a, j], a] = m.row_p[s, a, j]
+            s = m.row_start[x, a]
+            for j in range(s, s + m.row_n[x, a]):
+                if m.row_off[j] >= 0:
+                    rinfl[m.row_idx[j], m.row_off[j], a] = m.row_p[j]
     inf = empty_influence(n, width, na, blocks=n)
     for y in range(n):
         offsets = np.flatnonzero(rinfl[y].max(axis=1))
@@ -139,7 +139,7 @@ def test_incremental_model_and_planning_equal_the_naive_rebuild() -> None:
     _steps(agent, 2, seed=1)
     assert agent.residual() <= 1e-7
     m = agent.model
-    names = ("row_slot", "row_idx", "row_p", "row_off", "row_n", "pself", "qrew", "qknown")
+    names = ("row_start", "row_idx", "row_p", "row_off", "row_n", "pself", "qrew", "qknown")
     before = {k: getattr(m, k).copy() for k in (*names, "pterm", "rew", "known", "cnt", "wsum", "lst_slot")}
     V_incremental = agent.V.copy()
     V_scratch = agent.plan_from_scratch(theta=1e-9)

@@ -48,9 +48,11 @@ def build_mdp(grid: StateGrid, P: np.ndarray, known: np.ndarray) -> PlannerModel
     """The planner's arrays for stencil rows P (actions, states, 3^k), reward -1 where known, 0 else."""
     na, n, w = P.shape
     rew = np.where(known, -1.0, 0.0)
+    heap = n * na * 4
     rows = CompactRows(
-        np.full(n, -1, dtype=np.int64), np.zeros((n, na, 4), dtype=np.int32), np.zeros((n, na, 4)),
-        np.zeros((n, na, 4), dtype=np.int32), np.zeros(1, dtype=np.int64), np.zeros((n, na), dtype=np.int64),
+        np.zeros((n, na), dtype=np.int64), np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=np.int64),
+        np.zeros(heap, dtype=np.int32), np.zeros(heap), np.zeros(heap, dtype=np.int32),
+        np.zeros(1, dtype=np.int64), np.zeros((n, na), dtype=np.int64),
         np.zeros((n, na)), np.zeros((n, na)), np.zeros((n, na), dtype=np.bool_),
     )  # fmt: skip
     xs = np.arange(n, dtype=np.int64)
@@ -63,7 +65,7 @@ def build_mdp(grid: StateGrid, P: np.ndarray, known: np.ndarray) -> PlannerModel
         update_influence(xs, a, rows, inf, False)
     rev = empty_far_index(n)  # no far entries
     return PlannerModel(
-        rows.row_slot, rows.row_idx, rows.row_p, rows.row_n, rows.pself, rows.qrew, rows.qknown,
+        rows.row_start, rows.row_idx, rows.row_p, rows.row_n, rows.pself, rows.qrew, rows.qknown,
         inf.slot, inf.p, inf.x, inf.n, rev.slot, rev.code, rev.p, rev.n,
     )  # fmt: skip
 

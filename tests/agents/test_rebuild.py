@@ -23,7 +23,8 @@ SPEC = tasks.get_spec("mc2d-standard")
 CFG = FittedRMaxConfig(position_points=9, velocity_points=9, breadth=0.15, threshold=1.0)
 WALL_HITS = [(-1.19, v) for v in (-0.05, -0.04, -0.03, -0.02)] * 2
 """Just right of the left wall, moving left: the next state is at the wall with velocity 0."""
-TABLES = ("row_slot", "row_n", "pself", "qrew", "qknown", "known", "nsrc", "pterm", "rew", "cnt", "wsum")
+TABLES = ("row_n", "pself", "qrew", "qknown", "known", "nsrc", "pterm", "rew", "cnt", "wsum")
+"""Tables equal whatever the layout (where each row sits in the heap: compared by content, `_rows_in_use`)."""
 
 
 def _narrow(m: FittedModel) -> FittedModel:
@@ -58,10 +59,9 @@ def _rows_in_use(m: FittedModel) -> list[tuple[list[int], list[float], list[int]
     """Every compact row's entries in use (successor, probability, offset), by (x, a)."""
     out = []
     for x in range(m.grid.size):
-        s = m.row_slot[x]
         for a in range(m.task.n_actions):
-            n = m.row_n[x, a]
-            out.append((list(m.row_idx[s, a, :n]), list(m.row_p[s, a, :n]), list(m.row_off[s, a, :n])))
+            s, n = m.row_start[x, a], m.row_n[x, a]
+            out.append((list(m.row_idx[s : s + n]), list(m.row_p[s : s + n]), list(m.row_off[s : s + n])))
     return out
 
 
@@ -83,7 +83,8 @@ def test_a_far_list_overflow_widens_the_lists_and_gives_the_tables_of_enough_roo
     narrow, roomy = _narrow(FittedModel(SPEC, CFG)), FittedModel(SPEC, CFG)
     changed_narrow, changed_roomy = _add_wall_hits(narrow), _add_wall_hits(roomy)
     assert narrow._far > 1  # it overflowed and grew
-    assert max(np.sum(narrow.row_off[:, 0] == -1, axis=1)) > 1  # rows with several far entries
+    far = [sum(o < 0 for o in off) for _, _, off in _rows_in_use(narrow)]
+    assert max(far) > 1  # rows with several far entries
     for got, want in zip(changed_narrow, changed_roomy, strict=True):
         assert np.array_equal(got, want)
     _assert_same_tables(narrow, roomy)
@@ -117,7 +118,7 @@ def test_a_source_filling_every_row_at_once_gives_the_rows_of_a_model_with_room(
     assert grown.known.all()
     mass = np.array([sum(p) for _, p, _ in _rows_in_use(grown)]).reshape(grown.row_n.shape)
     assert np.allclose(mass + grown.pself + grown.pterm.T, 1.0)  # every row a distribution
-    for name in TABLES[1:]:  # row_slot: where each row sits differs
+    for name in TABLES:
         assert np.array_equal(getattr(grown, name), getattr(whole, name)), name
     assert _rows_in_use(grown) == _rows_in_use(whole)
     assert np.array_equal(_influence_by_state(grown), _influence_by_state(whole))

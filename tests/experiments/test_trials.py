@@ -293,7 +293,16 @@ def test_the_papers_figures_run_without_the_guard_and_keep_their_committed_trial
     assert len(guarded) == 3 and all(c.fingerprint()["guard"] == "on" for c in guarded)
 
 
-def test_a_worker_killed_under_a_trial_is_a_one_line_error_naming_it(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("failure", "start"),
+    [
+        ("killed", "its worker process was killed"),  # by the kernel's OOM killer, or kill -9
+        ("refused", "out of memory in its worker (Unable to allocate"),  # a limit refused an allocation
+    ],
+)
+def test_a_worker_killed_or_out_of_memory_is_a_one_line_error_naming_the_trial(
+    tmp_path: Path, failure: str, start: str
+) -> None:
     from concurrent.futures import Future
     from concurrent.futures.process import BrokenProcessPool
 
@@ -302,9 +311,14 @@ def test_a_worker_killed_under_a_trial_is_a_one_line_error_naming_it(tmp_path: P
 
     job = TrialJob(TINY.conditions[0], 3, 3, tmp_path / "random", tmp_path / "sources")
     future: Future[object] = Future()
-    future.set_exception(BrokenProcessPool("A process in the process pool was terminated abruptly"))
+    if failure == "killed":
+        future.set_exception(BrokenProcessPool("A process in the process pool was terminated abruptly"))
+    else:
+        future.set_exception(
+            MemoryError("Unable to allocate 262. MiB for an array with shape (79808, 5, 86)")
+        )
     with pytest.raises(ChildProcessError) as caught:
         _result(future, job)  # type: ignore[arg-type]
     line = error_line(caught.value)
-    assert line.startswith(f"{job.key}: its worker process was killed") and "rerun the command" in line
+    assert line.startswith(f"{job.key}: {start}") and "rerun the command" in line
     assert isinstance(caught.value, OSError)  # the CLI's "machine's state" errors: exit 2, no traceback
