@@ -38,6 +38,9 @@ from pipeline.tasks.spec import TaskSpec
 
 DENSE_BYTES = 64 * 2**20
 """Grids whose nearest-first lists alone would take at most this much are allocated whole at once."""
+FETCH_ROWS = 4096
+"""Rows whose source instances are asked for in one query: the answer's arrays (20 instances a row) and
+their copies stay tens of MiB where a first fill of every row at once took hundreds."""
 
 
 class FittedModel:
@@ -235,7 +238,13 @@ class FittedModel:
         if len(need) == 0 or self.cfg.max_source_instances == 0:
             self.src_cnt[a, need] = 0
             return
-        at = self.task.unscale(self.grid.states[need])
+        for start in range(0, len(need), FETCH_ROWS):  # the answers' arrays for a few rows at a time
+            self._fetch_rows(a, need[start : start + FETCH_ROWS])
+        self._source_arrays = (self.src_cnt, self.src_idx, *self.src_pool.arrays(), self.src_round)
+
+    def _fetch_rows(self, a: int, xs: np.ndarray) -> None:
+        assert self.source is not None
+        at = self.task.unscale(self.grid.states[xs])
         nb_ = self.source.neighbours(at, a, self.cfg.max_source_instances)
         self.guard_log.fetched += int(nb_.valid.sum())
         nb_ = self._guarded(at, nb_, count=True)
@@ -244,11 +253,10 @@ class FittedModel:
         delta = self.task.scale(nb_.next_states) - states
         idx = np.zeros(valid.shape, dtype=np.int32)
         idx[valid] = self.src_pool.add(states[valid], delta[valid], nb_.rewards[valid], nb_.terminated[valid])
-        self.src_idx[a, need, :k] = idx
-        self._source_arrays = (self.src_cnt, self.src_idx, *self.src_pool.arrays(), self.src_round)
+        self.src_idx[a, xs, :k] = idx
         self.src_round[a] = nb_.round_size
         # Padded arrays: valid entries come first (in the source's order), so the count is the number valid.
-        self.src_cnt[a, need] = nb_.valid.sum(axis=1)
+        self.src_cnt[a, xs] = valid.sum(axis=1)
 
     def _guarded(self, at: np.ndarray, nb_: Neighbours, count: bool = False) -> Neighbours:
         """The source's answer for the raw states `at` as the guard lets it through (`guard.py`)."""

@@ -51,10 +51,28 @@ def test_the_pool_returns_where_each_instance_went() -> None:
         reward[25:], term[25:] = reward[:25], term[:25]
         batches.append((pool.add(state, delta, reward, term), state, delta, reward, term))
     assert pool.n == 75  # each batch's 25 repeated instances stored once
+    again = pool.add(*batches[1][1:])
+    assert pool.n == 75 and np.array_equal(again, batches[1][0])  # found again, not stored twice
     for idx, state, delta, reward, term in batches:
         assert idx.dtype == np.int32
         assert np.array_equal(pool.state[idx], state) and np.array_equal(pool.delta[idx], delta)
         assert np.array_equal(pool.reward[idx], reward) and np.array_equal(pool.term[idx], term)
+
+
+def test_the_pool_finds_stored_instances_exactly_when_hashes_collide(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(source_pool, "_MIX", np.uint64(0))  # the hash is then the last column alone
+    pool, rng = SourcePool(1), np.random.default_rng(3)
+    term = np.zeros(30, dtype=np.bool_)  # the last column: every instance has the same hash
+    first = pool.add(rng.normal(size=(30, 1)), rng.normal(size=(30, 1)), rng.normal(size=30), term)
+    state, delta, reward = rng.normal(size=(30, 1)), rng.normal(size=(30, 1)), rng.normal(size=30)
+    state[:10], delta[:10], reward[:10] = (
+        pool.state[first[:10]],
+        pool.delta[first[:10]],
+        pool.reward[first[:10]],
+    )
+    second = pool.add(state, delta, reward, term)
+    assert np.array_equal(pool.state[second], state) and np.array_equal(pool.reward[second], reward)
+    assert pool.n <= 60
 
 
 def test_rows_index_the_instances_the_source_gave() -> None:
