@@ -134,7 +134,9 @@ def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         description="Print a table of our speed next to a baseline measured in the same run, with the ratio.",
     )
     p.add_argument(
-        "names", nargs="*", help="benchmarks to run (default: all): store, agent, transfer, replay, cli"
+        "names",
+        nargs="*",
+        help="benchmarks to run (default: all): store, agent, memory, transfer, replay, cli",
     )
     p.add_argument("--quick", action="store_true", help="tiny sizes (a smoke run, numbers not meaningful)")
     p.add_argument(

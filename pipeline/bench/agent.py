@@ -15,9 +15,10 @@ and running its first episode.
 Two rows compare with the original C++ code, which cannot run here: its
 figures are constants measured once on this machine (docs/reproduction.md),
 labelled so. `original` on mc2d-standard: mean CPU per step over 100
-episodes against its 0.334 ms. `original` on mc3d: the peak resident memory
-of a fresh process running a trial (`trial_memory`) against its 4.2 GB, and
-the same trial with Figure 4a's source against it without, in the same run.
+episodes against its 0.334 ms. `timbrel bench memory`, `original` on mc3d:
+the peak resident memory of a fresh process running a trial
+(`trial_memory`) against its 4.2 GB, and the same trial with Figure 4a's
+source against it without, in the same run.
 """
 
 from __future__ import annotations
@@ -211,7 +212,7 @@ def memory_rows(cfg: BenchConfig) -> list[BenchRow]:
         f"{got['cpu_s']:.0f} s CPU); NumPy arrays (tracemalloc) {got['traced_gib']:.2f} GiB"
     )
     rows = [
-        BenchRow("agent", "mc3d original peak memory", got["rss_gib"], CPP_PEAK_GIB, "GiB", CPP, False, note)
+        BenchRow("memory", "mc3d original peak memory", got["rss_gib"], CPP_PEAK_GIB, "GiB", CPP, False, note)
     ]
     with tempfile.TemporaryDirectory(prefix="timbrel-bench-") as tmp:
         _child(run + f"memory_source({seed}, {tmp!r}); print('{{}}')")  # recorded in a process of its own
@@ -221,7 +222,7 @@ def memory_rows(cfg: BenchConfig) -> list[BenchRow]:
         f"goal <= 1 GiB; the same trial with Figure 4a's 100-episode mc2d-standard source "
         f"({src['steps']} steps, {src['cpu_s']:.0f} s CPU); NumPy arrays {src['traced_gib']:.2f} GiB"
     )
-    rows.append(BenchRow("agent", "mc3d original peak memory, with a source", src["rss_gib"], got["rss_gib"],
+    rows.append(BenchRow("memory", "mc3d original peak memory, with a source", src["rss_gib"], got["rss_gib"],
                          "GiB", "no source, this run", False, note))  # fmt: skip
     return rows
 
@@ -273,4 +274,11 @@ def bench_agent(cfg: BenchConfig) -> list[BenchRow]:
     for case in CASES:
         if case.in_quick or not cfg.quick:
             rows.extend(_run(case, cfg))
-    return [*rows, *([] if cfg.quick else memory_rows(cfg)), *sarsa_rows(cfg)]
+    return [*rows, *sarsa_rows(cfg)]
+
+
+@register_bench("memory")
+def bench_memory(cfg: BenchConfig) -> list[BenchRow]:
+    """Peak memory of mc3d `original` trials, without and with a source (none with `--quick`: the
+    17^4 grid and the source's recording take minutes)."""
+    return [] if cfg.quick else memory_rows(cfg)

@@ -345,10 +345,15 @@ def run_trial_job(job: TrialJob, report: Callable[[int], None] = lambda n: None)
     first = len(ckpt.columns["episode"])
     table = _Table(job, report, ckpt.columns)
     table.checkpoint = lambda: _save_checkpoint(job, ckpt, started, table)
-    if first:
-        report(first)
-    for episode in range(first, job.condition.episodes):
-        run_episode(ckpt.env, ckpt.agent, episode, [table], seed=job.seed if episode == 0 else None)
-    table.flush()
+    try:
+        if first:
+            report(first)
+        for episode in range(first, job.condition.episodes):
+            run_episode(ckpt.env, ckpt.agent, episode, [table], seed=job.seed if episode == 0 else None)
+        table.flush()
+    finally:
+        # The closure and the table refer to each other: left so, the agent (GiBs at the `original`
+        # preset) lived on until a cyclic collection, and a worker held six trials' models at once.
+        table.checkpoint = lambda: None
     wall = ckpt.wall_seconds + time.perf_counter() - started
     return TrialOutcome(table.columns, wall, ckpt.agent.params())

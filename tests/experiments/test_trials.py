@@ -322,3 +322,29 @@ def test_a_worker_killed_or_out_of_memory_is_a_one_line_error_naming_the_trial(
     line = error_line(caught.value)
     assert line.startswith(f"{job.key}: {start}") and "rerun the command" in line
     assert isinstance(caught.value, OSError)  # the CLI's "machine's state" errors: exit 2, no traceback
+
+
+def test_a_finished_trial_frees_its_agent_without_waiting_for_the_cyclic_collector(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A worker runs trial after trial: an agent kept alive by a reference cycle (the checkpoint's
+    closure and the table) stayed until a cyclic collection, and workers held several trials' models."""
+    import gc
+    import weakref
+
+    agents: list[weakref.ref[object]] = []
+    start = trials_module._start
+
+    def spy(job: TrialJob) -> Any:
+        ckpt = start(job)
+        agents.append(weakref.ref(ckpt.agent))
+        return ckpt
+
+    monkeypatch.setattr(trials_module, "_start", spy)
+    gc.disable()
+    try:
+        outcome = run_trial_job(TrialJob(TINY.conditions[0], 0, 0, tmp_path / "random", tmp_path / "sources"))
+        del outcome
+        assert agents and agents[0]() is None
+    finally:
+        gc.enable()
