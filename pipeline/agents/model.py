@@ -115,14 +115,14 @@ class FittedModel:
                 self._rebuild(a, np.arange(n, dtype=np.int64))
 
     def _allocate_all(self) -> None:
-        """Every grid point's lists, rows and predecessor lists at once, block x for point x: where one
+        """Every grid point's lists and predecessor lists at once, block x for point x: where one
         instance reaches every point (no `min_weight`) or the grid is small, pools save nothing, and the
-        grid's own order keeps neighbours close in memory for the planner."""
+        grid's own order keeps neighbours close in memory for the planner. (The rows' heap grows on
+        demand and is repacked in state order as it grows.)"""
         n = self.grid.size
         for a in range(self.task.n_actions):
             self._reserve_lists(a, n)
         self.lst_slot[:], self.lst_used[:] = np.arange(n), n
-        self._grow_rows(n * self.task.n_actions * (2 << self.task.n_dims))
         self.inf = grow_influence(self.inf, n)
         self.inf.slot[:], self.inf.used[0] = np.arange(n), n
 
