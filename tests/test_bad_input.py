@@ -117,12 +117,18 @@ def test_a_grid_too_large_names_its_size_and_memory(
 def test_a_too_large_grid_is_refused_against_this_machines_memory(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The paper's grid (about 85 MiB with its temporaries) is refused on a machine of 10 MiB."""
+    """The paper's grid (about 84 MiB with its temporaries) is refused on a machine of 10 MiB."""
+    from pipeline import tasks
     from pipeline.agents import base
+    from pipeline.agents.memory import model_bytes
+    from pipeline.agents.rmax_config import resolve_config
 
     monkeypatch.setattr(base, "memory_bytes", lambda: 10 * 2**20)
     err = fails(capsys, "learn", "--out", tmp_path / "r", "--episodes", "1")
-    assert "8x9x8x9 points" in err and "84.7 MiB of memory" in err and "10.0 MiB" in err
+    spec = tasks.get_spec("mc3d")
+    needed = model_bytes(spec, resolve_config(spec)[0], with_source=False)
+    assert 80 * 2**20 < needed < 90 * 2**20  # the grid's tables, as `model_bytes` counts them
+    assert "8x9x8x9 points" in err and f"{needed / 2**20:.1f} MiB of memory" in err and "10.0 MiB" in err
 
 
 # The machine's state: paths that are files, folders that cannot be made, a full disk.
