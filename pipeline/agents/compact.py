@@ -1,4 +1,4 @@
-"""Compact rows for the planner, and the reverse stencil influence.
+"""Compact rows for the planner (the reverse stencil influence is `influence.py`).
 
 `rows.build_rows` fills a dense 3^k stencil per row; most of it is zero (a
 row of `mc3d` has about 21 non-zero entries of 81). The planner reads compact
@@ -6,12 +6,6 @@ lists instead: per (a, x) the successors other than x itself (stencil and
 far entries together), their probabilities, and the self-probability apart,
 so that a backup can solve the self-loop exactly.
 
-When V(y) changes, the planner pushes the change to y's predecessors: the
-states x = y - o of the stencil whose rows give y some probability. Per y
-they are kept as a short list (`inf_n[y]` entries, about 31 of 81 offsets on
-`mc3d`): the predecessor `inf_x[y, k]`, its offset `inf_o[y, k]` and
-`inf_p[y, k, a] = P(y | x, a)`, sorted by offset. A backup reads one short
-contiguous block instead of the whole dense stencil (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -167,122 +161,3 @@ def _entries(P: np.ndarray, far_idx: np.ndarray, center: int) -> int:
             break
         n += 1
     return n
-
-
-class Influence(NamedTuple):
-    """Every state's stencil predecessors, allocated by state where it has any (as the rows are)."""
-
-    slot: np.ndarray
-    """(N,) y's block of the pool, -1 while y has no predecessor."""
-    p: np.ndarray
-    """(M, 3^k, A) P(y | x, a) of y's k-th predecessor x."""
-    x: np.ndarray
-    """(M, 3^k) int32 that predecessor."""
-    o: np.ndarray
-    """(M, 3^k) int32 its stencil offset (the list is sorted by it)."""
-    pos: np.ndarray
-    """(M, 3^k) int16 where offset o sits in y's list, -1: not in it."""
-    n: np.ndarray
-    """(N,) predecessors listed."""
-    used: np.ndarray
-    """(1,) pool blocks in use."""
-    dirty: np.ndarray
-    """(1 + 2N,) states whose lists may hold all-zero entries: a count, flags, the states."""
-
-
-@nb.njit(cache=True)
-def update_influence(xs, a, rows: CompactRows, inf: Influence, clear: bool) -> None:
-    """Write (or, with `clear`, zero) P(y | x, a) in y's predecessor list for the stencil entries of (x, a).
-
-    Called with `clear` on the old compact rows before they are rewritten, then on the new ones, so
-    only the entries that were or become non-zero are touched. A new predecessor is inserted in offset
-    order (a y listed for the first time takes a pool block: the caller leaves enough free); clearing
-    only zeroes, and marks y `dirty` for `prune_influence`.
-    """
-    n_states, dirty = inf.n.shape[0], inf.dirty
-    for x in xs:
-        s = rows.row_start[x, a]
-        for j in range(rows.row_n[x, a]):
-            o = rows.row_off[s + j]
-            if o < 0:
-                continue
-            y = rows.row_idx[s + j]
-            b = inf.slot[y]
-            k = inf.pos[b, o] if b >= 0 else -1
-            if clear:
-                if k >= 0:
-                    inf.p[b, k, a] = 0.0
-                    if not dirty[1 + y]:
-                        dirty[1 + y] = 1
-                        dirty[1 + n_states + dirty[0]] = y
-                        dirty[0] += 1
-                continue
-            if b < 0:
-                b = inf.used[0]
-                inf.slot[y] = b
-                inf.used[0] = b + 1
-            if k < 0:
-                k = _insert(inf, b, inf.n[y], x, o)
-                inf.n[y] += 1
-            inf.p[b, k, a] = rows.row_p[s + j]
-
-
-@nb.njit(cache=True)
-def _insert(inf: Influence, b: int, n: int, x: int, o: int) -> int:
-    """Insert predecessor x at offset o into the n-entry list in block b, in offset order; its index."""
-    k = n
-    while k > 0 and inf.o[b, k - 1] > o:
-        inf.p[b, k] = inf.p[b, k - 1]
-        inf.x[b, k], inf.o[b, k] = inf.x[b, k - 1], inf.o[b, k - 1]
-        inf.pos[b, inf.o[b, k]] = k
-        k -= 1
-    inf.p[b, k] = 0.0
-    inf.x[b, k], inf.o[b, k] = x, o
-    inf.pos[b, o] = k
-    return k
-
-
-@nb.njit(cache=True)
-def prune_influence(inf: Influence) -> None:
-    """Drop the predecessors whose every action went to zero from the lists of the `dirty` states."""
-    n_states, n_actions, dirty = inf.n.shape[0], inf.p.shape[2], inf.dirty
-    for i in range(dirty[0]):
-        y = dirty[1 + n_states + i]
-        dirty[1 + y] = 0
-        b = inf.slot[y]
-        kept = 0
-        for k in range(inf.n[y]):
-            empty = True
-            for c in range(n_actions):
-                empty &= inf.p[b, k, c] == 0.0
-            if empty:
-                inf.pos[b, inf.o[b, k]] = -1
-                continue
-            if kept != k:
-                inf.p[b, kept] = inf.p[b, k]
-                inf.x[b, kept], inf.o[b, kept] = inf.x[b, k], inf.o[b, k]
-                inf.pos[b, inf.o[b, kept]] = kept
-            kept += 1
-        inf.n[y] = kept
-    dirty[0] = 0
-
-
-def empty_influence(n: int, width: int, n_actions: int, blocks: int = 0) -> Influence:
-    """Empty predecessor lists of n states, with a pool of `blocks` blocks (`grow_influence` adds more)."""
-    return grow_influence(
-        Influence(
-            np.full(n, -1, dtype=np.int64), np.zeros((0, width, n_actions)), np.zeros((0, width), np.int32),
-            np.zeros((0, width), np.int32), np.zeros((0, width), np.int16), np.zeros(n, dtype=np.int64),
-            np.zeros(1, dtype=np.int64), np.zeros(1 + 2 * n, dtype=np.int64),
-        ),
-        blocks,
-    )  # fmt: skip
-
-
-def grow_influence(inf: Influence, blocks: int) -> Influence:
-    """The same lists with `blocks` more pool blocks."""
-    more = ((0, blocks), (0, 0))
-    return inf._replace(
-        p=np.pad(inf.p, (*more, (0, 0))), x=np.pad(inf.x, more), o=np.pad(inf.o, more),
-        pos=np.pad(inf.pos, more, constant_values=-1),
-    )  # fmt: skip

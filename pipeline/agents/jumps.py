@@ -54,8 +54,8 @@ def no_exit_states(mdp: PlannerModel, policy: np.ndarray, exit_mass: float = 1e-
         m, b, r = inf_n[y], mdp.inf_slot[y], mdp.rev_slot[y]
         for e in range(m + rev_n[y]):
             if e < m:
-                x = inf_x[b, e]
-                allowed = policy[x] == -2 or (policy[x] >= 0 and inf_p[b, e, policy[x]] > 0.0)
+                x = inf_x[b + e]
+                allowed = policy[x] == -2 or (policy[x] >= 0 and inf_p[b + e, policy[x]] > 0.0)
             else:
                 code = rev_code[r, e - m]
                 x = code // n_actions

@@ -23,10 +23,11 @@ from pipeline.agents import rebuild
 from pipeline.agents.acting import NO_SOURCE, q_all, q_one
 from pipeline.agents.averager import nearest_first, reach_bound
 from pipeline.agents.base import check_memory
-from pipeline.agents.compact import CompactRows, empty_influence, grow_influence, repack
+from pipeline.agents.compact import CompactRows, repack
 from pipeline.agents.farindex import empty_far_index, grow_far_index
 from pipeline.agents.grid import StateGrid
 from pipeline.agents.guard import Guard, GuardLog, drop_goal_contradictions, guard_of
+from pipeline.agents.influence import empty_influence, grow_influence
 from pipeline.agents.memory import model_bytes
 from pipeline.agents.own_instances import ActionInstances
 from pipeline.agents.planner import PlannerModel
@@ -115,16 +116,14 @@ class FittedModel:
                 self._rebuild(a, np.arange(n, dtype=np.int64))
 
     def _allocate_all(self) -> None:
-        """Every grid point's lists and predecessor lists at once, block x for point x: where one
-        instance reaches every point (no `min_weight`) or the grid is small, pools save nothing, and the
-        grid's own order keeps neighbours close in memory for the planner. (The rows' heap grows on
-        demand and is repacked in state order as it grows.)"""
+        """Every grid point's nearest-first lists at once, block x for point x: where one instance
+        reaches every point (no `min_weight`) or the grid is small, pools save nothing, and the grid's
+        own order keeps neighbours close in memory. (The heaps of the rows and the predecessor lists
+        grow on demand, repacked in state order as they grow.)"""
         n = self.grid.size
         for a in range(self.task.n_actions):
             self._reserve_lists(a, n)
         self.lst_slot[:], self.lst_used[:] = np.arange(n), n
-        self.inf = grow_influence(self.inf, n)
-        self.inf.slot[:], self.inf.used[0] = np.arange(n), n
 
     # --- learning ------------------------------------------------------------
     def add(
@@ -196,9 +195,7 @@ class FittedModel:
         elif phase == rebuild.COMPACT:
             self._grow_rows(u)
         elif phase == rebuild.INFLUENCE:
-            have, used = self.inf.p.shape[0], int(self.inf.used[0])
-            free = min(u, self.grid.size - used)
-            self.inf = grow_influence(self.inf, min(max(used + free, 2 * have), self.grid.size) - have)
+            self.inf = grow_influence(self.inf, u)
 
     def _arrays(self) -> tuple[tuple, tuple]:
         """The model's tables and the scratch of one step's rows, as `rebuild.update_rows` takes them."""

@@ -49,11 +49,11 @@ class PlannerModel(NamedTuple):
     qknown: np.ndarray
     """(N, A) bool: (x, a) is known (else worth V_max)."""
     inf_slot: np.ndarray
-    """(N,) y's block of `inf_p` and `inf_x` (-1: y has no stencil predecessor)."""
+    """(N,) where y's list begins in `inf_p` and `inf_x` (`influence.Influence`; -1: none)."""
     inf_p: np.ndarray
-    """(M, W3, A) P(y | x, a) of y's stencil predecessors x (`compact.Influence`)."""
+    """(H, A) P(y | x, a) of y's stencil predecessors x, y's k-th at inf_slot[y] + k."""
     inf_x: np.ndarray
-    """(M, W3) those predecessors."""
+    """(H,) those predecessors."""
     inf_n: np.ndarray
     """(N,) predecessors listed."""
     rev_slot: np.ndarray
@@ -209,9 +209,9 @@ def plan_worklist(
         m, b, r = inf_n[x], mdp.inf_slot[x], mdp.rev_slot[x]
         for e in range(m + rev_n[x]):
             if e < m:
-                xp = inf_x[b, e]
+                xp = inf_x[b + e]
                 for a in range(n_actions):
-                    C[xp, a] += inf_p[b, e, a] * change
+                    C[xp, a] += inf_p[b + e, a] * change
             else:
                 code = rev_code[r, e - m]
                 xp = code // n_actions

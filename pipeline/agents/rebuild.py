@@ -22,7 +22,8 @@ import numpy as np
 
 from pipeline.agents import farindex
 from pipeline.agents.averager import Lists, insert_instance
-from pipeline.agents.compact import CompactRows, Influence, compact_rows, prune_influence, update_influence
+from pipeline.agents.compact import CompactRows, compact_rows
+from pipeline.agents.influence import Influence, influence_room, prune_influence, update_influence
 from pipeline.agents.own_instances import store_instance
 from pipeline.agents.rows import InstanceArrays, RowGrid, RowParams, RowStats, Stencil, build_rows
 
@@ -60,7 +61,8 @@ def update_rows(phase, a, m, inst, raw, lists_t, own_t, src_t, model_t, scratch_
 
     The rows are xs[:m] (INSERT writes them). At DONE, u is how many of them changed for planning,
     listed in changed[:u]; a stop says what is short: FETCH (u, v unused), BUILD (the far list),
-    FAR (u: the far index width needed, v: new blocks), COMPACT (u: width, v: blocks), INFLUENCE (u: entries).
+    FAR (u: the far index width needed, v: new blocks), COMPACT (u: the rows' heap end needed), INFLUENCE
+    (u: the predecessor heap's end needed).
     """
     slot, lst_idx, lst_dist, cnt, wsum, reach2, used = lists_t
     lists = Lists(slot[a], lst_idx, lst_dist, cnt[a], wsum[a], reach2[a], used[a : a + 1])
@@ -100,9 +102,9 @@ def update_rows(phase, a, m, inst, raw, lists_t, own_t, src_t, model_t, scratch_
         width, blocks = compact_rows(a, xs, dense, stats, grid_t[4], grid_t[5], rows)
         if width != 0 or blocks != 0:
             return COMPACT, m, width, blocks
-    entries = _influence_room(changed[:n_changed], a, rows, inf)
-    if entries > 0:
-        return INFLUENCE, m, entries, 0
+    end = influence_room(changed[:n_changed], a, rows, inf)
+    if end > 0:
+        return INFLUENCE, m, end, 0
     update_influence(changed[:n_changed], a, rows, inf, False)
     prune_influence(inf)
     return DONE, m, n_changed, 0
@@ -126,18 +128,6 @@ def _changed(xs, replan, out) -> int:
             out[n] = x
             n += 1
     return n
-
-
-@nb.njit(cache=True)
-def _influence_room(changed, a, rows, inf) -> int:
-    """0 if the predecessor lists' pool has room for the entries of rows (x, a), x in changed, else
-    how many entries they have (the model then makes room for that many states not listed yet)."""
-    entries = 0
-    for x in changed:
-        entries += rows.row_n[x, a]
-    have, in_use = inf.p.shape[0], inf.used[0]
-    free = min(entries, inf.n.shape[0] - in_use)
-    return entries if have - in_use < free else 0
 
 
 def dense_scratch(rows: int, width: int, far: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

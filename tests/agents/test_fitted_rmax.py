@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
 from pipeline import tasks
 from pipeline.agents import AGENTS, make_agent
-from pipeline.agents.compact import empty_influence
 from pipeline.agents.fitted_rmax import FittedRMaxAgent
 from pipeline.agents.model import FittedModel
 from pipeline.agents.rmax_config import PRESETS, FittedRMaxConfig, resolve_config
@@ -79,14 +80,15 @@ def _packed_influence(m: FittedModel) -> tuple[np.ndarray, ...]:
             for j in range(s, s + m.row_n[x, a]):
                 if m.row_off[j] >= 0:
                     rinfl[m.row_idx[j], m.row_off[j], a] = m.row_p[j]
-    inf = empty_influence(n, width, na, blocks=n)
+    p, pred, o = np.zeros((n, width, na)), np.zeros((n, width), np.int32), np.zeros((n, width), np.int32)
+    count, pos = np.zeros(n, np.int64), np.full((n, width), -1, np.int16)
     for y in range(n):
         offsets = np.flatnonzero(rinfl[y].max(axis=1))
         k = len(offsets)
-        inf.p[y, :k], inf.o[y, :k], inf.n[y] = rinfl[y, offsets], offsets, k
-        inf.x[y, :k] = m.grid.neighbours[y, width - 1 - offsets]
-        inf.pos[y, offsets] = np.arange(k)
-    return inf.p, inf.x, inf.o, inf.n, inf.pos
+        p[y, :k], o[y, :k], count[y] = rinfl[y, offsets], offsets, k
+        pred[y, :k] = m.grid.neighbours[y, width - 1 - offsets]
+        pos[y, offsets] = np.arange(k)
+    return p, pred, o, count, pos
 
 
 @pytest.mark.parametrize("task", ["mc2d-standard", "mc3d"])
@@ -97,13 +99,17 @@ def test_the_predecessor_lists_match_the_rows_after_many_row_changes(task: str) 
     want_p, want_x, want_o, want_n, want_pos = _packed_influence(m)
     assert np.array_equal(m.inf.n, want_n) and want_n.max() > 1
     listed = m.inf.slot >= 0
-    assert not want_n[~listed].any() and listed.sum() == m.inf.used[0]  # lists only where needed
+    assert not want_n[~listed].any()  # lists only where needed
+    assert m.inf.cap[listed].sum() <= m.inf.used[0] <= m.inf.x.shape[0]
+    assert np.array_equal(m.inf.pos, want_pos)
     for y in np.flatnonzero(listed):
         b, k = m.inf.slot[y], want_n[y]
-        assert np.array_equal(m.inf.pos[b], want_pos[y]), y
-        assert np.array_equal(m.inf.o[b, :k], want_o[y, :k]), y
-        assert np.array_equal(m.inf.x[b, :k], want_x[y, :k]), y
-        assert np.array_equal(m.inf.p[b, :k], want_p[y, :k]), y
+        assert k <= m.inf.cap[y]
+        assert np.array_equal(m.inf.o[b : b + k], want_o[y, :k]), y
+        assert np.array_equal(m.inf.x[b : b + k], want_x[y, :k]), y
+        assert np.array_equal(m.inf.p[b : b + k], want_p[y, :k]), y
+    extents = sorted((m.inf.slot[y], m.inf.slot[y] + m.inf.cap[y]) for y in np.flatnonzero(listed))
+    assert all(b0 >= a1 for (_, a1), (b0, _) in itertools.pairwise(extents))  # no two overlap
 
 
 @pytest.mark.parametrize("task", ["mc2d-standard", "mc3d"])

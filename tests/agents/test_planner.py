@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.agents.compact import CompactRows, compact_rows, empty_influence, update_influence
+from pipeline.agents.compact import CompactRows, compact_rows
 from pipeline.agents.farindex import empty_far_index
 from pipeline.agents.grid import StateGrid
+from pipeline.agents.influence import empty_influence, update_influence
 from pipeline.agents.jumps import no_exit_states, plan_with_jumps
 from pipeline.agents.planner import PlannerModel, bellman_residual, plan_worklist, value_iteration
 from pipeline.agents.rows import RowStats, Stencil
@@ -60,7 +61,7 @@ def build_mdp(grid: StateGrid, P: np.ndarray, known: np.ndarray) -> PlannerModel
         dense = Stencil(P[a], np.full((n, 1), -1, dtype=np.int64), np.zeros((n, 1)))
         stats = RowStats(np.zeros(n), rew[a], known[a], np.zeros(n, dtype=np.int64))
         assert compact_rows(a, xs, dense, stats, grid.neighbours, grid.center, rows) == (0, 0)
-    inf = empty_influence(n, w, na, blocks=n)
+    inf = empty_influence(n, w, na, entries=2 * n * w)  # room for every list to move once
     for a in range(na):
         update_influence(xs, a, rows, inf, False)
     rev = empty_far_index(n)  # no far entries

@@ -49,9 +49,9 @@ def _influence_by_state(m: FittedModel) -> np.ndarray:
     out = np.zeros((m.grid.size, m.grid.width, m.task.n_actions))
     for y in np.flatnonzero(m.inf.slot >= 0):
         b = m.inf.slot[y]
-        for k in range(m.inf.n[y]):
-            p = m.inf.p[b, k]
-            out[y, m.inf.o[b, k]] = p if p.any() else -1.0
+        for k in range(b, b + m.inf.n[y]):
+            p = m.inf.p[k]
+            out[y, m.inf.o[k]] = p if p.any() else -1.0
     return out
 
 
