@@ -31,14 +31,17 @@ import numpy as np
 
 
 class Lists(NamedTuple):
-    """One action's nearest-first lists of the grid points, allocated where instances reach."""
+    """One action's nearest-first lists of the grid points, in extents of one heap where instances
+    reach (a list holds at most K; most hold far fewer: on `original`, 13 of 102 on average)."""
 
     slot: np.ndarray
-    """(N,) the row of x's list in `idx` and `dist`, -1 while no instance reaches x."""
+    """(N,) where x's list begins in `idx` and `dist`, -1 while no instance reaches x."""
+    cap: np.ndarray
+    """(N,) its extent's length (at most K); a list that outgrows it moves to the heap's end."""
     idx: np.ndarray
-    """(M, K) instance indices, nearest first (a pool of M lists)."""
+    """(H,) instance indices, nearest first."""
     dist: np.ndarray
-    """(M, K) their distances."""
+    """(H,) their distances."""
     cnt: np.ndarray
     """(N,) how many are included."""
     wsum: np.ndarray
@@ -46,7 +49,36 @@ class Lists(NamedTuple):
     reach2: np.ndarray
     """(N,) -b^2 ln(min_fraction * wsum): within this squared distance a new instance passes on weight."""
     used: np.ndarray
-    """(1,) pool rows in use."""
+    """(1,) the heap's end."""
+    k: int
+    """K: a list's capacity (`FittedRMaxConfig.max_included`)."""
+
+
+@nb.njit(cache=True)
+def _extent(entries: int, k: int) -> int:
+    """The extent a list of `entries` moves to: room for half as many again, at most K."""
+    return min(entries + entries // 2 + 2, k)
+
+
+def heap_room(k: int, points: int) -> int:
+    """Free heap entries that one instance reaching `points` grid points may need (each list moved)."""
+    return k * points
+
+
+@nb.njit(cache=True)
+def repack_lists(lists: Lists, idx: np.ndarray, dist: np.ndarray) -> int:
+    """Copy every list's included entries into the new heap arrays in state order, keeping each
+    extent's length; the new end. (Entries past `cnt` are always written before they are read.)"""
+    end = 0
+    for x in range(lists.slot.shape[0]):
+        old = lists.slot[x]
+        if old < 0:
+            continue
+        for j in range(lists.cnt[x]):
+            idx[end + j], dist[end + j] = lists.idx[old + j], lists.dist[old + j]
+        lists.slot[x] = end
+        end += lists.cap[x]
+    return end
 
 
 def reach_bound(points: np.ndarray, b2: float, min_weight: float) -> int:
@@ -79,6 +111,18 @@ def cutoff(dist: np.ndarray, count: int, b2: float, min_fraction: float) -> tupl
 
 
 @nb.njit(cache=True)
+def _move(lists: Lists, x: int, cap: int) -> int:
+    """Give x's list a new extent of `cap` entries at the heap's end (copying what it holds); its start."""
+    old, new = lists.slot[x], lists.used[0]
+    if old >= 0:
+        for j in range(lists.cnt[x]):
+            lists.idx[new + j], lists.dist[new + j] = lists.idx[old + j], lists.dist[old + j]
+    lists.slot[x], lists.cap[x] = new, cap
+    lists.used[0] = new + cap
+    return new
+
+
+@nb.njit(cache=True)
 def insert_instance(
     grid: np.ndarray,
     s: np.ndarray,
@@ -92,11 +136,12 @@ def insert_instance(
     """Offer instance `inst` at scaled state `s` to the lists of every grid point; return how many changed.
 
     `lists.reach2` is a prefilter that spares most exponentials (the exact test follows). A point
-    reached for the first time takes the next free pool row: the caller leaves at least
-    `reach_bound` free. The changed grid indices are written to `changed[:n]`.
+    reached for the first time, or whose list outgrows its extent, takes a new extent at the heap's
+    end: the caller leaves `heap_room` for `reach_bound` points free. The changed grid indices are
+    written to `changed[:n]`.
     """
     cnt, wsum, reach2 = lists.cnt, lists.wsum, lists.reach2
-    n_grid, k_cap = grid.shape[0], lists.idx.shape[1]
+    n_grid, k_cap = grid.shape[0], lists.k
     dims = s.shape[0]
     n_changed = 0
     for x in range(n_grid):
@@ -106,20 +151,18 @@ def insert_instance(
             d2 += t * t
         c0 = cnt[x]
         row = lists.slot[x]
-        if c0 > 0 and d2 > reach2[x] * (1.0 + 1e-9) and d2 >= lists.dist[row, c0 - 1] ** 2:
+        if c0 > 0 and d2 > reach2[x] * (1.0 + 1e-9) and d2 >= lists.dist[row + c0 - 1] ** 2:
             continue
         d = np.sqrt(d2)
         w = weight(d, b2)
         if w < min_weight or (w == 0.0 and cnt[x] > 0):
             continue
         c = cnt[x]
-        if not (c == 0 or d < lists.dist[row, c - 1] or w >= min_fraction * wsum[x]):
+        if not (c == 0 or d < lists.dist[row + c - 1] or w >= min_fraction * wsum[x]):
             continue
-        if row < 0:
-            row = lists.used[0]
-            lists.slot[x] = row
-            lists.used[0] = row + 1
-        lst_idx, lst_dist = lists.idx[row], lists.dist[row]
+        if row < 0 or min(c + 1, k_cap) > lists.cap[x]:
+            row = _move(lists, x, _extent(min(c + 1, k_cap), k_cap))
+        lst_idx, lst_dist = lists.idx[row : row + lists.cap[x]], lists.dist[row : row + lists.cap[x]]
         pos = c
         while pos > 0 and lst_dist[pos - 1] > d:
             pos -= 1

@@ -21,7 +21,7 @@ import numpy as np
 
 from pipeline.agents import rebuild
 from pipeline.agents.acting import NO_SOURCE, q_all, q_one
-from pipeline.agents.averager import nearest_first, reach_bound
+from pipeline.agents.averager import Lists, heap_room, nearest_first, reach_bound, repack_lists
 from pipeline.agents.base import check_memory
 from pipeline.agents.compact import CompactRows, repack
 from pipeline.agents.farindex import empty_far_index, grow_far_index
@@ -63,11 +63,13 @@ class FittedModel:
         n, na, k = self.grid.size, task.n_actions, cfg.max_included
         self.b2 = cfg.breadth**2
         self.data = [ActionInstances(task.n_dims) for _ in range(na)]
-        # Nearest-first lists where instances reach (`averager.Lists`): per action a pool, grown on demand.
+        # Nearest-first lists where instances reach (`averager.Lists`): per action a heap of extents,
+        # grown (and repacked) on demand.
         self.lst_slot = np.full((na, n), -1, dtype=np.int64)
+        self.lst_cap = np.zeros((na, n), dtype=np.int64)
         self.lst_used = np.zeros(na, dtype=np.int64)
-        self.lst_idx = [np.zeros((0, k), dtype=np.int32) for _ in range(na)]  # instance numbers
-        self.lst_dist = [np.full((0, k), np.inf) for _ in range(na)]
+        self.lst_idx = [np.zeros(0, dtype=np.int32) for _ in range(na)]  # instance numbers
+        self.lst_dist = [np.full(0, np.inf) for _ in range(na)]
         self._reach = reach_bound(g.points, self.b2, cfg.min_weight)
         self.cnt = np.zeros((na, n), dtype=np.int64)
         self.wsum = np.zeros((na, n))
@@ -120,10 +122,10 @@ class FittedModel:
         reaches every point (no `min_weight`) or the grid is small, pools save nothing, and the grid's
         own order keeps neighbours close in memory. (The heaps of the rows and the predecessor lists
         grow on demand, repacked in state order as they grow.)"""
-        n = self.grid.size
-        for a in range(self.task.n_actions):
+        n, k = self.grid.size, self.cfg.max_included
+        for a in range(self.task.n_actions):  # every list its whole extent, in the grid's order
             self._reserve_lists(a, n)
-        self.lst_slot[:], self.lst_used[:] = np.arange(n), n
+            self.lst_slot[a], self.lst_cap[a], self.lst_used[a] = np.arange(n) * k, k, n * k
 
     # --- learning ------------------------------------------------------------
     def add(
@@ -133,19 +135,30 @@ class FittedModel:
         inst = self.data[action].claim()
         if self._datas is not None and self.data[action].arrays() is not self._datas[action]:
             self._datas = None  # an array grew
-        self._reserve_lists(action, min(self._reach, self.grid.size - int(self.lst_used[action])))
+        self._reserve_lists(action, min(self._reach, self.grid.size))
         raw = (np.asarray(state, np.float64), np.asarray(next_state, np.float64), self._low, self._span,
                float(reward), bool(term))  # fmt: skip
         return self._update(action, rebuild.INSERT, 0, inst, raw)
 
-    def _reserve_lists(self, a: int, free: int) -> None:
-        """Make room in action a's list pool for `free` more grid points."""
+    def _reserve_lists(self, a: int, points: int) -> None:
+        """Make room in action a's list heap for an instance reaching `points` grid points (each list
+        may move); a growing heap is repacked in state order."""
+        need = heap_room(self.cfg.max_included, points)
         have, used = self.lst_idx[a].shape[0], int(self.lst_used[a])
-        if have - used >= free:
+        if have - used >= need:
             return
-        grow = min(max(used + free, 2 * have), self.grid.size) - have
-        self.lst_idx[a] = np.concatenate([self.lst_idx[a], np.zeros((grow, self.cfg.max_included), np.int32)])
-        self.lst_dist[a] = np.concatenate([self.lst_dist[a], np.full((grow, self.cfg.max_included), np.inf)])
+        live = int(self.lst_cap[a].sum())
+        size = max(2 * (live + need), 64)
+        idx, dist = np.zeros(size, np.int32), np.full(size, np.inf)
+        self.lst_used[a] = repack_lists(self._lists(a), idx, dist)
+        self.lst_idx[a], self.lst_dist[a] = idx, dist
+        self._tables = None
+
+    def _lists(self, a: int) -> Lists:
+        return Lists(
+            self.lst_slot[a], self.lst_cap[a], self.lst_idx[a], self.lst_dist[a], self.cnt[a], self.wsum[a],
+            self.reach2[a], self.lst_used[a : a + 1], self.cfg.max_included,
+        )  # fmt: skip
 
     def _rebuild(self, a: int, xs: np.ndarray) -> np.ndarray:
         """Rebuild the rows (x, a), x in xs; return those that changed for planning.
@@ -169,8 +182,8 @@ class FittedModel:
         c = self.cfg
         params = (self.b2, c.min_fraction, c.min_weight, c.threshold, c.max_source_instances,
                   self.source is not None)  # fmt: skip
-        lists = (self.lst_slot, self.lst_idx[a], self.lst_dist[a], self.cnt, self.wsum, self.reach2,
-                 self.lst_used)  # fmt: skip
+        lists = (self.lst_slot, self.lst_cap, self.lst_idx[a], self.lst_dist[a], self.cnt, self.wsum,
+                 self.reach2, self.lst_used, self.cfg.max_included)  # fmt: skip
         while True:
             # The tables are handed over directly: no name here keeps them alive while `_make_room`
             # replaces one, so that the old one is freed before the next grows (a lower peak).
@@ -327,12 +340,13 @@ class FittedModel:
                     idx,
                     dist,
                 )
-                if inc > 0 and self.lst_slot[a, x] < 0:
+                if (inc > 0 or self.lst_slot[a, x] >= 0) and self.lst_cap[a, x] < k:  # a whole extent
                     self._reserve_lists(a, 1)
-                    self.lst_slot[a, x] = self.lst_used[a]
-                    self.lst_used[a] += 1
+                    self.lst_slot[a, x], self.lst_cap[a, x] = self.lst_used[a], k
+                    self.lst_used[a] += k
                 if self.lst_slot[a, x] >= 0:
-                    self.lst_idx[a][self.lst_slot[a, x]], self.lst_dist[a][self.lst_slot[a, x]] = idx, dist
+                    at = self.lst_slot[a, x]
+                    self.lst_idx[a][at : at + k], self.lst_dist[a][at : at + k] = idx, dist
                 self.cnt[a, x], self.wsum[a, x] = inc, total
                 self.reach2[a, x] = -self.b2 * np.log(self.cfg.min_fraction * total) if total > 0 else np.inf
             self.known[a] = False

@@ -51,21 +51,22 @@ def update_rows(phase, a, m, inst, raw, lists_t, own_t, src_t, model_t, scratch_
     INSERT stores instance `inst` of action a first, raw = (s, s', low, span, r, terminated)
     (`own_instances.store_instance`; `claim` made room).
 
-    lists_t: (slot, idx, dist, cnt, wsum, reach2, used), idx and dist action a's pool, the others
-    by action; own_t: action a's `ActionInstances.arrays()`; src_t: (src_cnt, src_idx, state, delta,
-    reward, term, round), src_cnt, src_idx and round by action, the others the pool of source
-    instances that src_idx points into; model_t: (grid, stats by action, `CompactRows`, `Influence`,
-    `farindex.FarIndex`) as tuples, grid = (states, coords, points, strides, neighbours, center);
-    scratch_t: (P, far_idx, far_p, xs, changed, replan), at least `m` rows; params: (b^2,
-    min_fraction, min_weight, threshold, max_source_instances, has_source).
+    lists_t: (slot, cap, idx, dist, cnt, wsum, reach2, used, K), idx and dist action a's heap, K the
+    lists' capacity, the others by action; own_t: action a's `ActionInstances.arrays()`; src_t:
+    (src_cnt, src_idx, state, delta, reward, term, round), src_cnt, src_idx and round by action,
+    the others the pool of source instances that src_idx points into; model_t: (grid, stats by
+    action, `CompactRows`, `Influence`, `farindex.FarIndex`) as tuples, grid = (states, coords,
+    points, strides, neighbours, center); scratch_t: (P, far_idx, far_p, xs, changed, replan), at
+    least `m` rows; params: (b^2, min_fraction, min_weight, threshold, max_source_instances,
+    has_source).
 
     The rows are xs[:m] (INSERT writes them). At DONE, u is how many of them changed for planning,
     listed in changed[:u]; a stop says what is short: FETCH (u, v unused), BUILD (the far list),
     FAR (u: the far index width needed, v: new blocks), COMPACT (u: the rows' heap end needed), INFLUENCE
     (u: the predecessor heap's end needed).
     """
-    slot, lst_idx, lst_dist, cnt, wsum, reach2, used = lists_t
-    lists = Lists(slot[a], lst_idx, lst_dist, cnt[a], wsum[a], reach2[a], used[a : a + 1])
+    slot, cap, lst_idx, lst_dist, cnt, wsum, reach2, used, k = lists_t
+    lists = Lists(slot[a], cap[a], lst_idx, lst_dist, cnt[a], wsum[a], reach2[a], used[a : a + 1], k)
     grid_t, stats_t, rows_t, inf_t, rev_t = model_t
     P, far_idx, far_p, xs_buf, changed, replan = scratch_t
     b2, min_fraction, min_weight, threshold, max_src, has_source = params

@@ -214,10 +214,10 @@ def build_rows(
         cnt, row = lists.cnt[x], lists.slot[x]
         for j in range(cnt + n_src):
             own_j = j < cnt
-            i = lists.idx[row, j] if own_j else src_idx[x, j - cnt]
+            i = lists.idx[row + j] if own_j else src_idx[x, j - cnt]
             delta = own.delta[i] if own_j else src.delta[i]
             # An own instance's distance is the list's (`insert_instance` computed it the same way).
-            p = weight(lists.dist[row, j] if own_j else _distance(g, src.state[i]), params.b2) / total
+            p = weight(lists.dist[row + j] if own_j else _distance(g, src.state[i]), params.b2) / total
             r += p * (own.reward[i] if own_j else src.reward[i])
             if own.term[i] if own_j else src.term[i]:
                 stats.pterm[x] += p

@@ -57,18 +57,22 @@ def test_incremental_lists_equal_brute_force() -> None:
     grid = rng.random((40, 3))
     b, mf = 0.3, 0.1
     k = int(np.floor(1 / mf)) + 2
+    heap = 40 * k * 4  # room for every list to move a few times
     lists = Lists(
-        np.full(40, -1, dtype=np.int64), np.zeros((40, k), dtype=np.int64), np.full((40, k), np.inf),
-        np.zeros(40, dtype=np.int64), np.zeros(40), np.full(40, np.inf), np.zeros(1, dtype=np.int64),
+        np.full(40, -1, dtype=np.int64), np.zeros(40, dtype=np.int64), np.zeros(heap, dtype=np.int32),
+        np.full(heap, np.inf), np.zeros(40, dtype=np.int64), np.zeros(40), np.full(40, np.inf),
+        np.zeros(1, dtype=np.int64), k,
     )  # fmt: skip
     changed = np.zeros(40, dtype=np.int64)
     states = rng.random((300, 3))
     for i, s in enumerate(states):
         insert_instance(grid, s, i, b * b, mf, 0.0, lists, changed)
-    assert sorted(lists.slot) == list(range(40)) and lists.used[0] == 40  # every point reached, once
+    assert (lists.slot >= 0).all() and lists.used[0] <= heap  # every point reached
     for x in range(40):
         idx, total = _brute(grid[x], states, b, mf)
-        assert lists.idx[lists.slot[x], : lists.cnt[x]].tolist() == idx
+        start = lists.slot[x]
+        assert lists.cnt[x] <= lists.cap[x] <= k
+        assert lists.idx[start : start + lists.cnt[x]].tolist() == idx
         assert np.isclose(lists.wsum[x], total)
 
 
@@ -76,14 +80,15 @@ def test_lists_are_allocated_only_where_instances_reach() -> None:
     b, mw = 1 / 16, 0.01
     grid = np.linspace(0.0, 1.0, 17)[:, None]
     lists = Lists(
-        np.full(17, -1, dtype=np.int64), np.zeros((17, 5), dtype=np.int64), np.full((17, 5), np.inf),
-        np.zeros(17, dtype=np.int64), np.zeros(17), np.full(17, np.inf), np.zeros(1, dtype=np.int64),
+        np.full(17, -1, dtype=np.int64), np.zeros(17, dtype=np.int64), np.zeros(17 * 5, dtype=np.int32),
+        np.full(17 * 5, np.inf), np.zeros(17, dtype=np.int64), np.zeros(17), np.full(17, np.inf),
+        np.zeros(1, dtype=np.int64), 5,
     )  # fmt: skip
     changed = np.zeros(17, dtype=np.int64)
     n = insert_instance(grid, np.array([0.5]), 0, b * b, 0.01, mw, lists, changed)
     reached = sorted(changed[:n])
     assert reached == [6, 7, 8, 9, 10]  # within b sqrt(ln 100) = 0.134 of 0.5
-    assert lists.used[0] == 5 and (lists.slot >= 0).sum() == 5
+    assert (lists.slot >= 0).sum() == 5 and lists.used[0] == 5 * 3  # five lists of one, room for three
     assert n <= reach_bound(np.array([17]), b * b, mw) < 17
 
 
