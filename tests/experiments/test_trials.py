@@ -348,3 +348,21 @@ def test_a_finished_trial_frees_its_agent_without_waiting_for_the_cyclic_collect
         assert agents and agents[0]() is None
     finally:
         gc.enable()
+
+
+def test_a_checkpoint_from_other_learner_code_is_not_used(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The agents' tables change layout between versions: such a checkpoint restarts its run."""
+    from pipeline.experiments.checkpoint import Checkpoint, agents_code, load_checkpoint, save_checkpoint
+
+    fingerprint, path = {"label": "x"}, tmp_path / "trial-00.ckpt.pkl"
+    ours = Checkpoint(fingerprint, 0, None, None, {"episode": [0]}, 1.0)  # type: ignore[arg-type]
+    assert ours.code == agents_code()
+    assert save_checkpoint(path, ours) is None
+    loaded = load_checkpoint(path, fingerprint, 0)
+    assert loaded is not None and loaded.columns == {"episode": [0]}
+    older = dataclasses.replace(ours, code="0123456789ab")
+    assert save_checkpoint(path, older) is None
+    assert load_checkpoint(path, fingerprint, 0) is None
+    assert "written by other learner code" in capsys.readouterr().err
