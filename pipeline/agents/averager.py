@@ -55,9 +55,10 @@ class Lists(NamedTuple):
 
 
 @nb.njit(cache=True)
-def _extent(entries: int, k: int) -> int:
-    """The extent a list of `entries` moves to: room for half as many again, at most K."""
-    return min(entries + entries // 2 + 2, k)
+def extent_for(entries: int) -> int:
+    """The extent of a heap (rows, predecessor lists, nearest-first lists) that `entries` entries get:
+    room for half as many again."""
+    return entries + entries // 2 + 2 if entries > 0 else 0
 
 
 def heap_room(k: int, points: int) -> int:
@@ -161,7 +162,7 @@ def insert_instance(
         if not (c == 0 or d < lists.dist[row + c - 1] or w >= min_fraction * wsum[x]):
             continue
         if row < 0 or min(c + 1, k_cap) > lists.cap[x]:
-            row = _move(lists, x, _extent(min(c + 1, k_cap), k_cap))
+            row = _move(lists, x, min(extent_for(min(c + 1, k_cap)), k_cap))
         lst_idx, lst_dist = lists.idx[row : row + lists.cap[x]], lists.dist[row : row + lists.cap[x]]
         pos = c
         while pos > 0 and lst_dist[pos - 1] > d:

@@ -15,6 +15,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
+from pipeline.agents.averager import extent_for
 from pipeline.agents.rows import RowStats, Stencil
 
 
@@ -49,12 +50,6 @@ class CompactRows(NamedTuple):
     """(N, A) R(x, a)."""
     qknown: np.ndarray
     """(N, A) bool: (x, a) is known."""
-
-
-@nb.njit(cache=True)
-def extent_for(entries: int) -> int:
-    """The extent a state whose rows have `entries` entries in all gets: room for them to grow by half."""
-    return entries + entries // 2 + 2 if entries > 0 else 0
 
 
 @nb.njit(cache=True)

@@ -18,7 +18,8 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from pipeline.agents.compact import CompactRows, extent_for
+from pipeline.agents.averager import extent_for
+from pipeline.agents.compact import CompactRows
 
 
 class Influence(NamedTuple):
