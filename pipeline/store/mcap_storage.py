@@ -106,9 +106,13 @@ class McapJournalWriter:
             self.file.close()
 
     def close(self, info: FileInfo) -> FileEntry:
-        self.writer.add_metadata("timbrel.manifest", {k: json.dumps(v) for k, v in info.extra.items()})
-        self.writer.finish()
-        self.file.close()
+        try:
+            self.writer.add_metadata("timbrel.manifest", {k: json.dumps(v) for k, v in info.extra.items()})
+            self.writer.finish()
+            self.file.close()
+        except BaseException:
+            self.abort()  # closed now, not whenever the buffered file is collected
+            raise
         replace_file(self.path, self.final)
         return FileEntry("mcap", self.final.stat().st_size, sha256(self.final))
 

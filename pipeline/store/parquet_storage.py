@@ -195,10 +195,16 @@ class ParquetJournalWriter:
 
     def close(self, info: FileInfo) -> FileEntry:
         self.closed = True
-        if self.journal is not None:
-            self.journal.close()
-        self._submit_groups(final=True)
-        size, digest = self.groups.finish(extra_metadata(info))
+        try:
+            if self.journal is not None:
+                self.journal.close()
+            self._submit_groups(final=True)
+            size, digest = self.groups.finish(extra_metadata(info))
+        except BaseException:
+            # Now, not when collected: a collected ParquetWriter writes its footer through its open
+            # file, into whatever the `.tmp` path holds by then (the next attempt's file).
+            self.groups.abort()
+            raise
         replace_file(self.groups.path, self.final)
         if self.journal is not None:
             unlink_later(self.journal.path)

@@ -201,8 +201,13 @@ class DatasetWriter:
             manifest = self.manifest.with_counts(self.lengths, self.goals)
             info = FileInfo(manifest.task, manifest.agent, {"manifest": manifest_summary(manifest)})
             files = {}
-            for storage, w in zip(self.storages, self.writers, strict=True):
-                files[storage.filename] = w.close(info)
+            try:
+                for storage, w in zip(self.storages, self.writers, strict=True):
+                    files[storage.filename] = w.close(info)
+            except BaseException:
+                for w in self.writers:  # the journals stay for `verify --repair`; no writer runs on
+                    w.abort()
+                raise
             self.manifest = replace(manifest, files=files, complete=True)
             write_manifest(self.path, self.manifest)
             return self.manifest
@@ -268,8 +273,12 @@ def _rewrite(folder: Path, manifest: Manifest, tuples: TupleArrays, formats: tup
     for fmt in formats:
         storage = get_storage(fmt)
         w = storage.writer(folder, info.start(), journal=False)  # the source stays until the rename
-        w.write_episodes(tuples, index)
-        files[storage.filename] = w.close(info)
+        try:
+            w.write_episodes(tuples, index)
+            files[storage.filename] = w.close(info)
+        except BaseException:
+            w.abort()  # stopped now: a writer left running writes on into the next attempt's file
+            raise
     formats_now = tuple(f for f in FORMATS if f in set(manifest.formats) | set(formats))
     manifest = replace(
         manifest, files=files, formats=formats_now, complete=True, tool_version=pipeline.__version__

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import json
 import os
@@ -11,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
@@ -148,13 +150,25 @@ def test_a_repair_that_dies_keeps_the_journal_it_reads(
     def die(self: object, metadata: dict[str, str]) -> tuple[int, str]:
         raise OSError("disk full")
 
+    encode = row_groups.RowGroupWriter._encode
+
+    def slow(self: row_groups.RowGroupWriter, table: pa.Table) -> None:
+        time.sleep(0.2)  # as on a loaded machine: still encoding when the failed finish returns
+        encode(self, table)
+
     with monkeypatch.context() as m:
         m.setattr(row_groups.RowGroupWriter, "finish", die)
+        m.setattr(row_groups.RowGroupWriter, "_encode", slow)
         with pytest.raises(OSError, match="disk full"):
             repair(tmp_path / "ds")
     assert journal.read_bytes() == before  # the rewrite wrote elsewhere
+    # The failed rewrite's writer is stopped and its file gone: left running, its encoder went on
+    # writing through its open file into the next attempt's file at the same path (the final file then
+    # failed its checksum, in 1 of several runs of the suite on a loaded machine).
+    assert not (tmp_path / "ds" / "tuples.parquet.tmp").exists()
     repair(tmp_path / "ds")
-    assert open_dataset(tmp_path / "ds").arrays().equals(t)
+    gc.collect()
+    assert open_dataset(tmp_path / "ds", rehash=True).arrays().equals(t)  # rehash: checks the checksum
     assert not journal.exists()
 
 
