@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 
-from pipeline.analysis.report import METRICS, ConditionResults, write_report
+from pipeline.analysis.report import METRICS, ConditionResults, settings, write_report
 from pipeline.experiments.paper import Claim, Experiment
 from pipeline.experiments.trials import Condition
 
@@ -80,3 +81,26 @@ def test_report_lists_claims_and_where_we_differ(tmp_path: Path) -> None:
     # Each metric used says how it decides, once, as a list item (the docstring of its function).
     assert "How each verdict is decided:\n\n- `early_better`: Significantly better at the first 5" in text
     assert text.count("- `better_points`: ") == 1
+
+
+def test_settings_name_the_options_every_fitted_rmax_condition_shares() -> None:
+    own = (
+        Condition(
+            label="a", task="mc3d", agent="fitted-rmax", episodes=10, options={"transfer_guard": "none"}
+        ),
+        Condition(label="b", task="mc3d", agent="fitted-rmax", episodes=10),
+        Condition(label="s", task="mc3d", agent="sarsa", episodes=10),
+    )
+    exp = Experiment(name="x", title="X", conditions=own, baseline="b", claims=())
+
+    def run(**options: object) -> tuple[Condition, ...]:
+        return tuple(
+            dataclasses.replace(c, options={**c.options, **options}) if c.agent == "fitted-rmax" else c
+            for c in own
+        )
+
+    assert settings(exp, own) == ""  # the paper's runs say nothing
+    assert settings(exp, run(preset="original", threshold=4)) == " --set preset=original --set threshold=4"
+    # A setting only some conditions have (as the sensitivity map's cells) is not the run's.
+    differ = (dataclasses.replace(own[0], options={"preset": "original"}), own[1], own[2])
+    assert settings(exp, differ) == ""
