@@ -188,8 +188,7 @@ def memory_source(seed: int, sources: str) -> InstanceSource | None:
     """Figure 4a's source for mc3d (100 mc2d-standard episodes of `seed`), recorded into `sources`
     unless it is there, and indexed as a trial indexes it."""
     from pipeline.experiments.paper import FIG4A
-    from pipeline.experiments.sources import source_for
-    from pipeline.experiments.trials import TrialJob
+    from pipeline.experiments.trials import TrialJob, source_for
 
     cond = next(c for c in FIG4A.conditions if c.transfers)
     return source_for(TrialJob(cond, 0, seed, Path(sources) / "trial", Path(sources)))

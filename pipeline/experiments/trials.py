@@ -36,11 +36,13 @@ import pyarrow.parquet as pq
 import pipeline
 from pipeline import tasks
 from pipeline.agents import make_agent
+from pipeline.core import InstanceSource
 from pipeline.core.agent import Agent
 from pipeline.core.loop import EpisodeResult, run_episode
 from pipeline.experiments.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from pipeline.experiments.settings import index_settings, transfer_guard
-from pipeline.experiments.sources import source_for
+from pipeline.experiments.sources import recording
+from pipeline.transfer import IndexConfig, index_dataset
 
 BASE_COLUMNS = ("episode", "steps", "return", "goal", "seconds")
 
@@ -315,6 +317,30 @@ def _save_checkpoint(job: TrialJob, ckpt: Checkpoint, started: float, table: _Ta
             f"timbrel: {job.key}: agent cannot be checkpointed ({failed!r}); a kill restarts it",
             file=sys.stderr,
         )
+
+
+def source_for(job: TrialJob) -> InstanceSource | None:
+    """The condition's instance source: its dataset (recorded once per seed if a recipe) and mapping."""
+    cond = job.condition
+    if not cond.transfers:
+        return None
+    dataset = cond.source_dataset
+    if dataset is None:
+        recipe = cond.source
+        assert recipe is not None
+        dataset = job.sources / recipe.slug / f"seed-{job.seed}"
+        if not (dataset / ".complete").exists():
+            tmp = dataset.with_name(f".{dataset.name}.{os.getpid()}.tmp")
+            tmp.mkdir(parents=True, exist_ok=True)
+            learner = make_agent(recipe.agent, tasks.get_spec(recipe.task), job.seed, recipe.options or None)
+            with recording(
+                tmp, recipe.task, recipe.agent, learner, recipe.episodes, job.seed, mode="overwrite"
+            ) as trial:
+                for _ in trial:
+                    pass
+            (tmp / ".complete").write_text(json.dumps(asdict(recipe), default=str))
+            os.replace(tmp, dataset)
+    return index_dataset(dataset, tasks.get_spec(cond.task), cond.mapping, IndexConfig(**cond.index))
 
 
 def _start(job: TrialJob) -> Checkpoint:
