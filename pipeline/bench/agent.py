@@ -180,8 +180,18 @@ def trial_memory(task: str, preset: str, episodes: int, seed: int, sources: str 
     steps = sum(r.steps for r in run_trial(tasks.make(task), agent, episodes, seed))
     cpu = time.process_time() - start
     traced = tracemalloc.get_traced_memory()[1]
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # KiB on Linux
-    return {"rss_gib": rss / 2**30, "traced_gib": traced / 2**30, "cpu_s": cpu, "steps": steps}
+    return {"rss_gib": peak_rss() / 2**30, "traced_gib": traced / 2**30, "cpu_s": cpu, "steps": steps}
+
+
+def peak_rss() -> float:
+    """This process's peak resident memory in bytes: `VmHWM`, which starts afresh at exec. (`ru_maxrss`
+    does not: a child started by a process of 0.2 GiB reports at least 0.2 GiB.)"""
+    try:
+        with open("/proc/self/status") as status:
+            line = next(x for x in status if x.startswith("VmHWM:"))
+        return float(line.split()[1]) * 1024  # kB
+    except (OSError, StopIteration):  # not Linux
+        return float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
 
 
 def memory_source(seed: int, sources: str) -> InstanceSource | None:
@@ -276,8 +286,20 @@ def bench_agent(cfg: BenchConfig) -> list[BenchRow]:
     return [*rows, *sarsa_rows(cfg)]
 
 
+def quick_memory_row(cfg: BenchConfig) -> BenchRow:
+    """`--quick`: the same measurement on a 2-episode mc2d-standard `original` trial, against a bare
+    Python process (the 17^4 grid and the source's recording take minutes)."""
+    run = "import json; from pipeline.bench.agent import trial_memory; "
+    got = _child(run + f"print(json.dumps(trial_memory('mc2d-standard', 'original', 2, {cfg.seed})))")
+    bare = _child("import json; from pipeline.bench.agent import peak_rss; "
+                  "print(json.dumps({'rss_gib': peak_rss() / 2**30}))")  # fmt: skip
+    note = f"--quick: mc2d-standard, not the mc3d rows ({got['steps']} steps)"
+    return BenchRow("memory", "mc2d original peak memory", got["rss_gib"], bare["rss_gib"], "GiB",
+                    "python importing pipeline.bench.agent", False, note)  # fmt: skip
+
+
 @register_bench("memory")
 def bench_memory(cfg: BenchConfig) -> list[BenchRow]:
-    """Peak memory of mc3d `original` trials, without and with a source (none with `--quick`: the
-    17^4 grid and the source's recording take minutes)."""
-    return [] if cfg.quick else memory_rows(cfg)
+    """Peak memory of mc3d `original` trials, without and with a source (`--quick`: one small
+    mc2d-standard trial instead, `quick_memory_row`)."""
+    return [quick_memory_row(cfg)] if cfg.quick else memory_rows(cfg)
