@@ -201,8 +201,9 @@ class ParquetJournalWriter:
             self._submit_groups(final=True)
             size, digest = self.groups.finish(extra_metadata(info))
         except BaseException:
-            # Now, not when collected: a collected ParquetWriter writes its footer through its open
-            # file, into whatever the `.tmp` path holds by then (the next attempt's file).
+            # Stopped now: left alone, its encoder may still be writing row groups through its open
+            # file (and a collected ParquetWriter writes its footer there), into whatever the `.tmp`
+            # path holds by then, such as the next attempt's file.
             self.groups.abort()
             raise
         replace_file(self.groups.path, self.final)
