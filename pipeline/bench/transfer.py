@@ -22,6 +22,7 @@ Rows, all measured in this process on the same synthetic source:
 from __future__ import annotations
 
 import gc
+import math
 import os
 import sys
 import time
@@ -291,6 +292,8 @@ class _Runs:
 
     cpu: tuple[list[list[float]], list[list[float]]] = ([], [])
     steps: tuple[list[list[int]], list[list[int]]] = ([], [])
+    backups: tuple[list[list[float]], list[list[float]]] = ([], [])
+    """State-action backups of the planner per episode."""
 
     def per_step(self, side: int, episodes: slice) -> tuple[float, Spread]:
         """CPU ms per step over those episodes of every seed (totals' ratio), and its spread by episode."""
@@ -298,6 +301,11 @@ class _Runs:
         steps = [n for trial in self.steps[side] for n in trial[episodes]]
         rates = [1e3 * c / n for c, n in zip(cpu, steps, strict=True)]
         return 1e3 * sum(cpu) / sum(steps), Spread.of(rates, total=sum(cpu))
+
+    def backups_per_step(self, side: int, episodes: slice) -> float:
+        """The planner's state-action backups per step over those episodes of every seed."""
+        backups = sum(b for trial in self.backups[side] for b in trial[episodes])
+        return backups / sum(n for trial in self.steps[side] for n in trial[episodes])
 
     def trial_ratios(self, episodes: slice) -> list[float]:
         """Per seed: transfer's CPU per step over no transfer's."""
@@ -320,6 +328,7 @@ def _interleaved_runs(
     for side in (0, 1):
         runs.cpu[side].append([])
         runs.steps[side].append([])
+        runs.backups[side].append([])
     desc = f"{TARGET_TASK} seed {seed}, with and without transfer, in turn"
     for _ in tqdm(range(episodes), desc=desc, disable=not progress):
         for side, trial in enumerate(trials):
@@ -327,6 +336,7 @@ def _interleaved_runs(
             result = next(trial)
             runs.cpu[side][-1].append(time.process_time() - start)
             runs.steps[side][-1].append(result.steps)
+            runs.backups[side][-1].append(result.stats.get("backups", 0.0))
 
 
 def per_step_rows(sizes: Sizes, seed: int, progress: bool = True) -> list[BenchRow]:
@@ -334,7 +344,7 @@ def per_step_rows(sizes: Sizes, seed: int, progress: bool = True) -> list[BenchR
     if not sizes.per_step:
         print("bench transfer: per-step rows skipped (--quick)", file=sys.stderr)
         return []
-    runs = _Runs(([], []), ([], []))
+    runs = _Runs(([], []), ([], []), ([], []))
     episodes = max(sizes.target_episodes, sizes.trial_episodes)
     for s in range(seed, seed + sizes.seeds):
         source = record(SOURCE_TASK, FITTED_RMAX, sizes.source_episodes, s, progress)
@@ -355,6 +365,17 @@ def per_step_rows(sizes: Sizes, seed: int, progress: bool = True) -> list[BenchR
     n = sizes.target_episodes
     first = f"source {sizes.source_episodes} episodes; where the source is used most"
     rows = [row(f"mc3d transfer, first {n} episodes", slice(0, n), "1.3x (speed >= 0.77x)", first)]
+    # Why: the planner's work. A source makes nearly every (x, a) known from the start, so a change of
+    # value travels through the whole grid where, without it, it stops at the unknown (V_max) frontier.
+    ours, base = runs.backups_per_step(0, slice(0, n)), runs.backups_per_step(1, slice(0, n))
+    per_backup = (rows[0].ours / ours) / (rows[0].baseline / base) if ours and base else math.nan
+    if ours > 0 and base > 0:  # a learner that plans
+        rows.append(BenchRow(
+            "transfer", f"mc3d transfer, first {n} episodes, backups", ours, base, "backups/step",
+            "Fitted R-MAX without transfer", False,
+            f"{trials}; the planner's state-action backups per step, the same runs; CPU per backup, "
+            f"all of a step's counted, {per_backup:.2f}x no transfer's",
+        ))  # fmt: skip
     if episodes > n:
         whole = "the same runs; what the paper's 'about 2x' compares"
         rows.append(

@@ -56,9 +56,11 @@ class AsksTheSource:
     name = "fitted-rmax"
     ended: ClassVar[list[bool]] = []
     """Whether each episode that ended, in order, had a source (shared by all instances)."""
+    plans: ClassVar[bool] = False
+    """Report "backups": one per step, two with a source."""
 
     def __init__(self, task: TaskSpec, source: InstanceSource | None) -> None:
-        self.task, self.source, self.asked = task, source, 0
+        self.task, self.source, self.asked, self.seen = task, source, 0, 0
 
     def act(self, state: np.ndarray) -> int:
         if self.source is not None:
@@ -67,11 +69,13 @@ class AsksTheSource:
         return self.task.n_actions - 1 if state[1] >= 0 else 0
 
     def observe(self, transition: Transition) -> None:
-        pass
+        self.seen += 1
 
     def end_episode(self) -> dict[str, float]:
         self.ended.append(self.source is not None)
-        return {"asked": float(self.asked)}
+        plans = {"backups": float(self.seen * (2 if self.source else 1))} if self.plans else {}
+        self.seen = 0
+        return {"asked": float(self.asked), **plans}
 
     def params(self) -> dict[str, Any]:
         return {}
@@ -105,6 +109,12 @@ def test_per_step_hook_runs_with_a_registered_learner(monkeypatch: pytest.Monkey
     assert [m.source is not None for m in made] == [False, True, False] * 2  # each seed its own source
     assert all(r.ours > 0 and r.baseline > 0 for r in rows)
     assert all(r.spread is not None and r.spread.total > 0 for r in rows) and "2 seeds" in rows[1].note
+    # A learner that reports its planner's backups gets their row, per step, beside the first row.
+    monkeypatch.setattr(AsksTheSource, "plans", True)
+    rows = bench_transfer.per_step_rows(replace(bench_transfer.QUICK, per_step=True), seed=0)
+    assert [r.unit for r in rows] == ["ms/step", "backups/step"]
+    assert rows[1].ours == 2.0 and rows[1].baseline == 1.0  # the same steps: the policy ignores the source
+    assert "CPU per backup" in rows[1].note
 
 
 def test_table_says_n_a_where_a_ratio_is_undefined() -> None:
