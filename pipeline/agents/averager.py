@@ -61,6 +61,12 @@ def extent_for(entries: int) -> int:
     return entries + entries // 2 + 2 if entries > 0 else 0
 
 
+def heap_size(live: int, need: int) -> int:
+    """The length of a heap regrown for `live` entries in extents and `need` more (rows, predecessor
+    lists, nearest-first lists): twice that, so that regrowing is rare, and at least 64."""
+    return max(2 * (live + need), 64)
+
+
 def heap_room(k: int, points: int) -> int:
     """Free heap entries that one instance reaching `points` grid points may need (each list moved)."""
     return k * points

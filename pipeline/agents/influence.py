@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from pipeline.agents.averager import extent_for
+from pipeline.agents.averager import extent_for, heap_size
 from pipeline.agents.compact import CompactRows
 
 
@@ -194,7 +194,7 @@ def empty_influence(n: int, width: int, n_actions: int, entries: int = 0) -> Inf
 def grow_influence(inf: Influence, end: int) -> Influence:
     """The same lists in a heap of at least `end` entries (at least twice what is in use), repacked."""
     live = int(inf.cap.sum())
-    size = max(2 * (live + end - int(inf.used[0])), 64)
+    size = heap_size(live, end - int(inf.used[0]))
     p, x, o = np.zeros((size, inf.p.shape[1])), np.zeros(size, np.int32), np.zeros(size, np.int32)
     inf.used[0] = _repack(inf, p, x, o)
     return inf._replace(p=p, x=x, o=o)

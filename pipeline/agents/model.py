@@ -21,7 +21,7 @@ import numpy as np
 
 from pipeline.agents import rebuild
 from pipeline.agents.acting import NO_SOURCE, q_all, q_one
-from pipeline.agents.averager import Lists, heap_room, nearest_first, reach_bound, repack_lists
+from pipeline.agents.averager import Lists, heap_room, heap_size, nearest_first, reach_bound, repack_lists
 from pipeline.agents.base import check_memory
 from pipeline.agents.compact import CompactRows, repack
 from pipeline.agents.farindex import empty_far_index, grow_far_index
@@ -148,7 +148,7 @@ class FittedModel:
         if have - used >= need:
             return
         live = int(self.lst_cap[a].sum())
-        size = max(2 * (live + need), 64)
+        size = heap_size(live, need)
         idx, dist = np.zeros(size, np.int32), np.full(size, np.inf)
         self.lst_used[a] = repack_lists(self._lists(a), idx, dist)
         self.lst_idx[a], self.lst_dist[a] = idx, dist
@@ -223,7 +223,7 @@ class FittedModel:
         """Make the rows' heap at least `end` entries long (at least double what is in use), repacking
         it: extents in state order (neighbours close in memory), without the stretches left behind."""
         live = int(self.row_cap.sum())
-        size = max(2 * (live + end - int(self.row_used[0])), end - int(self.row_used[0]) + live, 64)
+        size = heap_size(live, end - int(self.row_used[0]))
         arrays = np.zeros(size, np.int32), np.zeros(size), np.zeros(size, np.int32)
         self.row_used[0] = repack(CompactRows(*self._tables_rows()), *arrays)
         self.row_idx, self.row_p, self.row_off = arrays
