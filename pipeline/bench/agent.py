@@ -287,8 +287,8 @@ def bench_agent(cfg: BenchConfig) -> list[BenchRow]:
 
 
 def quick_memory_row(cfg: BenchConfig) -> BenchRow:
-    """`--quick`: the same measurement on a 2-episode mc2d-standard `original` trial, against a bare
-    Python process (the 17^4 grid and the source's recording take minutes)."""
+    """`--quick`: the same measurement on a 2-episode mc2d-standard `original` trial, against a process
+    that only imports this module (the 17^4 grid and the source's recording take minutes)."""
     run = "import json; from pipeline.bench.agent import trial_memory; "
     got = _child(run + f"print(json.dumps(trial_memory('mc2d-standard', 'original', 2, {cfg.seed})))")
     bare = _child("import json; from pipeline.bench.agent import peak_rss; "
