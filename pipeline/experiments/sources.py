@@ -1,8 +1,8 @@
-"""Source datasets: record a learner's run on a source task, and index a dataset for TIMBREL.
+"""Source datasets: record a learner's run on a source task.
 
 `recording` is the one recording loop, shared by `timbrel record` and
 the trial runner, which records each transfer condition's source once per
-seed (`trials.source_for`).
+seed and indexes it for TIMBREL (`trials.source_for`).
 """
 
 from __future__ import annotations
