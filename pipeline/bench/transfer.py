@@ -22,7 +22,6 @@ Rows, all measured in this process on the same synthetic source:
 from __future__ import annotations
 
 import gc
-import math
 import os
 import sys
 import time
@@ -365,11 +364,11 @@ def per_step_rows(sizes: Sizes, seed: int, progress: bool = True) -> list[BenchR
     n = sizes.target_episodes
     first = f"source {sizes.source_episodes} episodes; where the source is used most"
     rows = [row(f"mc3d transfer, first {n} episodes", slice(0, n), "1.3x (speed >= 0.77x)", first)]
-    # Why: the planner's work. A source makes nearly every (x, a) known from the start, so a change of
-    # value travels through the whole grid where, without it, it stops at the unknown (V_max) frontier.
+    # Why: the planner's work. A source makes every (x, a) known from the start, so a change of value
+    # travels through the whole grid, where without it much of the grid still sits at V_max.
     ours, base = runs.backups_per_step(0, slice(0, n)), runs.backups_per_step(1, slice(0, n))
-    per_backup = (rows[0].ours / ours) / (rows[0].baseline / base) if ours and base else math.nan
     if ours > 0 and base > 0:  # a learner that plans
+        per_backup = (rows[0].ours / ours) / (rows[0].baseline / base)
         rows.append(BenchRow(
             "transfer", f"mc3d transfer, first {n} episodes, backups", ours, base, "backups/step",
             "Fitted R-MAX without transfer", False,
