@@ -26,7 +26,7 @@ import os
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -289,9 +289,9 @@ def record(task_id: str, agent: str, episodes: int, seed: int, progress: bool = 
 class _Runs:
     """Per-episode CPU seconds and steps of the runs with and without transfer, seed after seed."""
 
-    cpu: tuple[list[list[float]], list[list[float]]] = ([], [])
-    steps: tuple[list[list[int]], list[list[int]]] = ([], [])
-    backups: tuple[list[list[float]], list[list[float]]] = ([], [])
+    cpu: tuple[list[list[float]], list[list[float]]] = field(default_factory=lambda: ([], []))
+    steps: tuple[list[list[int]], list[list[int]]] = field(default_factory=lambda: ([], []))
+    backups: tuple[list[list[float]], list[list[float]]] = field(default_factory=lambda: ([], []))
     """State-action backups of the planner per episode."""
 
     def per_step(self, side: int, episodes: slice) -> tuple[float, Spread]:
@@ -343,7 +343,7 @@ def per_step_rows(sizes: Sizes, seed: int, progress: bool = True) -> list[BenchR
     if not sizes.per_step:
         print("bench transfer: per-step rows skipped (--quick)", file=sys.stderr)
         return []
-    runs = _Runs(([], []), ([], []), ([], []))
+    runs = _Runs()
     episodes = max(sizes.target_episodes, sizes.trial_episodes)
     for s in range(seed, seed + sizes.seeds):
         source = record(SOURCE_TASK, FITTED_RMAX, sizes.source_episodes, s, progress)
