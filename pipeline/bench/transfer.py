@@ -285,9 +285,15 @@ def record(task_id: str, agent: str, episodes: int, seed: int, progress: bool = 
     return hook.instances(task_id)
 
 
+def _flat(seeds: list[list[float]] | list[list[int]], episodes: slice) -> list[float]:
+    """Those episodes of every seed's series, seed after seed."""
+    return [value for trial in seeds for value in trial[episodes]]
+
+
 @dataclass
 class _Runs:
-    """Per-episode CPU seconds and steps of the runs with and without transfer, seed after seed."""
+    """Per-episode CPU seconds, steps and planner backups of the runs with and without transfer, seed
+    after seed."""
 
     cpu: tuple[list[list[float]], list[list[float]]] = field(default_factory=lambda: ([], []))
     steps: tuple[list[list[int]], list[list[int]]] = field(default_factory=lambda: ([], []))
@@ -296,15 +302,13 @@ class _Runs:
 
     def per_step(self, side: int, episodes: slice) -> tuple[float, Spread]:
         """CPU ms per step over those episodes of every seed (totals' ratio), and its spread by episode."""
-        cpu = [c for trial in self.cpu[side] for c in trial[episodes]]
-        steps = [n for trial in self.steps[side] for n in trial[episodes]]
+        cpu, steps = _flat(self.cpu[side], episodes), _flat(self.steps[side], episodes)
         rates = [1e3 * c / n for c, n in zip(cpu, steps, strict=True)]
         return 1e3 * sum(cpu) / sum(steps), Spread.of(rates, total=sum(cpu))
 
     def backups_per_step(self, side: int, episodes: slice) -> float:
         """The planner's state-action backups per step over those episodes of every seed."""
-        backups = sum(b for trial in self.backups[side] for b in trial[episodes])
-        return backups / sum(n for trial in self.steps[side] for n in trial[episodes])
+        return sum(_flat(self.backups[side], episodes)) / sum(_flat(self.steps[side], episodes))
 
     def trial_ratios(self, episodes: slice) -> list[float]:
         """Per seed: transfer's CPU per step over no transfer's."""
