@@ -213,8 +213,10 @@ def plot_curve(results: list[EpisodeResult], path: Path, title: str) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     fig, ax = plt.subplots(figsize=(7, 4))
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # episodes, never "1.2"
     episodes = [r.episode + 1 for r in results]
     ax.plot(episodes, [r.steps for r in results], color="tab:blue", lw=1)
     ax.set_xlabel("episode")
