@@ -166,7 +166,7 @@ def log_episode_return(rec: rr.RecordingStream, eps: Episodes) -> None:
 
 
 GUARD_PREFIX = "guard_"
-"""Statistics of the negative-transfer guard (`pipeline.agents.guard`): logged under `guard/`."""
+"""Statistics of the negative-transfer guard (`pipeline.agents.fitted_rmax.guard`): logged under `guard/`."""
 
 
 def stat_entity(name: str) -> str:

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from pipeline import cli, cli_args
+from pipeline import cli
+from pipeline.cli import args as cli_args
 from tests.conftest import timbrel
 
 
@@ -120,8 +121,8 @@ def test_a_too_large_grid_is_refused_against_this_machines_memory(
     """The paper's grid (about 84 MiB with its temporaries) is refused on a machine of 10 MiB."""
     from pipeline import tasks
     from pipeline.agents import base
-    from pipeline.agents.memory import model_bytes
-    from pipeline.agents.rmax_config import resolve_config
+    from pipeline.agents.fitted_rmax.config import resolve_config
+    from pipeline.agents.fitted_rmax.memory import model_bytes
 
     monkeypatch.setattr(base, "memory_bytes", lambda: 10 * 2**20)
     err = fails(capsys, "learn", "--out", tmp_path / "r", "--episodes", "1")

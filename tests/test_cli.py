@@ -51,7 +51,7 @@ def test_unknown_command_fails() -> None:
 
 def test_the_cli_lists_every_task_and_agent_without_importing_them() -> None:
     from pipeline.agents import AGENTS
-    from pipeline.cli_args import AGENT_NAMES, TASK_IDS
+    from pipeline.cli.args import AGENT_NAMES, TASK_IDS
     from pipeline.tasks import SPECS
 
     assert tuple(SPECS) == TASK_IDS and tuple(sorted(AGENTS)) == AGENT_NAMES

@@ -31,10 +31,12 @@ KEEP_DAYS = 7
 
 
 def sources_digest(folder: Path) -> str:
-    """SHA-256 (12 hex digits) over the names and bytes of the `.py` files in `folder`."""
+    """SHA-256 (12 hex digits) over the relative paths and bytes of the `.py` files under `folder`."""
     h = hashlib.sha256()
-    for path in sorted(folder.glob("*.py")):
-        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    for path in sorted(folder.rglob("*.py")):
+        if "__pycache__" in path.parts:
+            continue
+        h.update(path.relative_to(folder).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()[:12]
 
 

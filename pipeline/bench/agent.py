@@ -38,9 +38,9 @@ import numpy as np
 
 from pipeline import tasks
 from pipeline.agents import make_agent
-from pipeline.agents.averager import nearest_first
-from pipeline.agents.buckets import BUCKET_CELLS, BucketIndex, bucket_nearest_first
-from pipeline.agents.fitted_rmax import FittedRMaxAgent
+from pipeline.agents.fitted_rmax.agent import FittedRMaxAgent
+from pipeline.agents.fitted_rmax.averager import nearest_first
+from pipeline.agents.fitted_rmax.buckets import BUCKET_CELLS, BucketIndex, bucket_nearest_first
 from pipeline.bench.sarsa import sarsa_rows
 from pipeline.bench.table import BenchConfig, BenchRow, Spread, register_bench
 from pipeline.core.agent import Transition

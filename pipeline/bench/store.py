@@ -64,11 +64,12 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from pipeline.bench.table import BenchConfig, BenchRow, register_bench
-from pipeline.store import DatasetWriter, RunInfo, TupleArrays, checksums, open_dataset, proto
+from pipeline.store import DatasetWriter, RunInfo, TupleArrays, checksums, open_dataset
 from pipeline.store.checksums import FileStamp
+from pipeline.store.formats import proto
+from pipeline.store.formats.mcap import STEP_NS, TOPIC
+from pipeline.store.formats.parquet import ROW_GROUP_ROWS, WRITE_OPTIONS, to_table
 from pipeline.store.manifest import read_manifest
-from pipeline.store.mcap_storage import STEP_NS, TOPIC
-from pipeline.store.parquet_storage import ROW_GROUP_ROWS, WRITE_OPTIONS, to_table
 from pipeline.store.writer import rewrite
 from pipeline.tasks import get_spec
 

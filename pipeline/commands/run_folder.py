@@ -34,7 +34,7 @@ NOT_THE_RUN = ("out", "progress", "overwrite", "resume", "checkpoint_seconds", "
 STATS = ("known_fraction", "backups", "planning_calls", "jumps", "source_rows", "source_instances")
 """Agent statistics stored per episode (0 where the agent does not report them)."""
 GUARD_STATS = ("guard_dropped", "guard_dropped_share", "guard_source_off", "guard_ties")
-"""What the transfer guard did (`pipeline.agents.guard.GuardLog`): columns only of runs that report them."""
+"""What the transfer guard did (`fitted_rmax.guard.GuardLog`): columns only of runs that report them."""
 TYPES = {"episode": pa.int32(), "steps": pa.int32(), "return": pa.float64(), "goal": pa.bool_()}
 
 

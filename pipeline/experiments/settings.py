@@ -22,6 +22,6 @@ def transfer_guard(agent: str, options: Mapping[str, Any]) -> str | None:
     """Fitted R-MAX's transfer guard under `options`, its default included; None for any other agent."""
     if agent != "fitted-rmax":
         return None
-    from pipeline.agents.rmax_config import FittedRMaxConfig
+    from pipeline.agents.fitted_rmax.config import FittedRMaxConfig
 
     return str(options.get("transfer_guard", FittedRMaxConfig().transfer_guard))

@@ -2,16 +2,16 @@
 
     from pipeline.store import DatasetWriter, Recorder, RunInfo, open_dataset
 
-See `writer.py` for recording, `dataset.py` for reading, `storage.py` for the
-format interface, `inspect.py` and `verify.py` for inspect, verify, repair and convert.
+See `writer.py` for recording, `dataset.py` for reading, `formats/` for the
+format interface and its Parquet and MCAP storages, `minari/` for Minari
+import and export, `inspect.py` and `verify.py` for inspect, verify, repair
+and convert.
 """
 
-from pipeline.store import mcap_storage as _mcap  # noqa: F401  (registers the format)
-from pipeline.store import parquet_storage as _parquet  # noqa: F401  (registers the format)
 from pipeline.store.dataset import Dataset, open_dataset
+from pipeline.store.formats import STORAGES, Storage
 from pipeline.store.manifest import FileEntry, Manifest, Session
 from pipeline.store.schema import SCHEMA_VERSION, DatasetError, EpisodeIndex, TupleArrays
-from pipeline.store.storage import STORAGES, Storage
 from pipeline.store.writer import FORMATS, DatasetWriter, Recorder, RunInfo
 
 __all__ = [

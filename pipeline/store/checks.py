@@ -26,9 +26,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.store.formats.storage import FileMeta
 from pipeline.store.manifest import Manifest
 from pipeline.store.schema import EpisodeIndex, TupleArrays, at_row, finite_problem, structure_problem
-from pipeline.store.storage import FileMeta
 from pipeline.tasks.physics import step_dynamics
 from pipeline.tasks.spec import TaskSpec
 

@@ -25,9 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.store import checks, checksums
+from pipeline.store.formats.storage import get_storage
 from pipeline.store.manifest import Manifest, read_manifest
 from pipeline.store.schema import MANIFEST, DatasetError, EpisodeIndex, TupleArrays
-from pipeline.store.storage import get_storage
 
 
 @dataclass

@@ -11,8 +11,8 @@ import numpy as np
 
 from pipeline.store import checks
 from pipeline.store.dataset import Dataset
+from pipeline.store.formats.storage import get_storage
 from pipeline.store.schema import DatasetError, TupleArrays
-from pipeline.store.storage import get_storage
 
 
 @dataclass(frozen=True)

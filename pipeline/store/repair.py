@@ -25,9 +25,9 @@ import numpy as np
 
 from pipeline.store import checks
 from pipeline.store.dataset import Dataset
+from pipeline.store.formats.storage import get_storage
 from pipeline.store.manifest import Manifest, now, read_manifest
 from pipeline.store.schema import DatasetError, TupleArrays, structure_problem
-from pipeline.store.storage import get_storage
 from pipeline.store.verify import verify
 from pipeline.store.writer import rewrite
 

@@ -18,9 +18,9 @@ from pathlib import Path
 
 from pipeline.store import checks
 from pipeline.store.dataset import Dataset, open_dataset
+from pipeline.store.formats.storage import get_storage
 from pipeline.store.manifest import Manifest
 from pipeline.store.schema import DatasetError, TupleArrays
-from pipeline.store.storage import get_storage
 from pipeline.store.writer import rewrite
 
 

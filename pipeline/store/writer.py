@@ -22,10 +22,10 @@ import numpy as np
 import pipeline
 from pipeline.store import checks
 from pipeline.store.dataset import open_dataset
+from pipeline.store.formats.storage import STORAGES, FileInfo, FormatWriter, get_storage
 from pipeline.store.lock import FolderLock
 from pipeline.store.manifest import Manifest, Session, now, write_manifest
 from pipeline.store.schema import MANIFEST, DatasetError, TupleArrays, as_episodes, check_structure
-from pipeline.store.storage import STORAGES, FileInfo, FormatWriter, get_storage
 from pipeline.store.unlink import unlink_later
 from pipeline.tasks.spec import TaskSpec
 

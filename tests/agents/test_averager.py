@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.agents.averager import Lists, cutoff, insert_instance, nearest_first, reach_bound
-from pipeline.agents.buckets import BUCKET_CELLS, SUB, BucketIndex, bucket_nearest_first
+from pipeline.agents.fitted_rmax.averager import Lists, cutoff, insert_instance, nearest_first, reach_bound
+from pipeline.agents.fitted_rmax.buckets import BUCKET_CELLS, SUB, BucketIndex, bucket_nearest_first
 
 
 def _brute(
@@ -94,8 +94,8 @@ def test_lists_are_allocated_only_where_instances_reach() -> None:
 
 def test_total_weight_below_the_threshold_makes_x_a_optimistic() -> None:
     from pipeline import tasks
-    from pipeline.agents.model import FittedModel
-    from pipeline.agents.rmax_config import FittedRMaxConfig
+    from pipeline.agents.fitted_rmax.config import FittedRMaxConfig
+    from pipeline.agents.fitted_rmax.model import FittedModel
 
     spec = tasks.get_spec("mc2d-standard")
     model = FittedModel(spec, FittedRMaxConfig(position_points=3, velocity_points=3, breadth=0.3))

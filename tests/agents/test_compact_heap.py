@@ -6,8 +6,8 @@ import itertools
 
 import numpy as np
 
-from pipeline.agents.compact import CompactRows, compact_rows, repack
-from pipeline.agents.rows import RowStats, Stencil
+from pipeline.agents.fitted_rmax.compact import CompactRows, compact_rows, repack
+from pipeline.agents.fitted_rmax.rows import RowStats, Stencil
 
 N, ACTIONS, WIDTH, CENTER = 10, 3, 9, 4
 

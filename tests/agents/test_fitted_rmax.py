@@ -9,9 +9,9 @@ import pytest
 
 from pipeline import tasks
 from pipeline.agents import AGENTS, make_agent
-from pipeline.agents.fitted_rmax import FittedRMaxAgent
-from pipeline.agents.model import FittedModel
-from pipeline.agents.rmax_config import PRESETS, FittedRMaxConfig, resolve_config
+from pipeline.agents.fitted_rmax.agent import FittedRMaxAgent
+from pipeline.agents.fitted_rmax.config import PRESETS, FittedRMaxConfig, resolve_config
+from pipeline.agents.fitted_rmax.model import FittedModel
 from pipeline.core.loop import run_trial
 
 MC2D = tasks.get_spec("mc2d-standard")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.agents.grid import StateGrid, corner_weights, interpolate
+from pipeline.agents.fitted_rmax.grid import StateGrid, corner_weights, interpolate
 
 
 @pytest.fixture

@@ -8,9 +8,9 @@ import pytest
 
 from pipeline import tasks
 from pipeline.agents import make_agent
-from pipeline.agents.fitted_rmax import FittedRMaxAgent
-from pipeline.agents.guard import GUARDS, drop_goal_contradictions
-from pipeline.agents.rmax_config import FittedRMaxConfig
+from pipeline.agents.fitted_rmax.agent import FittedRMaxAgent
+from pipeline.agents.fitted_rmax.config import FittedRMaxConfig
+from pipeline.agents.fitted_rmax.guard import GUARDS, drop_goal_contradictions
 from pipeline.core.instances import Neighbours
 from pipeline.core.loop import EpisodeResult, run_trial
 from pipeline.tasks.physics import step_dynamics

@@ -11,7 +11,7 @@ from pathlib import Path
 import numba
 
 import pipeline
-from pipeline.agents import acting
+from pipeline.agents.fitted_rmax import acting
 from pipeline.agents.kernel_cache import sources_digest
 
 CALLER = """
@@ -74,10 +74,13 @@ def test_the_digest_follows_every_source_file(tmp_path: Path) -> None:
     assert sources_digest(tmp_path) != first
     (tmp_path / "b.py").write_text("y = 1\n")
     assert sources_digest(tmp_path) == first
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "c.py").write_text("z = 1\n")
+    assert sources_digest(tmp_path) != first  # a sub-package's files count too
 
 
 def test_agent_kernels_cache_under_their_version_and_the_setting_is_restored() -> None:
-    digest = sources_digest(Path(acting.__file__).parent)
+    digest = sources_digest(Path(acting.__file__).parent.parent)  # the agents' package, sub-packages included
     path = Path(acting.q_at._cache._cache_path)  # type: ignore[attr-defined]  # numba internals: where this kernel's cache lives
     assert f"numba-{digest}" in path.parts
     assert f"numba-{digest}" not in str(numba.config.CACHE_DIR)  # type: ignore[attr-defined]

@@ -7,9 +7,9 @@ import pytest
 
 from pipeline import tasks
 from pipeline.agents import make_agent
-from pipeline.agents.fitted_rmax import FittedRMaxAgent
-from pipeline.agents.memory import grid_temporary_bytes, model_bytes
-from pipeline.agents.rmax_config import FittedRMaxConfig
+from pipeline.agents.fitted_rmax.agent import FittedRMaxAgent
+from pipeline.agents.fitted_rmax.config import FittedRMaxConfig
+from pipeline.agents.fitted_rmax.memory import grid_temporary_bytes, model_bytes
 
 
 def allocated(*objects: object) -> int:

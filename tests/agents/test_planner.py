@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.agents.compact import CompactRows, compact_rows
-from pipeline.agents.farindex import empty_far_index
-from pipeline.agents.grid import StateGrid
-from pipeline.agents.influence import empty_influence, update_influence
-from pipeline.agents.jumps import no_exit_states, plan_with_jumps
-from pipeline.agents.planner import PlannerModel, bellman_residual, plan_worklist, value_iteration
-from pipeline.agents.rows import RowStats, Stencil
+from pipeline.agents.fitted_rmax.compact import CompactRows, compact_rows
+from pipeline.agents.fitted_rmax.farindex import empty_far_index
+from pipeline.agents.fitted_rmax.grid import StateGrid
+from pipeline.agents.fitted_rmax.influence import empty_influence, update_influence
+from pipeline.agents.fitted_rmax.jumps import no_exit_states, plan_with_jumps
+from pipeline.agents.fitted_rmax.planner import PlannerModel, bellman_residual, plan_worklist, value_iteration
+from pipeline.agents.fitted_rmax.rows import RowStats, Stencil
 
 V_MAX, FLOOR = 0.0, -1e4
 

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from pipeline import tasks
-from pipeline.agents import model
-from pipeline.agents.model import FittedModel
-from pipeline.agents.rebuild import dense_scratch
-from pipeline.agents.rmax_config import FittedRMaxConfig
+from pipeline.agents.fitted_rmax import model
+from pipeline.agents.fitted_rmax.config import FittedRMaxConfig
+from pipeline.agents.fitted_rmax.model import FittedModel
+from pipeline.agents.fitted_rmax.rebuild import dense_scratch
 from tests.agents.test_source import StubSource
 
 SPEC = tasks.get_spec("mc2d-standard")

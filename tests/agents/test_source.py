@@ -7,7 +7,7 @@ import pytest
 
 from pipeline import tasks
 from pipeline.agents import make_agent
-from pipeline.agents.fitted_rmax import FittedRMaxAgent
+from pipeline.agents.fitted_rmax.agent import FittedRMaxAgent
 from pipeline.core.agent import Transition
 from pipeline.core.instances import Neighbours
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.agents import source_pool
-from pipeline.agents.source_pool import SourcePool, distinct_rows
+from pipeline.agents.fitted_rmax import source_pool
+from pipeline.agents.fitted_rmax.source_pool import SourcePool, distinct_rows
 from tests.agents.test_source import SPEC, _agent
 from tests.agents.test_source import StubSource as ShiftedSource
 

@@ -13,7 +13,7 @@ import pyarrow.parquet as pq
 
 import pipeline
 from pipeline.agents import make_agent
-from pipeline.agents.fitted_rmax import FittedRMaxAgent
+from pipeline.agents.fitted_rmax.agent import FittedRMaxAgent
 from pipeline.core.loop import run_trial
 from replay import LoggerConfig, open_logger
 from replay.snapshot import check_snapshot

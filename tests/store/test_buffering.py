@@ -17,7 +17,9 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.commands.record import RecordConfig, record
-from pipeline.store import DatasetWriter, RunInfo, open_dataset, parquet_storage, row_groups
+from pipeline.store import DatasetWriter, RunInfo, open_dataset
+from pipeline.store.formats import parquet as parquet_storage
+from pipeline.store.formats import row_groups as row_groups
 from pipeline.store.manifest import sha256
 from pipeline.tasks import get_spec
 from tests.conftest import timbrel
@@ -94,7 +96,7 @@ def test_an_error_mid_recording_keeps_the_journal_and_drops_the_unfinished_file(
 CHILD = """
 import sys
 from pathlib import Path
-from pipeline.store import parquet_storage
+from pipeline.store.formats import parquet as parquet_storage
 from pipeline.commands.record import RecordConfig, record
 parquet_storage.ROW_GROUP_ROWS = 700  # a row group every 1.4 episodes, so some are on disk at the kill
 record(RecordConfig(out=Path(sys.argv[1]), task="mc2d-nogoal", episodes=100000, seed=3,

@@ -115,8 +115,8 @@ def test_mcap_written_by_the_generic_protobuf_writer_reads_back(
     """Messages from another tool (defaults omitted, so sizes vary) go through the generic path."""
     from mcap_protobuf.writer import Writer
 
-    from pipeline.store import mcap_chunks, proto
-    from pipeline.store.mcap_storage import McapStorage
+    from pipeline.store.formats import mcap_chunks, proto
+    from pipeline.store.formats.mcap import McapStorage
 
     ds = open_dataset(datasets["goal"])
     t = ds.arrays()
@@ -144,7 +144,7 @@ def test_mcap_written_by_the_generic_protobuf_writer_reads_back(
 def test_mcap_fast_path_equals_the_generic_reader(
     datasets: dict[str, Path], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from pipeline.store import mcap_storage
+    from pipeline.store.formats import mcap as mcap_storage
 
     ds = open_dataset(datasets["random3d"])
     fast = ds.arrays(format="mcap")

@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.store import STORAGES, DatasetWriter, RunInfo, TupleArrays, open_dataset, parquet_storage
+from pipeline.store import STORAGES, DatasetWriter, RunInfo, TupleArrays, open_dataset
+from pipeline.store.formats import parquet as parquet_storage
 from pipeline.store.schema import DatasetError
 from pipeline.tasks import get_spec
 

@@ -20,9 +20,9 @@ from hypothesis import strategies as st
 
 from pipeline import cli
 from pipeline.store import STORAGES, TupleArrays, open_dataset
+from pipeline.store.formats.storage import FileInfo
 from pipeline.store.manifest import read_manifest, sha256, write_manifest
 from pipeline.store.schema import EpisodeIndex
-from pipeline.store.storage import FileInfo
 from pipeline.store.writer import manifest_summary
 from pipeline.tasks import get_spec
 from tests.conftest import timbrel

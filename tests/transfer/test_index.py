@@ -8,9 +8,9 @@ import warnings
 import numpy as np
 import pytest
 
-from pipeline import cli_args
 from pipeline.agents import make_agent
-from pipeline.agents.fitted_rmax import FittedRMaxAgent
+from pipeline.agents.fitted_rmax.agent import FittedRMaxAgent
+from pipeline.cli import args as cli_args
 from pipeline.core.agent import Transition
 from pipeline.core.instances import InstanceSource, Neighbours
 from pipeline.tasks import Action, TaskSpec, Variable, get_spec

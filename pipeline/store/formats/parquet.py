@@ -36,10 +36,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from pipeline.store.formats.row_groups import RowGroupWriter
+from pipeline.store.formats.storage import FileInfo, FileMeta, register_storage
 from pipeline.store.manifest import FileEntry
-from pipeline.store.row_groups import RowGroupWriter
 from pipeline.store.schema import COLUMNS, DatasetError, EpisodeIndex, TupleArrays, empty_tuples
-from pipeline.store.storage import FileInfo, FileMeta, register_storage
 from pipeline.store.unlink import replace_file, unlink_later
 from pipeline.tasks.spec import TaskSpec
 

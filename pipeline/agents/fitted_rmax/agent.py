@@ -18,12 +18,12 @@ from typing import Any
 import numpy as np
 
 from pipeline.agents.base import register_agent
-from pipeline.agents.guard import at_floor
-from pipeline.agents.jumps import plan_with_jumps
-from pipeline.agents.model import FittedModel
-from pipeline.agents.planner import bellman_residual, exact_sums, value_iteration
-from pipeline.agents.rmax_config import FittedRMaxConfig, resolve_config
-from pipeline.agents.value_grid import ValueGrid, value_grid
+from pipeline.agents.fitted_rmax.config import FittedRMaxConfig, resolve_config
+from pipeline.agents.fitted_rmax.guard import at_floor
+from pipeline.agents.fitted_rmax.jumps import plan_with_jumps
+from pipeline.agents.fitted_rmax.model import FittedModel
+from pipeline.agents.fitted_rmax.planner import bellman_residual, exact_sums, value_iteration
+from pipeline.agents.fitted_rmax.value_grid import ValueGrid, value_grid
 from pipeline.core.agent import Transition
 from pipeline.core.instances import InstanceSource
 from pipeline.tasks.spec import TaskSpec
@@ -188,6 +188,6 @@ class FittedRMaxAgent:
 def make_fitted_rmax(
     task: TaskSpec, seed: int, options: Mapping[str, Any] | None = None, source: InstanceSource | None = None
 ) -> FittedRMaxAgent:
-    """Factory: options are `FittedRMaxConfig` field names and `preset` (see `rmax_config.PRESETS`)."""
+    """Factory: options are `FittedRMaxConfig` field names and `preset` (see `config.PRESETS`)."""
     cfg, preset = resolve_config(task, options)
     return FittedRMaxAgent(task, cfg, source, seed=seed, preset=preset)

@@ -18,8 +18,8 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from pipeline.agents.averager import extent_for, heap_size
-from pipeline.agents.compact import CompactRows
+from pipeline.agents.fitted_rmax.averager import extent_for, heap_size
+from pipeline.agents.fitted_rmax.compact import CompactRows
 
 
 class Influence(NamedTuple):

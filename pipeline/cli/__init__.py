@@ -11,8 +11,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from pipeline import cli_args, cli_store_args
-from pipeline.cli_errors import (
+from pipeline.cli import args as cli_args
+from pipeline.cli import store_args as cli_store_args
+from pipeline.cli.errors import (
     INTERRUPTED,
     TERMINATED,
     CliError,
@@ -263,7 +264,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from pipeline.store.minari_io import ExportConfig, export_minari
+    from pipeline.store.minari.exporting import ExportConfig, export_minari
 
     cfg = ExportConfig(args.dir, args.name, args.root, args.overwrite, args.data_format)
     done = export_minari(cfg)
@@ -275,8 +276,8 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_import(args: argparse.Namespace) -> int:
-    from pipeline.store.minari_import import ImportConfig, import_minari
-    from pipeline.store.minari_io import PREFIX
+    from pipeline.store.minari.exporting import PREFIX
+    from pipeline.store.minari.importing import ImportConfig, import_minari
 
     if not args.source.startswith(PREFIX):
         raise CliError(
@@ -297,7 +298,7 @@ def _source_folder(source: str | Path | None, out: str | Path) -> Path | None:
     """`learn --source`: a folder as given; `minari:NAME` imported into OUT/minari-source first."""
     if source is None:
         return None
-    from pipeline.store.minari_import import source_folder
+    from pipeline.store.minari.importing import source_folder
 
     return source_folder(str(source), Path(out))
 

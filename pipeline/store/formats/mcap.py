@@ -31,11 +31,11 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
 
-from pipeline.store import proto
+from pipeline.store.formats import proto
+from pipeline.store.formats.mcap_chunks import read_transitions
+from pipeline.store.formats.storage import FileInfo, FileMeta, register_storage
 from pipeline.store.manifest import FileEntry, sha256
-from pipeline.store.mcap_chunks import read_transitions
 from pipeline.store.schema import DatasetError, EpisodeIndex, TupleArrays, empty_tuples
-from pipeline.store.storage import FileInfo, FileMeta, register_storage
 from pipeline.store.unlink import replace_file
 from pipeline.tasks.spec import TaskSpec
 

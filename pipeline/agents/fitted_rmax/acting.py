@@ -13,10 +13,10 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from pipeline.agents.averager import weight
-from pipeline.agents.buckets import bucket_nearest_first
-from pipeline.agents.grid import interpolate_with
-from pipeline.agents.rows import with_source
+from pipeline.agents.fitted_rmax.averager import weight
+from pipeline.agents.fitted_rmax.buckets import bucket_nearest_first
+from pipeline.agents.fitted_rmax.grid import interpolate_with
+from pipeline.agents.fitted_rmax.rows import with_source
 
 NO_SOURCE = (np.zeros((0, 1)), np.zeros((0, 1)), np.zeros(0), np.zeros(0, dtype=np.bool_))
 """The source instances of `q_at` when none are asked for."""

@@ -27,8 +27,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from pipeline.agents.averager import cutoff
-from pipeline.agents.topk import offer, sort_ascending
+from pipeline.agents.fitted_rmax.averager import cutoff
+from pipeline.agents.fitted_rmax.topk import offer, sort_ascending
 
 
 @nb.njit(cache=True)

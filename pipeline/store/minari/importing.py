@@ -26,8 +26,8 @@ import numpy as np
 
 import pipeline
 from pipeline import tasks
-from pipeline.store import minari_io
 from pipeline.store.manifest import Manifest, Session, now
+from pipeline.store.minari import exporting as minari_io
 from pipeline.store.schema import DatasetError, TupleArrays
 from pipeline.store.unlink import unlink_later
 from pipeline.store.writer import FORMATS, dataset_files, rewrite

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from pipeline.agents.rmax_config import FittedRMaxConfig
+from pipeline.agents.fitted_rmax.config import FittedRMaxConfig
 from pipeline.tasks.spec import TaskSpec
 
 

@@ -15,8 +15,8 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from pipeline.agents.averager import extent_for
-from pipeline.agents.rows import RowStats, Stencil
+from pipeline.agents.fitted_rmax.averager import extent_for
+from pipeline.agents.fitted_rmax.rows import RowStats, Stencil
 
 
 class CompactRows(NamedTuple):

@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pipeline.cli_args import AGENT_NAMES, TASK_IDS, add_quiet, count, path
+from pipeline.cli.args import AGENT_NAMES, TASK_IDS, add_quiet, count, path
 
 
 def add_record(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:

@@ -19,21 +19,28 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.agents import rebuild
-from pipeline.agents.acting import NO_SOURCE, q_all, q_one
-from pipeline.agents.averager import Lists, heap_room, heap_size, nearest_first, reach_bound, repack_lists
 from pipeline.agents.base import check_memory
-from pipeline.agents.compact import CompactRows, repack
-from pipeline.agents.farindex import empty_far_index, grow_far_index
-from pipeline.agents.grid import StateGrid
-from pipeline.agents.guard import Guard, GuardLog, drop_goal_contradictions, guard_of
-from pipeline.agents.influence import empty_influence, grow_influence
-from pipeline.agents.memory import model_bytes
-from pipeline.agents.own_instances import ActionInstances
-from pipeline.agents.planner import PlannerModel
-from pipeline.agents.rebuild import dense_scratch
-from pipeline.agents.rmax_config import FittedRMaxConfig
-from pipeline.agents.source_pool import SourcePool
+from pipeline.agents.fitted_rmax import rebuild
+from pipeline.agents.fitted_rmax.acting import NO_SOURCE, q_all, q_one
+from pipeline.agents.fitted_rmax.averager import (
+    Lists,
+    heap_room,
+    heap_size,
+    nearest_first,
+    reach_bound,
+    repack_lists,
+)
+from pipeline.agents.fitted_rmax.compact import CompactRows, repack
+from pipeline.agents.fitted_rmax.config import FittedRMaxConfig
+from pipeline.agents.fitted_rmax.farindex import empty_far_index, grow_far_index
+from pipeline.agents.fitted_rmax.grid import StateGrid
+from pipeline.agents.fitted_rmax.guard import Guard, GuardLog, drop_goal_contradictions, guard_of
+from pipeline.agents.fitted_rmax.influence import empty_influence, grow_influence
+from pipeline.agents.fitted_rmax.memory import model_bytes
+from pipeline.agents.fitted_rmax.own_instances import ActionInstances
+from pipeline.agents.fitted_rmax.planner import PlannerModel
+from pipeline.agents.fitted_rmax.rebuild import dense_scratch
+from pipeline.agents.fitted_rmax.source_pool import SourcePool
 from pipeline.core.instances import InstanceSource, Neighbours
 from pipeline.tasks.spec import TaskSpec
 

@@ -20,12 +20,12 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from pipeline.agents import farindex
-from pipeline.agents.averager import Lists, insert_instance
-from pipeline.agents.compact import CompactRows, compact_rows
-from pipeline.agents.influence import Influence, influence_room, prune_influence, update_influence
-from pipeline.agents.own_instances import store_instance
-from pipeline.agents.rows import InstanceArrays, RowGrid, RowParams, RowStats, Stencil, build_rows
+from pipeline.agents.fitted_rmax import farindex
+from pipeline.agents.fitted_rmax.averager import Lists, insert_instance
+from pipeline.agents.fitted_rmax.compact import CompactRows, compact_rows
+from pipeline.agents.fitted_rmax.influence import Influence, influence_room, prune_influence, update_influence
+from pipeline.agents.fitted_rmax.own_instances import store_instance
+from pipeline.agents.fitted_rmax.rows import InstanceArrays, RowGrid, RowParams, RowStats, Stencil, build_rows
 
 INSERT = 0
 """Offer the new instance to the grid points' lists; the points it changes are the rows to rebuild."""

@@ -19,7 +19,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from pipeline.agents.averager import Lists, weight
+from pipeline.agents.fitted_rmax.averager import Lists, weight
 
 
 @nb.njit(cache=True)

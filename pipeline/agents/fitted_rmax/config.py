@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pipeline.agents.base import typed_options
-from pipeline.agents.guard import GUARDS
+from pipeline.agents.fitted_rmax.guard import GUARDS
 from pipeline.tasks.spec import TaskSpec
 
 MAY_BE_INFINITE = frozenset({"jump_sweeps"})

@@ -20,7 +20,7 @@ from typing import IO, Any
 import numpy as np
 import zstandard
 
-from pipeline.store import proto
+from pipeline.store.formats import proto
 
 _CHUNK, _MESSAGE = 0x06, 0x05
 _RECORD_HEADER = 9  # opcode + length

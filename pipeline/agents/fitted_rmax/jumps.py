@@ -17,7 +17,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from pipeline.agents.planner import PlannerModel, exact_sums, local_value, plan_worklist
+from pipeline.agents.fitted_rmax.planner import PlannerModel, exact_sums, local_value, plan_worklist
 
 
 @nb.njit(cache=True)

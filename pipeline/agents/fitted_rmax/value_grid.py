@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.agents.model import FittedModel
+from pipeline.agents.fitted_rmax.model import FittedModel
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from pipeline.agents.buckets import BUCKET_CELLS, BucketIndex, bucket_insert
+from pipeline.agents.fitted_rmax.buckets import BUCKET_CELLS, BucketIndex, bucket_insert
 
 
 class ActionInstances:

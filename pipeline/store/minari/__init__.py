@@ -1,0 +1,1 @@
+"""Minari interop: `exporting.py` writes a timbrel dataset as Minari's, `importing.py` reads one back."""
