@@ -1,7 +1,8 @@
 """Fitted R-MAX (Jong & Stone 2007) with TIMBREL's source instances (Taylor, Jong & Stone 2008).
 
 Start with `reference.py`, the plain NumPy learner that reads like the paper's
-Algorithm 1; the other modules are its fast form:
+Algorithm 1 (tests only: `tests/agents/test_reference.py` holds the fast
+modules to it); the other modules are its fast form:
 
 - `config.py`: `FittedRMaxConfig` and its presets;
 - `agent.py`: the registered `fitted-rmax` agent (act, observe, plan);
