@@ -149,12 +149,13 @@ def assert_same_rows(fast: Rows, ref: Rows) -> None:
     assert np.allclose(fast.terminal, ref.terminal, rtol=0, atol=ROW_TOL)
 
 
-def clear(q: np.ndarray) -> np.ndarray:
+def clear(q: np.ndarray, v_max: float) -> np.ndarray:
     """Where the greedy action of a row of q is clear: the best leads the second best by more than twice
-    `VALUE_TOL`, or they tie exactly (unknown actions, both V_max: the lowest index in both learners)."""
+    `VALUE_TOL`, or the best is V_max (an unknown action; known ones cost at least 1 here), which both
+    learners give exactly, so that exact ties go to the lowest index in both. Exact ties of known actions
+    are not clear: their Q are equal only up to rounding."""
     top = np.sort(q, axis=-1)
-    lead = top[..., -1] - top[..., -2]
-    return (lead > 2 * VALUE_TOL) | (lead == 0.0)
+    return (top[..., -1] - top[..., -2] > 2 * VALUE_TOL) | (top[..., -1] == v_max)
 
 
 def assert_same_values_and_actions(agent: FittedRMaxAgent, ref: ReferenceModel, seed: int) -> None:
@@ -167,7 +168,7 @@ def assert_same_values_and_actions(agent: FittedRMaxAgent, ref: ReferenceModel, 
     n, na = len(ref.X), ref.task.n_actions
     q_fast, q_ref = agent.value_snapshot().q.reshape(n, na), ref.q_grid(V)
     assert np.abs(q_fast - q_ref).max() <= VALUE_TOL
-    sure = clear(q_ref)
+    sure = clear(q_ref, ref.cfg.v_max)
     assert sure.sum() > n // 2
     assert np.array_equal(q_fast[sure].argmax(axis=1), q_ref[sure].argmax(axis=1))
     # At continuous states: acting's Q from the same V agrees to rounding; the actions where clear.
@@ -178,7 +179,7 @@ def assert_same_values_and_actions(agent: FittedRMaxAgent, ref: ReferenceModel, 
     for s in states:
         assert np.abs(agent.model.evaluate(s, agent.V) - ref.q(s, agent.V)).max() <= 1e-9
         q = ref.q(s, V)
-        if clear(q):
+        if clear(q, ref.cfg.v_max):
             assert agent.act(s) == ref.greedy(s, V), s
             decided += 1
     assert decided > len(states) // 2
@@ -237,7 +238,7 @@ def test_the_reference_learner_acts_as_the_fast_one_on_mountain_car() -> None:
     for _ in range(40):
         action = fast.act(state)
         q = ref.model.q(state, ref.V)
-        if clear(q):
+        if clear(q, cfg.v_max):
             assert action == ref.act(state)
             decided += 1
         nxt, reward, terminated, truncated, _ = env.step(action)
