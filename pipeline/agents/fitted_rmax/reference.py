@@ -1,8 +1,9 @@
 """Fitted R-MAX in plain NumPy, the place to start reading: Algorithm 1 of Taylor, Jong & Stone (2008).
 
-Fitted R-MAX as Jong & Stone (2007) describe it, with TIMBREL's source
-instances. Nothing here is incremental or compiled: every row of the model is
-computed from all the instances, and the values by value iteration from V_max.
+The learner as Jong & Stone (2007) describe it, with TIMBREL's source
+instances (Section 5). Nothing here is incremental or compiled: every row of the
+model is computed from all the instances, and the values by value iteration from
+V_max.
 The fast learner (`agent.py` and the modules it calls) computes the same model
 and the same fixed point; `tests/agents/test_reference.py` holds it to this
 module on tiny grids. This module is for reading and for tests: it is not in the
