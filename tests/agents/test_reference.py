@@ -164,9 +164,12 @@ def assert_same_values_and_actions(agent: FittedRMaxAgent, ref: ReferenceModel, 
     assert agent.residual() <= 10 * RESIDUAL  # the warm sums' own test, checked with the plain operator
     assert np.abs(agent.V - V).max() <= VALUE_TOL
     assert V.min() < ref.cfg.v_max - 1.0  # the values say something
-    # Over the grid: the planner's Q (value_snapshot) and its greedy actions.
+    # Over the grid: the snapshot's flags, the planner's Q and its greedy actions.
     n, na = len(ref.X), ref.task.n_actions
-    q_fast, q_ref = agent.value_snapshot().q.reshape(n, na), ref.q_grid(V)
+    snapshot = agent.value_snapshot()
+    assert np.array_equal(snapshot.known.reshape(n, na), ref.rows.known)
+    assert np.array_equal(snapshot.from_source.reshape(n, na), ref.rows.n_source > 0)
+    q_fast, q_ref = snapshot.q.reshape(n, na), ref.q_grid(V)
     assert np.abs(q_fast - q_ref).max() <= VALUE_TOL
     sure = clear(q_ref, ref.cfg.v_max)
     assert sure.sum() > n // 2
