@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from pipeline import cli
-from pipeline.cli import args as cli_args
+from pipeline.commands.options import show_progress
 from tests.conftest import timbrel
 
 
@@ -340,7 +340,7 @@ def test_quiet_and_its_old_name_mean_the_same(capsys: pytest.CaptureFixture[str]
     base = {"learn": ["--out", "x"], "record": ["--out", "x"], "experiment": ["smoke"], "replay": ["x.rrd"]}
     for flag in ("--quiet", "--no-progress"):
         args = parser.parse_args([command, *base.get(command, []), flag])
-        assert args.quiet and not cli_args.show_progress(args)
+        assert args.quiet and not show_progress(args)
     assert cli.main([command, "--help"]) == 0
     shown = capsys.readouterr().out
     assert "--quiet" in shown and "--no-progress" not in shown
@@ -349,9 +349,9 @@ def test_quiet_and_its_old_name_mean_the_same(capsys: pytest.CaptureFixture[str]
 def test_progress_only_on_a_terminal(monkeypatch: pytest.MonkeyPatch) -> None:
     args = cli.build_parser().parse_args(["learn", "--out", "x"])
     monkeypatch.setattr(sys.stderr, "isatty", lambda: False)
-    assert not cli_args.show_progress(args)
+    assert not show_progress(args)
     monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
-    assert cli_args.show_progress(args)
+    assert show_progress(args)
 
 
 # The real command line: nothing but the one line reaches stderr (no native logs, no progress bars).

@@ -1,4 +1,4 @@
-"""The arguments of each `timbrel` command (`cli.py` wires each to its handler).
+"""The arguments of each `timbrel` command (`pipeline.cli` wires each to its body in `pipeline.commands`).
 
 Each `add_NAME(sub)` adds subcommand NAME to `sub` and returns its parser. Every number and path
 is checked here, at the boundary (`count`, `seconds`, `path`): a bad one is a one-line error naming
@@ -9,16 +9,30 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
+import shutil
+import textwrap
 from collections.abc import Callable
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 import pipeline
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """argparse, but a usage error is one line on stderr (no usage block), exit status 2."""
+    """argparse, but a usage error is one line on stderr (no usage block), exit status 2.
+
+    `describe`, if given, writes the description when help is shown: a description drawn from modules
+    too heavy to import for every command line (the experiments registry) costs only its own `--help`.
+    """
+
+    def __init__(self, *args: Any, describe: Callable[[], str] | None = None, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.describe = describe
+
+    def format_help(self) -> str:
+        if self.describe is not None:
+            self.description = self.describe()
+        return super().format_help()
 
     def error(self, message: str) -> NoReturn:
         line = " ".join(message.split())
@@ -74,11 +88,6 @@ def add_quiet(p: argparse.ArgumentParser) -> None:
         "--quiet", action="store_true", help="no progress bars (they are drawn only on a terminal anyway)"
     )
     p.add_argument("--no-progress", dest="quiet", action="store_true", help=argparse.SUPPRESS)
-
-
-def show_progress(args: argparse.Namespace) -> bool:
-    """The one place that decides on progress bars: on a terminal only, and never with --quiet."""
-    return not args.quiet and sys.stderr.isatty()
 
 
 def new_parser() -> tuple[argparse.ArgumentParser, argparse._SubParsersAction]:
@@ -262,27 +271,53 @@ def add_replay(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
+def experiments_description() -> str:
+    """`timbrel experiment --help`'s description: every experiment of the registry, one a line."""
+    from pipeline.experiments.registry import EXPERIMENTS
+
+    width = shutil.get_terminal_size().columns - 2  # as argparse wraps the rest of the help
+
+    def fill(text: str, hang: int = 0) -> str:
+        return textwrap.fill(text, width, initial_indent=" " * min(hang, 2), subsequent_indent=" " * hang)
+
+    lines = [
+        fill(
+            "Run the paper's experiments (Section 6) as sets of independent trials, then analyse them in "
+            "OUT/NAME/: a figure gets per-episode tables, curves.png, ttests.csv, success.csv, "
+            "wall_time.csv and report.md; the sensitivity map (where transfer pays: the transfer benefit "
+            "in mean steps over episodes 1-20 and 1-50, TIMBREL minus no transfer, with Welch p, trials "
+            "reaching the goal and the baseline's first-goal episode, per setting of the target learner) "
+            "gets sensitivity.csv, sensitivity-1-20.png, sensitivity-1-50.png and report.md. Rerunning the "
+            "same command resumes: finished trials are never run again."
+        ),
+        "",
+        "NAME is one of:",
+    ]
+    for e in EXPERIMENTS.values():
+        episodes = sorted({c.episodes for c in e.conditions})
+        span = f"{episodes[0]}" if len(episodes) == 1 else f"{episodes[0]}-{episodes[-1]}"
+        size = f"{len(e.conditions)} conditions x {e.trials} trials of {span} episodes"
+        lines.append(fill(f"{e.name:<13} {e.title} ({size}{'; not in all' if e.hidden else ''})", 16))
+    figures = ", ".join(e.name for e in EXPERIMENTS.values() if not e.hidden)
+    lines += [fill(f"{'all':<13} every paper figure: {figures}", 16), ""]
+    lines.append(
+        fill(
+            "The figures run the paper's TIMBREL (transfer_guard=none); --set transfer_guard=on runs them "
+            "with the negative-transfer guard (docs/guard.md)."
+        )
+    )
+    return "\n".join(lines)
+
+
 def add_experiment(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """`timbrel experiment`."""
     p = sub.add_parser(
         "experiment",
         help="reproduce a figure of the paper: resumable trials, plot, t-tests, report.md",
-        description="Run the paper's experiments (Section 6) as sets of independent trials, then write "
-        "per-episode tables, curves.png, ttests.csv, success.csv, wall_time.csv and report.md to OUT/NAME/. "
-        "Rerunning the same command resumes: finished trials are never run again. "
-        "fig3: Fitted R-MAX vs Sarsa on mc3d; fig4a: no transfer vs TIMBREL from 100 mc2d-standard "
-        "episodes; fig5a: sources of 5, 10, 20, 100 episodes; fig5b: sources mc2d-nogoal and "
-        "mc2d-highpower; all: the four; sensitivity: where transfer pays, the transfer benefit (mean steps "
-        "over episodes 1-20 and 1-50, TIMBREL minus no transfer, Welch p, trials reaching the goal, the "
-        "baseline's first-goal episode) over exploration threshold 1, 2, 4, 8 x breadth 0.2, 0.4 on the "
-        "paper's grid plus the original C++ preset, 12 trials x 50 episodes per condition, from 100 "
-        "mc2d-standard source episodes; it writes sensitivity.csv, sensitivity-1-20.png, "
-        "sensitivity-1-50.png and report.md; guard: the negative-transfer guard against no transfer and "
-        "the paper's TIMBREL (docs/guard.md); smoke: a small check of the machinery (random, bang-bang, "
-        "Sarsa). The figures run the paper's TIMBREL (transfer_guard=none); --set transfer_guard=on runs "
-        "them with the guard.",
+        describe=experiments_description,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("name", help="fig3, fig4a, fig5a, fig5b, all, sensitivity, guard, or smoke")
+    p.add_argument("name", metavar="NAME", help="an experiment listed above, or all")
     p.add_argument(
         "--trials", type=count(1), default=None, help="trials per condition (default: the paper's 12)"
     )

@@ -1,12 +1,12 @@
 """The arguments of the dataset commands: record, inspect, convert, verify, export, import.
 
-Each `add_NAME(sub)` adds subcommand NAME to `sub` and returns its parser (`cli.py` wires it to its handler).
+Each `add_NAME(sub)` adds subcommand NAME to `sub` and returns its parser (`pipeline.cli` wires it
+to its body in `pipeline.commands.dataset`).
 """
 
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from pipeline.cli.args import AGENT_NAMES, TASK_IDS, add_quiet, count, path
 
@@ -83,13 +83,13 @@ def add_export(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "and truncations, the task's Gymnasium env spec, and the manifest under the metadata key timbrel. "
         "It goes under Minari's datasets root (MINARI_DATASETS_PATH, else ~/.minari/datasets) or --root.",
     )
-    p.add_argument("dir", type=Path, metavar="DATASET", help="dataset folder")
+    p.add_argument("dir", type=path, metavar="DATASET", help="dataset folder")
     p.add_argument("--to", choices=["minari"], required=True, help="target format: minari")
     p.add_argument(
         "--name",
         help="Minari dataset id [NAMESPACE/]NAME-vN (default: timbrel/FOLDER-v0, FOLDER the dataset's)",
     )
-    p.add_argument("--root", type=Path, metavar="DIR", help="Minari datasets root to write under")
+    p.add_argument("--root", type=path, metavar="DIR", help="Minari datasets root to write under")
     p.add_argument("--overwrite", action="store_true", help="replace a Minari dataset of the same name")
     p.add_argument(
         "--data-format",
@@ -115,11 +115,11 @@ def add_import(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "source", metavar="minari:NAME", help="the Minari dataset, e.g. minari:timbrel/random-mc2d-v0"
     )
-    p.add_argument("--out", type=Path, required=True, help="dataset folder to create")
+    p.add_argument("--out", type=path, required=True, help="dataset folder to create")
     p.add_argument(
         "--task", choices=TASK_IDS, help="task of the observations (default: read from the dataset)"
     )
-    p.add_argument("--root", type=Path, metavar="DIR", help="Minari datasets root to read from")
+    p.add_argument("--root", type=path, metavar="DIR", help="Minari datasets root to read from")
     p.add_argument("--overwrite", action="store_true", help="replace the dataset in --out")
     p.add_argument("--format", choices=["parquet", "mcap", "both"], default="both", help="(default: both)")
     return p

@@ -306,7 +306,7 @@ def test_a_worker_killed_or_out_of_memory_is_a_one_line_error_naming_the_trial(
     from concurrent.futures import Future
     from concurrent.futures.process import BrokenProcessPool
 
-    from pipeline.cli.errors import error_line
+    from pipeline.commands.errors import error_line
     from pipeline.experiments.backends import _result
 
     job = TrialJob(TINY.conditions[0], 3, 3, tmp_path / "random", tmp_path / "sources")

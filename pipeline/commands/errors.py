@@ -1,6 +1,7 @@
 """What `timbrel` does with errors and signals: a user's mistake or the machine's state is one line.
 
-`main()` in `cli.py` turns `CliError`, `ValueError` (which `DatasetError` and
+A command body raises `CliError` for a mistake it finds itself.
+`pipeline.cli.main()` turns `CliError`, `ValueError` (which `DatasetError` and
 pyarrow's `ArrowInvalid` are) and every `OSError` into one line on stderr and
 exit status 2; anything else is a bug and keeps its traceback. SIGTERM is
 handled like Ctrl-C (`Terminated` is a `KeyboardInterrupt`), so every command
