@@ -277,8 +277,13 @@ def experiments_description() -> str:
 
     width = shutil.get_terminal_size().columns - 2  # as argparse wraps the rest of the help
 
-    def fill(text: str, hang: int = 0) -> str:
-        return textwrap.fill(text, width, initial_indent=" " * min(hang, 2), subsequent_indent=" " * hang)
+    column = max(map(len, [*EXPERIMENTS, "all"])) + 2
+
+    def fill(text: str, indent: str = "", hang: str = "") -> str:
+        return textwrap.fill(text, width, initial_indent=indent, subsequent_indent=hang)
+
+    def item(name: str, text: str) -> str:
+        return fill(f"{name:<{column}}{text}", "  ", " " * (2 + column))
 
     lines = [
         fill(
@@ -297,9 +302,9 @@ def experiments_description() -> str:
         episodes = sorted({c.episodes for c in e.conditions})
         span = f"{episodes[0]}" if len(episodes) == 1 else f"{episodes[0]}-{episodes[-1]}"
         size = f"{len(e.conditions)} conditions x {e.trials} trials of {span} episodes"
-        lines.append(fill(f"{e.name:<13} {e.title} ({size}{'; not in all' if e.hidden else ''})", 16))
+        lines.append(item(e.name, f"{e.title} ({size}{'; not in all' if e.hidden else ''})"))
     figures = ", ".join(e.name for e in EXPERIMENTS.values() if not e.hidden)
-    lines += [fill(f"{'all':<13} every paper figure: {figures}", 16), ""]
+    lines += [item("all", f"every paper figure: {figures}"), ""]
     lines.append(
         fill(
             "The figures run the paper's TIMBREL (transfer_guard=none); --set transfer_guard=on runs them "
