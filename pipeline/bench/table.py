@@ -90,6 +90,7 @@ _MODULES: tuple[str, ...] = (
     "pipeline.bench.agent",
     "pipeline.bench.store",
     "pipeline.bench.transfer",
+    "pipeline.bench.mapping",
     "pipeline.bench.rerun",
     "pipeline.bench.startup",
 )

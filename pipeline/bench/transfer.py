@@ -34,9 +34,9 @@ from tqdm import tqdm
 
 from pipeline.agents.base import make_agent
 from pipeline.bench.table import BenchConfig, BenchRow, Spread, register_bench
-from pipeline.core.agent import Agent, Transition
 from pipeline.core.instances import InstanceSource
-from pipeline.core.loop import EpisodeResult, run_trial
+from pipeline.core.loop import run_trial
+from pipeline.experiments.target_data import Collect
 from pipeline.tasks import get_spec, make
 from pipeline.tasks.physics import step_dynamics
 from pipeline.transfer import SourceIndex, SourceInstances, StateAlternative, find_mapping
@@ -250,31 +250,6 @@ def _brute_force(
     return found
 
 
-class Collect:
-    """A run hook that keeps every transition (to serve as an in-memory source)."""
-
-    def __init__(self) -> None:
-        self.transitions: list[Transition] = []
-
-    def on_transition(self, episode: int, step: int, transition: Transition) -> None:
-        self.transitions.append(transition)
-
-    def on_episode_end(self, result: EpisodeResult, agent: Agent) -> None:
-        pass
-
-    def instances(self, task_id: str) -> SourceInstances:
-        t = self.transitions
-        return SourceInstances(
-            get_spec(task_id),
-            np.array([x.state for x in t]).reshape(len(t), -1),
-            np.array([x.action for x in t], dtype=np.int64),
-            np.array([x.reward for x in t]),
-            np.array([x.next_state for x in t]).reshape(len(t), -1),
-            np.array([x.terminated for x in t], dtype=bool),
-            origin=f"{len(t)} in-memory {task_id} transitions",
-        )
-
-
 def record(task_id: str, agent: str, episodes: int, seed: int, progress: bool = True) -> SourceInstances:
     """Run `agent` on `task_id` for `episodes` episodes and keep its instances."""
     hook = Collect()
@@ -282,7 +257,7 @@ def record(task_id: str, agent: str, episodes: int, seed: int, progress: bool = 
     trial = run_trial(make(task_id), learner, episodes, seed, [hook])
     for _ in tqdm(trial, total=episodes, desc=task_id, disable=not progress):
         pass
-    return hook.instances(task_id)
+    return hook.instances(get_spec(task_id))
 
 
 def _flat(seeds: list[list[float]] | list[list[int]], episodes: slice) -> list[float]:

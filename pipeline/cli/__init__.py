@@ -294,6 +294,12 @@ def cmd_import(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_mapping(args: argparse.Namespace) -> int:
+    from pipeline.commands.mapping import main
+
+    return main(args)
+
+
 def _source_folder(source: str | Path | None, out: str | Path) -> Path | None:
     """`learn --source`: a folder as given; `minari:NAME` imported into OUT/minari-source first."""
     if source is None:
@@ -320,6 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
         cli_args.add_reproduce: cmd_reproduce,
         cli_store_args.add_export: cmd_export,
         cli_store_args.add_import: cmd_import,
+        cli_args.add_mapping: cmd_mapping,
     }
     for add, handler in handlers.items():
         add(sub).set_defaults(func=handler)

@@ -136,7 +136,7 @@ def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "names",
         nargs="*",
-        help="benchmarks to run (default: all): store, agent, memory, transfer, replay, cli",
+        help="benchmarks to run (default: all): store, agent, memory, transfer, mapping, replay, cli",
     )
     p.add_argument("--quick", action="store_true", help="tiny sizes (a smoke run, numbers not meaningful)")
     p.add_argument(
@@ -365,4 +365,51 @@ def add_reproduce(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--episodes", type=count(1), default=None,
         help="compare only the first N episodes (default: all of them)",
     )  # fmt: skip
+    return p
+
+
+def add_mapping(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """`timbrel mapping search`."""
+    p = sub.add_parser(
+        "mapping",
+        help="find an inter-task mapping from data (mapping search)",
+        description="Inter-task mappings found from data.",
+    )
+    verbs = p.add_subparsers(dest="verb", metavar="VERB", required=True)
+    s = verbs.add_parser(
+        "search",
+        help="rank candidate mappings by how well the translated source predicts the target's own data",
+        description="Translate the source dataset through every candidate mapping (each target variable "
+        "from a source variable of the same range, or held; each target action from a source action), "
+        "predict each of the target's own transitions from the translated source instances with Fitted "
+        "R-MAX's averager, and rank the candidates by the prediction error (change of state, reward, "
+        "termination, in units of the target's own changes). Prints the ranked table and writes the best "
+        "as a mapping file for `timbrel learn --mapping`. See docs/mappings.md.",
+    )
+    s.add_argument("source", type=path, metavar="SOURCE", help="source dataset folder (timbrel record)")
+    s.add_argument("--target", required=True, help="target task id (see `timbrel tasks`)")
+    data = s.add_mutually_exclusive_group()
+    data.add_argument(
+        "--target-data", type=path, metavar="DIR",
+        help="a dataset of the target's own instances (default: run Fitted R-MAX alone on the target)",
+    )  # fmt: skip
+    data.add_argument(
+        "--episodes", type=count(1), default=1,
+        help="episodes of Fitted R-MAX alone on the target, without --target-data (default: 1)",
+    )  # fmt: skip
+    s.add_argument("--seed", type=count(0), default=0, help="seed of that run (default: 0)")
+    s.add_argument(
+        "--preset", help="Fitted R-MAX preset of the averager and the run alone (default: the task's)"
+    )
+    s.add_argument(
+        "--set", action="append", default=[], metavar="NAME=VALUE",
+        help="override a Fitted R-MAX config field, e.g. --set breadth=0.3 (repeatable)",
+    )  # fmt: skip
+    s.add_argument(
+        "--keep-within", type=float, default=0.25, metavar="SHARE",
+        help="also keep alternatives explaining at least 1 - SHARE of what the best explains (default: 0.25)",
+    )  # fmt: skip
+    s.add_argument("--top", type=count(1), default=10, help="rows of the table (default: 10)")
+    s.add_argument("--out", type=path, metavar="FILE.toml", help="write the best mapping here")
+    s.add_argument("--json", action="store_true", help="print the whole ranking as JSON")
     return p

@@ -1,8 +1,9 @@
 """The lazy source index: nearest source instances of x_T, translated into the target task.
 
 For a target state x_T and target action a_T, TIMBREL (the paper's Section 5)
-looks at source instances of action χ_A(a_T) and, for each alternative of χ_S,
-takes those nearest to x_T in that alternative's mapped variables, each
+looks, for each alternative of χ_S, at source instances of action χ_A(a_T)
+(the alternative's own χ_A where the mapping gives it one) and takes those
+nearest to x_T in that alternative's mapped variables, each
 distance scaled by the variable's range. It translates each chosen instance
 by χ^-1: the mapped target variables take the source values, the unmapped
 ones are held at x_T's values, in the state and in the next state alike.
@@ -190,15 +191,19 @@ class SourceIndex:
         self._trees: dict[tuple[int, tuple[int, ...]], _Tree] = {}
         self._queries = 0
         self._translated = 0
-        self._last: dict[tuple[int, int], tuple[bytes, Neighbours, int]] = {}
+        self._last: dict[tuple[tuple[int, ...], int], tuple[bytes, Neighbours, int]] = {}
         self._projections = tuple(_Projection.of(alt, mapping.source) for alt in mapping.alternatives)
-        self._chi_a = tuple(mapping.source_action(a) for a in range(mapping.target.n_actions))
+        self._chi_a = tuple(
+            tuple(mapping.source_action(a, j) for j in range(len(mapping.alternatives)))
+            for a in range(mapping.target.n_actions)
+        )
+        """χ_A as indices: for each target action, the source action of each alternative."""
         self.round_size = len(self._projections) if self.config.merge in WHOLE_ROUNDS else 1
         """`Neighbours.round_size` of every answer."""
         self._warn_missing()
 
     def _warn_missing(self) -> None:
-        for a_s in sorted(set(self._chi_a)):
+        for a_s in sorted({a for per_alt in self._chi_a for a in per_alt}):
             if self.counts[a_s] == 0:
                 warnings.warn(
                     f"{self.instances.origin} has no instance of source action "
@@ -241,18 +246,20 @@ class SourceIndex:
 
     def warm(self) -> None:
         """Build every tree now (benchmarks; a learner never needs to)."""
-        for a_s in sorted(set(self._chi_a)):
-            if self.counts[a_s]:
-                for projection in self._projections:
+        for per_alt in sorted(set(self._chi_a)):
+            for a_s, projection in zip(per_alt, self._projections, strict=True):
+                if self.counts[a_s]:
                     self._tree(a_s, projection)
 
     def _candidates(
-        self, xs: np.ndarray, source_action: int, k: int
+        self, xs: np.ndarray, source_actions: tuple[int, ...], k: int
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Each alternative's k nearest: (m, c) distances and rows, (c,) alternative numbers, ranks."""
         dists, rows, alt_no, rank = [], [], [], []
         for j, p in enumerate(self._projections):
-            entry = self._tree(source_action, p)
+            if self.counts[source_actions[j]] == 0:  # this alternative's source action has no instance
+                continue
+            entry = self._tree(source_actions[j], p)
             kk = min(k, entry.tree.n)
             dist, pos = entry.tree.query(
                 (xs[:, p.target_columns] - p.low) / p.span, k=kk, workers=self.config.workers
@@ -290,18 +297,18 @@ class SourceIndex:
         m = len(xs)
         if not 0 <= action < len(self._chi_a):
             self.mapping.source_action(action)  # raises the out-of-range error
-        source_action = self._chi_a[action]
-        if self.counts[source_action] == 0 or m == 0:
+        source_actions = self._chi_a[action]
+        if not any(self.counts[a_s] for a_s in source_actions) or m == 0:
             return _empty(xs, k, self.round_size)
         key = xs.tobytes() if m == 1 else b""
-        last = self._last.get((source_action, k))
+        last = self._last.get((source_actions, k))
         if key and last is not None and last[0] == key:
             # Target actions mapped onto one source action get the same answer at one state (a
             # learner acting asks every action in turn): reuse it, the source never changes.
             self._translated += last[2]
             return last[1]
-        dist, rows, alt_no, rank = self._candidates(xs, source_action, k)
-        if len(self._projections) == 1:  # one tree's answer is already nearest first
+        dist, rows, alt_no, rank = self._candidates(xs, source_actions, k)
+        if len(set(alt_no.tolist())) == 1:  # one tree's answer is already nearest first
             chosen_alt, chosen_rows = alt_no[None, :].repeat(m, axis=0), rows
         else:
             order = MERGES[self.config.merge](dist, rank)[:, :k]
@@ -309,7 +316,7 @@ class SourceIndex:
         neighbours = _pad(self._translate(xs, chosen_alt, chosen_rows), k)
         self._translated += chosen_rows.size
         if key:
-            self._last[(source_action, k)] = (key, neighbours, chosen_rows.size)
+            self._last[(source_actions, k)] = (key, neighbours, chosen_rows.size)
         return neighbours
 
     def _translate(self, xs: np.ndarray, alt_no: np.ndarray, rows: np.ndarray) -> Neighbours:

@@ -3,8 +3,11 @@
 A mapping file (TOML) names a source task, a target task, the action mapping
 χ_A (every target action -> a source action) and one or more alternatives of
 the state-variable mapping χ_S (target variable -> source variable), all by
-name. Loading checks it against both tasks' `TaskSpec`s and turns names into
-column and action indices once; nothing downstream looks at names again.
+name. An alternative may carry its own action table (`[state_alternatives.actions]`
+after its `[[state_alternatives]]`), which replaces the top-level `[actions]`
+for it; the top-level table may then be left out. Loading checks it against
+both tasks' `TaskSpec`s and turns names into column and action indices once;
+nothing downstream looks at names again.
 
 Built-in mappings ship in `pipeline/transfer/mappings/`, one file per task
 pair named `SOURCE_to_TARGET.toml`; `find_mapping` picks one from the two
@@ -39,6 +42,9 @@ class StateAlternative:
     """(p,) int: target-state columns of the mapped target variables."""
     source_columns: np.ndarray
     """(p,) int: source-state columns they map onto, same order."""
+    action_pairs: tuple[tuple[str, str], ...] = ()
+    """This alternative's own χ_A, (target action, source action) in target action order; empty where it
+    uses the mapping's `[actions]`."""
 
     @property
     def label(self) -> str:
@@ -55,25 +61,31 @@ class InterTaskMapping:
     target: TaskSpec
     """The target task (that the translated instances are for)."""
     action_pairs: tuple[tuple[str, str], ...]
-    """(target action, source action) for every target action, in target action order."""
+    """The top-level χ_A: (target action, source action) for every target action, in target action order;
+    empty where every alternative has its own."""
     alternatives: tuple[StateAlternative, ...]
     """The alternatives of χ_S; each one yields its own translated instances."""
     origin: str
     """The file it was read from (for messages)."""
 
-    def source_action(self, target_action: int) -> int:
-        """χ_A as indices: the source action index standing for `target_action`."""
+    def actions_of(self, alternative: int) -> tuple[tuple[str, str], ...]:
+        """The χ_A that alternative number `alternative` uses: its own table, else the top-level one."""
+        return self.alternatives[alternative].action_pairs or self.action_pairs
+
+    def source_action(self, target_action: int, alternative: int = 0) -> int:
+        """χ_A as indices: the source action index standing for `target_action` in an alternative."""
         if not 0 <= target_action < self.target.n_actions:
             raise ValueError(
                 f"target action {target_action} out of range for task {self.target.id!r} "
                 f"(0..{self.target.n_actions - 1})"
             )
-        return self.source.action_index(self.action_pairs[target_action][1])
+        return self.source.action_index(self.actions_of(alternative)[target_action][1])
 
     def target_actions_of(self, source_action: int) -> tuple[str, ...]:
-        """Names of the target actions that χ_A maps onto `source_action`."""
+        """Names of the target actions that χ_A maps onto `source_action` in some alternative."""
         name = self.source.action_names[source_action]
-        return tuple(t for t, s in self.action_pairs if s == name)
+        found = {t for j in range(len(self.alternatives)) for t, s in self.actions_of(j) if s == name}
+        return tuple(a for a in self.target.action_names if a in found)
 
 
 def _where(path: str, entry: str) -> str:
@@ -87,17 +99,17 @@ def _check_names(table: dict[str, Any], path: str, section: str) -> None:
 
 
 def _resolve_actions(
-    table: Any, source: TaskSpec, target: TaskSpec, path: str
+    table: Any, source: TaskSpec, target: TaskSpec, path: str, section: str = "[actions]"
 ) -> tuple[tuple[str, str], ...]:
     if not isinstance(table, dict) or not table:
-        raise ValueError(_where(path, '[actions] must be a table of target action = "source action"'))
-    _check_names(table, path, "[actions]")
+        raise ValueError(_where(path, f'{section} must be a table of target action = "source action"'))
+    _check_names(table, path, section)
     for t_name, s_name in table.items():
         if t_name not in target.action_names:
             raise ValueError(
                 _where(
                     path,
-                    f"[actions] {t_name}: target task {target.id!r} has no action {t_name!r}; "
+                    f"{section} {t_name}: target task {target.id!r} has no action {t_name!r}; "
                     f"it has {', '.join(target.action_names)}",
                 )
             )
@@ -105,7 +117,7 @@ def _resolve_actions(
             raise ValueError(
                 _where(
                     path,
-                    f"[actions] {t_name} = {s_name!r}: source task {source.id!r} has no action "
+                    f"{section} {t_name} = {s_name!r}: source task {source.id!r} has no action "
                     f"{s_name!r}; it has {', '.join(source.action_names)}",
                 )
             )
@@ -114,7 +126,7 @@ def _resolve_actions(
         raise ValueError(
             _where(
                 path,
-                f"[actions]: target action(s) {', '.join(missing)} have no source action; "
+                f"{section}: target action(s) {', '.join(missing)} have no source action; "
                 f'add e.g. {missing[0]} = "{source.action_names[0]}"',
             )
         )
@@ -129,6 +141,14 @@ def _resolve_alternative(
         raise ValueError(
             _where(path, f'{entry} must be a non-empty table of target variable = "source variable"')
         )
+    table = dict(table)
+    own_actions: tuple[tuple[str, str], ...] = ()
+    if isinstance(table.get("actions"), dict):  # the alternative's own χ_A
+        own_actions = _resolve_actions(table.pop("actions"), source, target, path, f"{entry} actions")
+        if not table:
+            raise ValueError(
+                _where(path, f'{entry} maps no state variable; add target variable = "source variable"')
+            )
     _check_names(table, path, entry)
     seen: dict[str, str] = {}
     for t_name, s_name in table.items():
@@ -171,6 +191,7 @@ def _resolve_alternative(
         pairs=pairs,
         target_columns=np.array([target.index(t) for t, _ in pairs], dtype=np.intp),
         source_columns=np.array([source.index(s) for _, s in pairs], dtype=np.intp),
+        action_pairs=own_actions,
     )
 
 
@@ -197,14 +218,19 @@ def _check_tasks(data: dict[str, Any], source: TaskSpec, target: TaskSpec, path:
 def parse_mapping(data: dict[str, Any], source: TaskSpec, target: TaskSpec, origin: str) -> InterTaskMapping:
     """Validate parsed TOML against both tasks and resolve every name to an index."""
     _check_tasks(data, source, target, origin)
-    actions = _resolve_actions(data.get("actions"), source, target, origin)
     raw = data.get("state_alternatives")
     if not isinstance(raw, list) or not raw:
         raise ValueError(_where(origin, "needs at least one [[state_alternatives]] table"))
     alternatives = tuple(_resolve_alternative(t, i + 1, source, target, origin) for i, t in enumerate(raw))
+    if "actions" in data or not all(alt.action_pairs for alt in alternatives):
+        actions = _resolve_actions(data.get("actions"), source, target, origin)
+    else:
+        actions = ()
     for i, alt in enumerate(alternatives):
         for j in range(i):
-            if set(alt.pairs) == set(alternatives[j].pairs):
+            if set(alt.pairs) == set(alternatives[j].pairs) and (alt.action_pairs or actions) == (
+                alternatives[j].action_pairs or actions
+            ):
                 raise ValueError(
                     _where(
                         origin,
@@ -252,3 +278,38 @@ def find_mapping(source: TaskSpec, target: TaskSpec, path: Path | str | None = N
             f"{', '.join(builtin_pairs())}); write one and pass it with --mapping FILE"
         )
     return load_mapping(found, source, target)
+
+
+def _toml_key(name: str) -> str:
+    bare = name.replace("_", "").replace("-", "").isalnum() and name.isascii()
+    return name if bare else '"' + name.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _toml_table(pairs: tuple[tuple[str, str], ...]) -> list[str]:
+    return [f'{_toml_key(t)} = "{s}"' for t, s in pairs]
+
+
+def format_mapping(
+    source: TaskSpec,
+    target: TaskSpec,
+    alternatives: tuple[tuple[tuple[tuple[str, str], ...], tuple[tuple[str, str], ...]], ...],
+    comment: str = "",
+) -> str:
+    """A mapping file's text: `alternatives` are (variable pairs, action pairs) of χ_S and χ_A.
+
+    Where every alternative has the same action table it is written once, as
+    `[actions]` (the built-in files' form); otherwise each alternative gets its own.
+    """
+    if not alternatives:
+        raise ValueError("a mapping needs at least one state alternative")
+    lines = [f"# {line}".rstrip() for line in comment.splitlines()]
+    lines += [f'source_task = "{source.id}"', f'target_task = "{target.id}"', ""]
+    shared = len({actions for _, actions in alternatives}) == 1
+    if shared:
+        lines += ["[actions]", *_toml_table(alternatives[0][1]), ""]
+    for pairs, actions in alternatives:
+        lines += ["[[state_alternatives]]", *_toml_table(pairs)]
+        if not shared:
+            lines += ["[state_alternatives.actions]", *_toml_table(actions)]
+        lines.append("")
+    return "\n".join(lines)

@@ -170,14 +170,13 @@ MADE_UP = {
 
 def brute_force(src: SourceInstances, mapping, xs: np.ndarray, action: int, k: int, merge: str):
     """Every candidate's distance, sorted (`nearest`) or in rounds (`pairs`); translated the obvious way."""
-    a_s = mapping.source_action(action)
     span_s = src.task.high - src.task.low
     out = []
     for x in xs:
         candidates: list[tuple[int, float, int, int]] = []
         for j, alt in enumerate(mapping.alternatives):
             mine = []
-            for r in np.flatnonzero(src.action == a_s):
+            for r in np.flatnonzero(src.action == mapping.source_action(action, j)):
                 diff = (x[alt.target_columns] - src.state[r, alt.source_columns]) / span_s[alt.source_columns]
                 mine.append((float(np.sqrt((diff**2).sum())), j, int(r)))
             # pairs: round i holds every alternative's i-th nearest, nearest first within the round.
@@ -194,10 +193,21 @@ def brute_force(src: SourceInstances, mapping, xs: np.ndarray, action: int, k: i
     return out
 
 
-@pytest.mark.parametrize("merge", ["pairs", "nearest"])
-def test_made_up_tasks_match_brute_force(merge: str) -> None:
+OWN_ACTIONS = {  # the second alternative has an action table of its own
+    **MADE_UP,
+    "state_alternatives": [
+        {"alpha": "theta"},
+        {"spin": "omega", "beta": "theta", "actions": {"spin_up": "ccw", "coast": "brake"}},
+    ],
+}
+
+
+@pytest.mark.parametrize(
+    ("merge", "table"), [("pairs", MADE_UP), ("nearest", MADE_UP), ("pairs", OWN_ACTIONS)]
+)
+def test_made_up_tasks_match_brute_force(merge: str, table: dict) -> None:
     source, target = made_up_tasks()
-    mapping = parse_mapping(MADE_UP, source, target, "made-up")
+    mapping = parse_mapping(table, source, target, "made-up")
     rng = np.random.default_rng(0)
     n = 300
     state = rng.uniform(source.low, source.high, (n, 3))
@@ -220,7 +230,7 @@ def test_made_up_tasks_match_brute_force(merge: str) -> None:
             np.testing.assert_allclose(got.next_states[i], [r[1] for r in rows])
             np.testing.assert_allclose(got.rewards[i], [r[2] for r in rows])
             assert got.terminated[i].tolist() == [bool(r[3]) for r in rows]
-    # Two alternatives on different source columns, two source actions asked: four trees.
+    # Two alternatives on different source columns, two source actions asked each: four trees.
     assert index.stats.trees_built == 4
 
 

@@ -1,0 +1,199 @@
+"""`timbrel mapping search`: rank candidate inter-task mappings on the target's own data, write the best.
+
+    timbrel mapping search SOURCE_DATASET --target mc3d --episodes 1 --out found.toml
+
+prints every candidate alternative of χ_S with its best action table, best
+first (`--json` for the whole result), and writes the kept alternatives as a
+mapping file that `timbrel learn --mapping` takes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pipeline import tasks
+from pipeline.agents.fitted_rmax.config import resolve_config
+from pipeline.experiments.target_data import learn_alone
+from pipeline.tasks.spec import TaskSpec
+from pipeline.transfer.mapping import format_mapping, parse_mapping
+from pipeline.transfer.search import SearchConfig, SearchResult, search_mappings
+from pipeline.transfer.source import SourceInstances, from_dataset
+
+
+@dataclass
+class SearchCommand:
+    """One `timbrel mapping search`."""
+
+    source: Path
+    """The source dataset folder."""
+    target: str
+    """The target task id."""
+    target_data: Path | None = None
+    """A dataset of the target's own instances; else the target learner runs alone for `episodes`."""
+    episodes: int = 1
+    """Episodes of the target learner alone, when there is no `target_data`."""
+    seed: int = 0
+    """Seed of that run."""
+    options: dict[str, Any] = field(default_factory=dict)
+    """Fitted R-MAX settings (`--set`): the averager's, and the learner's when it runs alone."""
+    keep_within: float = 0.25
+    """Alternatives explaining at least 1 - this of what the best explains are written together."""
+    top: int = 10
+    """Rows of the printed table."""
+    out: Path | None = None
+    """Where to write the best mapping (TOML)."""
+    json: bool = False
+    """Print the whole result as JSON instead of a table."""
+
+
+def _target_instances(cmd: SearchCommand, spec: TaskSpec) -> SourceInstances:
+    if cmd.target_data is None:
+        return learn_alone(spec, cmd.episodes, cmd.seed, options=cmd.options)
+    data = from_dataset(cmd.target_data)
+    if data.task.id != spec.id:
+        raise ValueError(
+            f"--target-data {cmd.target_data} holds task {data.task.id!r}, not the target {spec.id!r}"
+        )
+    return data
+
+
+def _as_json(result: SearchResult, seconds: float) -> dict[str, Any]:
+    return {
+        "source_task": result.source.id,
+        "target_task": result.target.id,
+        "scored": result.scored,
+        "source_instances": result.source_instances,
+        "target_instances": result.target_instances,
+        "null_error": result.null_error,
+        "seconds": seconds,
+        "kept": [alt.label for alt in result.kept],
+        "ranked": [
+            {
+                "alternative": dict(alt.pairs),
+                "actions": dict(alt.actions),
+                "error": alt.error,
+                "spread": alt.spread,
+                "unpredicted": alt.unpredicted,
+                "explained": result.explained(alt),
+                "per_action": {
+                    t_name: [
+                        {"source_action": s.source_action, "error": s.error, "unpredicted": s.unpredicted}
+                        for s in scores
+                    ]
+                    for t_name, scores in zip(result.target.action_names, alt.per_action, strict=True)
+                },
+            }
+            for alt in result.ranked
+        ],
+    }
+
+
+def _print_table(result: SearchResult, top: int, seconds: float) -> None:
+    n_alt = len(result.ranked)
+    print(
+        f"mapping search {result.source.id} -> {result.target.id}: {result.scored:,} candidates scored "
+        f"({n_alt} alternatives x {result.target.n_actions} target actions x {result.source.n_actions} "
+        f"source actions) on {result.target_instances:,} target and {result.source_instances:,} source "
+        f"instances in {seconds:.2f} s; predicting no change: error {result.null_error:.3f}"
+    )
+    print(f"{'rank':>4}  {'error':>7}  {'spread':>7}  {'unpred.':>7}  {'explains':>8}  alternative (actions)")
+    for rank, alt in enumerate(result.ranked[:top], start=1):
+        mark = "*" if alt in result.kept else " "
+        actions = ", ".join(f"{t}->{s}" for t, s in alt.actions)
+        print(
+            f"{rank:>3}{mark}  {alt.error:7.3f}  {alt.spread:7.3f}  {alt.unpredicted:7.1%}  "
+            f"{result.explained(alt):8.1%}  {alt.label}  ({actions})"
+        )
+    if n_alt > top:
+        print(f"      ... {n_alt - top} more (--top {n_alt} shows all)")
+    print(f"* kept: {len(result.kept)} alternative(s)")
+
+
+def _comment(result: SearchResult, cmd: SearchCommand) -> str:
+    data = (
+        f"--target-data {cmd.target_data}"
+        if cmd.target_data
+        else f"--episodes {cmd.episodes} --seed {cmd.seed}"
+    )
+    return (
+        f"Inter-task mapping {result.source.id} -> {result.target.id}, found by timbrel mapping search\n"
+        f"({cmd.source} {data}): {result.scored} candidates scored on {result.target_instances} target\n"
+        f"instances; kept {len(result.kept)} alternative(s), each with its own best action table."
+    )
+
+
+def run(cmd: SearchCommand) -> SearchResult:
+    """Search, print the table (or JSON) and write the mapping file; the result."""
+    spec = tasks.get_spec(cmd.target)
+    rmax, _ = resolve_config(spec, cmd.options)
+    config = SearchConfig(
+        breadth=rmax.breadth,
+        min_fraction=rmax.min_fraction,
+        min_weight=rmax.min_weight,
+        threshold=rmax.threshold,
+        k=rmax.max_source_instances,
+        keep_within=cmd.keep_within,
+    )
+    if cmd.out is not None and cmd.out.exists() and not cmd.out.is_file():
+        raise ValueError(f"--out {cmd.out}: not a regular file; name a .toml file to write")
+    source = from_dataset(cmd.source)
+    start = time.perf_counter()
+    target = _target_instances(cmd, spec)
+    result = search_mappings(source, target, config)
+    seconds = time.perf_counter() - start
+    if cmd.json:
+        json.dump(_as_json(result, seconds), sys.stdout, indent=1)
+        print()
+    else:
+        _print_table(result, cmd.top, seconds)
+    if cmd.out is not None:
+        text = format_mapping(
+            result.source,
+            result.target,
+            tuple((alt.pairs, alt.actions) for alt in result.kept),
+            _comment(result, cmd),
+        )
+        import tomllib
+
+        parse_mapping(tomllib.loads(text), result.source, result.target, str(cmd.out))  # it must load
+        tmp = cmd.out.with_name(f".{cmd.out.name}.tmp")
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(cmd.out)
+        if not cmd.json:
+            print(f"wrote {cmd.out}")
+    return result
+
+
+def _options(pairs: list[str], preset: str | None) -> dict[str, Any]:
+    options: dict[str, Any] = {"preset": preset} if preset else {}
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        if not sep or not name:
+            raise ValueError(f"--set expects NAME=VALUE (a Fitted R-MAX config field), got {pair!r}")
+        options[name] = value
+    return options
+
+
+def main(args: argparse.Namespace) -> int:
+    """`timbrel mapping search` from parsed arguments."""
+    run(
+        SearchCommand(
+            source=args.source,
+            target=args.target,
+            target_data=args.target_data,
+            episodes=args.episodes,
+            seed=args.seed,
+            options=_options(args.set, args.preset),
+            keep_within=args.keep_within,
+            top=args.top,
+            out=args.out,
+            json=args.json,
+        )
+    )
+    return 0
