@@ -412,4 +412,17 @@ def add_mapping(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     s.add_argument("--top", type=count(1), default=10, help="rows of the table (default: 10)")
     s.add_argument("--out", type=path, metavar="FILE.toml", help="write the best mapping here")
     s.add_argument("--json", action="store_true", help="print the whole ranking as JSON")
+    st = verbs.add_parser(
+        "study",
+        help="how often the search ranks the right mapping first, seed by seed (docs/mappings.md)",
+        description="For each studied task pair and seed 0..SEEDS-1: record a 100-episode Fitted R-MAX "
+        "source, run Fitted R-MAX alone on the target, and search from its first 1, 2 and 5 episodes. "
+        "Resumable: each pair and seed is one JSON file in --out, skipped once written. Then writes "
+        "--out/report.md.",
+    )
+    st.add_argument("--out", type=path, default=Path("datasets/results/mappings"),
+                    help="results folder (default: datasets/results/mappings)")  # fmt: skip
+    st.add_argument("--seeds", type=count(1), default=12, help="seeds per pair (default: 12)")
+    st.add_argument("--workers", type=count(1), default=1, help="processes, at most 2 (default: 1)")
+    st.add_argument("--report", action="store_true", help="only regenerate report.md from the files there")
     return p

@@ -181,7 +181,9 @@ def _options(pairs: list[str], preset: str | None) -> dict[str, Any]:
 
 
 def main(args: argparse.Namespace) -> int:
-    """`timbrel mapping search` from parsed arguments."""
+    """`timbrel mapping search|study` from parsed arguments."""
+    if args.verb == "study":
+        return study(args)
     run(
         SearchCommand(
             source=args.source,
@@ -196,4 +198,17 @@ def main(args: argparse.Namespace) -> int:
             json=args.json,
         )
     )
+    return 0
+
+
+def study(args: argparse.Namespace) -> int:
+    """`timbrel mapping study`: run the seeds not done yet, then write the report."""
+    from pipeline.analysis.mapping_report import write_report
+    from pipeline.experiments.mapping_study import run_study
+
+    if args.out.exists() and not args.out.is_dir():
+        raise ValueError(f"--out {args.out}: not a folder; name the results folder")
+    if not args.report:
+        run_study(args.out, args.seeds, args.workers)
+    print(f"wrote {write_report(args.out)}")
     return 0

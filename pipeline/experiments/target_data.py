@@ -20,12 +20,21 @@ class Collect:
 
     def __init__(self) -> None:
         self.transitions: list[Transition] = []
+        self.ends: list[int] = []
+        """How many transitions there were at the end of each episode."""
 
     def on_transition(self, episode: int, step: int, transition: Transition) -> None:
         self.transitions.append(transition)
 
     def on_episode_end(self, result: EpisodeResult, agent: Agent) -> None:
-        pass
+        self.ends.append(len(self.transitions))
+
+    def first_episodes(self, task: TaskSpec, episodes: int) -> SourceInstances:
+        """The transitions of the first `episodes` episodes."""
+        n = self.ends[episodes - 1]
+        part = Collect()
+        part.transitions = self.transitions[:n]
+        return part.instances(task, f"the first {episodes} episode(s) of {len(self.ends)} on {task.id}")
 
     def instances(self, task: TaskSpec, origin: str = "") -> SourceInstances:
         """Every transition so far as `SourceInstances` of `task`."""
@@ -49,6 +58,19 @@ def learn_alone(
     options: Mapping[str, Any] | None = None,
 ) -> SourceInstances:
     """Run `agent` on `task` without a source for `episodes` episodes; every instance it saw."""
+    return run_alone(task, episodes, seed, agent, options).instances(
+        task, f"{episodes} episode(s) of {agent} alone on {task.id} (seed {seed})"
+    )
+
+
+def run_alone(
+    task: TaskSpec,
+    episodes: int,
+    seed: int = 0,
+    agent: str = "fitted-rmax",
+    options: Mapping[str, Any] | None = None,
+) -> Collect:
+    """Run `agent` on `task` without a source for `episodes` episodes; the hook that saw every step."""
     if episodes < 1:
         raise ValueError(f"the target needs at least one episode of its own, got {episodes}")
     env = tasks.make(task.id, seed=seed)
@@ -59,4 +81,4 @@ def learn_alone(
             pass
     finally:
         env.close()
-    return hook.instances(task, f"{episodes} episode(s) of {agent} alone on {task.id} (seed {seed})")
+    return hook

@@ -91,6 +91,8 @@ class ActionScore:
     """Standard deviation of the per-instance error."""
     unpredicted: float
     """Share of those target instances the source could not predict."""
+    instances: int
+    """Target instances of the target action."""
 
 
 @dataclass(frozen=True)
@@ -115,6 +117,17 @@ class AlternativeScore:
         """E.g. `y->x, y_dot->x_dot`."""
         return ", ".join(f"{t}->{s}" for t, s in self.pairs)
 
+    def action_margin(self) -> float:
+        """How much the mean error grows when one target action takes its second-best source action
+        instead of its best (the smallest such growth over the target actions)."""
+        n = sum(scores[0].instances for scores in self.per_action)
+        growth = [
+            (scores[1].error - scores[0].error) * scores[0].instances / n
+            for scores in self.per_action
+            if len(scores) > 1 and scores[0].instances
+        ]
+        return min(growth, default=float("inf"))
+
 
 @dataclass(frozen=True)
 class SearchResult:
@@ -134,6 +147,14 @@ class SearchResult:
     def explained(self, alt: AlternativeScore) -> float:
         """The share of the null error that an alternative's predictions remove."""
         return 1.0 - alt.error / self.null_error if self.null_error > 0 else 0.0
+
+    def margin(self) -> float:
+        """How much worse the best wrong candidate scores than the best, as a share of the null error:
+        the runner-up alternative, or the best one with one action mapped to its second choice."""
+        best = self.ranked[0]
+        runner_up = self.ranked[1].error - best.error if len(self.ranked) > 1 else float("inf")
+        worst_case = min(runner_up, best.action_margin())
+        return worst_case / self.null_error if self.null_error > 0 else 0.0
 
 
 def candidate_alternatives(source: TaskSpec, target: TaskSpec) -> list[tuple[tuple[str, str], ...]]:
@@ -277,7 +298,7 @@ def _score_alternative(
         (_, _, best_name, best_err, best_known) = scores[0]
         all_err[rows], all_known[rows] = best_err, best_known
         actions.append((t_name, best_name))
-        per_action.append(tuple(ActionScore(name, *stats) for stats, _, name, _, _ in scores))
+        per_action.append(tuple(ActionScore(name, *stats, len(rows)) for stats, _, name, _, _ in scores))
     error, spread, unpredicted = _stats(all_err, all_known)
     return AlternativeScore(pairs, tuple(actions), error, spread, unpredicted, tuple(per_action))
 
