@@ -44,7 +44,7 @@ def _accuracy(records: list[dict[str, Any]]) -> list[str]:
 
 def _per_seed(records: list[dict[str, Any]], pair: str) -> list[str]:
     lines = [
-        "| seed | target instances | kept alternatives (their actions) | runner-up | margin |",
+        "| seed | target instances | kept alternatives (their actions) | best not kept | margin |",
         "|---|---|---|---|---|",
     ]
     for r in (x for x in records if x["pair"] == pair):
@@ -62,7 +62,9 @@ def write_report(folder: Path) -> Path:
         raise ValueError(f"{folder}: no mapping study results (seed-*.json) yet; run `timbrel mapping study`")
     seconds = [row["search_seconds"] for r in records for row in r["rows"]]
     kept = Counter(
-        " + ".join(", ".join(f"{t}->{s}" for t, s in k["alternative"].items()) for k in r["rows"][0]["kept"])
+        " + ".join(
+            sorted(", ".join(f"{t}->{s}" for t, s in k["alternative"].items()) for k in r["rows"][0]["kept"])
+        )
         for r in records
         if r["pair"] == "mc2d-standard_to_mc3d"
     )

@@ -61,9 +61,8 @@ SOURCE_SEED_OFFSET = 1000
 
 
 def _row(result: SearchResult, pair: Pair, episodes: int) -> dict[str, Any]:
-    best = result.ranked[0]
+    best, runner_up = result.ranked[0], result.runner_up
     right = None if pair.right is None else (best.pairs, best.actions) == pair.right
-    wrong = result.ranked[1:]
     return {
         "target_episodes": episodes,
         "target_instances": result.target_instances,
@@ -75,8 +74,17 @@ def _row(result: SearchResult, pair: Pair, episodes: int) -> dict[str, Any]:
         ],
         "right": right,
         "margin": result.margin(),
-        "runner_up_error": wrong[0].error if wrong else None,
-        "runner_up": dict(wrong[0].pairs) if wrong else None,
+        "runner_up": None if runner_up is None else dict(runner_up.pairs),
+        "ranked": [
+            {
+                "alternative": dict(a.pairs),
+                "actions": dict(a.actions),
+                "error": a.error,
+                "unpredicted": a.unpredicted,
+                "action_margin": a.action_margin(),
+            }
+            for a in result.ranked
+        ],
     }
 
 

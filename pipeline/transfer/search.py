@@ -148,12 +148,17 @@ class SearchResult:
         """The share of the null error that an alternative's predictions remove."""
         return 1.0 - alt.error / self.null_error if self.null_error > 0 else 0.0
 
+    @property
+    def runner_up(self) -> AlternativeScore | None:
+        """The best alternative not kept."""
+        return next((alt for alt in self.ranked if alt not in self.kept), None)
+
     def margin(self) -> float:
         """How much worse the best wrong candidate scores than the best, as a share of the null error:
-        the runner-up alternative, or the best one with one action mapped to its second choice."""
-        best = self.ranked[0]
-        runner_up = self.ranked[1].error - best.error if len(self.ranked) > 1 else float("inf")
-        worst_case = min(runner_up, best.action_margin())
+        the best alternative not kept, or the best one with one action mapped to its second choice."""
+        best, runner_up = self.ranked[0], self.runner_up
+        gap = runner_up.error - best.error if runner_up is not None else float("inf")
+        worst_case = min(gap, best.action_margin())
         return worst_case / self.null_error if self.null_error > 0 else 0.0
 
 
