@@ -16,6 +16,7 @@ import sys
 from collections.abc import Sequence
 
 from pipeline.cli import args as cli_args
+from pipeline.cli import mapping_args
 from pipeline.cli import store_args as cli_store_args
 from pipeline.commands import dataset, runs
 from pipeline.commands.bench import cmd_bench
@@ -27,6 +28,7 @@ from pipeline.commands.errors import (
     error_line,
     sigterm_as_interrupt,
 )
+from pipeline.commands.mapping import cmd_mapping
 from pipeline.commands.replay import cmd_replay
 from pipeline.commands.summarize import cmd_summarize
 from pipeline.commands.tasks import cmd_tasks
@@ -50,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
         cli_args.add_reproduce: runs.cmd_reproduce,
         cli_store_args.add_export: dataset.cmd_export,
         cli_store_args.add_import: dataset.cmd_import,
+        mapping_args.add_mapping: cmd_mapping,
     }
     for add, handler in handlers.items():
         add(sub).set_defaults(func=handler)

@@ -145,7 +145,7 @@ def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "names",
         nargs="*",
-        help="benchmarks to run (default: all): store, agent, memory, transfer, replay, cli",
+        help="benchmarks to run (default: all): store, agent, memory, transfer, mapping, replay, cli",
     )
     p.add_argument("--quick", action="store_true", help="tiny sizes (a smoke run, numbers not meaningful)")
     p.add_argument(
