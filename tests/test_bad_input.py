@@ -170,12 +170,12 @@ def test_the_disk_refusing_a_write_is_one_line_naming_the_file(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, code: int, words: str
 ) -> None:
     """Tests run as root on a roomy disk: the fault is injected where the run writes its table."""
-    from pipeline.commands import run_folder
+    from pipeline.experiments import table
 
     def refuse(table: object, where: object) -> None:
         raise OSError(code, os.strerror(code), str(where))
 
-    monkeypatch.setattr(run_folder.pq, "write_table", refuse)
+    monkeypatch.setattr(table.pq, "write_table", refuse)
     err = fails(capsys, *LEARN, "--out", tmp_path / "run")
     assert str(tmp_path / "run") in err and words in err
 

@@ -9,7 +9,6 @@ import os
 import signal
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
 from pipeline.cli import args as cli_args
 from pipeline.cli import store_args as cli_store_args
@@ -80,7 +79,6 @@ def cmd_learn(args: argparse.Namespace) -> int:
     from pipeline.commands.learn import LearnConfig, main, main_trials
 
     options: dict[str, str] = _parse_options(args.set)
-    args.source = _source_folder(args.source, args.out)
     if args.preset:
         options["preset"] = args.preset
     cfg = LearnConfig(
@@ -292,15 +290,6 @@ def cmd_import(args: argparse.Namespace) -> int:
         print(f"note: {change}", file=sys.stderr)
     print(f"{args.out}: {m.episodes} episodes, {m.transitions} tuples of task {m.task.id} from {args.source}")
     return 0
-
-
-def _source_folder(source: str | Path | None, out: str | Path) -> Path | None:
-    """`learn --source`: a folder as given; `minari:NAME` imported into OUT/minari-source first."""
-    if source is None:
-        return None
-    from pipeline.store.minari.importing import source_folder
-
-    return source_folder(str(source), Path(out))
 
 
 def build_parser() -> argparse.ArgumentParser:

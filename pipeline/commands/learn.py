@@ -3,8 +3,9 @@
     timbrel learn --task mc3d --episodes 200 --seed 0 --out runs/mc3d-s0
 
 writes to the output folder `episodes.parquet` (episode, steps, return,
-goal, wall seconds, fraction of (x, a) known, planning backups and jumps, source
-statistics, and with a source what the transfer guard did: `guard_*`),
+goal, wall seconds, then what the agent reports: fraction of (x, a) known,
+planning backups and jumps, source statistics, and with a source what the
+transfer guard did: `guard_*`; NaN where an episode reports nothing),
 `config.json` (this config and the agent's parameters), `task.json` (the
 TaskSpec) and `curve.png`. With `--trials N` it runs seeds 0..N-1 into
 `OUT/seed-K` and prints (and writes to `OUT/summary.json`) the figures the
@@ -12,35 +13,48 @@ paper reports: mean steps per episode over episodes 1-5, 1-10, 1-20 and the
 last 20, transitions in the first 100 episodes, and the episode
 of each trial's first goal.
 
-The table is rewritten after every episode and the agent checkpointed every
-`checkpoint_seconds`, so a killed run keeps its finished episodes and
-`--resume` continues it (`run_folder.py`).
+The trial runs through the experiments' runner (`experiments/runner.py`):
+the table is rewritten after every episode and the agent checkpointed
+(`episodes.ckpt.pkl`) every `checkpoint_seconds`, so a killed run keeps its
+finished episodes and `--resume` continues it. Everything is checked before
+anything is written: a refused command leaves no file behind.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 import sys
+import tempfile
 from collections.abc import Sequence
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
 from pipeline import tasks
 from pipeline.agents import make_agent
-from pipeline.commands import run_folder
 from pipeline.commands.checks import check_count, check_seconds
 from pipeline.commands.rerun_hook import check_rerun_path, rerun_hooks
+from pipeline.core.agent import Agent
 from pipeline.core.instances import InstanceSource
-from pipeline.core.loop import EpisodeResult, RunHook, run_episode
-from pipeline.experiments.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from pipeline.core.loop import EpisodeResult, RunHook
+from pipeline.experiments import runner
+from pipeline.experiments.checkpoint import Checkpoint
+from pipeline.experiments.table import read_table, results
 
-COLUMNS = run_folder.STATS
-"""Agent statistics stored per episode (0 where the agent does not report them)."""
+TABLE = "episodes.parquet"
+CHECKPOINT = "episodes.ckpt.pkl"
+RUN_FILES = (TABLE, CHECKPOINT)
+"""Files whose presence means the folder holds a run (one that never finished an episode loses nothing)."""
+MINARI = "minari:"
+"""`--source minari:NAME`: a Minari dataset, imported into `OUT/minari-source` when the run starts."""
+NOT_THE_RUN = ("out", "progress", "overwrite", "resume", "checkpoint_seconds", "episodes", "rerun", "record")
+"""`LearnConfig` fields that do not change what the run computes (episodes: a run can be extended)."""
 
 
 @dataclass
@@ -65,7 +79,8 @@ class LearnConfig:
     record: Path | None = None
     """Also write every observed instance as a dataset there (`pipeline.store`); None: don't."""
     source: Path | None = None
-    """TIMBREL: a source-task dataset whose translated instances fill in where own data fall short."""
+    """TIMBREL: a source-task dataset whose translated instances fill in where own data fall short;
+    `minari:NAME` is a Minari dataset, imported into `out/minari-source` once the run is checked."""
     mapping: Path | None = None
     """Inter-task mapping file for `source`; None: the built-in one for the two tasks."""
     merge: str = "pairs"
@@ -101,110 +116,170 @@ class LearnConfig:
             )
         tasks.get_spec(self.task)  # a clear error for an unknown task
 
+    @property
+    def minari(self) -> str | None:
+        """The Minari dataset id of `source: minari:NAME`, else None."""
+        text = "" if self.source is None else str(self.source)
+        return text[len(MINARI) :] if text.startswith(MINARI) else None
 
-def main(cfg: LearnConfig, source: InstanceSource | None = None) -> list[EpisodeResult]:
+
+def main(cfg: LearnConfig) -> list[EpisodeResult]:
     """Run the trial (or continue it, with `resume`), write the run folder, return the episode results."""
-    run_folder.check_out(cfg.out, cfg.overwrite, cfg.resume)
+    check_out(cfg.out, cfg.overwrite, cfg.resume)
     if cfg.resume:
-        run_folder.check_same_run(cfg.out, asdict(cfg))
+        check_same_run(cfg)
         finished = _finished(cfg)
         if finished is not None:
             return finished
-    ckpt = _start(cfg, source)
-    spec = tasks.get_spec(cfg.task)
-    cfg.out.mkdir(parents=True, exist_ok=True)
-    (cfg.out / "task.json").write_text(spec.to_json())
-    config = {"learn": asdict(cfg), "agent": ckpt.agent.params()}
-    (cfg.out / "config.json").write_text(json.dumps(config, indent=2, default=str))  # paths as strings
-    _run(cfg, ckpt)
-    found = run_folder.results(ckpt.columns)
+    plan = runner.RunPlan(
+        runner.fingerprint(asdict(cfg), NOT_THE_RUN), cfg.seed, cfg.episodes, cfg.out / TABLE,
+        cfg.out / CHECKPOINT, checkpoint_seconds=cfg.checkpoint_seconds,
+    )  # fmt: skip
+    with ExitStack() as stack:
+        staged: list[Path] = []  # a Minari source, imported into a temporary folder until all is checked
+        ckpt = runner.start(plan, lambda: _fresh(cfg, stack, staged), resume=cfg.resume)
+        hooks = _hooks(cfg, stack, ckpt.agent)
+        _write_folder(cfg, ckpt, staged)
+        outcome = _run(cfg, plan, ckpt, hooks)
+    found = results(outcome.columns)
     plot_curve(found, cfg.out / "curve.png", f"{cfg.agent} on {cfg.task}, seed {cfg.seed}")
-    (cfg.out / run_folder.CHECKPOINT).unlink(missing_ok=True)
+    plan.checkpoint.unlink(missing_ok=True)
+    note = getattr(outcome.agent, "guard_note", lambda: None)()
+    if note:
+        print(f"timbrel: {note}", file=sys.stderr)
     return found
+
+
+def check_out(out: Path, overwrite: bool, resume: bool) -> None:
+    """Refuse an output folder that is a file, holds a dataset, or holds a run we may not touch."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: a file, not a folder: choose another --out")
+    if (out / "manifest.json").exists():
+        raise ValueError(f"{out} holds a dataset (manifest.json): write the run to another --out")
+    held = [name for name in RUN_FILES if (out / name).exists()]
+    if held and not (overwrite or resume):
+        raise ValueError(
+            f"{out} already holds a run ({held[0]}): continue it with --resume, replace it with "
+            "--overwrite, or choose another --out"
+        )
+
+
+def check_same_run(cfg: LearnConfig) -> None:
+    """For `resume`: the run in `cfg.out` must be of this config (its config.json), else a `ValueError`."""
+    path = cfg.out / "config.json"
+    if not path.exists():
+        return
+    try:
+        theirs = runner.fingerprint(json.loads(path.read_text())["learn"], NOT_THE_RUN)
+    except (json.JSONDecodeError, KeyError, TypeError, AttributeError) as exc:
+        raise ValueError(
+            f"{path}: not a timbrel learn config ({exc}); use --overwrite to replace it"
+        ) from None
+    ours = runner.fingerprint(asdict(cfg), NOT_THE_RUN)
+    if theirs != ours:
+        remedy = "--resume continues the same run only; use --overwrite or another --out"
+        raise runner.another_run(cfg.out, theirs, ours, remedy)
 
 
 def _finished(cfg: LearnConfig) -> list[EpisodeResult] | None:
     """With `resume`: the results of a run that already has all its episodes (and no checkpoint left)."""
-    table = cfg.out / run_folder.TABLE
-    if (cfg.out / run_folder.CHECKPOINT).exists() or not table.exists():
+    table = cfg.out / TABLE
+    if (cfg.out / CHECKPOINT).exists() or not table.exists():
         return None
-    columns = run_folder.read_table(table)
+    columns = read_table(table)
     n = len(columns["episode"])
     if n > cfg.episodes:
         raise ValueError(f"{table} holds {n} episodes, more than --episodes {cfg.episodes}")
     if n < cfg.episodes:
         return None
     print(f"{cfg.out}: already finished ({n} episodes); nothing to resume", file=sys.stderr)
-    return run_folder.results(columns)
+    return results(columns)
 
 
-def _start(cfg: LearnConfig, source: InstanceSource | None) -> Checkpoint:
-    """The checkpoint to continue from (with `resume`), or a fresh agent and task."""
-    key = run_folder.fingerprint(asdict(cfg))
-    ckpt = load_checkpoint(cfg.out / run_folder.CHECKPOINT, key, cfg.seed) if cfg.resume else None
-    if ckpt is not None:
-        return ckpt
-    if cfg.resume and (cfg.out / run_folder.TABLE).exists():
-        print(f"{cfg.out}: no usable checkpoint to resume from: starting the run over", file=sys.stderr)
+def _fresh(cfg: LearnConfig, stack: ExitStack, staged: list[Path]) -> tuple[Agent, gym.Env]:
+    """A new agent (with its source, if any) and task; a Minari source is imported into `staged`."""
     spec = tasks.get_spec(cfg.task)
-    if source is None and cfg.source is not None:
-        from pipeline.transfer import IndexConfig, index_dataset
+    source: InstanceSource | None = None
+    if cfg.source is not None:
+        from pipeline.transfer import IndexConfig, SourceIndex, find_mapping, from_dataset
 
-        source = index_dataset(cfg.source, spec, cfg.mapping, IndexConfig(merge=cfg.merge))
-    agent = make_agent(cfg.agent, spec, cfg.seed, cfg.options, source)
-    return Checkpoint(
-        key, cfg.seed, agent, tasks.make(cfg.task, seed=cfg.seed), run_folder.empty_columns(), 0.0
-    )
-
-
-def _run(cfg: LearnConfig, ckpt: Checkpoint) -> None:
-    """Run the episodes the checkpoint has not, writing the table after each."""
-    spec, agent, columns = tasks.get_spec(cfg.task), ckpt.agent, ckpt.columns
-    done = len(columns["episode"])
-    table = run_folder.TableHook(cfg.out / run_folder.TABLE, columns, cfg.checkpoint_seconds, lambda: None)
-    table.checkpoint = lambda: _checkpoint(cfg, ckpt, table)
-    bar = tqdm(
-        total=cfg.episodes, initial=done, desc=f"{cfg.agent} {cfg.task}", unit="ep", disable=not cfg.progress
-    )
-    with bar, ExitStack() as stack:
-        hooks: list[RunHook] = [table, *rerun_hooks(stack, cfg.rerun, spec, agent, cfg.agent, cfg.seed)]
-        first = 0
-        if cfg.record is not None:
-            from pipeline.store import DatasetWriter, Recorder, RunInfo
-
-            writer = stack.enter_context(
-                DatasetWriter(cfg.record, RunInfo(spec, cfg.agent, agent.params(), cfg.seed))
+        folder, origin = cfg.source, f"dataset {cfg.source}"
+        if cfg.minari is not None:
+            folder = (
+                Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="timbrel-"))) / "minari-source"
             )
-            hooks.append(Recorder(writer))
-            first = writer.first_episode
+            _import_minari(cfg.minari, folder)
+            staged.append(folder)
+            origin = f"Minari dataset {cfg.minari}"
+        instances = replace(from_dataset(folder), origin=origin)
+        source = SourceIndex(
+            find_mapping(instances.task, spec, cfg.mapping), instances, IndexConfig(merge=cfg.merge)
+        )
+    agent = make_agent(cfg.agent, spec, cfg.seed, cfg.options, source)
+    return agent, tasks.make(cfg.task, seed=cfg.seed)
+
+
+def _import_minari(name: str, folder: Path) -> None:
+    from pipeline.store.minari.importing import ImportConfig, import_minari
+
+    import_minari(ImportConfig(name=name, out=folder, overwrite=True))
+
+
+def _hooks(cfg: LearnConfig, stack: ExitStack, agent: Agent) -> list[RunHook]:
+    """The run's `--record` and `--rerun` hooks, opened (and so checked) before the run folder is written."""
+    spec = tasks.get_spec(cfg.task)
+    hooks: list[RunHook] = []
+    if cfg.record is not None:
+        from pipeline.store import DatasetWriter, Recorder, RunInfo
+
+        writer = stack.enter_context(
+            DatasetWriter(cfg.record, RunInfo(spec, cfg.agent, agent.params(), cfg.seed))
+        )
+        hooks.append(Recorder(writer))
+    return [*hooks, *rerun_hooks(stack, cfg.rerun, spec, agent, cfg.agent, cfg.seed)]
+
+
+def _write_folder(cfg: LearnConfig, ckpt: Checkpoint, staged: list[Path]) -> None:
+    """The run folder: an `overwrite`n run's files gone, task.json, config.json, the Minari source."""
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    if cfg.overwrite:
+        for name in RUN_FILES:
+            (cfg.out / name).unlink(missing_ok=True)
+    (cfg.out / "task.json").write_text(tasks.get_spec(cfg.task).to_json())
+    config = {"learn": asdict(cfg), "agent": ckpt.agent.params()}
+    (cfg.out / "config.json").write_text(json.dumps(config, indent=2, default=str))  # paths as strings
+    for folder in staged:
+        shutil.rmtree(cfg.out / folder.name, ignore_errors=True)
+        shutil.move(folder, cfg.out / folder.name)
+
+
+class _Bar:
+    """A run hook: the progress bar, and how many episodes the table holds (for the interrupt message)."""
+
+    def __init__(self, cfg: LearnConfig, done: int, goals: int) -> None:
+        self.done, self.goals = done, goals
+        self.bar = tqdm(total=cfg.episodes, initial=done, desc=f"{cfg.agent} {cfg.task}", unit="ep",
+                        disable=not cfg.progress)  # fmt: skip
+
+    def on_transition(self, episode: int, step: int, transition: object) -> None:
+        pass
+
+    def on_episode_end(self, result: EpisodeResult, agent: Agent) -> None:
+        self.done, self.goals = self.done + 1, self.goals + result.goal
+        self.bar.set_postfix(steps=result.steps, goals=self.goals)
+        self.bar.update()
+
+
+def _run(cfg: LearnConfig, plan: runner.RunPlan, ckpt: Checkpoint, hooks: list[RunHook]) -> runner.RunOutcome:
+    bar = _Bar(cfg, len(ckpt.columns["episode"]), sum(ckpt.columns["goal"]))
+    with bar.bar:
         try:
-            for i in range(done, cfg.episodes):
-                result = run_episode(ckpt.env, agent, first + i, hooks, seed=cfg.seed if i == 0 else None)
-                bar.set_postfix(steps=result.steps, goals=sum(columns["goal"]))
-                bar.update()
+            return runner.run(plan, ckpt, [*hooks, bar])
         except KeyboardInterrupt as exc:
             raise type(exc)(
-                f"interrupted: {table.path} keeps the {len(columns['episode'])} finished episodes; "
+                f"interrupted: {plan.table} keeps the {bar.done} finished episodes; "
                 "add --resume to the same command to continue from the last checkpoint"
             ) from None
-    note = getattr(agent, "guard_note", lambda: None)()
-    if note:
-        print(f"timbrel: {note}", file=sys.stderr)
-
-
-def _checkpoint(cfg: LearnConfig, ckpt: Checkpoint, table: run_folder.TableHook) -> None:
-    failed = save_checkpoint(cfg.out / run_folder.CHECKPOINT, ckpt)
-    if failed is not None:
-        table.every = 0.0
-        print(f"timbrel learn: agent cannot be checkpointed ({failed!r}); --resume restarts", file=sys.stderr)
-
-
-def write_table(results: Sequence[EpisodeResult], path: Path) -> None:
-    """The per-episode Parquet table of `results`."""
-    columns = run_folder.empty_columns()
-    for result in results:
-        run_folder.append(columns, result)
-    run_folder.write_table(columns, path)
 
 
 def plot_curve(results: list[EpisodeResult], path: Path, title: str) -> None:
@@ -249,9 +324,9 @@ def main_trials(cfg: LearnConfig, trials: int) -> dict[str, Any]:
     for seed in range(trials):
         record = None if cfg.record is None else cfg.record / f"seed-{seed}"
         rerun = None if cfg.rerun is None else cfg.rerun.with_name(f"{cfg.rerun.stem}-seed-{seed}.rrd")
-        results = main(replace(cfg, seed=seed, out=cfg.out / f"seed-{seed}", record=record, rerun=rerun))
-        steps.append([r.steps for r in results])
-        first.append(next((r.episode + 1 for r in results if r.goal), 0))
+        found = main(replace(cfg, seed=seed, out=cfg.out / f"seed-{seed}", record=record, rerun=rerun))
+        steps.append([r.steps for r in found])
+        first.append(next((r.episode + 1 for r in found if r.goal), 0))
     summary = summarize(steps, first)
     (cfg.out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary

@@ -1,11 +1,14 @@
 """Checkpoints: a run between two episodes (agent, task, table so far), pickled to continue it exactly.
 
-Used by the experiment runner (`trials.py`, one per trial) and by `timbrel learn --resume`. A
-checkpoint is written to a temporary file and renamed, so a kill leaves the previous one whole.
-Checkpoints are pickles: load folders you trust only. A checkpoint records the digest of the
-learners' code (`pipeline/agents/*.py`) and is not used by other code: the agents' tables change
-layout between versions, and an agent unpickled into code that reads another layout would go on
-from garbage (or crash inside a compiled kernel).
+The runner (`runner.py`) writes one beside the table it continues, `NAME.ckpt.pkl` next to
+`NAME.parquet`, at most every `checkpoint_seconds`, to a temporary file then renamed, so a kill
+leaves the previous one whole; it deletes it when the run finishes. A checkpoint is used only by a
+run of the same fingerprint and seed, of this checkpoint `FORMAT`, and of the same learners' code
+(`agents_code()`: the agents' tables change layout between versions, and an agent unpickled into
+code that reads another layout would go on from garbage, or crash inside a compiled kernel); any
+other one is ignored, with a line on stderr, and its run starts over. Checkpoints written before
+the one runner (format 1: `checkpoint.pkl` of `timbrel learn`, `trial-k.ckpt.pkl` before it) are
+not read. Checkpoints are pickles: load folders you trust only.
 """
 
 from __future__ import annotations
@@ -23,6 +26,10 @@ import gymnasium as gym
 import pipeline.agents
 from pipeline.agents.kernel_cache import sources_digest
 from pipeline.core.agent import Agent
+from pipeline.experiments.table import Columns
+
+FORMAT = 2
+"""The checkpoint format this code writes and reads (1: before the one runner)."""
 
 
 @functools.cache
@@ -40,11 +47,18 @@ class Checkpoint:
     seed: int
     agent: Agent
     env: gym.Env
-    columns: dict[str, list[Any]]
-    """The per-episode table so far, by column."""
+    columns: Columns
+    """The per-episode table so far (`table.py`)."""
     wall_seconds: float
+    """Wall time the run spent before this checkpoint."""
     code: str = field(default_factory=agents_code)
     """`agents_code()` of the process that made it."""
+    format: int = FORMAT
+    """The checkpoint format that wrote it."""
+
+
+def _ignored(path: Path, why: str) -> None:
+    print(f"timbrel: ignoring checkpoint {path} ({why}); starting that run over", file=sys.stderr)
 
 
 def load_checkpoint(path: Path, fingerprint: dict[str, Any], seed: int) -> Checkpoint | None:
@@ -55,13 +69,19 @@ def load_checkpoint(path: Path, fingerprint: dict[str, Any], seed: int) -> Check
         with path.open("rb") as f:
             ckpt = pickle.load(f)
     except Exception as exc:  # a checkpoint cut short by a kill, or from another version: start over
-        print(f"timbrel: ignoring checkpoint {path} ({exc!r}); starting that run over", file=sys.stderr)
+        _ignored(path, f"{exc!r}")
         return None
-    if not isinstance(ckpt, Checkpoint) or ckpt.fingerprint != fingerprint or ckpt.seed != seed:
+    if not isinstance(ckpt, Checkpoint):
+        _ignored(path, "not a timbrel checkpoint")
         return None
-    if getattr(ckpt, "code", None) != agents_code():  # checkpoints from before the field have none
-        print(f"timbrel: ignoring checkpoint {path} (written by other learner code); starting that run over",
-              file=sys.stderr)  # fmt: skip
+    written = vars(ckpt).get("format", 1)  # not getattr: the class default would answer for older ones
+    if written != FORMAT:
+        _ignored(path, f"checkpoint format {written}, written by another timbrel; this one reads {FORMAT}")
+        return None
+    if ckpt.fingerprint != fingerprint or ckpt.seed != seed:
+        return None
+    if ckpt.code != agents_code():
+        _ignored(path, "written by other learner code")
         return None
     return ckpt
 

@@ -15,8 +15,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import pyarrow.parquet as pq
-
+from pipeline.experiments.table import read_table
 from pipeline.experiments.trials import Condition, SourceRecipe, TrialJob, run_trial_job
 
 TIMING_COLUMNS = frozenset({"seconds"})
@@ -85,7 +84,7 @@ def reproduce(marker_path: Path, episodes: int | None = None) -> Comparison:
     table_path = marker_path.with_suffix(".parquet")
     if not table_path.exists():
         raise ValueError(f"{table_path}: missing; the marker has no table to compare with")
-    committed = pq.read_table(table_path).to_pydict()
+    committed = read_table(table_path)
     condition = condition_from_fingerprint(fingerprint)
     n = len(committed["episode"]) if episodes is None else min(episodes, len(committed["episode"]))
     short = replace(condition, episodes=n)

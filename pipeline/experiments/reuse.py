@@ -19,7 +19,8 @@ from typing import Any
 
 import pyarrow.parquet as pq
 
-from pipeline.experiments.trials import TrialJob, write_json, write_parquet
+from pipeline.experiments.table import write_json, write_parquet
+from pipeline.experiments.trials import TrialJob
 
 
 def _identity(fingerprint: dict[str, Any]) -> dict[str, Any]:

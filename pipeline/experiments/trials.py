@@ -1,17 +1,18 @@
-"""Conditions and trials: one trial is one seed of one condition, written to its own files.
+"""Conditions and trials: one trial is one seed of one condition, run by the runner into its own files.
 
 Files of trial k of a condition, in the condition's folder:
 
 - `trial-k.starts`: one JSON line per start (time, pid, first episode): how
   often it was run.
-- `trial-k.partial.parquet`: the episodes so far, rewritten atomically every
-  few seconds while it runs (a kill loses at most those seconds of the table).
-- `trial-k.ckpt.pkl`: the agent, the task and the table between two episodes,
-  pickled every few minutes; a rerun continues from it, exactly (same table,
-  same agent), and an agent that cannot be pickled simply restarts.
+- `trial-k.partial.parquet`: the episodes so far (`table.py`), rewritten
+  atomically every few seconds while it runs (a kill loses at most those
+  seconds of the table).
+- `trial-k.ckpt.pkl`: the runner's checkpoint (`checkpoint.py`), every few
+  minutes; a rerun continues from it, exactly (same table, same agent).
 - `trial-k.parquet` then `trial-k.json`: the finished table and the done
   marker (condition, seed, wall time, outcome). A trial with a done marker is
-  never run again.
+  never run again; one of another condition or seed is refused
+  (`runner.another_run`).
 
 Checkpoints are pickles: load results folders you trust only.
 """
@@ -23,28 +24,25 @@ import json
 import os
 import re
 import subprocess
-import sys
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import pyarrow as pa
-import pyarrow.parquet as pq
+import gymnasium as gym
 
 import pipeline
 from pipeline import tasks
 from pipeline.agents import make_agent
 from pipeline.core import InstanceSource
 from pipeline.core.agent import Agent
-from pipeline.core.loop import EpisodeResult, run_episode
-from pipeline.experiments.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from pipeline.experiments import runner
+from pipeline.experiments.runner import RunPlan, another_run, fingerprint
 from pipeline.experiments.settings import index_settings, transfer_guard
 from pipeline.experiments.sources import recording
+from pipeline.experiments.table import Columns, write_json, write_table
 from pipeline.transfer import IndexConfig, index_dataset
-
-BASE_COLUMNS = ("episode", "steps", "return", "goal", "seconds")
 
 
 @dataclass(frozen=True)
@@ -113,7 +111,7 @@ class Condition:
             data["index"] = index_settings(self.index)
         else:
             del data["index"]
-        return dict(json.loads(json.dumps(data, default=str)))
+        return fingerprint(data)
 
 
 @dataclass(frozen=True)
@@ -147,8 +145,8 @@ class TrialJob:
 class TrialOutcome:
     """What a finished trial sends back to the driver (which writes the final files)."""
 
-    columns: dict[str, list[Any]]
-    """The per-episode table, by column."""
+    columns: Columns
+    """The per-episode table, by column (`table.py`)."""
     wall_seconds: float
     """Wall time of the whole trial, source building included."""
     agent_params: dict[str, Any]
@@ -163,40 +161,7 @@ def _options_slug(options: Mapping[str, Any]) -> str:
     return "-".join(f"{k}={v}" for k, v in sorted(options.items())) or "defaults"
 
 
-# --- files ------------------------------------------------------------------
-def write_table(
-    columns: Mapping[str, list[Any]], path: Path, metadata: Mapping[str, str] | None = None
-) -> None:
-    """Write a per-episode table atomically (temporary file, then rename)."""
-    table = pa.table({name: pa.array(values) for name, values in columns.items()})
-    if metadata:
-        table = table.replace_schema_metadata({k.encode(): v.encode() for k, v in metadata.items()})
-    write_parquet(table, path)
-
-
-def write_parquet(table: pa.Table, path: Path) -> None:
-    """Write a Parquet table atomically: a reader never sees half a file."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
-
-
-def write_json(data: Mapping[str, Any], path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
-    os.replace(tmp, path)
-
-
-def _difference(marker: dict[str, Any], job: TrialJob) -> str:
-    """What differs between a done marker and the trial asked for, in a few words."""
-    if marker["seed"] != job.seed:
-        return f"seed {marker['seed']}, not {job.seed}"
-    theirs, ours = marker["condition"], job.condition.fingerprint()
-    keys = [k for k in ours | theirs if theirs.get(k) != ours.get(k)]
-    fields = [f"{k} {theirs.get(k)!r}, not {ours.get(k)!r}" for k in keys]
-    return "; ".join(fields) if fields else "its table is missing"
-
-
+# --- files ---------------------------------------------------------------------
 def done_marker(job: TrialJob) -> dict[str, Any] | None:
     """The done marker of a finished trial, None if it has none; an error if it belongs to another run."""
     path = job.path(".json")
@@ -204,14 +169,13 @@ def done_marker(job: TrialJob) -> dict[str, Any] | None:
         return None
     try:
         marker = json.loads(path.read_text())
-        same = marker["condition"] == job.condition.fingerprint() and marker["seed"] == job.seed
+        theirs = {**marker["condition"], "seed": marker["seed"]}
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
         raise ValueError(f"{path}: not a trial done marker ({exc}); delete it to rerun that trial") from None
-    if not same or not job.path(".parquet").exists():
-        raise ValueError(
-            f"{path} was written by a different run ({_difference(marker, job)}): "
-            f"use another --out folder, or delete {job.folder} to rerun that condition"
-        )
+    ours = {**job.condition.fingerprint(), "seed": job.seed}
+    if theirs != ours or not job.path(".parquet").exists():
+        remedy = f"use another --out folder, or delete {job.folder} to rerun that condition"
+        raise another_run(path, theirs, ours, remedy)
     return dict(marker)
 
 
@@ -250,7 +214,8 @@ def finish(job: TrialJob, outcome: TrialOutcome) -> dict[str, Any]:
         "timbrel": pipeline.__version__,
         "commit": source_commit(),
     }
-    write_table(outcome.columns, job.path(".parquet"), {"timbrel.trial": json.dumps(marker, default=str)})
+    metadata = {"timbrel.trial": json.dumps(marker, default=str)}
+    write_table(outcome.columns, job.path(".parquet"), metadata)
     write_json(marker, job.path(".json"))
     job.path(".partial.parquet").unlink(missing_ok=True)
     job.path(".ckpt.pkl").unlink(missing_ok=True)
@@ -258,67 +223,6 @@ def finish(job: TrialJob, outcome: TrialOutcome) -> dict[str, Any]:
 
 
 # --- running one trial ---------------------------------------------------------
-class _Table:
-    """Collects episode rows; rewrites the partial table and the checkpoint when they are due."""
-
-    def __init__(self, job: TrialJob, report: Callable[[int], None], columns: dict[str, list[Any]]) -> None:
-        self.job, self.report, self.columns = job, report, columns
-        self.checkpoint: Callable[[], None] = lambda: None
-        self._flushed_at = self._saved_at = time.monotonic()
-        self._unreported = 0
-
-    def on_transition(self, episode: int, step: int, transition: object) -> None:
-        pass
-
-    def on_episode_end(self, result: EpisodeResult, agent: Agent) -> None:
-        n = len(self.columns["episode"])
-        for value, name in zip(
-            (result.episode, result.steps, result.ret, result.goal, result.seconds), BASE_COLUMNS, strict=True
-        ):
-            self.columns[name].append(value)
-        for name, value in result.stats.items():
-            column = f"agent_{name}" if name in BASE_COLUMNS else name
-            self.columns.setdefault(column, [float("nan")] * n).append(float(value))
-        for values in self.columns.values():
-            if len(values) == n:
-                values.append(float("nan"))  # a stat this episode did not report
-        self._unreported += 1
-        now = time.monotonic()
-        if self.job.checkpoint_seconds > 0 and now - self._saved_at >= self.job.checkpoint_seconds:
-            self.checkpoint()
-            self._saved_at = time.monotonic()
-        if now - self._flushed_at >= self.job.flush_seconds:
-            self.flush()
-
-    def flush(self) -> None:
-        write_table(self.columns, self.job.path(".partial.parquet"))
-        self.report(self._unreported)
-        self._unreported = 0
-        self._flushed_at = time.monotonic()
-
-
-_Checkpoint = Checkpoint  # the name older checkpoints were pickled under
-
-
-def _load_checkpoint(job: TrialJob) -> Checkpoint | None:
-    """The trial's checkpoint if it has a usable one for this condition and seed, else None."""
-    return load_checkpoint(job.path(".ckpt.pkl"), job.condition.fingerprint(), job.seed)
-
-
-def _save_checkpoint(job: TrialJob, ckpt: Checkpoint, started: float, table: _Table) -> None:
-    ckpt.wall_seconds += time.perf_counter() - started
-    try:
-        failed = save_checkpoint(job.path(".ckpt.pkl"), ckpt)
-    finally:
-        ckpt.wall_seconds -= time.perf_counter() - started
-    if failed is not None:
-        table.checkpoint = lambda: None
-        print(
-            f"timbrel: {job.key}: agent cannot be checkpointed ({failed!r}); a kill restarts it",
-            file=sys.stderr,
-        )
-
-
 def source_for(job: TrialJob) -> InstanceSource | None:
     """The condition's instance source: its dataset (recorded once per seed if a recipe) and mapping."""
     cond = job.condition
@@ -343,43 +247,29 @@ def source_for(job: TrialJob) -> InstanceSource | None:
     return index_dataset(dataset, tasks.get_spec(cond.task), cond.mapping, IndexConfig(**cond.index))
 
 
-def _start(job: TrialJob) -> Checkpoint:
-    """A checkpoint to continue from, or a fresh agent and task."""
-    ckpt = _load_checkpoint(job) if job.checkpoint_seconds > 0 else None
-    if ckpt is None:
-        cond = job.condition
-        spec = tasks.get_spec(cond.task)
-        agent = make_agent(cond.agent, spec, job.seed, cond.options, source_for(job))
-        env = tasks.make(cond.task, seed=job.seed)
-        ckpt = Checkpoint(cond.fingerprint(), job.seed, agent, env, {c: [] for c in BASE_COLUMNS}, 0.0)
-    with job.path(".starts").open("a") as f:
-        line = {"started_at": time.time(), "pid": os.getpid(), "host": os.uname().nodename}
-        f.write(json.dumps({**line, "from_episode": len(ckpt.columns["episode"])}) + "\n")
-    return ckpt
+def plan_for(job: TrialJob) -> RunPlan:
+    """The runner's plan of a trial: its condition's fingerprint, its files, its episodes."""
+    cond = job.condition
+    return RunPlan(
+        cond.fingerprint(), job.seed, cond.episodes, job.path(".partial.parquet"), job.path(".ckpt.pkl"),
+        job.flush_seconds, job.checkpoint_seconds,
+    )  # fmt: skip
+
+
+def _fresh(job: TrialJob) -> tuple[Agent, gym.Env]:
+    cond = job.condition
+    agent = make_agent(cond.agent, tasks.get_spec(cond.task), job.seed, cond.options, source_for(job))
+    return agent, tasks.make(cond.task, seed=job.seed)
 
 
 def run_trial_job(job: TrialJob, report: Callable[[int], None] = lambda n: None) -> TrialOutcome:
-    """Run one trial, from its checkpoint if it has one; `report(n)` hears of every n finished episodes.
-
-    Episodes after the checkpoint are run again: the table, the agent and the
-    task all continue from the same episode boundary, so the trial's table is
-    the one an uninterrupted run writes (seconds aside).
-    """
-    started = time.perf_counter()
+    """Run one trial through the runner, from its checkpoint if it has one; `report(n)` hears of every
+    n finished episodes. The driver writes its final table and done marker (`finish`)."""
     job.folder.mkdir(parents=True, exist_ok=True)
-    ckpt = _start(job)
-    first = len(ckpt.columns["episode"])
-    table = _Table(job, report, ckpt.columns)
-    table.checkpoint = lambda: _save_checkpoint(job, ckpt, started, table)
-    try:
-        if first:
-            report(first)
-        for episode in range(first, job.condition.episodes):
-            run_episode(ckpt.env, ckpt.agent, episode, [table], seed=job.seed if episode == 0 else None)
-        table.flush()
-    finally:
-        # The closure and the table refer to each other: left so, the agent (GiBs at the `original`
-        # preset) lived on until a cyclic collection, and a worker held six trials' models at once.
-        table.checkpoint = lambda: None
-    wall = ckpt.wall_seconds + time.perf_counter() - started
-    return TrialOutcome(table.columns, wall, ckpt.agent.params())
+    plan = plan_for(job)
+    ckpt = runner.start(plan, lambda: _fresh(job))
+    with job.path(".starts").open("a") as f:
+        line = {"started_at": time.time(), "pid": os.getpid(), "host": os.uname().nodename}
+        f.write(json.dumps({**line, "from_episode": len(ckpt.columns["episode"])}) + "\n")
+    outcome = runner.run(plan, ckpt, report=report)
+    return TrialOutcome(outcome.columns, outcome.wall_seconds, outcome.agent.params())

@@ -179,14 +179,6 @@ def _bounds(t: TupleArrays, first_episode: int) -> tuple[np.ndarray, np.ndarray,
     return first, length, ""
 
 
-def episode_bounds(t: TupleArrays, where: Path, first_episode: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """(first_row, length) of each run of equal `episode` values; ids must count up from `first_episode`."""
-    first, length, problem = _bounds(t, first_episode)
-    if problem:
-        raise DatasetError(f"{where}: {problem}; re-record the dataset")
-    return first, length
-
-
 def at_row(t: TupleArrays, row: int) -> str:
     """How messages name a row: `row 17 (episode 0, step 17)`."""
     return f"row {row} (episode {int(t.episode[row])}, step {int(t.step[row])})"
@@ -204,15 +196,6 @@ def finite_problem(t: TupleArrays) -> str:
         row = int(np.flatnonzero(~ok)[0])
         return f"{name} is not finite ({values[row].tolist()}) at {at_row(t, row)}"
     return ""
-
-
-def check_finite(t: TupleArrays, where: Path) -> None:
-    """Refuse NaN or infinite states and rewards, naming the first bad row."""
-    problem = finite_problem(t)
-    if problem:
-        raise DatasetError(
-            f"{where}: {problem}; the file is corrupt or was written by a broken task: re-record it"
-        )
 
 
 def _chain_breaks(t: TupleArrays, ends: np.ndarray) -> np.ndarray:

@@ -56,10 +56,10 @@ def test_a_run_killed_with_kill_9_resumes_to_the_uninterrupted_table(tmp_path: P
     kept = table(out)
     assert 3 <= len(kept) < EPISODES, "the run ended before it could be killed"
     assert kept == table(reference)[: len(kept)]  # every finished episode is on disk, exactly
-    assert (out / "checkpoint.pkl").exists()
+    assert (out / "episodes.ckpt.pkl").exists()
     assert cli.main([*RUN, "--episodes", str(EPISODES), "--out", str(out), "--resume"]) == 0
     assert table(out) == table(reference)
-    assert not (out / "checkpoint.pkl").exists() and (out / "curve.png").exists()
+    assert not (out / "episodes.ckpt.pkl").exists() and (out / "curve.png").exists()
 
 
 @pytest.mark.parametrize(("sig", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])

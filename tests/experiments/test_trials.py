@@ -77,7 +77,7 @@ def test_rerun_skips_finished_trials_and_redoes_unfinished(tmp_path: Path) -> No
 def test_finished_trials_of_another_run_are_refused(tmp_path: Path) -> None:
     run_experiment(TINY, _cfg(tmp_path, workers=1))
     longer = dataclasses.replace(_cfg(tmp_path, workers=1), episodes=4)
-    with pytest.raises(ValueError, match="written by a different run"):
+    with pytest.raises(ValueError, match=r"holds another run \(episodes 3, not 4\)"):
         run_experiment(TINY, longer)
 
 
@@ -257,7 +257,7 @@ def test_a_transfer_condition_is_identified_by_its_index_settings(tmp_path: Path
     _, todo, done = plan(exp, _cfg(tmp_path, workers=1))
     assert (len(todo), len(done)) == (0, 1)
     paired = dataclasses.replace(exp, conditions=(paper,))
-    refused = r"different run \(index \{'merge': 'nearest'.*not \{'merge': 'pairs'"
+    refused = r"holds another run \(index \{'merge': 'nearest'.*not \{'merge': 'pairs'"
     with pytest.raises(ValueError, match=refused):
         plan(paired, _cfg(tmp_path, workers=1))
     # `--merge` reaches transfer conditions only.
@@ -332,15 +332,17 @@ def test_a_finished_trial_frees_its_agent_without_waiting_for_the_cyclic_collect
     import gc
     import weakref
 
-    agents: list[weakref.ref[object]] = []
-    start = trials_module._start
+    from pipeline.experiments import runner
 
-    def spy(job: TrialJob) -> Any:
-        ckpt = start(job)
+    agents: list[weakref.ref[object]] = []
+    start = runner.start
+
+    def spy(*args: Any, **kwargs: Any) -> Any:
+        ckpt = start(*args, **kwargs)
         agents.append(weakref.ref(ckpt.agent))
         return ckpt
 
-    monkeypatch.setattr(trials_module, "_start", spy)
+    monkeypatch.setattr(runner, "start", spy)
     gc.disable()
     try:
         outcome = run_trial_job(TrialJob(TINY.conditions[0], 0, 0, tmp_path / "random", tmp_path / "sources"))

@@ -75,15 +75,6 @@ def import_minari(cfg: ImportConfig) -> tuple[Manifest, list[str]]:
         ) from None
 
 
-def source_folder(source: str, out: Path) -> Path:
-    """A `--source` value as a folder: a folder as given, `minari:NAME` imported into OUT/minari-source."""
-    if not source.startswith(minari_io.PREFIX):
-        return Path(source)
-    folder = Path(out) / "minari-source"
-    import_minari(ImportConfig(name=source[len(minari_io.PREFIX) :], out=folder, overwrite=True))
-    return folder
-
-
 def _open(where: str, folder: Path, root: Path | None) -> Any:
     from minari import MinariDataset
 
