@@ -6,9 +6,12 @@ import json
 from pathlib import Path
 
 import pyarrow.parquet as pq
+import pytest
 
+from pipeline import cli
 from pipeline.bench.agent import AgentCase, _act_query_row, _run
 from pipeline.bench.table import BenchConfig
+from pipeline.commands.record import RecordConfig, record
 from tests.conftest import timbrel
 
 
@@ -154,3 +157,76 @@ def test_learn_says_when_the_guard_switched_transfer_off(tmp_path: Path) -> None
     row = pq.read_table(paper / "episodes.parquet").to_pylist()[0]
     assert row["source_rows"] > 0 and not any(k.startswith("guard") for k in row)
     assert json.loads((paper / "config.json").read_text())["agent"]["transfer_guard"] == "none"
+
+
+# --- a refused learn creates nothing (issue 32) ------------------------------------------------------
+LEARN = ("learn", "--task", "mc2d-standard", "--episodes", "1", "--agent", "random", "--quiet")
+
+
+def refused(capsys: pytest.CaptureFixture[str], *args: str | Path) -> str:
+    """Run `timbrel ARGS` in-process: exit 2 with one line on stderr."""
+    capsys.readouterr()
+    code = cli.main([str(a) for a in args])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.count("\n") == 0 and "Traceback" not in err, err
+    return err
+
+
+def test_a_learn_whose_record_dataset_is_refused_writes_no_run_folder(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    ds = tmp_path / "ds"
+    record(RecordConfig(out=ds, task="mc2d-standard", agent="random", episodes=1, progress=False))
+    err = refused(capsys, *LEARN, "--out", tmp_path / "run", "--record", ds)
+    assert "already holds a dataset" in err
+    assert not (tmp_path / "run").exists()  # config.json and task.json were written before the refusal
+
+
+def test_a_learn_whose_rerun_file_is_refused_writes_no_run_folder(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "x.rrd").mkdir()
+    err = refused(capsys, *LEARN, "--out", tmp_path / "run", "--rerun", tmp_path / "x.rrd")
+    assert "x.rrd" in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_refused_overwrite_keeps_the_run_it_would_replace(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    assert cli.main([*LEARN, "--out", str(out)]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    refused(capsys, *LEARN, "--out", out, "--overwrite", "--agent", "no-such-agent")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+@pytest.fixture
+def minari_source(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> str:
+    """An mc2d-standard dataset exported to a Minari root of this test (Minari's own, by its variable)."""
+    root = tmp_path / "minari-root"
+    root.mkdir()
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    ds = tmp_path / "ds"
+    record(RecordConfig(out=ds, task="mc2d-standard", agent="random", episodes=1, progress=False))
+    assert (
+        cli.main(["export", str(ds), "--to", "minari", "--name", "tests/refused-v0", "--root", str(root)])
+        == 0
+    )
+    return "minari:tests/refused-v0"
+
+
+def test_a_refused_learn_from_a_minari_source_leaves_no_minari_source(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], minari_source: str
+) -> None:
+    out = tmp_path / "run"
+    # Refused after the import: no mapping from mc2d-standard to mc2d-highpower.
+    rmax = ("--agent", "fitted-rmax", "--source", minari_source)
+    err = refused(capsys, *LEARN, "--task", "mc2d-highpower", *rmax, "--out", out)
+    assert "no built-in mapping" in err
+    assert not out.exists()
+    # Refused before it: the folder holds a dataset; the Minari dataset is not imported into it.
+    out.mkdir()
+    (out / "manifest.json").write_text("{}")
+    err = refused(capsys, *LEARN, *rmax, "--out", out)
+    assert "holds a dataset" in err and sorted(p.name for p in out.iterdir()) == ["manifest.json"]
