@@ -335,12 +335,12 @@ def test_a_plot_that_cannot_be_written_is_one_line(capsys: pytest.CaptureFixture
 
 # Progress bars: one flag, and none unless on a terminal.
 @pytest.mark.parametrize("command", ["learn", "record", "demo", "experiment", "replay", "bench"])
-def test_quiet_and_its_old_name_mean_the_same(capsys: pytest.CaptureFixture[str], command: str) -> None:
+def test_quiet_is_the_one_silence_flag(capsys: pytest.CaptureFixture[str], command: str) -> None:
     parser = cli.build_parser()
     base = {"learn": ["--out", "x"], "record": ["--out", "x"], "experiment": ["smoke"], "replay": ["x.rrd"]}
-    for flag in ("--quiet", "--no-progress"):
-        args = parser.parse_args([command, *base.get(command, []), flag])
-        assert args.quiet and not cli_args.show_progress(args)
+    args = parser.parse_args([command, *base.get(command, []), "--quiet"])
+    assert args.quiet and not cli_args.show_progress(args)
+    assert cli.main([command, *base.get(command, []), "--no-progress"]) == 2  # 0.1's old name is gone
     assert cli.main([command, "--help"]) == 0
     shown = capsys.readouterr().out
     assert "--quiet" in shown and "--no-progress" not in shown

@@ -69,11 +69,10 @@ def port(text: str) -> int:
 
 
 def add_quiet(p: argparse.ArgumentParser) -> None:
-    """`--quiet`, the one silence flag of every command with progress bars (`--no-progress`: old name)."""
+    """`--quiet`, the one silence flag of every command with progress bars."""
     p.add_argument(
         "--quiet", action="store_true", help="no progress bars (they are drawn only on a terminal anyway)"
     )
-    p.add_argument("--no-progress", dest="quiet", action="store_true", help=argparse.SUPPRESS)
 
 
 def show_progress(args: argparse.Namespace) -> bool:

@@ -37,7 +37,7 @@ def test_learn_takes_a_preset_and_overrides(tmp_path: Path) -> None:
     out = tmp_path / "run"
     done = timbrel(
         "learn", "--task", "mc2d-standard", "--episodes", "1", "--out", str(out), "--preset", "original",
-        "--set", "threshold=2", "--no-progress",
+        "--set", "threshold=2", "--quiet",
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     agent = json.loads((out / "config.json").read_text())["agent"]
@@ -75,7 +75,7 @@ def test_learn_trials_prints_the_papers_figures(tmp_path: Path) -> None:
     out = tmp_path / "many"
     done = timbrel(
         "learn", "--task", "mc2d-standard", "--episodes", "2", "--trials", "2", "--out", str(out),
-        "--no-progress",
+        "--quiet",
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "summary.json").read_text())
@@ -88,7 +88,7 @@ def test_learn_records_every_instance_as_a_dataset(tmp_path: Path) -> None:
     out, ds = tmp_path / "run", tmp_path / "ds"
     done = timbrel(
         "learn", "--task", "mc2d-standard", "--episodes", "2", "--out", str(out), "--record", str(ds),
-        "--no-progress",
+        "--quiet",
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     steps = sum(pq.read_table(out / "episodes.parquet").column("steps").to_pylist())
@@ -143,7 +143,7 @@ def test_learn_says_when_the_guard_switched_transfer_off(tmp_path: Path) -> None
     assert done.returncode == 0, done.stderr
     small = ("--task", "mc3d", "--episodes", "1", "--set", "position_points=3", "--set", "velocity_points=3")
     guarded, paper = tmp_path / "guarded", tmp_path / "paper"
-    done = timbrel("learn", *small, "--source", str(source), "--out", str(guarded), "--no-progress")
+    done = timbrel("learn", *small, "--source", str(source), "--out", str(guarded), "--quiet")
     assert done.returncode == 0, done.stderr
     notes = [line for line in done.stderr.splitlines() if "transfer guard" in line]
     assert len(notes) == 1 and "switched the source off in episode 1, step 0" in notes[0], done.stderr
@@ -152,7 +152,7 @@ def test_learn_says_when_the_guard_switched_transfer_off(tmp_path: Path) -> None
     assert json.loads((guarded / "config.json").read_text())["agent"]["transfer_guard"] == "on"
     # The paper's TIMBREL, one switch away: recorded, silent, no guard columns.
     off = ("--set", "transfer_guard=none")
-    done = timbrel("learn", *small, *off, "--source", str(source), "--out", str(paper), "--no-progress")
+    done = timbrel("learn", *small, *off, "--source", str(source), "--out", str(paper), "--quiet")
     assert done.returncode == 0 and "transfer guard" not in done.stderr, done.stderr
     row = pq.read_table(paper / "episodes.parquet").to_pylist()[0]
     assert row["source_rows"] > 0 and not any(k.startswith("guard") for k in row)

@@ -45,7 +45,7 @@ def assert_learner_recording(path: Path, steps: list[int]) -> None:
 def test_learn_rerun_writes_a_fitted_rmax_recording(tmp_path: Path, rrd: Callable[[str], Path]) -> None:
     path = rrd("run.rrd")
     out = tmp_path / "run"
-    args = ("--task", "mc2d-standard", "--episodes", "3", "--out", str(out), "--no-progress")
+    args = ("--task", "mc2d-standard", "--episodes", "3", "--out", str(out), "--quiet")
     done = timbrel("learn", *args, "--rerun", str(path))
     assert done.returncode == 0, done.stderr
     assert f"timbrel replay {path}" in done.stdout
@@ -79,7 +79,7 @@ def test_learn_and_record_without_rerun_never_import_replay(tmp_path: Path) -> N
         "from pipeline.cli import main\n"
         f"out = {str(tmp_path)!r}\n"
         "assert main(['learn', '--task', 'mc2d-standard', '--episodes', '1', '--out', out + '/run',\n"
-        "             '--no-progress', '--set', 'position_points=3', '--set', 'velocity_points=3']) == 0\n"
+        "             '--quiet', '--set', 'position_points=3', '--set', 'velocity_points=3']) == 0\n"
         "assert main(['record', '--episodes', '1', '--out', out + '/ds', '--quiet']) == 0\n"
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('rerun', 'rerun_bindings', 'replay')))\n"
     )

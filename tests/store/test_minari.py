@@ -158,7 +158,7 @@ def test_learn_from_a_minari_source_equals_learn_from_the_folder(
     for label, source in (("minari", "minari:tests/source-v0"), ("folder", str(random3))):
         out = tmp_path / label
         args = ("learn", "--task", "mc3d", "--episodes", "1", "--source", source, "--mapping", MAPPING)
-        done = timbrel(*args, "--out", out, "--no-progress", *small)
+        done = timbrel(*args, "--out", out, "--quiet", *small)
         assert done.returncode == 0, done.stderr
         runs[label] = pq.read_table(out / "episodes.parquet").drop(["seconds"]).to_pylist()
     assert runs["minari"] == runs["folder"]
