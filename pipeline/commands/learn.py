@@ -53,6 +53,8 @@ RUN_FILES = (TABLE, CHECKPOINT)
 """Files whose presence means the folder holds a run (one that never finished an episode loses nothing)."""
 MINARI = "minari:"
 """`--source minari:NAME`: a Minari dataset, imported into `OUT/minari-source` when the run starts."""
+FORMAT_1_CHECKPOINT = "checkpoint.pkl"
+"""Where learn kept its checkpoint before the one runner: not read, but named when a resume ignores it."""
 NOT_THE_RUN = ("out", "progress", "overwrite", "resume", "checkpoint_seconds", "episodes", "rerun", "record")
 """`LearnConfig` fields that do not change what the run computes (episodes: a run can be extended)."""
 
@@ -127,8 +129,7 @@ def main(cfg: LearnConfig) -> list[EpisodeResult]:
     """Run the trial (or continue it, with `resume`), write the run folder, return the episode results."""
     check_out(cfg.out, cfg.overwrite, cfg.resume)
     if cfg.resume:
-        check_same_run(cfg)
-        finished = _finished(cfg)
+        finished = _resumed(cfg)
         if finished is not None:
             return finished
     plan = runner.RunPlan(
@@ -181,8 +182,16 @@ def check_same_run(cfg: LearnConfig) -> None:
         raise runner.another_run(cfg.out, theirs, ours, remedy)
 
 
-def _finished(cfg: LearnConfig) -> list[EpisodeResult] | None:
-    """With `resume`: the results of a run that already has all its episodes (and no checkpoint left)."""
+def _resumed(cfg: LearnConfig) -> list[EpisodeResult] | None:
+    """With `resume`: refuse another run; the results of this one if it has all its episodes (and no
+    checkpoint left), else None."""
+    check_same_run(cfg)
+    if (cfg.out / FORMAT_1_CHECKPOINT).exists():
+        print(
+            f"timbrel: ignoring {cfg.out / FORMAT_1_CHECKPOINT} (checkpoint format 1, written by an older "
+            f"timbrel; this one reads {CHECKPOINT} only)",
+            file=sys.stderr,
+        )
     table = cfg.out / TABLE
     if (cfg.out / CHECKPOINT).exists() or not table.exists():
         return None
