@@ -140,6 +140,11 @@ class _TableHook:
         self._unflushed = 0
         self._flushed_at = time.monotonic()
 
+    def flush_rest(self) -> None:
+        """At the end of the run: write what the table has not yet (and a table for a run with none)."""
+        if self._unflushed or not self.plan.table.exists():
+            self.flush()
+
     def wall_seconds(self) -> float:
         return self.ckpt.wall_seconds + time.perf_counter() - self.started
 
@@ -167,7 +172,7 @@ def run(
 ) -> RunOutcome:
     """Run the episodes `ckpt` has not; `report(n)` hears of every n episodes written to the table.
 
-    The table's hook runs first, so every other hook sees an episode only once it is in the table.
+    The table's hook runs first, so every other hook sees an episode only once the table holds it.
     The checkpoint is left for the caller to delete once it has written what marks the run finished.
     """
     table = _TableHook(plan, ckpt, report)
@@ -177,6 +182,5 @@ def run(
     for episode in range(done, plan.episodes):
         seed = plan.seed if episode == 0 else None  # one seed per run: the task is reset with it once
         run_episode(ckpt.env, ckpt.agent, episode, [table, *hooks], seed=seed)
-    if table._unflushed or not plan.table.exists():
-        table.flush()
+    table.flush_rest()
     return RunOutcome(ckpt.columns, table.wall_seconds(), ckpt.agent)

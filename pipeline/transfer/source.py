@@ -73,7 +73,7 @@ def from_dataset(path: Path | str) -> SourceInstances:
 
     The task is the one the dataset's manifest names.
     """
-    from pipeline.store import open_dataset  # type: ignore[attr-defined, unused-ignore]  # store: other branch
+    from pipeline.store import open_dataset
 
     dataset = open_dataset(Path(path))
     return SourceInstances.of(dataset.manifest.task, dataset.arrays(), origin=f"dataset {path}")
