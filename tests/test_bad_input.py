@@ -170,12 +170,12 @@ def test_the_disk_refusing_a_write_is_one_line_naming_the_file(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, code: int, words: str
 ) -> None:
     """Tests run as root on a roomy disk: the fault is injected where the run writes its table."""
-    from pipeline.commands import run_folder
+    from pipeline.experiments import table
 
     def refuse(table: object, where: object) -> None:
         raise OSError(code, os.strerror(code), str(where))
 
-    monkeypatch.setattr(run_folder.pq, "write_table", refuse)
+    monkeypatch.setattr(table.pq, "write_table", refuse)
     err = fails(capsys, *LEARN, "--out", tmp_path / "run")
     assert str(tmp_path / "run") in err and words in err
 
@@ -335,12 +335,12 @@ def test_a_plot_that_cannot_be_written_is_one_line(capsys: pytest.CaptureFixture
 
 # Progress bars: one flag, and none unless on a terminal.
 @pytest.mark.parametrize("command", ["learn", "record", "demo", "experiment", "replay", "bench"])
-def test_quiet_and_its_old_name_mean_the_same(capsys: pytest.CaptureFixture[str], command: str) -> None:
+def test_quiet_is_the_one_silence_flag(capsys: pytest.CaptureFixture[str], command: str) -> None:
     parser = cli.build_parser()
     base = {"learn": ["--out", "x"], "record": ["--out", "x"], "experiment": ["smoke"], "replay": ["x.rrd"]}
-    for flag in ("--quiet", "--no-progress"):
-        args = parser.parse_args([command, *base.get(command, []), flag])
-        assert args.quiet and not show_progress(args)
+    args = parser.parse_args([command, *base.get(command, []), "--quiet"])
+    assert args.quiet and not show_progress(args)
+    assert cli.main([command, *base.get(command, []), "--no-progress"]) == 2  # 0.1's old name is gone
     assert cli.main([command, "--help"]) == 0
     shown = capsys.readouterr().out
     assert "--quiet" in shown and "--no-progress" not in shown

@@ -9,7 +9,6 @@ are imported inside, so that `timbrel --help` imports none of them.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from pipeline.commands.errors import CliError
 from pipeline.commands.options import parse_options, show_progress
@@ -35,7 +34,6 @@ def cmd_learn(args: argparse.Namespace) -> int:
     from pipeline.commands.learn import LearnConfig, main, main_trials
 
     options: dict[str, str] = parse_options(args.set)
-    args.source = _source_folder(args.source, args.out)
     if args.preset:
         options["preset"] = args.preset
     cfg = LearnConfig(
@@ -69,15 +67,6 @@ def cmd_learn(args: argparse.Namespace) -> int:
     if cfg.rerun is not None:
         print(f"wrote {cfg.rerun}; open it with `timbrel replay {cfg.rerun}`")
     return 0
-
-
-def _source_folder(source: str | Path | None, out: str | Path) -> Path | None:
-    """`learn --source`: a folder as given; `minari:NAME` imported into OUT/minari-source first."""
-    if source is None:
-        return None
-    from pipeline.store.minari.importing import source_folder
-
-    return source_folder(str(source), Path(out))
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
