@@ -1,10 +1,12 @@
 # The two commands of the README: `make demo` and `make test`.
-# Each creates .venv if missing and installs what it needs first.
-PYTHON ?= python3
-VENV   := .venv
-BIN    := $(VENV)/bin
+# Each creates .venv if missing and installs what it needs first, at the exact
+# versions of constraints.txt; `make constraints` refreshes those on purpose.
+PYTHON      ?= python3
+VENV        := .venv
+BIN         := $(VENV)/bin
+CONSTRAINTS := constraints.txt
 
-.PHONY: demo test install install-dev lint clean
+.PHONY: demo test install install-dev lint constraints clean
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' || \
@@ -12,12 +14,12 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-$(VENV)/.installed: $(BIN)/python pyproject.toml
-	$(BIN)/pip install --quiet -e .
+$(VENV)/.installed: $(BIN)/python pyproject.toml $(CONSTRAINTS)
+	$(BIN)/pip install --quiet -c $(CONSTRAINTS) -e .
 	@touch $@
 
-$(VENV)/.installed-dev: $(BIN)/python pyproject.toml
-	$(BIN)/pip install --quiet -e '.[dev]'
+$(VENV)/.installed-dev: $(BIN)/python pyproject.toml $(CONSTRAINTS)
+	$(BIN)/pip install --quiet -c $(CONSTRAINTS) -e '.[dev]'
 	@touch $@ $(VENV)/.installed
 
 install: $(VENV)/.installed
@@ -34,6 +36,14 @@ lint: install-dev
 
 test: lint
 	$(BIN)/pytest -n 2 --dist worksteal --durations=15 pipeline replay tests
+
+# The newest versions pyproject.toml allows, installed, then written to constraints.txt.
+constraints: $(BIN)/python
+	$(BIN)/pip install --quiet --upgrade --upgrade-strategy eager -e '.[dev]'
+	{ echo "# Exact versions that \`make install\` and \`make test\` install (pip install -c constraints.txt ...)."; \
+	  echo "# Made with Python $$($(BIN)/python -c 'import platform as p; print(p.python_version(), "on", p.system(), p.machine())') by \`make constraints\`, which refreshes them on purpose."; \
+	  $(BIN)/pip freeze --exclude-editable | grep -v -i '^timbrel'; } > $(CONSTRAINTS)
+	@touch $(VENV)/.installed-dev $(VENV)/.installed
 
 clean:
 	rm -rf $(VENV) build *.egg-info
