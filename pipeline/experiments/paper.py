@@ -241,7 +241,7 @@ GUARD = Experiment(
     ),
     hidden=True,
 )
-"""Issue #21's test of the guard (not a paper figure): `timbrel experiment guard --episodes 200`."""
+"""The negative-transfer guard's test (not a paper figure): `timbrel experiment guard --episodes 200`."""
 
 SMOKE = Experiment(
     name="smoke",

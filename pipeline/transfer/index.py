@@ -1,49 +1,23 @@
 """The lazy source index: nearest source instances of x_T, translated into the target task.
 
-For a target state x_T and target action a_T, TIMBREL (the paper's Section 5)
-looks at source instances of action χ_A(a_T) and, for each alternative of χ_S,
-takes those nearest to x_T in that alternative's mapped variables, each
-distance scaled by the variable's range. It translates each chosen instance
-by χ^-1: the mapped target variables take the source values, the unmapped
-ones are held at x_T's values, in the state and in the next state alike.
+For a target state x_T and action a_T (the paper's Section 5), `SourceIndex`
+takes the source instances of action χ_A(a_T) nearest to x_T in each
+alternative's mapped variables (distances scaled by the variables' ranges)
+and translates each by χ^-1: mapped target variables take the source values,
+unmapped ones are held at x_T's, in the state and the next state alike.
 
-Everything is lazy. Constructing the index reads only the action column (to
-count instances per action). The first query for a source action finds its
-rows and builds one `cKDTree` per distinct set of mapped source columns (the
-two Mountain Car alternatives both map onto the source's (x, x_dot), so they
-share one tree). A tree holds only the mapped, scaled columns of one action's
-rows; instances are translated only when a query returns them.
+Everything is lazy: construction counts instances per action; the first
+query for a source action builds one `cKDTree` per distinct set of mapped
+source columns over that action's rows (alternatives that map onto the same
+columns share it); instances are translated only when a query returns them.
 
-Merging alternatives (`IndexConfig.merge`):
-- `pairs` (default, the paper's): round robin, the nearest of every
-  alternative first (the paper's worked example takes one instance per
-  alternative: "TIMBREL thus transfers pairs of source task instances"), then
-  the second of every alternative, and so on; within a round nearest first.
-  The learner adds them one at a time and stops at its threshold, so a row
-  whose own weight is already close takes the first alternative's nearest
-  only (Figure 4a's trial 0 after episode 1: 11,149 source instances in
-  10,366 rows).
-- `whole-pairs`: the same order, and the learner adds a whole round (one
-  instance per alternative: "both transferred instances are added") or none
-  (`Neighbours.round_size`). On Figure 4a's 200-episode comparison (12
-  trials, mc3d, no transfer 453.3) it gave 443.9 steps per episode over
-  episodes 1-20 and 323.4 over the last 10 (`pairs`: 438.5 and 295.2).
-- `nearest`: all alternatives' candidates sorted by their scaled distance,
-  ties to the earlier alternative. Because the translated state differs from
-  x_T only in the mapped variables, that distance is exactly the learner's own
-  scaled distance to the translated instance, so the answer is nearest first
-  in the target task. Often a whole answer then comes from one alternative
-  (say x, ẋ), and the model moves only along its variables. On Figure 4a's
-  200-episode comparison (12 trials, mc3d) `nearest` gave 467.8 steps per
-  episode over episodes 1-20 against 438.5 for `pairs` (no transfer: 453.3);
-  at threshold 2 the other way round, 442.9 against 455.7 (no transfer:
-  457.6). `pairs` is the default because it is the paper's.
-
-A translated instance keeps the source's reward and, by default, its
-`terminated` flag (`IndexConfig.terminal`): a source goal (say x >= 0.5 in
-2D) then counts as a goal in the target even where the held variables say
-otherwise; `target-goal` keeps the flag only where the translated next state
-also meets the target task's goal (read from its `TaskSpec`).
+`IndexConfig.merge` orders the alternatives' candidates: `pairs` (default,
+the paper's: round robin, nearest of every alternative first),
+`whole-pairs` (the same order, added a whole round or none) or `nearest`
+(all by scaled distance). `IndexConfig.terminal` keeps the source's
+`terminated` flag (`source`) or only where the translated next state meets
+the target's goal (`target-goal`). docs/design.md explains the readings;
+docs/reproduction.md compares them.
 """
 
 from __future__ import annotations

@@ -8,8 +8,8 @@ entries) before a rebuild, `add` (reading the rebuilt dense rows) after.
 
 Few states are far targets (those a wall resets to), and a few of them have
 hundreds of far predecessors, so the lists live in a pool of blocks given
-only to targets that have any (`FarIndex`): a dense (N, width) table was as
-wide as the most referenced target everywhere (at the `original` preset
+only to targets that have any (`FarIndex`); a dense (N, width) table would be
+as wide as the most referenced target everywhere (at the `original` preset
 83,521 x 256 entries, 0.33 GiB).
 """
 

@@ -7,8 +7,8 @@ they are kept as a short list (`n[y]` entries; on `original` 8 on average of
 sorted by offset, in an extent of one heap (`slot[y]` its start), so that a
 backup reads one short contiguous stretch. A list that outgrows its extent
 moves to the heap's end; a growing heap is repacked in state order. (A block
-of all 81 offsets per state, as before, was 90% empty: 323 MiB at the
-`original` preset.)
+of all 81 offsets per state would be 90% empty: 323 MiB at the `original`
+preset.)
 """
 
 from __future__ import annotations

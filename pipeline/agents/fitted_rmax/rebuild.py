@@ -1,11 +1,11 @@
 """One step's model update in one compiled call: a new instance's lists, then the rows it changed.
 
-`FittedModel.add` used to make seven kernel calls a step from Python (the
-nearest-first lists, the far index out and in, the dense rows, the
-predecessor lists out, the compact rows, the predecessor lists in), each
-handing numba its NamedTuples of arrays anew, which costs microseconds per
-call (docs/performance.md). `update_rows` makes them from compiled code, in
-the same order, taking its arrays as plain tuples.
+A step's update has seven parts (the nearest-first lists, the far index out
+and in, the dense rows, the predecessor lists out, the compact rows, the
+predecessor lists in). Called one by one from Python, each would hand numba
+its NamedTuples of arrays anew, which costs microseconds per call
+(docs/performance.md); `update_rows` runs them from compiled code, in that
+order, taking its arrays as plain tuples.
 
 Where a table runs short (a far list, the far index, the compact rows' pool,
 the predecessor lists' pool) or the source must be asked (Python code), the

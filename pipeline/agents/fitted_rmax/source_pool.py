@@ -1,12 +1,11 @@
 """The source instances a model has fetched, each distinct one stored once.
 
 Neighbouring grid points ask the source for nearly the same nearest
-instances, so a copy per (a, x, slot), as the model kept them, holds each
-instance many times over: at the `original` preset (17^4 points x 5 actions
-x 20 slots) that was 0.56 GiB for 1.36 million distinct instances. The model
-now keeps, per slot, an int32 index into a `SourcePool`.
-The kernels read the same float64 values as before, in the same order, so
-the rows (and the learning) are unchanged.
+instances, so a copy per (a, x, slot) would hold each instance many times
+over: at the `original` preset (17^4 points x 5 actions x 20 slots) 0.56 GiB
+for 1.36 million distinct instances. The model keeps, per slot, an int32
+index into a `SourcePool`, through which the kernels read the instances'
+float64 values.
 """
 
 from __future__ import annotations
