@@ -69,5 +69,9 @@ def _used_sources(model: FittedModel, used: np.ndarray) -> tuple[np.ndarray, np.
     slots = np.arange(model.src_idx.shape[2])
     mask = slots[None, None, :] < used[:, :, None]
     actions = np.broadcast_to(np.arange(used.shape[0])[:, None, None], mask.shape)[mask]
-    rows = np.unique(np.column_stack([actions, model.src_pool.state[model.src_idx[mask]]]), axis=0)
+    states = model.src_pool.state[model.src_idx[mask]]
+    # np.unique(rows, axis=0), done as a lexsort and a comparison with the previous row: the same rows
+    # in the same order, several times faster on the million slots of the `original` preset's grid.
+    rows = np.column_stack([actions, states])[np.lexsort((*states.T[::-1], actions))]
+    rows = rows[np.r_[True, (rows[1:] != rows[:-1]).any(axis=1)]]
     return model.task.unscale(rows[:, 1:]), rows[:, 0].astype(np.int64)
