@@ -35,6 +35,7 @@ def test_demo_records_transfers_compares_and_replays(tmp_path: Path) -> None:
     done = timbrel("demo", *args, "--no-progress")
     assert done.returncode == 0, done.stderr
     assert "no transfer" in done.stdout and "TIMBREL" in done.stdout and "ms/step" in done.stdout
+    assert "the gain is small" in done.stdout and "docs/reproduction.md" in done.stdout
     assert (out / "source" / "manifest.json").exists()
     assert (out / "comparison.png").stat().st_size > 0
     assert (out / "timbrel.rrd").stat().st_size > 0

@@ -10,6 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from pipeline.analysis import stats
 
@@ -29,10 +30,13 @@ def plot_curves(
         points = stats.smooth(steps, window)
         mean, sem = stats.mean_sem(points)
         x = stats.block_episodes(steps.shape[1], window)
-        line = ax.plot(x, mean, label=f"{label} ({steps.shape[0]} trials)", linewidth=1.4)[0]
+        trials = f"{steps.shape[0]} trial{'s' if steps.shape[0] != 1 else ''}"
+        line = ax.plot(x, mean, label=f"{label} ({trials})", linewidth=1.4)[0]
         ax.fill_between(x, mean - sem, mean + sem, color=line.get_color(), alpha=0.25, linewidth=0)
     if log_x:
         ax.set_xscale("log")
+    else:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # episodes, never "2.5"
     ax.set_xlabel("episode" + (" (log scale)" if log_x else ""))
     ax.set_ylabel(f"steps per episode (mean of {window}-episode blocks)")
     ax.set_title(title, fontsize=9)

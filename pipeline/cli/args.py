@@ -103,18 +103,19 @@ def add_demo(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """`timbrel demo`."""
     p = sub.add_parser(
         "demo",
-        help="record a source task, transfer to the target, compare, plot and replay (a few minutes)",
-        description="Record mc2d-standard with Fitted R-MAX, learn mc3d with and without TIMBREL on the same "
-        "seeds, print a comparison table, save OUT/comparison.png and write OUT/timbrel.rrd.",
+        help="record a source task, transfer to the target, compare, plot and replay (under 3 minutes)",
+        description="Record mc2d-standard with Fitted R-MAX, learn mc3d at the `original` preset with and "
+        "without TIMBREL on the same seeds in two processes, print a comparison table, save "
+        "OUT/comparison.png and write OUT/timbrel.rrd.",
     )
     p.add_argument(
         "--out", type=path, default=Path("demo-out"), help="output folder, overwritten (default: demo-out)"
     )
     p.add_argument("--source-episodes", type=count(1), default=100, help="source episodes (default: 100)")
     p.add_argument(
-        "--target-episodes", type=count(1), default=30, help="target episodes per trial (default: 30)"
+        "--target-episodes", type=count(1), default=20, help="target episodes per trial (default: 20)"
     )
-    p.add_argument("--trials", type=count(1), default=2, help="target trials per condition (default: 2)")
+    p.add_argument("--trials", type=count(1), default=1, help="target trials per condition (default: 1)")
     p.add_argument("--seed", type=count(0), default=0, help="first seed; trials use SEED.. (default: 0)")
     p.add_argument("--no-rerun", action="store_true", help="do not write the rerun recording")
     add_quiet(p)

@@ -5,25 +5,43 @@
 1. records `mc2d-standard` with Fitted R-MAX (`source_episodes` episodes) into
    `OUT/source` (Parquet + MCAP);
 2. learns `mc3d` for `target_episodes` episodes with and without TIMBREL, on
-   the same seeds (`OUT/no-transfer/seed-K`, `OUT/timbrel/seed-K`);
+   the same seeds, in two processes side by side (`OUT/no-transfer/seed-K`,
+   `OUT/timbrel/seed-K`, each a `timbrel learn` run folder);
 3. prints a comparison table, saves `OUT/comparison.png`, and writes the
    first transfer trial as a rerun recording, `OUT/timbrel.rrd`, when
    `rerun` is True.
+
+The target learner uses the `original` preset (the original C++ code's
+defaults), the setting where transfer pays: TIMBREL reaches the goal in the
+first episode, while the learner without transfer reaches it in none of the
+first 20. At the paper's printed parameters (the `paper` preset) the gain is
+small; docs/reproduction.md has both.
 """
 
 from __future__ import annotations
 
+import multiprocessing
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow.parquet as pq
+from tqdm import tqdm
 
 from pipeline.analysis import plots
-from pipeline.commands import learn
+from pipeline.commands import learn, run_folder
 from pipeline.commands.checks import check_count
 from pipeline.commands.record import RecordConfig, record
 from pipeline.core.loop import EpisodeResult
+
+PAPER_NOTE = (
+    "At the paper's printed parameters (--set preset=paper) the gain is small and not significant: "
+    "see docs/reproduction.md"
+)
+"""The one line the demo ends with: the setting it shows is where transfer pays most."""
 
 
 @dataclass
@@ -36,16 +54,18 @@ class DemoConfig:
     """Target task."""
     source_episodes: int = 100
     """Episodes recorded in the source task (the paper: 100)."""
-    target_episodes: int = 30
-    """Target episodes per trial (the paper: 1000; a demo must be short)."""
-    seeds: tuple[int, ...] = (0, 1)
+    target_episodes: int = 20
+    """Target episodes per trial (the paper: 1000; 20 show the gap and keep the demo short)."""
+    seeds: tuple[int, ...] = (0,)
     """Target trials, with and without transfer on each seed (the paper: 12)."""
+    workers: int = 2
+    """Processes running the target trials side by side (1: one after the other, in this process)."""
     rerun: bool = True
     """Write `OUT/timbrel.rrd` for the first transfer trial."""
     progress: bool = True
     """Progress bars."""
     options: dict[str, Any] = field(default_factory=dict)
-    """Fitted R-MAX config fields of the target learner (both conditions), e.g. a coarser grid."""
+    """Fitted R-MAX config fields of the target learner (both conditions), over the `original` preset."""
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
@@ -53,6 +73,7 @@ class DemoConfig:
             raise ValueError("the demo needs at least one source episode, one target episode and one seed")
         for seed in self.seeds:
             check_count("--seed", seed, 0)
+        check_count("workers", self.workers, 1)
 
 
 @dataclass(frozen=True)
@@ -92,8 +113,67 @@ def format_rows(rows: list[Row], episodes: int, trials: int) -> str:
             f"{r.condition:<14} {r.mean_steps:>14.1f} {r.first10:>14.1f} {first:>16} "
             f"{r.goals:>6} {r.ms_per_step:>8.2f}"
         )
-    lines.append(f"({trials} trials x {episodes} episodes each; fewer steps per episode is better)")
+    each = f"{trials} trial{'s' if trials != 1 else ''} x {episodes} episodes each"
+    lines.append(f"({each}; fewer steps per episode is better)")
     return "\n".join(lines)
+
+
+CONDITIONS = (("no transfer", "no-transfer"), ("TIMBREL", "timbrel"))
+"""The two conditions: their names in the table and plot, and their folders under `out`."""
+
+
+def _runs(cfg: DemoConfig, source: Path) -> list[tuple[str, learn.LearnConfig]]:
+    """The `timbrel learn` runs, (condition, config), the two conditions of each seed side by side."""
+    options = {"preset": "original", **cfg.options}
+    runs = []
+    for seed in cfg.seeds:
+        for condition, folder in CONDITIONS:
+            transfer = condition == "TIMBREL"
+            run = learn.LearnConfig(
+                task=cfg.target_task,
+                episodes=cfg.target_episodes,
+                seed=seed,
+                out=cfg.out / folder / f"seed-{seed}",
+                progress=False,
+                source=source if transfer else None,
+                rerun=cfg.out / "timbrel.rrd" if cfg.rerun and transfer and seed == cfg.seeds[0] else None,
+                options=dict(options),
+                overwrite=True,
+            )
+            runs.append((condition, run))
+    return runs
+
+
+def _finished_episodes(run: learn.LearnConfig) -> int:
+    """Episodes in a run's table so far (it is rewritten atomically after every episode)."""
+    try:
+        return int(pq.read_metadata(run.out / run_folder.TABLE).num_rows)
+    except (OSError, ValueError):  # not written yet
+        return 0
+
+
+def _learn_all(cfg: DemoConfig, runs: list[learn.LearnConfig]) -> list[list[EpisodeResult]]:
+    """Run every `timbrel learn` run on `cfg.workers` processes; one progress bar over their episodes."""
+    bar = tqdm(total=sum(r.episodes for r in runs), unit="ep", desc="episodes", disable=not cfg.progress)
+    if cfg.workers == 1:
+        found = []
+        for run in runs:
+            found.append(learn.main(run))
+            bar.update(len(found[-1]))
+        bar.close()
+        return found
+    # Spawned, as the experiment backends' workers: no inherited threads or numba state.
+    context = multiprocessing.get_context("spawn")
+    with bar, ProcessPoolExecutor(cfg.workers, mp_context=context) as pool:
+        futures: list[Future[list[EpisodeResult]]] = [pool.submit(learn.main, run) for run in runs]
+        try:
+            pending = set(futures)
+            while pending:
+                _, pending = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
+                bar.update(sum(_finished_episodes(r) for r in runs) - bar.n)
+            return [f.result() for f in futures]
+        finally:  # a failed run or Ctrl-C: start no queued one
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 def main(cfg: DemoConfig) -> list[Row]:
@@ -111,33 +191,30 @@ def main(cfg: DemoConfig) -> list[Row]:
         )
     )
     print(f"    {m.transitions} transitions, {m.goals} of {m.episodes} episodes reached the goal")
-    runs: dict[str, list[list[EpisodeResult]]] = {"no transfer": [], "TIMBREL": []}
-    for condition, folder, src in (("no transfer", "no-transfer", None), ("TIMBREL", "timbrel", source)):
-        print(f"2/3 learning {cfg.target_task} {condition}, seeds {', '.join(map(str, cfg.seeds))}")
-        for seed in cfg.seeds:
-            rrd = cfg.out / "timbrel.rrd" if cfg.rerun and src is not None and seed == cfg.seeds[0] else None
-            run = learn.LearnConfig(
-                task=cfg.target_task,
-                episodes=cfg.target_episodes,
-                seed=seed,
-                out=cfg.out / folder / f"seed-{seed}",
-                progress=cfg.progress,
-                source=src,
-                rerun=rrd,
-                options=dict(cfg.options),
-                overwrite=True,
-            )
-            runs[condition].append(learn.main(run))
-    rows = [_row(name, trials) for name, trials in runs.items()]
-    print("3/3 comparison on " + cfg.target_task)
+    runs = _runs(cfg, source)
+    processes = min(cfg.workers, len(runs))
+    print(
+        f"2/3 learning {cfg.target_task} (`original` preset) without transfer and with TIMBREL, "
+        f"seed{'s' if len(cfg.seeds) > 1 else ''} {', '.join(map(str, cfg.seeds))}, "
+        f"{processes} process{'es' if processes > 1 else ''}"
+    )
+    started = time.monotonic()
+    found = _learn_all(cfg, [run for _, run in runs])
+    trials: dict[str, list[list[EpisodeResult]]] = {condition: [] for condition, _ in CONDITIONS}
+    for (condition, _), results in zip(runs, found, strict=True):
+        trials[condition].append(results)
+    rows = [_row(name, t) for name, t in trials.items()]
+    print(f"3/3 comparison on {cfg.target_task} ({time.monotonic() - started:.0f} s of learning)")
     print(format_rows(rows, cfg.target_episodes, len(cfg.seeds)))
-    curves = {name: np.array([[r.steps for r in t] for t in trials]) for name, trials in runs.items()}
-    window = max(1, min(10, cfg.target_episodes // 5))
+    curves = {name: np.array([[r.steps for r in t] for t in ts]) for name, ts in trials.items()}
+    window = max(1, min(10, cfg.target_episodes // 10))
     plot = plots.plot_curves(
         curves,
         cfg.out / "comparison.png",
-        f"{cfg.target_task}: TIMBREL from {cfg.source_episodes} {cfg.source_task} episodes vs no transfer",
+        f"{cfg.target_task}, original preset: TIMBREL from {cfg.source_episodes} {cfg.source_task} "
+        "episodes vs no transfer",
         window=window,
     )
     print(f"wrote {plot}" + (f" and {cfg.out / 'timbrel.rrd'} (timbrel replay it)" if cfg.rerun else ""))
+    print(PAPER_NOTE)
     return rows
