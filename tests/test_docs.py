@@ -55,3 +55,10 @@ def test_cited_tables_are_the_reports_rows(doc: Path, report: Path, rows: list[l
     generated = _table_rows(report.read_text(encoding="utf-8"))
     stray = [" | ".join(r) for r in rows if not any(_subsequence(r, g) for g in generated)]
     assert not stray, f"{doc.name}: rows not in {report.relative_to(ROOT)}:\n" + "\n".join(stray)
+
+
+def test_performance_page_names_no_commit() -> None:
+    """docs/performance.md is a reader's page: figures with the command that measures them, no history."""
+    text = (ROOT / "docs" / "performance.md").read_text(encoding="utf-8")
+    commits = re.findall(r"\b(?=[0-9a-f]*[a-f])(?=[0-9a-f]*[0-9])[0-9a-f]{7,40}\b", text)
+    assert not commits, f"docs/performance.md names commits {commits}: say what is measured, and how"

@@ -92,3 +92,13 @@ def test_readme_links_resolve() -> None:
     local = [link for link in links if "://" not in link]
     missing = {link for link in local if not (ROOT / link).exists()} - PENDING
     assert local and not missing, f"README.md links to missing files: {sorted(missing)}"
+
+
+def test_readme_is_for_users() -> None:
+    """At most 300 lines, the data-flow picture near the top, results as a paragraph and a link."""
+    text = README.read_text(encoding="utf-8")
+    assert len(text.splitlines()) <= 300, "README.md is over 300 lines: move detail into docs/"
+    assert text.find("docs/dataflow.png") < text.find("## The two commands")
+    results = text.split("## Results", 1)[1].split("\n## ", 1)[0]
+    tables = [line for line in results.splitlines() if line.startswith("|")]
+    assert "docs/reproduction.md" in results and not tables, "results: a paragraph and a link"
