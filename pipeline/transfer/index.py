@@ -1,10 +1,12 @@
 """The lazy source index: nearest source instances of x_T, translated into the target task.
 
 For a target state x_T and action a_T (the paper's Section 5), `SourceIndex`
-takes the source instances of action χ_A(a_T) nearest to x_T in each
-alternative's mapped variables (distances scaled by the variables' ranges)
-and translates each by χ^-1: mapped target variables take the source values,
-unmapped ones are held at x_T's, in the state and the next state alike.
+takes, for each alternative of χ_S, the source instances of action χ_A(a_T)
+(the alternative's own χ_A where the mapping gives it one) nearest to x_T in
+the alternative's mapped variables (distances scaled by the variables'
+ranges) and translates each by χ^-1: mapped target variables take the source
+values, unmapped ones are held at x_T's, in the state and the next state
+alike.
 
 Everything is lazy: construction counts instances per action; the first
 query for a source action builds one `cKDTree` per distinct set of mapped
