@@ -102,10 +102,10 @@ def test_total_weight_below_the_threshold_makes_x_a_optimistic() -> None:
     x = model.grid.states[4]
     raw = spec.unscale(x)
     model.add(raw, 1, -1.0, raw + np.array([0.01, 0.001]), False)
-    assert model.known[1, 4] and np.isclose(model.wsum[1, 4], 1.0)  # weight exp(0) = 1 reaches 1.0
+    assert model.row_stats.known[1, 4] and np.isclose(model.wsum[1, 4], 1.0)  # weight exp(0) = 1 reaches 1.0
     others = np.arange(9) != 4
-    assert np.all(model.wsum[1, others] < 1) and not model.known[1, others].any()
-    assert not model.known[[0, 2]].any()
+    assert np.all(model.wsum[1, others] < 1) and not model.row_stats.known[1, others].any()
+    assert not model.row_stats.known[[0, 2]].any()
     V = np.full(model.grid.size, -7.0)
     q = model.evaluate(raw, V)
     assert q[0] == q[2] == 0.0  # unknown: V_max

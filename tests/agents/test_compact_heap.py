@@ -6,19 +6,10 @@ import itertools
 
 import numpy as np
 
-from pipeline.agents.fitted_rmax.compact import CompactRows, compact_rows, repack
+from pipeline.agents.fitted_rmax.compact import CompactRows, compact_rows, empty_compact_rows, repack
 from pipeline.agents.fitted_rmax.rows import RowStats, Stencil
 
 N, ACTIONS, WIDTH, CENTER = 10, 3, 9, 4
-
-
-def _empty_rows() -> CompactRows:
-    n, na = N, ACTIONS
-    return CompactRows(
-        np.zeros((n, na), np.int64), np.full(n, -1, np.int64), np.zeros(n, np.int64), np.zeros(0, np.int32),
-        np.zeros(0), np.zeros(0, np.int32), np.zeros(1, np.int64), np.zeros((n, na), np.int64),
-        np.zeros((n, na)), np.zeros((n, na)), np.zeros((n, na), np.bool_),
-    )  # fmt: skip
 
 
 def _write(rows: CompactRows, a: int, xs: np.ndarray, dense: Stencil, nbr: np.ndarray) -> CompactRows:
@@ -36,7 +27,7 @@ def _write(rows: CompactRows, a: int, xs: np.ndarray, dense: Stencil, nbr: np.nd
 def test_rows_read_back_as_written_through_moves_growth_and_repacking() -> None:
     rng = np.random.default_rng(0)
     nbr = rng.integers(0, N, size=(N, WIDTH))
-    rows, want = _empty_rows(), {}
+    rows, want = empty_compact_rows(N, ACTIONS), {}
     for _ in range(300):
         a = int(rng.integers(ACTIONS))
         xs = rng.choice(N, size=int(rng.integers(1, 5)), replace=False).astype(np.int64)

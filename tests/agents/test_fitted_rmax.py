@@ -74,12 +74,13 @@ def _packed_influence(m: FittedModel) -> tuple[np.ndarray, ...]:
     rinfl[y, o, a] = P(y | x, a) for the stencil predecessor x of y at offset o, packed by offset."""
     n, width, na = m.grid.size, m.grid.width, m.task.n_actions
     rinfl = np.zeros((n, width, na))
+    rows = m.rows
     for x in range(n):
         for a in range(na):
-            s = m.row_start[x, a]
-            for j in range(s, s + m.row_n[x, a]):
-                if m.row_off[j] >= 0:
-                    rinfl[m.row_idx[j], m.row_off[j], a] = m.row_p[j]
+            s = rows.row_start[x, a]
+            for j in range(s, s + rows.row_n[x, a]):
+                if rows.row_off[j] >= 0:
+                    rinfl[rows.row_idx[j], rows.row_off[j], a] = rows.row_p[j]
     p, pred, o = np.zeros((n, width, na)), np.zeros((n, width), np.int32), np.zeros((n, width), np.int32)
     count, pos = np.zeros(n, np.int64), np.full((n, width), -1, np.int16)
     for y in range(n):
@@ -145,12 +146,21 @@ def test_incremental_model_and_planning_equal_the_naive_rebuild() -> None:
     _steps(agent, 2, seed=1)
     assert agent.residual() <= 1e-7
     m = agent.model
-    names = ("row_start", "row_idx", "row_p", "row_off", "row_n", "pself", "qrew", "qknown")
-    before = {k: getattr(m, k).copy() for k in (*names, "pterm", "rew", "known", "cnt", "wsum", "lst_slot")}
+    rows = ("row_start", "row_idx", "row_p", "row_off", "row_n", "pself", "qrew", "qknown")
+
+    def tables() -> dict[str, np.ndarray]:
+        r, st = m.rows, m.row_stats
+        return {
+            **{k: getattr(r, k) for k in rows}, "pterm": st.pterm, "rew": st.rew, "known": st.known,
+            "cnt": m.cnt, "wsum": m.wsum, "lst_slot": m.lst_slot,
+        }  # fmt: skip
+
+    before = {k: v.copy() for k, v in tables().items()}
     V_incremental = agent.V.copy()
     V_scratch = agent.plan_from_scratch(theta=1e-9)
+    after = tables()
     for name, value in before.items():
-        assert np.array_equal(getattr(m, name), value), name
+        assert np.array_equal(after[name], value), name
     assert np.allclose(V_incremental, V_scratch, atol=1e-3)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.agents.fitted_rmax.compact import CompactRows, compact_rows
+from pipeline.agents.fitted_rmax.compact import compact_rows, empty_compact_rows
 from pipeline.agents.fitted_rmax.farindex import empty_far_index
 from pipeline.agents.fitted_rmax.grid import StateGrid
 from pipeline.agents.fitted_rmax.influence import empty_influence, update_influence
@@ -50,12 +50,9 @@ def build_mdp(grid: StateGrid, P: np.ndarray, known: np.ndarray) -> PlannerModel
     na, n, w = P.shape
     rew = np.where(known, -1.0, 0.0)
     heap = n * na * 4
-    rows = CompactRows(
-        np.zeros((n, na), dtype=np.int64), np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=np.int64),
-        np.zeros(heap, dtype=np.int32), np.zeros(heap), np.zeros(heap, dtype=np.int32),
-        np.zeros(1, dtype=np.int64), np.zeros((n, na), dtype=np.int64),
-        np.zeros((n, na)), np.zeros((n, na)), np.zeros((n, na), dtype=np.bool_),
-    )  # fmt: skip
+    rows = empty_compact_rows(n, na)._replace(
+        row_idx=np.zeros(heap, dtype=np.int32), row_p=np.zeros(heap), row_off=np.zeros(heap, dtype=np.int32)
+    )
     xs = np.arange(n, dtype=np.int64)
     for a in range(na):
         dense = Stencil(P[a], np.full((n, 1), -1, dtype=np.int64), np.zeros((n, 1)))
@@ -65,10 +62,7 @@ def build_mdp(grid: StateGrid, P: np.ndarray, known: np.ndarray) -> PlannerModel
     for a in range(na):
         update_influence(xs, a, rows, inf, False)
     rev = empty_far_index(n)  # no far entries
-    return PlannerModel(
-        rows.row_start, rows.row_idx, rows.row_p, rows.row_n, rows.pself, rows.qrew, rows.qknown,
-        inf.slot, inf.p, inf.x, inf.n, rev.slot, rev.code, rev.p, rev.n,
-    )  # fmt: skip
+    return PlannerModel(rows, inf, rev)
 
 
 _SUMS: dict[int, np.ndarray] = {}
@@ -99,7 +93,7 @@ def test_self_loops_are_solved_exactly() -> None:
     mdp, grid = chain_mdp()
     # At the last state both actions now stay with 0.5 and terminate with 0.5: V = -1 / (1 - 0.5) = -2,
     # found in one backup from any start (plain value iteration would only approach it).
-    pself = mdp.pself
+    pself = mdp.rows.pself
     pself[4, 0] = 0.5
     V = np.full(grid.size, -100.0)
     _plan(mdp, grid, V, np.arange(grid.size), 1e-12)
@@ -122,7 +116,7 @@ def test_warm_replanning_after_a_change_matches_planning_from_scratch() -> None:
     V = np.zeros(grid.size)
     _plan(mdp, grid, V, np.arange(grid.size), 1e-9)
     # The model of state 3 changes: action 0 now terminates at once.
-    row_n, pself = mdp.row_n, mdp.pself
+    row_n, pself = mdp.rows.row_n, mdp.rows.pself
     row_n[3, 0] = 0
     pself[3, 0] = 0.0
     backups = _plan(mdp, grid, V, np.array([3]), 1e-9)

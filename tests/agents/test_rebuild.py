@@ -27,11 +27,19 @@ TABLES = ("row_n", "pself", "qrew", "qknown", "known", "nsrc", "pterm", "rew", "
 """Tables equal whatever the layout (where each row sits in the heap: compared by content, `_rows_in_use`)."""
 
 
+def _table(m: FittedModel, name: str) -> np.ndarray:
+    """One of TABLES: in the compact rows, the rows' figures, or the lists."""
+    for part in (m.rows, m.row_stats):
+        if name in part._fields:
+            return getattr(part, name)
+    return getattr(m, name)
+
+
 def _narrow(m: FittedModel) -> FittedModel:
     """The model with far lists of one entry for the rows it rebuilds next."""
     m._far = 1
-    m._dense = dense_scratch(m._dense[0].shape[0], m.grid.width, 1)
-    m._tables = None
+    m._dense = dense_scratch(m._dense.P.shape[0], m.grid.width, 1)
+    m._plain = None
     return m
 
 
@@ -60,20 +68,21 @@ def _rows_in_use(m: FittedModel) -> list[tuple[list[int], list[float], list[int]
     out = []
     for x in range(m.grid.size):
         for a in range(m.task.n_actions):
-            s, n = m.row_start[x, a], m.row_n[x, a]
-            out.append((list(m.row_idx[s : s + n]), list(m.row_p[s : s + n]), list(m.row_off[s : s + n])))
+            r = m.rows
+            s, n = r.row_start[x, a], r.row_n[x, a]
+            out.append((list(r.row_idx[s : s + n]), list(r.row_p[s : s + n]), list(r.row_off[s : s + n])))
     return out
 
 
 def _far_index(m: FittedModel) -> list[list[tuple[int, float]]]:
-    r = m.rev
+    r = m.far
     return [sorted(zip(r.code[r.slot[y], : r.n[y]], r.p[r.slot[y], : r.n[y]], strict=True)) if r.n[y] else []
             for y in range(m.grid.size)]  # fmt: skip
 
 
 def _assert_same_tables(got: FittedModel, want: FittedModel) -> None:
     for name in TABLES:
-        assert np.array_equal(getattr(got, name), getattr(want, name)), name
+        assert np.array_equal(_table(got, name), _table(want, name)), name
     assert _rows_in_use(got) == _rows_in_use(want)
     assert np.array_equal(_influence_by_state(got), _influence_by_state(want))
     assert _far_index(got) == _far_index(want)
@@ -94,13 +103,13 @@ def test_rows_that_become_unknown_in_an_overflowing_rebuild_are_cleared() -> Non
     """Switching the source off, rows filled by it become unknown; with the far lists overflowing in
     the same rebuild, they must still drop out of the predecessor lists (they once stayed listed)."""
     with_source = FittedModel(SPEC, CFG, StubSource(w=0.3))
-    assert with_source.known.all()  # every row filled from the source
+    assert with_source.row_stats.known.all()  # every row filled from the source
     _add_wall_hits(with_source)
     _narrow(with_source).switch_off_source()
     assert with_source._far > 1
     own_only = FittedModel(SPEC, CFG)
     _add_wall_hits(own_only)
-    assert own_only.known[0].any() and not own_only.known[0].all()
+    assert own_only.row_stats.known[0].any() and not own_only.row_stats.known[0].all()
     _assert_same_tables(with_source, own_only)
 
 
@@ -115,11 +124,11 @@ def test_a_source_filling_every_row_at_once_gives_the_rows_of_a_model_with_room(
     monkeypatch.setattr(model, "DENSE_BYTES", 0)
     grown = FittedModel(SPEC, cfg, StubSource(w=0.3))
     assert grown._reach < grown.grid.size
-    assert grown.known.all()
-    mass = np.array([sum(p) for _, p, _ in _rows_in_use(grown)]).reshape(grown.row_n.shape)
-    assert np.allclose(mass + grown.pself + grown.pterm.T, 1.0)  # every row a distribution
+    assert grown.row_stats.known.all()
+    mass = np.array([sum(p) for _, p, _ in _rows_in_use(grown)]).reshape(grown.rows.row_n.shape)
+    assert np.allclose(mass + grown.rows.pself + grown.row_stats.pterm.T, 1.0)  # every row a distribution
     for name in TABLES:
-        assert np.array_equal(getattr(grown, name), getattr(whole, name)), name
+        assert np.array_equal(_table(grown, name), _table(whole, name)), name
     assert _rows_in_use(grown) == _rows_in_use(whole)
     assert np.array_equal(_influence_by_state(grown), _influence_by_state(whole))
     assert _far_index(grown) == _far_index(whole)

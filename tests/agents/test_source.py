@@ -48,7 +48,7 @@ def test_source_instances_fill_rows_up_to_the_threshold() -> None:
     agent = _agent(source)
     stats = agent.model.stats()
     assert stats["known_fraction"] == 1.0
-    assert np.all(agent.model.nsrc == 4)
+    assert np.all(agent.model.row_stats.nsrc == 4)
     assert stats["source_instances"] == 4 * 9 * 3
     assert source.calls == [9, 9, 9]  # one batched, lazy query per action, never repeated
     assert np.all(agent.V < 0)  # planned from the transferred model
@@ -56,11 +56,11 @@ def test_source_instances_fill_rows_up_to_the_threshold() -> None:
 
 def test_at_most_max_source_instances_are_used() -> None:
     agent = _agent(StubSource(w=0.01))  # 20 instances weigh 0.2 < 1: still unknown
-    assert not agent.model.known.any()
+    assert not agent.model.row_stats.known.any()
     assert agent.model.stats()["source_instances"] == 0
     capped = make_agent("fitted-rmax", SPEC, 0, {**OPTIONS, "max_source_instances": 3}, StubSource(w=0.3))
     assert isinstance(capped, FittedRMaxAgent)
-    assert not capped.model.known.any()
+    assert not capped.model.row_stats.known.any()
 
 
 def test_source_instances_drop_out_as_own_data_arrive() -> None:
@@ -70,13 +70,13 @@ def test_source_instances_drop_out_as_own_data_arrive() -> None:
     raw = SPEC.unscale(x)
     own = Transition(raw, 2, -1.0, raw + np.array([0.001, 0.0]), False, False)
     agent.observe(own)  # weight 1 at x: own data reach the threshold alone
-    assert agent.model.nsrc[2, 4] == 0 and agent.model.known[2, 4]
-    assert agent.model.nsrc[0, 4] == 4  # other actions still use the source
+    assert agent.model.row_stats.nsrc[2, 4] == 0 and agent.model.row_stats.known[2, 4]
+    assert agent.model.row_stats.nsrc[0, 4] == 4  # other actions still use the source
     # Other grid points: own weight below threshold, topped up with no more source instances than needed.
     own_w = agent.model.wsum[2]
     partial = (own_w > 0) & (own_w < 1)
     assert partial.any()
-    used = agent.model.nsrc[2][partial]
+    used = agent.model.row_stats.nsrc[2][partial]
     assert np.all(own_w[partial] + 0.3 * used >= 1 - 1e-9)
     assert np.all(own_w[partial] + 0.3 * (used - 1) < 1)
     assert source.calls == [9, 9, 9]
@@ -101,12 +101,12 @@ def test_a_round_has_at_least_one_instance() -> None:
 
 def test_whole_rounds_of_source_instances() -> None:
     # Weight 0.4 each: one by one, three reach the threshold (1.2); in pairs, two pairs (1.6).
-    assert np.all(_agent(StubSource(w=0.4)).model.nsrc == 3)
+    assert np.all(_agent(StubSource(w=0.4)).model.row_stats.nsrc == 3)
     agent = _agent(StubSource(w=0.4, round_size=2))
-    assert np.all(agent.model.nsrc == 4)
+    assert np.all(agent.model.row_stats.nsrc == 4)
     raw = SPEC.unscale(agent.model.grid.states[4])
     agent.observe(Transition(raw, 2, -1.0, raw + np.array([0.001, 0.0]), False, False))
-    own_w, used = agent.model.wsum[2], agent.model.nsrc[2]
+    own_w, used = agent.model.wsum[2], agent.model.row_stats.nsrc[2]
     partial = (own_w > 0) & (own_w < 1)
     assert partial.any()
     assert np.all(used[partial] % 2 == 0)  # whole rounds only, the fewest that reach the threshold
@@ -116,4 +116,4 @@ def test_whole_rounds_of_source_instances() -> None:
     m = agent.model
     for x in range(m.grid.size):
         q = m.evaluate(SPEC.unscale(m.grid.states[x]), agent.V)
-        np.testing.assert_allclose(q, agent.C[x] + m.pself[x] * agent.V[x], rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(q, agent.C[x] + m.rows.pself[x] * agent.V[x], rtol=1e-9, atol=1e-9)

@@ -83,8 +83,8 @@ def test_rows_index_the_instances_the_source_gave() -> None:
         at = model.task.unscale(model.grid.states)
         nb_ = source.neighbours(at, a, model.cfg.max_source_instances)
         states = model.task.scale(nb_.states)
-        got = model.src_pool.state[model.src_idx[a, :, : states.shape[1]]]
+        got = model.src_pool.state[model.fetched.idx[a, :, : states.shape[1]]]
         assert np.array_equal(got, states)
-        delta = model.src_pool.delta[model.src_idx[a, :, : states.shape[1]]]
+        delta = model.src_pool.delta[model.fetched.idx[a, :, : states.shape[1]]]
         assert np.array_equal(delta, model.task.scale(nb_.next_states) - states)
     assert model.src_pool.n <= SPEC.n_actions * model.grid.size * model.cfg.max_source_instances

@@ -109,7 +109,7 @@ def test_value_snapshot_is_the_agents_own_q_and_known_map() -> None:
         raw = np.array([snap.axes[0][i], snap.axes[1][j]])
         np.testing.assert_allclose(raw, spec.unscale(scaled))
         np.testing.assert_allclose(snap.q[i, j], m.evaluate(raw, agent.V), atol=1e-9)
-        assert (snap.known[i, j] == m.known[:, flat]).all()
+        assert (snap.known[i, j] == m.row_stats.known[:, flat]).all()
     assert snap.known.any() and not snap.known.all()
     assert np.all(snap.q[~snap.known] == agent.cfg.v_max) and np.all(snap.q[snap.known] < 0)
     assert not snap.from_source.any() and snap.source_states.shape == (0, 2) and len(snap.source_actions) == 0

@@ -360,8 +360,8 @@ def test_table_1_cannot_tell_east_from_north_until_own_data_do() -> None:
     assert isinstance(agent, FittedRMaxAgent)
     east, north, west, south = (MC3D.action_index(a) for a in ("east", "north", "west", "south"))
     m = agent.model
-    assert m.qknown.all() and (m.nsrc > 0).all()
-    q = agent.C + m.pself * agent.V[:, None]
+    assert m.rows.qknown.all() and (m.row_stats.nsrc > 0).all()
+    q = agent.C + m.rows.pself * agent.V[:, None]
     np.testing.assert_array_equal(q[:, east], q[:, north])
     np.testing.assert_array_equal(q[:, west], q[:, south])
     assert not np.array_equal(q[:, east], q[:, west])

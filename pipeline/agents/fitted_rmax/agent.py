@@ -19,7 +19,7 @@ import numpy as np
 
 from pipeline.agents.base import register_agent
 from pipeline.agents.fitted_rmax.config import FittedRMaxConfig, resolve_config
-from pipeline.agents.fitted_rmax.guard import at_floor
+from pipeline.agents.fitted_rmax.guard import Moment, at_floor
 from pipeline.agents.fitted_rmax.jumps import plan_with_jumps
 from pipeline.agents.fitted_rmax.model import FittedModel
 from pipeline.agents.fitted_rmax.planner import bellman_residual, exact_sums, value_iteration
@@ -54,9 +54,9 @@ class FittedRMaxAgent:
         self.rng = np.random.default_rng(seed)  # the guard's `tie` only
         self._episode = {"backups": 0.0, "planning_calls": 0.0, "capped": 0.0, "jumps": 0.0}
         # Source instances per row at the start of the episode running / just ended (for value_snapshot).
-        self._src_start = self._src_episode = self.model.nsrc.copy()
+        self._src_start = self._src_episode = self.model.row_stats.nsrc.copy()
         if source is not None:  # rows filled from source data before any own instance
-            self._dirty.append(np.flatnonzero(self.model.known.any(axis=0)))
+            self._dirty.append(np.flatnonzero(self.model.row_stats.known.any(axis=0)))
             self.plan()
 
     # --- Agent protocol -------------------------------------------------------
@@ -67,7 +67,7 @@ class FittedRMaxAgent:
         guard, c = self.model.guard, self.cfg
         if not guard.active or not at_floor(float(q[best]), c.v_max, c.value_floor):
             return best
-        if guard.floor and self.model.source is not None and (self.model.nsrc > 0).any():
+        if guard.floor and self.model.source is not None and (self.model.row_stats.nsrc > 0).any():
             self._switch_off_source()
             q = self.model.evaluate(state, self.V)
         ties = np.flatnonzero(q == q.max())
@@ -80,7 +80,7 @@ class FittedRMaxAgent:
         """The guard's `floor`: own data alone from now on, values re-planned from V_max."""
         m, c = self.model, self.cfg
         m.switch_off_source()
-        m.guard_log.off_at = (self._episodes, self._episode_steps)
+        m.guard_log.off_at = Moment(self._episodes, self._episode_steps)
         self.V[:] = c.v_max
         everywhere = np.arange(m.grid.size, dtype=np.int64)
         exact_sums(everywhere, self.V, self.C, m.mdp())
@@ -104,7 +104,7 @@ class FittedRMaxAgent:
         self._episode = dict.fromkeys(self._episode, 0.0)
         self._episodes += 1
         self._episode_steps = 0
-        self._src_episode, self._src_start = self._src_start, self.model.nsrc.copy()
+        self._src_episode, self._src_start = self._src_start, self.model.row_stats.nsrc.copy()
         return stats
 
     def params(self) -> dict[str, Any]:
@@ -122,9 +122,9 @@ class FittedRMaxAgent:
         last episode that ended (or of the one running, before any ended): own data only
         ever displace them, so that is every one used in the episode.
         """
-        m = self.model
-        q = np.where(m.qknown, self.C + m.pself * self.V[:, None], self.cfg.v_max)
-        return value_grid(m, q, self._src_episode)
+        rows = self.model.rows
+        q = np.where(rows.qknown, self.C + rows.pself * self.V[:, None], self.cfg.v_max)
+        return value_grid(self.model, q, self._src_episode)
 
     # --- planning -------------------------------------------------------------
     def plan(self) -> int:

@@ -18,17 +18,36 @@ list, so that a query scans only the sub-cells within its radius. The answer
 does not depend on which list an instance sits in: the top-K buffer
 (`topk.py`) orders by (distance, index) whatever the order it is offered in.
 
-The index is the tuple `(head, next, count, sub_of, sub_head)` that
-`BucketIndex` owns and grows.
+The kernels take the index as `BucketArrays`, which `BucketIndex` owns and
+grows.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
 
 from pipeline.agents.fitted_rmax.averager import cutoff
 from pipeline.agents.fitted_rmax.topk import offer, sort_ascending
+
+
+class BucketArrays(NamedTuple):
+    """One action's bucket index as the kernels read it (`BucketIndex.arrays()`)."""
+
+    head: np.ndarray
+    """(m^k,) the first instance of each cell's list, -1: empty (or split)."""
+    next: np.ndarray
+    """(capacity,) the instance after each one in its list, -1: the last."""
+    counts: np.ndarray
+    """(m^k,) instances in each cell."""
+    sub_of: np.ndarray
+    """(m^k,) the `sub_head` slot of a split cell, -1: not split."""
+    sub_head: np.ndarray
+    """(slots, SUB^k) the first instance of each sub-cell's list of a split cell."""
+    used: np.ndarray
+    """(1,) `sub_head` slots in use: the cells split so far (the owner keeps one free)."""
 
 
 @nb.njit(cache=True)
@@ -59,51 +78,48 @@ def sub_of_state(s: np.ndarray, m: int) -> int:
 
 
 @nb.njit(cache=True)
-def bucket_add(index: tuple, s: np.ndarray, i: int, m: int) -> int:
+def bucket_add(index: BucketArrays, s: np.ndarray, i: int, m: int) -> int:
     """Add instance i at scaled state s (next must have room for index i).
 
     Returns the cell if it has just reached SPLIT instances and is not split yet (the owner then
     makes room in sub_head and calls `split_cell`), else -1.
     """
-    head, nxt, count, sub_of, sub_head = index
     c = cell_of(s, m)
-    k = sub_of[c]
+    k = index.sub_of[c]
     if k < 0:
-        nxt[i] = head[c]
-        head[c] = i
+        index.next[i] = index.head[c]
+        index.head[c] = i
     else:
         u = sub_of_state(s, m)
-        nxt[i] = sub_head[k, u]
-        sub_head[k, u] = i
-    count[c] += 1
-    return c if k < 0 and count[c] >= SPLIT else -1
+        index.next[i] = index.sub_head[k, u]
+        index.sub_head[k, u] = i
+    index.counts[c] += 1
+    return c if k < 0 and index.counts[c] >= SPLIT else -1
 
 
 @nb.njit(cache=True)
-def split_cell(index: tuple, states: np.ndarray, c: int, slot: int, m: int) -> None:
+def split_cell(index: BucketArrays, states: np.ndarray, c: int, slot: int, m: int) -> None:
     """Move cell c's list into the sub-cell lists of sub_head[slot]."""
-    head, nxt, _count, sub_of, sub_head = index
-    i = head[c]
+    nxt, sub_head = index.next, index.sub_head
+    i = index.head[c]
     while i >= 0:
         after = nxt[i]
         u = sub_of_state(states[i], m)
         nxt[i] = sub_head[slot, u]
         sub_head[slot, u] = i
         i = after
-    head[c] = -1
-    sub_of[c] = slot
+    index.head[c] = -1
+    index.sub_of[c] = slot
 
 
 @nb.njit(cache=True)
-def bucket_insert(index: tuple, used: np.ndarray, states: np.ndarray, i: int, m: int) -> None:
-    """Add instance i (its scaled state is states[i]) and split its cell if it just filled up.
-
-    `used[0]` counts the sub_head slots in use; the owner leaves one free (`BucketIndex.reserve`).
-    """
+def bucket_insert(index: BucketArrays, states: np.ndarray, i: int, m: int) -> None:
+    """Add instance i (its scaled state is states[i]) and split its cell if it just filled up (into the
+    free `sub_head` slot the owner leaves, `BucketIndex.reserve`)."""
     c = bucket_add(index, states[i], i, m)
     if c >= 0:
-        split_cell(index, states, c, used[0], m)
-        used[0] += 1
+        split_cell(index, states, c, index.used[0], m)
+        index.used[0] += 1
 
 
 class BucketIndex:
@@ -117,31 +133,38 @@ class BucketIndex:
         self.count = np.zeros(m**dims, dtype=np.int64)
         self.sub_of = np.full(m**dims, -1, dtype=np.int64)
         self.sub_head = np.full((4, SUB**dims), -1, dtype=np.int64)
-        self._arrays = (self.head, self.next, self.count, self.sub_of, self.sub_head)
+        self._arrays = self._named()
 
-    def arrays(self) -> tuple[np.ndarray, ...]:
-        """(head, next, count, sub_of, sub_head): a new tuple only after one of them grew."""
-        if self._arrays[1] is not self.next or self._arrays[4] is not self.sub_head:
-            self._arrays = (self.head, self.next, self.count, self.sub_of, self.sub_head)
+    def arrays(self) -> BucketArrays:
+        """The index's arrays: a new `BucketArrays` only after one of them grew."""
+        if self._arrays.next is not self.next or self._arrays.sub_head is not self.sub_head:
+            self._arrays = self._named()
         return self._arrays
+
+    def _named(self) -> BucketArrays:
+        return BucketArrays(self.head, self.next, self.count, self.sub_of, self.sub_head, self.used)
 
     @property
     def splits(self) -> int:
         """Cells split into sub-cells so far."""
         return int(self.used[0])
 
-    def reserve(self, i: int) -> None:
-        """Make room to index instance i (and to split the cell it fills up)."""
+    def reserve(self, i: int) -> bool:
+        """Make room to index instance i (and to split the cell it fills up); whether an array grew."""
+        grew = False
         if i >= len(self.next):
             grow = max(i + 1, 2 * len(self.next)) - len(self.next)
             self.next = np.concatenate([self.next, np.full(grow, -1, dtype=np.int64)])
+            grew = True
         if self.used[0] == len(self.sub_head):
             self.sub_head = np.concatenate([self.sub_head, np.full_like(self.sub_head, -1)])
+            grew = True
+        return grew
 
     def add(self, states: np.ndarray, i: int) -> None:
         """Index instance i, whose scaled state is states[i]."""
         self.reserve(i)
-        bucket_insert(self.arrays(), self.used, states, i, self.m)
+        bucket_insert(self.arrays(), states, i, self.m)
 
     @classmethod
     def of(cls, states: np.ndarray, n: int, m: int) -> BucketIndex:
@@ -150,6 +173,15 @@ class BucketIndex:
         for i in range(n):
             index.add(states, i)
         return index
+
+
+class WeightFloor(NamedTuple):
+    """`min_weight` and its log, as the scan tests an instance's weight."""
+
+    weight: float
+    """Instances weighing less never count."""
+    log: float
+    """Its log (-inf for 0)."""
 
 
 @nb.njit(cache=True)
@@ -188,17 +220,17 @@ def _cell_gap2(q: np.ndarray, qc: np.ndarray, off: np.ndarray, m: int, h: float)
 
 @nb.njit(cache=True)
 def _scan(
-    i: int, q: np.ndarray, states: np.ndarray, nxt: np.ndarray, b2: float, floor: tuple[float, float],
+    i: int, q: np.ndarray, states: np.ndarray, nxt: np.ndarray, b2: float, floor: WeightFloor,
     out_idx: np.ndarray, out_dist: np.ndarray, count: int, reach: float, nearest: float,
 ) -> tuple[int, float, float]:  # fmt: skip
     """Offer every instance of the list starting at i that lies within `reach` and weighs at least
-    min_weight, floor = (min_weight, its log); returns (count, reach, the nearest distance offered so far).
+    min_weight; returns (count, reach, the nearest distance offered so far).
 
     The weight test `exp(-d^2 / b^2) >= min_weight` is decided on the exponent where it lies more than
     1e-9 from log(min_weight), far beyond the rounding of exp and log, and computed only between.
     """
     k = q.shape[0]
-    min_weight, log_w = floor
+    min_weight, log_w = floor.weight, floor.log
     while i >= 0:
         d2 = 0.0
         for d in range(k):
@@ -281,7 +313,7 @@ def _sub_box(
 def bucket_nearest_first(
     q: np.ndarray,
     states: np.ndarray,
-    index: tuple,
+    index: BucketArrays,
     m: int,
     b2: float,
     min_fraction: float,
@@ -294,7 +326,7 @@ def bucket_nearest_first(
     Cells and sub-cells whose box, and instances whose distance, lie beyond the current radius (with
     a margin far above rounding) are skipped: the radius only shrinks, so they could never be included.
     """
-    head, nxt, _count, sub_of, sub_head = index
+    head, nxt, sub_of, sub_head = index.head, index.next, index.sub_of, index.sub_head
     k = q.shape[0]
     h = 1.0 / m
     qc = np.empty(k, dtype=np.int64)
@@ -302,7 +334,7 @@ def bucket_nearest_first(
         qc[d] = min(max(int(q[d] * m), 0), m - 1)
     spread = b2 * np.log(1.0 / min_fraction)
     max_d = np.sqrt(-b2 * np.log(min_weight)) if min_weight > 0 else np.inf
-    floor = (min_weight, np.log(min_weight) if min_weight > 0 else -np.inf)
+    floor = WeightFloor(min_weight, np.log(min_weight) if min_weight > 0 else -np.inf)
     count, nearest = 0, np.inf
     off = np.empty(k, dtype=np.int64)
     lo_v = np.empty(k, dtype=np.int64)

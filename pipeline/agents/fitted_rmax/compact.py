@@ -5,7 +5,6 @@ row of `mc3d` has about 21 non-zero entries of 81). The planner reads compact
 lists instead: per (a, x) the successors other than x itself (stencil and
 far entries together), their probabilities, and the self-probability apart,
 so that a backup can solve the self-loop exactly.
-
 """
 
 from __future__ import annotations
@@ -50,6 +49,23 @@ class CompactRows(NamedTuple):
     """(N, A) R(x, a)."""
     qknown: np.ndarray
     """(N, A) bool: (x, a) is known."""
+
+
+def empty_compact_rows(n: int, n_actions: int) -> CompactRows:
+    """The rows of n states, all empty, with an empty heap (`model.FittedModel` grows it)."""
+    return CompactRows(
+        row_start=np.zeros((n, n_actions), dtype=np.int64),
+        ext=np.full(n, -1, dtype=np.int64),
+        ext_cap=np.zeros(n, dtype=np.int64),
+        row_idx=np.zeros(0, dtype=np.int32),
+        row_p=np.zeros(0),
+        row_off=np.zeros(0, dtype=np.int32),
+        used=np.zeros(1, dtype=np.int64),
+        row_n=np.zeros((n, n_actions), dtype=np.int64),
+        pself=np.zeros((n, n_actions)),
+        qrew=np.zeros((n, n_actions)),
+        qknown=np.zeros((n, n_actions), dtype=np.bool_),
+    )
 
 
 @nb.njit(cache=True)

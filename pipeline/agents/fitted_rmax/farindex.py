@@ -15,10 +15,13 @@ wide as the most referenced target everywhere (at the `original` preset
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numba as nb
 import numpy as np
+
+if TYPE_CHECKING:  # compact.py's kernels come first in the kernel cache's order (`__init__.py`)
+    from pipeline.agents.fitted_rmax.compact import CompactRows
 
 
 class FarIndex(NamedTuple):
@@ -37,10 +40,14 @@ class FarIndex(NamedTuple):
 
 
 def empty_far_index(n: int) -> FarIndex:
+    """No far predecessors for n states, in a pool of no blocks (`grow_far_index` adds)."""
     return FarIndex(
-        np.full(n, -1, dtype=np.int64), np.zeros((0, 4), dtype=np.int64), np.zeros((0, 4)),
-        np.zeros(n, dtype=np.int64), np.zeros(1, dtype=np.int64),
-    )  # fmt: skip
+        slot=np.full(n, -1, dtype=np.int64),
+        code=np.zeros((0, 4), dtype=np.int64),
+        p=np.zeros((0, 4)),
+        n=np.zeros(n, dtype=np.int64),
+        used=np.zeros(1, dtype=np.int64),
+    )
 
 
 def grow_far_index(index: FarIndex, width: int, blocks: int) -> FarIndex:
@@ -56,8 +63,8 @@ def grow_far_index(index: FarIndex, width: int, blocks: int) -> FarIndex:
 
 
 @nb.njit(cache=True)
-def remove(xs: np.ndarray, a: int, n_actions: int, rows, index) -> None:
-    """Drop the entries of rows (x, a), x in xs, from the index (rows: `compact.CompactRows`)."""
+def remove(xs: np.ndarray, a: int, n_actions: int, rows: CompactRows, index: FarIndex) -> None:
+    """Drop the entries of rows (x, a), x in xs, from the index."""
     for x in xs:
         code = x * n_actions + a
         s = rows.row_start[x, a]
@@ -77,7 +84,9 @@ def remove(xs: np.ndarray, a: int, n_actions: int, rows, index) -> None:
 
 
 @nb.njit(cache=True)
-def add(xs: np.ndarray, a: int, n_actions: int, far_idx, far_p, index) -> tuple[int, int]:
+def add(
+    xs: np.ndarray, a: int, n_actions: int, far_idx: np.ndarray, far_p: np.ndarray, index: FarIndex
+) -> tuple[int, int]:
     """Add the entries of rows (x, a) (far_idx, far_p: entry i is row xs[i]'s); return (0, 0), or the
     (width, new blocks) the index needs if it is too small.
 

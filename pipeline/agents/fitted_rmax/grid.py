@@ -20,9 +20,27 @@ stored densely over that 3^k "stencil" of offsets around x.
 from __future__ import annotations
 
 import itertools
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
+
+
+class GridArrays(NamedTuple):
+    """The grid as the kernels read it (`StateGrid.arrays()`)."""
+
+    states: np.ndarray
+    """(N, k) scaled coordinates of the grid points."""
+    coords: np.ndarray
+    """(N, k) their integer coordinates."""
+    points: np.ndarray
+    """(k,) points per variable."""
+    strides: np.ndarray
+    """(k,) flat-index strides."""
+    neighbours: np.ndarray
+    """(N, 3^k) int32 flat index of x + offset, -1 outside the grid."""
+    center: int
+    """The stencil offset of x itself."""
 
 
 class StateGrid:
@@ -54,6 +72,10 @@ class StateGrid:
             inside = np.all((idx >= 0) & (idx < self.points), axis=1)
             out[:, o] = np.where(inside, idx @ self.strides, -1)
         return out
+
+    def arrays(self) -> GridArrays:
+        """The grid's arrays under their names, as the kernels take them."""
+        return GridArrays(self.states, self.index, self.points, self.strides, self.neighbours, self.center)
 
     def flat(self, index: np.ndarray) -> np.ndarray:
         """Flat index of integer grid coordinates (..., dims)."""

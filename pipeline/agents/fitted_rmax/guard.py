@@ -30,6 +30,7 @@ measurements: docs/guard.md.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -106,6 +107,15 @@ def drop_goal_contradictions(task: TaskSpec, xs: np.ndarray, nb: Neighbours) -> 
     return kept, dropped
 
 
+class Moment(NamedTuple):
+    """Where in a trial something happened."""
+
+    episode: int
+    """The episode, from 0."""
+    step: int
+    """The step within it."""
+
+
 @dataclass
 class GuardLog:
     """What the guard did, for the per-episode table and the one-line note of `timbrel learn`."""
@@ -114,8 +124,8 @@ class GuardLog:
     """Translated instances the grid's rows were offered (own weight short of the threshold)."""
     dropped: int = 0
     """Of those, dropped for reaching the target's goal without ending their episode."""
-    off_at: tuple[int, int] | None = None
-    """(episode, step) where `floor` switched the source off; None: it did not."""
+    off_at: Moment | None = None
+    """Where `floor` switched the source off; None: it did not."""
     ties: int = 0
     """Greedy ties broken at random at the value floor, this episode."""
 
@@ -140,9 +150,9 @@ class GuardLog:
                 "end their episode in the source"
             )
         if self.off_at is not None:
-            episode, step = self.off_at
+            off = self.off_at
             parts.append(
-                f"switched the source off in episode {episode + 1}, step {step}: with it the model "
+                f"switched the source off in episode {off.episode + 1}, step {off.step}: with it the model "
                 "left no way out of the value floor"
             )
         if not parts:

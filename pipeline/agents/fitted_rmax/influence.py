@@ -184,11 +184,17 @@ def _repack(inf: Influence, p: np.ndarray, x: np.ndarray, o: np.ndarray) -> int:
 def empty_influence(n: int, width: int, n_actions: int, entries: int = 0) -> Influence:
     """Empty predecessor lists of n states, with a heap of `entries` entries (`grow_influence` adds)."""
     return Influence(
-        np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=np.int64), np.zeros((entries, n_actions)),
-        np.zeros(entries, np.int32), np.zeros(entries, np.int32), np.full((n, width), -1, np.int16),
-        np.zeros(n, dtype=np.int64), np.zeros(1, dtype=np.int64), np.zeros(1 + 2 * n, dtype=np.int64),
-        np.zeros(1 + 2 * n, dtype=np.int64),
-    )  # fmt: skip
+        slot=np.full(n, -1, dtype=np.int64),
+        cap=np.zeros(n, dtype=np.int64),
+        p=np.zeros((entries, n_actions)),
+        x=np.zeros(entries, np.int32),
+        o=np.zeros(entries, np.int32),
+        pos=np.full((n, width), -1, np.int16),
+        n=np.zeros(n, dtype=np.int64),
+        used=np.zeros(1, dtype=np.int64),
+        dirty=np.zeros(1 + 2 * n, dtype=np.int64),
+        need=np.zeros(1 + 2 * n, dtype=np.int64),
+    )
 
 
 def grow_influence(inf: Influence, end: int) -> Influence:

@@ -14,9 +14,14 @@ values are.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba as nb
 import numpy as np
 
+from pipeline.agents.fitted_rmax.compact import CompactRows
+from pipeline.agents.fitted_rmax.farindex import FarIndex
+from pipeline.agents.fitted_rmax.influence import Influence
 from pipeline.agents.fitted_rmax.planner import PlannerModel, exact_sums, local_value, plan_worklist
 
 
@@ -28,8 +33,9 @@ def no_exit_states(mdp: PlannerModel, policy: np.ndarray, exit_mass: float = 1e-
     every action. An exit is an unknown action (worth V_max) or a row with terminal mass. Backward
     breadth-first search from the exits over the reverse indexes `plan_worklist` propagates along.
     """
-    row_p, row_n, pself, known = mdp.row_p, mdp.row_n, mdp.pself, mdp.qknown
-    inf_p, inf_x, inf_n, rev_code, rev_n = mdp.inf_p, mdp.inf_x, mdp.inf_n, mdp.rev_code, mdp.rev_n
+    rows, inf, far = mdp.rows, mdp.inf, mdp.far
+    row_p, row_n, pself, known = rows.row_p, rows.row_n, rows.pself, rows.qknown
+    inf_p, inf_x, inf_n, rev_code, rev_n = inf.p, inf.x, inf.n, far.code, far.n
     n, n_actions = known.shape
     reach = np.zeros(n, dtype=np.bool_)
     queue = np.empty(n, dtype=np.int64)
@@ -39,7 +45,7 @@ def no_exit_states(mdp: PlannerModel, policy: np.ndarray, exit_mass: float = 1e-
         for a in range(n_actions):
             if policy[x] == -2 or policy[x] == a:
                 mass = pself[x, a]
-                s = mdp.row_start[x, a]
+                s = rows.row_start[x, a]
                 for j in range(s, s + row_n[x, a]):
                     mass += row_p[j]
                 if not known[x, a] or 1.0 - mass > exit_mass:
@@ -51,7 +57,7 @@ def no_exit_states(mdp: PlannerModel, policy: np.ndarray, exit_mass: float = 1e-
     while head < tail:
         y = queue[head]
         head += 1
-        m, b, r = inf_n[y], mdp.inf_slot[y], mdp.rev_slot[y]
+        m, b, r = inf_n[y], inf.slot[y], far.slot[y]
         for e in range(m + rev_n[y]):
             if e < m:
                 x = inf_x[b + e]
@@ -76,42 +82,54 @@ def greedy_policy(V: np.ndarray, mdp: PlannerModel, v_max: float, floor: float) 
     return policy
 
 
+class PolicySystem(NamedTuple):
+    """(I - P_pi) V = R_pi as COO triplets and the right-hand side."""
+
+    rows: np.ndarray
+    """(M,) the row of each entry."""
+    cols: np.ndarray
+    """(M,) its column."""
+    vals: np.ndarray
+    """(M,) its value."""
+    rhs: np.ndarray
+    """(N,) R_pi."""
+
+
 @nb.njit(cache=True)
-def policy_system(
-    policy: np.ndarray, mdp: PlannerModel, v_max: float, floor: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(I - P_pi) V = R_pi for `policy` as COO triplets (rows, cols, values) and the right-hand side.
+def policy_system(policy: np.ndarray, mdp: PlannerModel, v_max: float, floor: float) -> PolicySystem:
+    """(I - P_pi) V = R_pi for `policy`.
 
     A quitting state (-1) is worth the floor and a state whose action is unknown V_max: identity rows.
     The caller makes the policy proper first (states of a closed loop quit), so the system is regular.
     """
-    row_idx, row_p, row_n, pself = mdp.row_idx, mdp.row_p, mdp.row_n, mdp.pself
-    rew, known = mdp.qrew, mdp.qknown
+    rows = mdp.rows
+    row_idx, row_p, row_n, pself = rows.row_idx, rows.row_p, rows.row_n, rows.pself
+    rew, known = rows.qrew, rows.qknown
     n = policy.shape[0]
     size = n
     for x in range(n):
         a = policy[x]
         if a >= 0 and known[x, a]:
             size += row_n[x, a]
-    rows = np.empty(size, dtype=np.int64)
+    entry_rows = np.empty(size, dtype=np.int64)
     cols = np.empty(size, dtype=np.int64)
     vals = np.empty(size)
     rhs = np.empty(n)
     k = 0
     for x in range(n):
         a = policy[x]
-        rows[k], cols[k] = x, x
+        entry_rows[k], cols[k] = x, x
         if a < 0 or not known[x, a]:
             vals[k], rhs[x] = 1.0, floor if a < 0 else v_max
             k += 1
             continue
         vals[k], rhs[x] = 1.0 - pself[x, a], rew[x, a]
         k += 1
-        s = mdp.row_start[x, a]
+        s = rows.row_start[x, a]
         for j in range(s, s + row_n[x, a]):
-            rows[k], cols[k], vals[k] = x, row_idx[j], -row_p[j]
+            entry_rows[k], cols[k], vals[k] = x, row_idx[j], -row_p[j]
             k += 1
-    return rows, cols, vals, rhs
+    return PolicySystem(entry_rows, cols, vals, rhs)
 
 
 def plan_with_jumps(
@@ -133,7 +151,10 @@ def plan_with_jumps(
     backups = jumps = 0
     while True:
         budget = min(max(1, jump_backups), max_backups - backups)
-        done = _worklist(V, C, seeds, tuple(mdp), v_max, floor, theta, budget, 1.0, scan_all)
+        done = _worklist(
+            V, C, seeds, tuple(mdp.rows), tuple(mdp.inf), tuple(mdp.far), v_max, floor, theta, budget, 1.0,
+            scan_all,
+        )  # fmt: skip
         scan_all = True
         backups += done
         if done < budget or backups >= max_backups:
@@ -151,19 +172,21 @@ def jump_to_policy_value(V: np.ndarray, C: np.ndarray, mdp: PlannerModel, v_max:
 
     policy = greedy_policy(V, mdp, v_max, floor)
     policy[no_exit_states(mdp, policy)] = -1
-    rows, cols, vals, rhs = policy_system(policy, mdp, v_max, floor)
+    linear = policy_system(policy, mdp, v_max, floor)
     n = V.shape[0]
-    system = scipy.sparse.csr_matrix((vals, (rows, cols)), shape=(n, n))
+    system = scipy.sparse.csr_matrix((linear.vals, (linear.rows, linear.cols)), shape=(n, n))
     # BiCGSTAB from the current V: far cheaper on mc3d than a direct solve (docs/performance.md).
-    value, info = scipy.sparse.linalg.bicgstab(system, rhs, x0=V.copy(), rtol=1e-12, maxiter=2000)
+    value, info = scipy.sparse.linalg.bicgstab(system, linear.rhs, x0=V.copy(), rtol=1e-12, maxiter=2000)
     if info != 0 or not np.all(np.isfinite(value)):
-        value = scipy.sparse.linalg.spsolve(system.tocsc(), rhs)
+        value = scipy.sparse.linalg.spsolve(system.tocsc(), linear.rhs)
     V[:] = np.clip(value, floor, v_max)
     exact_sums(np.arange(n), V, C, mdp)
 
 
 @nb.njit(cache=True)
-def _worklist(V, C, seeds, mdp_t, v_max, floor, theta, max_backups, hot, scan_all):
-    """`planner.plan_worklist` with the model as a plain tuple: numba takes a NamedTuple argument several
-    times more slowly, and a step plans once (docs/performance.md)."""
-    return plan_worklist(V, C, seeds, PlannerModel(*mdp_t), v_max, floor, theta, max_backups, hot, scan_all)
+def _worklist(V, C, seeds, rows_t, inf_t, far_t, v_max, floor, theta, max_backups, hot, scan_all):
+    """`planner.plan_worklist` with the model's parts as plain tuples, `tuple(x)`, named again here:
+    numba types a NamedTuple argument several times more slowly, and a step plans once
+    (docs/performance.md)."""
+    mdp = PlannerModel(CompactRows(*rows_t), Influence(*inf_t), FarIndex(*far_t))
+    return plan_worklist(V, C, seeds, mdp, v_max, floor, theta, max_backups, hot, scan_all)

@@ -17,11 +17,13 @@ and drop out by themselves as own weight grows.
 
 from __future__ import annotations
 
+from typing import Any, NamedTuple
+
 import numpy as np
 
 from pipeline.agents.base import check_memory
 from pipeline.agents.fitted_rmax import rebuild
-from pipeline.agents.fitted_rmax.acting import NO_SOURCE, q_all, q_one
+from pipeline.agents.fitted_rmax.acting import NO_SOURCE, ActParams, q_all, q_one
 from pipeline.agents.fitted_rmax.averager import (
     Lists,
     heap_room,
@@ -30,16 +32,17 @@ from pipeline.agents.fitted_rmax.averager import (
     reach_bound,
     repack_lists,
 )
-from pipeline.agents.fitted_rmax.compact import CompactRows, repack
+from pipeline.agents.fitted_rmax.compact import empty_compact_rows, repack
 from pipeline.agents.fitted_rmax.config import FittedRMaxConfig
 from pipeline.agents.fitted_rmax.farindex import empty_far_index, grow_far_index
 from pipeline.agents.fitted_rmax.grid import StateGrid
 from pipeline.agents.fitted_rmax.guard import Guard, GuardLog, drop_goal_contradictions, guard_of
 from pipeline.agents.fitted_rmax.influence import empty_influence, grow_influence
 from pipeline.agents.fitted_rmax.memory import model_bytes
-from pipeline.agents.fitted_rmax.own_instances import ActionInstances
+from pipeline.agents.fitted_rmax.own_instances import ActionInstances, Observed
 from pipeline.agents.fitted_rmax.planner import PlannerModel
-from pipeline.agents.fitted_rmax.rebuild import dense_scratch
+from pipeline.agents.fitted_rmax.rebuild import StepRows, UpdateParams, dense_scratch
+from pipeline.agents.fitted_rmax.rows import InstanceArrays, RowStats, SourceRows
 from pipeline.agents.fitted_rmax.source_pool import SourcePool
 from pipeline.core.instances import InstanceSource, Neighbours
 from pipeline.tasks.spec import TaskSpec
@@ -49,6 +52,31 @@ DENSE_BYTES = 64 * 2**20
 FETCH_ROWS = 4096
 """Rows whose source instances are asked for in one query: the answer's arrays (20 instances a row) and
 their copies stay tens of MiB where a first fill of every row at once took hundreds."""
+
+
+class Plain(NamedTuple):
+    """The model's structures as plain tuples, `tuple(x)`, as the compiled calls from Python take them
+    (`rebuild.update_rows`, `acting.q_all`); kept until one of their arrays is replaced."""
+
+    lists: tuple
+    """By action: its `Lists`."""
+    own: tuple
+    """By action: its own `InstanceArrays`."""
+    buckets: tuple
+    """By action: their `BucketArrays`."""
+    fetched: tuple
+    pool: tuple
+    grid: tuple
+    stats: tuple
+    rows: tuple
+    inf: tuple
+    far: tuple
+    dense: tuple
+    step: tuple
+    update: tuple
+    """`UpdateParams`."""
+    act: tuple
+    """`ActParams`."""
 
 
 class FittedModel:
@@ -63,15 +91,15 @@ class FittedModel:
         )
         self.task, self.cfg, self.source = task, cfg, source
         self._low, self._span = task.low, task.high - task.low
-        self._no_instance = (self._low, self._low, self._low, self._span, 0.0, False)  # `rebuild` past INSERT
+        self._no_instance = tuple(Observed(self._low, self._low, 0.0, False))  # `rebuild` past INSERT
         self.grid = StateGrid(cfg.points(task))
         g = self.grid
-        self._grid = (g.states, g.index, g.points, g.strides, g.neighbours, g.center)
         n, na, k = self.grid.size, task.n_actions, cfg.max_included
         self.b2 = cfg.breadth**2
         self.data = [ActionInstances(task.n_dims) for _ in range(na)]
-        # Nearest-first lists where instances reach (`averager.Lists`): per action a heap of extents,
-        # grown (and repacked) on demand.
+        self._generations = [d.generation for d in self.data]  # of `data` when `_plain` was made
+        # Nearest-first lists where instances reach (`averager.Lists`, action a's row a of each table):
+        # per action a heap of extents, grown (and repacked) on demand.
         self.lst_slot = np.full((na, n), -1, dtype=np.int64)
         self.lst_cap = np.zeros((na, n), dtype=np.int64)
         self.lst_used = np.zeros(na, dtype=np.int64)
@@ -82,39 +110,26 @@ class FittedModel:
         self.wsum = np.zeros((na, n))
         self.reach2 = np.full((na, n), np.inf)
         self._far = 1 << task.n_dims  # far entries a dense row being rebuilt can hold; grows on demand
-        self.rev = empty_far_index(n)  # far predecessors by target, blocks where a target has any
-        self.pterm = np.zeros((na, n))
-        self.rew = np.zeros((na, n))
-        self.known = np.zeros((na, n), dtype=np.bool_)
-        self.nsrc = np.zeros((na, n), dtype=np.int64)
+        self.far = empty_far_index(n)  # far predecessors by target, blocks where a target has any
+        self.row_stats = RowStats(
+            pterm=np.zeros((na, n)), rew=np.zeros((na, n)), known=np.zeros((na, n), dtype=np.bool_),
+            nsrc=np.zeros((na, n), dtype=np.int64),
+        )  # fmt: skip
         self.inf = empty_influence(n, self.grid.width, na)  # allocated where rows lead, grown on demand
-        # Compact rows (`compact.CompactRows`): one heap, an extent of it per state whose rows have
-        # entries, grown (and repacked) on demand.
-        self.row_start = np.zeros((n, na), dtype=np.int64)
-        self.row_ext = np.full(n, -1, dtype=np.int64)
-        self.row_cap = np.zeros(n, dtype=np.int64)
-        self.row_used = np.zeros(1, dtype=np.int64)
-        self.row_idx: np.ndarray = np.zeros(0, dtype=np.int32)
-        self.row_p: np.ndarray = np.zeros(0)
-        self.row_off: np.ndarray = np.zeros(0, dtype=np.int32)
-        self.row_n = np.zeros((n, na), dtype=np.int64)
-        self.pself = np.zeros((n, na))
-        self.qrew = np.zeros((n, na))
-        self.qknown = np.zeros((n, na), dtype=np.bool_)
+        # One heap, an extent of it per state whose rows have entries, grown (and repacked) on demand.
+        self.rows = empty_compact_rows(n, na)
         s = max(cfg.max_source_instances, 1) if source is not None else 1
-        shape = (na, n, s)
-        self.src_cnt = np.full((na, n), -1 if source is not None else 0, dtype=np.int64)
-        self.src_idx = np.zeros(shape, dtype=np.int32)  # into the pool: each distinct instance once
+        self.fetched = SourceRows(
+            cnt=np.full((na, n), -1 if source is not None else 0, dtype=np.int64),
+            idx=np.zeros((na, n, s), dtype=np.int32),  # into the pool: each distinct instance once
+            round=np.ones(na, dtype=np.int64),
+        )
         self.src_pool = SourcePool(task.n_dims)
-        self.src_round = np.ones(na, dtype=np.int64)  # per action: the source's `Neighbours.round_size`
-        self._source_arrays = (self.src_cnt, self.src_idx, *self.src_pool.arrays(), self.src_round)
-        self._changed = np.zeros(n, dtype=np.int64)  # the rows being rebuilt (`rebuild.update_rows`)
-        self._out = np.zeros(n, dtype=np.int64)  # those that changed for planning
-        self._replan = np.zeros(n, dtype=np.bool_)
+        # The rows being rebuilt, those that changed for planning (`rebuild.update_rows`).
+        self._step = StepRows(np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.bool_))
         self._dense = dense_scratch(min(self._reach, n), g.width, self._far)  # for the rows of one step
-        self._tables: tuple | None = None  # the update's arrays as tuples, rebuilt when one grows
-        self._mdp: PlannerModel | None = None  # likewise the planner's
-        self._datas: tuple | None = None  # and acting's (`ActionInstances.arrays()` by action)
+        self._plain: Plain | None = None
+        self._mdp: PlannerModel | None = None  # the planner's, kept until an array grows
         self._short = np.zeros(na, dtype=np.bool_)  # acting: which actions' own weight is short
         self.guard = guard_of(cfg.transfer_guard) if source is not None else Guard()
         self.guard_log = GuardLog()
@@ -123,6 +138,12 @@ class FittedModel:
         if source is not None:
             for a in range(na):
                 self._rebuild(a, np.arange(n, dtype=np.int64))
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled without the plain tuples: they hold views of the tables, which a pickle copies."""
+        state = self.__dict__.copy()
+        state["_plain"] = state["_mdp"] = None
+        return state
 
     def _allocate_all(self) -> None:
         """Every grid point's nearest-first lists at once, block x for point x: where one instance
@@ -139,13 +160,13 @@ class FittedModel:
         self, state: np.ndarray, action: int, reward: float, next_state: np.ndarray, term: bool
     ) -> np.ndarray:
         """Add one instance; return the grid states whose rows changed for planning."""
-        inst = self.data[action].claim()
-        if self._datas is not None and self.data[action].arrays() is not self._datas[action]:
-            self._datas = None  # an array grew
+        d = self.data[action]
+        inst = d.claim()
+        if d.generation != self._generations[action]:
+            self._plain = None  # an array grew
         self._reserve_lists(action, min(self._reach, self.grid.size))
-        raw = (np.asarray(state, np.float64), np.asarray(next_state, np.float64), self._low, self._span,
-               float(reward), bool(term))  # fmt: skip
-        return self._update(action, rebuild.INSERT, 0, inst, raw)
+        obs = (np.asarray(state, np.float64), np.asarray(next_state, np.float64), float(reward), bool(term))
+        return self._update(action, rebuild.INSERT, 0, inst, obs)
 
     def _reserve_lists(self, a: int, points: int) -> None:
         """Make room in action a's list heap for an instance reaching `points` grid points (each list
@@ -159,12 +180,14 @@ class FittedModel:
         idx, dist = np.zeros(size, np.int32), np.full(size, np.inf)
         self.lst_used[a] = repack_lists(self._lists(a), idx, dist)
         self.lst_idx[a], self.lst_dist[a] = idx, dist
-        self._tables = None
+        self._plain = None
 
     def _lists(self, a: int) -> Lists:
+        """Action a's lists: views of row a of the tables, and its heap."""
         return Lists(
-            self.lst_slot[a], self.lst_cap[a], self.lst_idx[a], self.lst_dist[a], self.cnt[a], self.wsum[a],
-            self.reach2[a], self.lst_used[a : a + 1], self.cfg.max_included,
+            slot=self.lst_slot[a], cap=self.lst_cap[a], idx=self.lst_idx[a], dist=self.lst_dist[a],
+            cnt=self.cnt[a], wsum=self.wsum[a], reach2=self.reach2[a], used=self.lst_used[a : a + 1],
+            k=self.cfg.max_included,
         )  # fmt: skip
 
     def _rebuild(self, a: int, xs: np.ndarray) -> np.ndarray:
@@ -177,87 +200,94 @@ class FittedModel:
         """
         if self.source is not None:
             self._fetch_source(a, xs)
-        chunk, changed = self._dense[0].shape[0], []
+        chunk, changed = self._dense.P.shape[0], []
         for start in range(0, len(xs), chunk):
             part = xs[start : start + chunk]
-            self._changed[: len(part)] = part
+            self._step.xs[: len(part)] = part
             changed.append(self._update(a, rebuild.START, len(part)))
         return np.concatenate(changed) if changed else np.zeros(0, dtype=np.int64)
 
-    def _update(self, a: int, phase: int, m: int, inst: int = -1, raw: tuple | None = None) -> np.ndarray:
+    def _update(self, a: int, phase: int, m: int, inst: int = -1, obs: tuple | None = None) -> np.ndarray:
         """`rebuild.update_rows` from `phase` on, making room or fetching source instances where it stops."""
-        c = self.cfg
-        params = (self.b2, c.min_fraction, c.min_weight, c.threshold, c.max_source_instances,
-                  self.source is not None)  # fmt: skip
-        lists = (self.lst_slot, self.lst_cap, self.lst_idx[a], self.lst_dist[a], self.cnt, self.wsum,
-                 self.reach2, self.lst_used, self.cfg.max_included)  # fmt: skip
         while True:
-            # The tables are handed over directly: no name here keeps them alive while `_make_room`
-            # replaces one, so that the old one is freed before the next grows (a lower peak).
-            phase, m, u, v = rebuild.update_rows(
-                phase, a, m, inst, raw or self._no_instance, lists, self.data[a].arrays(),
-                self._source_arrays, *self._arrays(), params,
-            )  # fmt: skip
+            phase, m, u, v = self._update_rows(a, phase, m, inst, obs or self._no_instance)
             if phase == rebuild.DONE:
-                return self._out[:u].copy()
+                return self._step.changed[:u].copy()
             self._make_room(a, phase, m, u, v)
+
+    def _update_rows(self, a: int, phase: int, m: int, inst: int, obs: tuple) -> tuple[int, int, int, int]:
+        """One `rebuild.update_rows` call. Its own method: no name in `_update` keeps the tables alive
+        while `_make_room` replaces one, so that the old one is freed before the next grows (a lower
+        peak)."""
+        p = self.plain()
+        return rebuild.update_rows(
+            phase, a, m, inst, obs, p.lists[a], p.own[a], p.buckets[a], p.fetched, p.pool, p.grid, p.stats,
+            p.rows, p.inf, p.far, p.dense, p.step, p.update,
+        )  # fmt: skip
 
     def _make_room(self, a: int, phase: int, m: int, u: int, v: int) -> None:
         """What `rebuild.update_rows` stopped for: grow that table (or fetch), so that it can resume."""
-        self._tables = self._mdp = None  # first: they hold the tables about to be replaced
+        self._plain = self._mdp = None  # first: they hold the tables about to be replaced
         if phase == rebuild.FETCH:
-            self._fetch_source(a, self._changed[:m])
+            self._fetch_source(a, self._step.xs[:m])
         elif phase == rebuild.BUILD:  # a far list overflowed
             self._far *= 2
-            self._dense = dense_scratch(self._dense[0].shape[0], self.grid.width, self._far)
+            self._dense = dense_scratch(self._dense.P.shape[0], self.grid.width, self._far)
         elif phase == rebuild.FAR:
-            self.rev = grow_far_index(self.rev, u, v)
+            self.far = grow_far_index(self.far, u, v)
         elif phase == rebuild.COMPACT:
             self._grow_rows(u)
         elif phase == rebuild.INFLUENCE:
             self.inf = grow_influence(self.inf, u)
 
-    def _arrays(self) -> tuple[tuple, tuple]:
-        """The model's tables and the scratch of one step's rows, as `rebuild.update_rows` takes them."""
-        if self._tables is None:
-            stats = (self.pterm, self.rew, self.known, self.nsrc)
-            rows = self._tables_rows()
-            model = (self._grid, stats, rows, tuple(self.inf), tuple(self.rev))
-            self._tables = model, (*self._dense, self._changed, self._out, self._replan)
-        return self._tables
+    def plain(self) -> Plain:
+        """The model's structures as the compiled calls take them, made anew after an array grew."""
+        if self._plain is None:
+            c, na = self.cfg, self.task.n_actions
+            update = UpdateParams(
+                b2=self.b2, min_fraction=c.min_fraction, min_weight=c.min_weight, threshold=c.threshold,
+                max_src=c.max_source_instances, has_source=self.source is not None, low=self._low,
+                span=self._span, cells=self.data[0].cells,
+            )  # fmt: skip
+            act = ActParams(self.b2, c.min_fraction, c.min_weight, c.threshold, c.v_max, c.max_included)
+            self._plain = Plain(
+                lists=tuple(tuple(self._lists(a)) for a in range(na)),
+                own=tuple(tuple(d.instances()) for d in self.data),
+                buckets=tuple(tuple(d.index.arrays()) for d in self.data),
+                fetched=tuple(self.fetched), pool=tuple(self.src_pool.arrays()),
+                grid=tuple(self.grid.arrays()), stats=tuple(self.row_stats), rows=tuple(self.rows),
+                inf=tuple(self.inf), far=tuple(self.far), dense=tuple(self._dense), step=tuple(self._step),
+                update=tuple(update), act=tuple(act),
+            )  # fmt: skip
+            self._generations = [d.generation for d in self.data]
+        return self._plain
 
     def _grow_rows(self, end: int) -> None:
         """Make the rows' heap at least `end` entries long (at least double what is in use), repacking
         it: extents in state order (neighbours close in memory), without the stretches left behind."""
-        live = int(self.row_cap.sum())
-        size = heap_size(live, end - int(self.row_used[0]))
-        arrays = np.zeros(size, np.int32), np.zeros(size), np.zeros(size, np.int32)
-        self.row_used[0] = repack(CompactRows(*self._tables_rows()), *arrays)
-        self.row_idx, self.row_p, self.row_off = arrays
-
-    def _tables_rows(self) -> tuple[np.ndarray, ...]:
-        return (self.row_start, self.row_ext, self.row_cap, self.row_idx, self.row_p, self.row_off,
-                self.row_used, self.row_n, self.pself, self.qrew, self.qknown)  # fmt: skip
+        rows = self.rows
+        size = heap_size(int(rows.ext_cap.sum()), end - int(rows.used[0]))
+        row_idx, row_p, row_off = np.zeros(size, np.int32), np.zeros(size), np.zeros(size, np.int32)
+        rows.used[0] = repack(rows, row_idx, row_p, row_off)
+        self.rows = rows._replace(row_idx=row_idx, row_p=row_p, row_off=row_off)
 
     def mdp(self) -> PlannerModel:
         """The arrays the planner reads (see `planner.py`), kept until one of them grows."""
         if self._mdp is None:
-            self._mdp = PlannerModel(
-                self.row_start, self.row_idx, self.row_p, self.row_n, self.pself, self.qrew, self.qknown,
-                self.inf.slot, self.inf.p, self.inf.x, self.inf.n, *self.rev[:4],
-            )  # fmt: skip
+            self._mdp = PlannerModel(self.rows, self.inf, self.far)
         return self._mdp
 
     def _fetch_source(self, a: int, xs: np.ndarray) -> None:
         """Fetch (once) the source instances of rows whose own weight is short of the threshold."""
         assert self.source is not None
-        need = xs[(self.src_cnt[a, xs] < 0) & (self.wsum[a, xs] < self.cfg.threshold)]
+        cnt = self.fetched.cnt
+        need = xs[(cnt[a, xs] < 0) & (self.wsum[a, xs] < self.cfg.threshold)]
         if len(need) == 0 or self.cfg.max_source_instances == 0:
-            self.src_cnt[a, need] = 0
+            cnt[a, need] = 0
             return
+        self._plain = None  # the pool may grow
         for start in range(0, len(need), FETCH_ROWS):  # the answers' arrays for a few rows at a time
             self._fetch_rows(a, need[start : start + FETCH_ROWS])
-        self._source_arrays = (self.src_cnt, self.src_idx, *self.src_pool.arrays(), self.src_round)
 
     def _fetch_rows(self, a: int, xs: np.ndarray) -> None:
         assert self.source is not None
@@ -270,10 +300,10 @@ class FittedModel:
         delta = self.task.scale(nb_.next_states) - states
         idx = np.zeros(valid.shape, dtype=np.int32)
         idx[valid] = self.src_pool.add(states[valid], delta[valid], nb_.rewards[valid], nb_.terminated[valid])
-        self.src_idx[a, xs, :k] = idx
-        self.src_round[a] = nb_.round_size
+        self.fetched.idx[a, xs, :k] = idx
+        self.fetched.round[a] = nb_.round_size
         # Padded arrays: valid entries come first (in the source's order), so the count is the number valid.
-        self.src_cnt[a, xs] = valid.sum(axis=1)
+        self.fetched.cnt[a, xs] = valid.sum(axis=1)
 
     def _guarded(self, at: np.ndarray, nb_: Neighbours, count: bool = False) -> Neighbours:
         """The source's answer for the raw states `at` as the guard lets it through (`guard.py`)."""
@@ -287,47 +317,48 @@ class FittedModel:
     def switch_off_source(self) -> None:
         """Rebuild every row from own data alone and never ask the source again (the guard's `floor`)."""
         self.source = None
-        self.src_cnt[:] = 0
+        self.fetched.cnt[:] = 0
+        self._plain = None  # `UpdateParams.has_source`
         for a in range(self.task.n_actions):
             self._rebuild(a, np.arange(self.grid.size, dtype=np.int64))
 
     # --- the model at a continuous state --------------------------------------
     def evaluate(self, state: np.ndarray, V: np.ndarray) -> np.ndarray:
         """Q(s, a) for every action at the actual state s: unknown actions are worth V_max."""
-        c, g = self.cfg, self.grid
-        params = (self.b2, c.min_fraction, c.min_weight, c.threshold, c.v_max)
-        if self._datas is None:
-            self._datas = tuple(d.arrays() for d in self.data)
-        datas = self._datas
+        c, g, p = self.cfg, self.grid, self.plain()
+        cells = self.data[0].cells
         out, short, state = np.empty(self.task.n_actions), self._short, np.asarray(state, np.float64)
-        q_all(state, self._low, self._span, datas, V, g.points, g.strides, params, c.max_included, out, short)
+        low, span = self._low, self._span
+        q_all(state, low, span, p.own, p.buckets, cells, V, g.points, g.strides, p.act, out, short)
         if self.source is None or c.max_source_instances == 0 or not short.any():
             return out
         q = (state - self._low) / self._span
         for a in map(int, np.flatnonzero(short)):
             # Own weight is short of the threshold: only now ask the source (the same answer as
             # asking first, without a k-d tree query per action and step once own data suffice).
-            src = self._source_at(state, a)
-            cap = (c.max_source_instances, int(self.src_round[a]))
-            out[a] = q_one(q, datas[a], src, V, g.points, g.strides, params, cap, c.max_included)[0]
+            src = tuple(self._source_at(state, a))
+            max_src, round_size = c.max_source_instances, int(self.fetched.round[a])
+            out[a] = q_one(
+                q, p.own[a], p.buckets[a], cells, src, V, g.points, g.strides, p.act, max_src, round_size
+            )[0]
         return out
 
-    def _source_at(self, state: np.ndarray, a: int) -> tuple[np.ndarray, ...]:
+    def _source_at(self, state: np.ndarray, a: int) -> InstanceArrays:
         assert self.source is not None
         k = self.cfg.max_source_instances
         if k == 0:
             return NO_SOURCE
         at = np.asarray(state, dtype=np.float64)[None, :]
         nb_ = self._guarded(at, self.source.neighbours(at, a, k))
-        self.src_round[a] = nb_.round_size
+        self.fetched.round[a] = nb_.round_size
         valid = nb_.valid[0]
         states = self.task.scale(nb_.states[0][valid])
         delta = self.task.scale(nb_.next_states[0][valid]) - states
-        return (
-            states,
-            delta,
-            nb_.rewards[0][valid].astype(np.float64),
-            nb_.terminated[0][valid].astype(np.bool_),
+        return InstanceArrays(
+            state=states,
+            delta=delta,
+            reward=nb_.rewards[0][valid].astype(np.float64),
+            term=nb_.terminated[0][valid].astype(np.bool_),
         )
 
     # --- the naive reference ----------------------------------------------------
@@ -356,14 +387,15 @@ class FittedModel:
                     self.lst_idx[a][at : at + k], self.lst_dist[a][at : at + k] = idx, dist
                 self.cnt[a, x], self.wsum[a, x] = inc, total
                 self.reach2[a, x] = -self.b2 * np.log(self.cfg.min_fraction * total) if total > 0 else np.inf
-            self.known[a] = False
+            self.row_stats.known[a] = False
             self._rebuild(a, np.arange(self.grid.size, dtype=np.int64))
 
     # --- statistics ---------------------------------------------------------------
     def stats(self) -> dict[str, float]:
         """Fraction of (x, a) known, rows using source data, source instances in use."""
+        known, nsrc = self.row_stats.known, self.row_stats.nsrc
         return {
-            "known_fraction": float(self.known.mean()),
-            "source_rows": float((self.nsrc > 0).sum()),
-            "source_instances": float(self.nsrc.sum()),
+            "known_fraction": float(known.mean()),
+            "source_rows": float((nsrc > 0).sum()),
+            "source_instances": float(nsrc.sum()),
         }

@@ -7,10 +7,26 @@ the model's one-call update, `rebuild.update_rows`).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba as nb
 import numpy as np
 
-from pipeline.agents.fitted_rmax.buckets import BUCKET_CELLS, BucketIndex, bucket_insert
+from pipeline.agents.fitted_rmax.buckets import BUCKET_CELLS, BucketArrays, BucketIndex, bucket_insert
+from pipeline.agents.fitted_rmax.rows import InstanceArrays
+
+
+class Observed(NamedTuple):
+    """One observed transition in the task's units, as `store_instance` takes it."""
+
+    state: np.ndarray
+    """(k,) s."""
+    next_state: np.ndarray
+    """(k,) s'."""
+    reward: float
+    """r."""
+    terminated: bool
+    """Whether the episode terminated at s'."""
 
 
 class ActionInstances:
@@ -24,23 +40,16 @@ class ActionInstances:
         self.term = np.zeros(64, dtype=np.bool_)
         self.cells = BUCKET_CELLS.get(dims, 4)
         self.index = BucketIndex(dims, self.cells)
-        self._arrays: tuple | None = None
+        self._instances: InstanceArrays | None = None
+        self.generation = 0
+        """Counts the times an array (own or the index's) was replaced by a larger one."""
 
-    def arrays(self) -> tuple:
-        """(states, deltas, rewards, terminated, bucket index arrays, cells, the index's `used`), as the
-        kernels read them (`acting.q_all`, `store_instance`); kept until an array grows."""
-        index = self.index.arrays()
-        if self._arrays is None or self._arrays[4] is not index:
-            self._arrays = (
-                self.state,
-                self.delta,
-                self.reward,
-                self.term,
-                index,
-                self.cells,
-                self.index.used,
-            )
-        return self._arrays
+    def instances(self) -> InstanceArrays:
+        """The instances' arrays as the kernels read them (`acting.q_at`, `store_instance`), the first
+        `n` in use; a new `InstanceArrays` only after they grew."""
+        if self._instances is None:
+            self._instances = InstanceArrays(self.state, self.delta, self.reward, self.term)
+        return self._instances
 
     def claim(self) -> int:
         """Make room for one more instance and return its index; `store_instance` fills it in."""
@@ -50,20 +59,23 @@ class ActionInstances:
             self.delta = np.concatenate([self.delta, np.zeros_like(self.delta[:grow])])
             self.reward = np.concatenate([self.reward, np.zeros(grow)])
             self.term = np.concatenate([self.term, np.zeros(grow, dtype=np.bool_)])
-            self._arrays = None
-        self.index.reserve(self.n)
+            self._instances = None
+            self.generation += 1
+        if self.index.reserve(self.n):
+            self.generation += 1
         self.n += 1
         return self.n - 1
 
 
 @nb.njit(cache=True)
-def store_instance(data: tuple, i: int, raw: tuple) -> None:
-    """Store instance i, raw = (s, s', low, span, r, terminated) in the task's units, scaled by (x - low)
-    / span, and index it; data is `ActionInstances.arrays()` after `claim`."""
-    state, next_state, low, span, reward, term = raw
-    states, deltas, rewards, terms, index, cells, used = data
-    s = (state - low) / span
-    states[i] = s
-    deltas[i] = (next_state - low) / span - s
-    rewards[i], terms[i] = reward, term
-    bucket_insert(index, used, states, i, cells)
+def store_instance(
+    own: InstanceArrays, index: BucketArrays, cells: int, i: int, obs: Observed, low: np.ndarray,
+    span: np.ndarray,
+) -> None:  # fmt: skip
+    """Store instance i, observed in the task's units, scaled by (x - low) / span, and index it: own and
+    index are `ActionInstances.instances()` and its index's arrays after `claim` (`cells` per variable)."""
+    s = (obs.state - low) / span
+    own.state[i] = s
+    own.delta[i] = (obs.next_state - low) / span - s
+    own.reward[i], own.term[i] = obs.reward, obs.terminated
+    bucket_insert(index, own.state, i, cells)

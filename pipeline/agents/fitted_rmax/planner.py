@@ -11,7 +11,7 @@ own Bellman residual is 0.
 
 Incremental planning keeps V and the sums `C[x, a] = c_a` warm. When V(y)
 changes by delta, every predecessor row gets `C[x, a] += P(y | x, a) delta`
-(stencil predecessors from the lists `inf_*`, `compact.py`; far ones from the
+(stencil predecessors from their lists, `influence.py`; far ones from the
 reverse index, `farindex.py`), and x is queued if its Bellman residual
 `|max_a (C[x, a] + p_a V(x)) - V(x)|`, exact and O(|A|), now exceeds the
 budget. Rows that changed have their sums recomputed exactly first. When the
@@ -30,50 +30,32 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
+from pipeline.agents.fitted_rmax.compact import CompactRows
+from pipeline.agents.fitted_rmax.farindex import FarIndex
+from pipeline.agents.fitted_rmax.influence import Influence
+
 
 class PlannerModel(NamedTuple):
-    """The arrays the planner reads, named as `FittedModel` names them."""
+    """What the planner reads: the rows and the two reverse indexes it propagates changes along."""
 
-    row_start: np.ndarray
-    """(N, A) where row (x, a) begins in `row_idx` and `row_p` (`compact.CompactRows`)."""
-    row_idx: np.ndarray
-    """(M, A, W) successors of row (x, a) other than x: stencil and far entries."""
-    row_p: np.ndarray
-    """(M, A, W) their probabilities."""
-    row_n: np.ndarray
-    """(N, A) entries in use."""
-    pself: np.ndarray
-    """(N, A) P(x | x, a), the self-loop the backup solves exactly."""
-    qrew: np.ndarray
-    """(N, A) R(x, a)."""
-    qknown: np.ndarray
-    """(N, A) bool: (x, a) is known (else worth V_max)."""
-    inf_slot: np.ndarray
-    """(N,) where y's list begins in `inf_p` and `inf_x` (`influence.Influence`; -1: none)."""
-    inf_p: np.ndarray
-    """(H, A) P(y | x, a) of y's stencil predecessors x, y's k-th at inf_slot[y] + k."""
-    inf_x: np.ndarray
-    """(H,) those predecessors."""
-    inf_n: np.ndarray
-    """(N,) predecessors listed."""
-    rev_slot: np.ndarray
-    """(N,) y's block of `rev_code` and `rev_p` (`farindex.FarIndex`; -1: none)."""
-    rev_code: np.ndarray
-    """(B, F) far predecessors of y as `x * A + a`; `rev_p`: their probabilities."""
-    rev_p: np.ndarray
-    rev_n: np.ndarray
-    """(N,) far predecessors listed."""
+    rows: CompactRows
+    """R(x, a), P(x | x, a) and the successors other than x, row (x, a) by row."""
+    inf: Influence
+    """Every state's stencil predecessors."""
+    far: FarIndex
+    """Every state's far predecessors (codes `x * A + a`)."""
 
 
 @nb.njit(cache=True)
 def _q_parts(x: int, a: int, V: np.ndarray, mdp: PlannerModel) -> tuple[float, float]:
     """(c, p_self) of row (x, a): Q = c + p_self * V(x)."""
-    row_idx, row_p, row_n = mdp.row_idx, mdp.row_p, mdp.row_n
-    c = mdp.qrew[x, a]
-    s = mdp.row_start[x, a]
+    rows = mdp.rows
+    row_idx, row_p, row_n = rows.row_idx, rows.row_p, rows.row_n
+    c = rows.qrew[x, a]
+    s = rows.row_start[x, a]
     for j in range(s, s + row_n[x, a]):
         c += row_p[j] * V[row_idx[j]]
-    return c, mdp.pself[x, a]
+    return c, rows.pself[x, a]
 
 
 @nb.njit(cache=True)
@@ -82,7 +64,7 @@ def local_value(x: int, V: np.ndarray, mdp: PlannerModel, v_max: float, floor: f
 
     The argmax is -1 when the floor binds.
     """
-    known = mdp.qknown
+    known = mdp.rows.qknown
     best = floor
     arg = -1
     for a in range(known.shape[1]):
@@ -99,7 +81,7 @@ def local_value(x: int, V: np.ndarray, mdp: PlannerModel, v_max: float, floor: f
 @nb.njit(cache=True)
 def plain_value(x: int, V: np.ndarray, mdp: PlannerModel, v_max: float, floor: float) -> float:
     """(BV)(x) with the plain Bellman operator."""
-    known = mdp.qknown
+    known = mdp.rows.qknown
     best = floor
     for a in range(known.shape[1]):
         if not known[x, a]:
@@ -114,7 +96,7 @@ def plain_value(x: int, V: np.ndarray, mdp: PlannerModel, v_max: float, floor: f
 @nb.njit(cache=True)
 def _gap_value(x: int, C: np.ndarray, mdp: PlannerModel, v_max: float, floor: float) -> float:
     """v'(x) from the warm sums: max_a C[x, a] / (1 - p_a), V_max for unknown actions."""
-    pself, known = mdp.pself, mdp.qknown
+    pself, known = mdp.rows.pself, mdp.rows.qknown
     best = floor
     for a in range(C.shape[1]):
         if not known[x, a]:
@@ -132,7 +114,7 @@ def _residual_at(
     x: int, V: np.ndarray, C: np.ndarray, mdp: PlannerModel, v_max: float, floor: float
 ) -> float:
     """|BV(x) - V(x)| from the warm sums: the plain Bellman residual of x."""
-    pself, known = mdp.pself, mdp.qknown
+    pself, known = mdp.rows.pself, mdp.rows.qknown
     best = floor
     for a in range(C.shape[1]):
         q = C[x, a] + pself[x, a] * V[x] if known[x, a] else v_max
@@ -176,8 +158,8 @@ def plan_worklist(
     with the full scan. Two FIFO queues: gaps >= `hot` first, a queued state is never moved (cheap,
     roughly prioritized).
     """
-    inf_p, inf_x, inf_n = mdp.inf_p, mdp.inf_x, mdp.inf_n
-    rev_code, rev_p, rev_n = mdp.rev_code, mdp.rev_p, mdp.rev_n
+    inf_p, inf_x, inf_n, inf_slot = mdp.inf.p, mdp.inf.x, mdp.inf.n, mdp.inf.slot
+    rev_code, rev_p, rev_n, rev_slot = mdp.far.code, mdp.far.p, mdp.far.n, mdp.far.slot
     n_actions = C.shape[1]
     n = V.shape[0]
     queues = np.empty((2, n + 1), dtype=np.int64)
@@ -206,7 +188,7 @@ def plan_worklist(
         V[x] = new
         if change == 0.0:
             continue
-        m, b, r = inf_n[x], mdp.inf_slot[x], mdp.rev_slot[x]
+        m, b, r = inf_n[x], inf_slot[x], rev_slot[x]
         for e in range(m + rev_n[x]):
             if e < m:
                 xp = inf_x[b + e]

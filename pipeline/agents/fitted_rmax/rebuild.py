@@ -1,11 +1,12 @@
 """One step's model update in one compiled call: a new instance's lists, then the rows it changed.
 
-`FittedModel.add` used to make seven kernel calls a step from Python (the
+`update_rows` does what were seven kernel calls a step from Python (the
 nearest-first lists, the far index out and in, the dense rows, the
-predecessor lists out, the compact rows, the predecessor lists in), each
-handing numba its NamedTuples of arrays anew, which costs microseconds per
-call (docs/performance.md). `update_rows` makes them from compiled code, in
-the same order, taking its arrays as plain tuples.
+predecessor lists out, the compact rows, the predecessor lists in), in the
+same order: each call from Python costs microseconds (docs/performance.md).
+It takes its named structures as plain tuples, `tuple(x)`, and names them
+again first thing: numba types a plain tuple argument in compiled code, a
+NamedTuple in Python, several times more slowly.
 
 Where a table runs short (a far list, the far index, the compact rows' pool,
 the predecessor lists' pool) or the source must be asked (Python code), the
@@ -17,15 +18,62 @@ with enough room would have done.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba as nb
 import numpy as np
 
 from pipeline.agents.fitted_rmax import farindex
 from pipeline.agents.fitted_rmax.averager import Lists, insert_instance
+from pipeline.agents.fitted_rmax.buckets import BucketArrays
 from pipeline.agents.fitted_rmax.compact import CompactRows, compact_rows
+from pipeline.agents.fitted_rmax.grid import GridArrays
 from pipeline.agents.fitted_rmax.influence import Influence, influence_room, prune_influence, update_influence
-from pipeline.agents.fitted_rmax.own_instances import store_instance
-from pipeline.agents.fitted_rmax.rows import InstanceArrays, RowGrid, RowParams, RowStats, Stencil, build_rows
+from pipeline.agents.fitted_rmax.own_instances import Observed, store_instance
+from pipeline.agents.fitted_rmax.rows import (
+    InstanceArrays,
+    RowParams,
+    RowStats,
+    SourceRows,
+    Stencil,
+    action_stats,
+    build_rows,
+)
+
+
+class UpdateParams(NamedTuple):
+    """The model's parameters, as the update reads them."""
+
+    b2: float
+    """b^2 of the Gaussian weight."""
+    min_fraction: float
+    """An instance adding less than this fraction of the weight so far ends the nearest-first list."""
+    min_weight: float
+    """Instances weighing less never count."""
+    threshold: float
+    """Total weight that makes (x, a) known."""
+    max_src: int
+    """At most this many source instances per row."""
+    has_source: bool
+    """Whether rows short of the threshold are offered source instances."""
+    low: np.ndarray
+    """(k,) the task's lower bounds: instances are scaled by (s - low) / span."""
+    span: np.ndarray
+    """(k,) high - low."""
+    cells: int
+    """The own instances' bucket cells per variable."""
+
+
+class StepRows(NamedTuple):
+    """The rows one call rebuilds, beside their dense form (`rows.Stencil`)."""
+
+    xs: np.ndarray
+    """(N,) the rows being rebuilt, xs[:m]."""
+    changed: np.ndarray
+    """(N,) those that changed for planning, changed[:u]."""
+    replan: np.ndarray
+    """(N,) bool: a row may have changed for planning."""
+
 
 INSERT = 0
 """Offer the new instance to the grid points' lists; the points it changes are the rows to rebuild."""
@@ -45,62 +93,57 @@ DONE = 7
 
 
 @nb.njit(cache=True)
-def update_rows(phase, a, m, inst, raw, lists_t, own_t, src_t, model_t, scratch_t, params):
+def update_rows(
+    phase, a, m, inst, obs_t, lists_t, own_t, index_t, fetched_t, pool_t, grid_t, stats_t, rows_t, inf_t,
+    far_t, dense_t, step_t, params_t,
+):  # fmt: skip
     """Run action a's update from `phase` on; return (phase stopped at or DONE, rows, u, v).
 
-    INSERT stores instance `inst` of action a first, raw = (s, s', low, span, r, terminated)
-    (`own_instances.store_instance`; `claim` made room).
-
-    lists_t: (slot, cap, idx, dist, cnt, wsum, reach2, used, K), idx and dist action a's heap, K the
-    lists' capacity, the others by action; own_t: action a's `ActionInstances.arrays()`; src_t:
-    (src_cnt, src_idx, state, delta, reward, term, round), src_cnt, src_idx and round by action,
-    the others the pool of source instances that src_idx points into; model_t: (grid, stats by
-    action, `CompactRows`, `Influence`, `farindex.FarIndex`) as tuples, grid = (states, coords,
-    points, strides, neighbours, center); scratch_t: (P, far_idx, far_p, xs, changed, replan), at
-    least `m` rows; params: (b^2, min_fraction, min_weight, threshold, max_source_instances,
-    has_source).
+    Each `*_t` is a named structure as a plain tuple: obs_t an `Observed`, the instance that INSERT
+    stores as number `inst` of action a (`own_instances.store_instance`; `claim` made room); lists_t
+    action a's `Lists`; own_t and index_t its own `InstanceArrays` and `BucketArrays`; fetched_t the
+    `SourceRows` and pool_t the `InstanceArrays` of the pool they point into; grid_t `GridArrays`;
+    stats_t `RowStats` by action; rows_t `CompactRows`; inf_t `Influence`; far_t `farindex.FarIndex`;
+    dense_t a `Stencil` and step_t `StepRows` of at least `m` rows; params_t `UpdateParams`.
 
     The rows are xs[:m] (INSERT writes them). At DONE, u is how many of them changed for planning,
     listed in changed[:u]; a stop says what is short: FETCH (u, v unused), BUILD (the far list),
     FAR (u: the far index width needed, v: new blocks), COMPACT (u: the rows' heap end needed), INFLUENCE
     (u: the predecessor heap's end needed).
     """
-    slot, cap, lst_idx, lst_dist, cnt, wsum, reach2, used, k = lists_t
-    lists = Lists(slot[a], cap[a], lst_idx, lst_dist, cnt[a], wsum[a], reach2[a], used[a : a + 1], k)
-    grid_t, stats_t, rows_t, inf_t, rev_t = model_t
-    P, far_idx, far_p, xs_buf, changed, replan = scratch_t
-    b2, min_fraction, min_weight, threshold, max_src, has_source = params
+    lists, own, params = Lists(*lists_t), InstanceArrays(*own_t), UpdateParams(*params_t)
+    fetched, grid, step = SourceRows(*fetched_t), GridArrays(*grid_t), StepRows(*step_t)
     if phase == INSERT:
-        store_instance(own_t, inst, raw)
-        m = insert_instance(grid_t[0], own_t[0][inst], inst, b2, min_fraction, min_weight, lists, xs_buf)
-        if has_source and _needs_source(xs_buf[:m], src_t[0][a], lists.wsum, threshold):
+        store_instance(own, BucketArrays(*index_t), params.cells, inst, Observed(*obs_t), params.low,
+                       params.span)  # fmt: skip
+        m = insert_instance(
+            grid.states, own.state[inst], inst, params.b2, params.min_fraction, params.min_weight, lists,
+            step.xs,
+        )  # fmt: skip
+        if params.has_source and _needs_source(step.xs[:m], fetched.cnt[a], lists.wsum, params.threshold):
             return FETCH, m, 0, 0
         phase = START
-    xs = xs_buf[:m]
-    rows, inf = CompactRows(*rows_t), Influence(*inf_t)
-    far_index = farindex.FarIndex(*rev_t)
+    xs, changed, replan = step.xs[:m], step.changed, step.replan
+    rows, inf, far_index = CompactRows(*rows_t), Influence(*inf_t), farindex.FarIndex(*far_t)
     n_actions = rows.row_n.shape[1]
     if phase <= START:
         replan[xs] = False
         farindex.remove(xs, a, n_actions, rows, far_index)
-    dense = Stencil(P, far_idx, far_p)
-    stats = RowStats(stats_t[0][a], stats_t[1][a], stats_t[2][a], stats_t[3][a])
+    dense = Stencil(*dense_t)
+    stats = action_stats(RowStats(*stats_t), a)
     if phase <= BUILD:
-        own = InstanceArrays(own_t[0], own_t[1], own_t[2], own_t[3])
-        src = InstanceArrays(src_t[2], src_t[3], src_t[4], src_t[5])
-        grid = RowGrid(grid_t[0], grid_t[1], grid_t[2], grid_t[3])
-        row_params = RowParams(b2, threshold, max_src, src_t[6][a])
-        src_cnt, src_idx = src_t[0][a], src_t[1][a]
-        if build_rows(xs, grid, lists, own, src_cnt, src_idx, src, row_params, dense, stats, replan) >= 0:
+        row_params = RowParams(params.b2, params.threshold, params.max_src, fetched.round[a])
+        src_cnt, src_idx, pool = fetched.cnt[a], fetched.idx[a], InstanceArrays(*pool_t)
+        if build_rows(xs, grid, lists, own, src_cnt, src_idx, pool, row_params, dense, stats, replan) >= 0:
             return BUILD, m, 0, 0
     if phase <= FAR:
-        width, blocks = farindex.add(xs, a, n_actions, far_idx, far_p, far_index)
+        width, blocks = farindex.add(xs, a, n_actions, dense.far_idx, dense.far_p, far_index)
         if width > 0:
             return FAR, m, width, blocks
     n_changed = _changed(xs, replan, changed)
     if phase <= COMPACT:
         update_influence(changed[:n_changed], a, rows, inf, True)
-        width, blocks = compact_rows(a, xs, dense, stats, grid_t[4], grid_t[5], rows)
+        width, blocks = compact_rows(a, xs, dense, stats, grid.neighbours, grid.center, rows)
         if width != 0 or blocks != 0:
             return COMPACT, m, width, blocks
     end = influence_room(changed[:n_changed], a, rows, inf)
@@ -131,6 +174,6 @@ def _changed(xs, replan, out) -> int:
     return n
 
 
-def dense_scratch(rows: int, width: int, far: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(P, far_idx, far_p) for `rows` dense rows of `width` stencil entries and `far` far entries."""
-    return np.zeros((rows, width)), np.full((rows, far), -1, np.int64), np.zeros((rows, far))
+def dense_scratch(rows: int, width: int, far: int) -> Stencil:
+    """Scratch for `rows` dense rows of `width` stencil entries and `far` far entries."""
+    return Stencil(np.zeros((rows, width)), np.full((rows, far), -1, np.int64), np.zeros((rows, far)))

@@ -20,6 +20,7 @@ import numba as nb
 import numpy as np
 
 from pipeline.agents.fitted_rmax.averager import Lists, weight
+from pipeline.agents.fitted_rmax.grid import GridArrays
 
 
 @nb.njit(cache=True)
@@ -103,27 +104,28 @@ def with_source(
     return total, n_src
 
 
-class RowGrid(NamedTuple):
-    """The grid as the kernels read it (`StateGrid.arrays()`)."""
-
-    states: np.ndarray
-    """(N, k) scaled coordinates of the grid points."""
-    coords: np.ndarray
-    """(N, k) their integer coordinates."""
-    points: np.ndarray
-    """(k,) points per variable."""
-    strides: np.ndarray
-    """(k,) flat-index strides."""
-
-
 class InstanceArrays(NamedTuple):
     """Scaled instances (n, ...): one action's own, or the model's pool of source instances."""
 
     state: np.ndarray
+    """(n, k) s."""
     delta: np.ndarray
-    """s' - s."""
+    """(n, k) s' - s."""
     reward: np.ndarray
+    """(n,) r."""
     term: np.ndarray
+    """(n,) bool: the episode terminated."""
+
+
+class SourceRows(NamedTuple):
+    """Which source instances each row (a, x) fetched, into the pool of source instances (`SourcePool`)."""
+
+    cnt: np.ndarray
+    """(A, N) how many row (a, x) fetched, -1: not asked yet (0 without a source)."""
+    idx: np.ndarray
+    """(A, N, S) int32 their places in the pool, in the source's order."""
+    round: np.ndarray
+    """(A,) per action the source's `Neighbours.round_size`: instances are added this many at a time."""
 
 
 class RowParams(NamedTuple):
@@ -150,22 +152,29 @@ class Stencil(NamedTuple):
 
 
 class RowStats(NamedTuple):
-    """One action's row figures per grid point."""
+    """The rows' figures per grid point: (A, N) as the model keeps them, (N,) for one action
+    (`action_stats`)."""
 
     pterm: np.ndarray
-    """(N,) terminal mass."""
+    """(A, N) terminal mass."""
     rew: np.ndarray
-    """(N,) R(x, a)."""
+    """(A, N) R(x, a)."""
     known: np.ndarray
-    """(N,) bool: total weight >= threshold."""
+    """(A, N) bool: total weight >= threshold."""
     nsrc: np.ndarray
-    """(N,) source instances in the row."""
+    """(A, N) source instances in the row."""
+
+
+@nb.njit(cache=True)
+def action_stats(stats: RowStats, a: int) -> RowStats:
+    """Action a's figures: each table's row a."""
+    return RowStats(stats.pterm[a], stats.rew[a], stats.known[a], stats.nsrc[a])
 
 
 @nb.njit(cache=True)
 def build_rows(
     xs: np.ndarray,
-    grid: RowGrid,
+    grid: GridArrays,
     lists: Lists,
     own: InstanceArrays,
     src_cnt: np.ndarray,

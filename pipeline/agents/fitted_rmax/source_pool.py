@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.agents.fitted_rmax.rows import InstanceArrays
+
 _MIX = np.uint64(0x100000001B3)  # the FNV-1 64-bit prime: mixes one 64-bit word into the hash
 
 
@@ -80,9 +82,9 @@ class SourcePool:
             raise OverflowError(f"more than 2^31 distinct source instances ({self.n})")
         return idx.astype(np.int32)
 
-    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(state, delta, reward, term) as the kernels take them (`rows.InstanceArrays`)."""
-        return self.state, self.delta, self.reward, self.term
+    def arrays(self) -> InstanceArrays:
+        """The pool's arrays as the kernels take them (the first `n` in use)."""
+        return InstanceArrays(self.state, self.delta, self.reward, self.term)
 
     def _rows(self, state: np.ndarray, delta: np.ndarray, reward: np.ndarray, term: np.ndarray) -> np.ndarray:
         """Instances as float64 rows (state, delta, reward, terminated as 0/1): hashed and compared so."""

@@ -54,8 +54,8 @@ def value_grid(model: FittedModel, q_flat: np.ndarray, used: np.ndarray) -> Valu
         variables=tuple(task.variable_names),
         axes=axes,
         q=np.ascontiguousarray(q_flat).reshape(shape),
-        known=np.ascontiguousarray(model.known.T).reshape(shape),
-        from_source=np.ascontiguousarray(model.nsrc.T > 0).reshape(shape),
+        known=np.ascontiguousarray(model.row_stats.known.T).reshape(shape),
+        from_source=np.ascontiguousarray(model.row_stats.nsrc.T > 0).reshape(shape),
         source_states=states,
         source_actions=actions,
     )
@@ -66,8 +66,8 @@ def _used_sources(model: FittedModel, used: np.ndarray) -> tuple[np.ndarray, np.
     d = model.task.n_dims
     if model.source is None or not used.any():
         return np.zeros((0, d)), np.zeros(0, dtype=np.int64)
-    slots = np.arange(model.src_idx.shape[2])
+    slots = np.arange(model.fetched.idx.shape[2])
     mask = slots[None, None, :] < used[:, :, None]
     actions = np.broadcast_to(np.arange(used.shape[0])[:, None, None], mask.shape)[mask]
-    rows = np.unique(np.column_stack([actions, model.src_pool.state[model.src_idx[mask]]]), axis=0)
+    rows = np.unique(np.column_stack([actions, model.src_pool.state[model.fetched.idx[mask]]]), axis=0)
     return model.task.unscale(rows[:, 1:]), rows[:, 0].astype(np.int64)
