@@ -40,7 +40,7 @@ from pipeline import tasks
 from pipeline.agents import make_agent
 from pipeline.agents.fitted_rmax.agent import FittedRMaxAgent
 from pipeline.agents.fitted_rmax.averager import nearest_first
-from pipeline.agents.fitted_rmax.buckets import BUCKET_CELLS, BucketIndex, bucket_nearest_first
+from pipeline.agents.fitted_rmax.buckets import BUCKET_CELLS, BucketIndex, nearest_first_at
 from pipeline.bench.sarsa import sarsa_rows
 from pipeline.bench.table import BenchConfig, BenchRow, Spread, register_bench
 from pipeline.core.agent import Transition
@@ -249,7 +249,7 @@ def _act_query_row(cfg: BenchConfig) -> BenchRow:
     paths = np.cumsum(rng.normal(0, 0.01, (40, n // 40, 4)), axis=1) + rng.random((40, 1, 4))
     states = np.clip(paths.reshape(-1, 4), 0.0, 1.0)
     m = BUCKET_CELLS[4]
-    index = BucketIndex.of(states, len(states), m).arrays()
+    index = tuple(BucketIndex.of(states, len(states), m).arrays())
     qs = states[rng.integers(0, len(states), queries)] + rng.normal(0, 0.005, (queries, 4))
     b2, mf, k = 0.4**2, 0.1, 12
     idx, dist = np.zeros(k, dtype=np.int64), np.full(k, np.inf)
@@ -257,7 +257,7 @@ def _act_query_row(cfg: BenchConfig) -> BenchRow:
     def bucket() -> None:
         for q in qs:
             dist[:] = np.inf
-            bucket_nearest_first(q, states, index, m, b2, mf, 0.0, idx, dist)
+            nearest_first_at(q, states, index, m, b2, mf, 0.0, idx, dist)
 
     def brute() -> None:
         for q in qs:

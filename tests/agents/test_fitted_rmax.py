@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import pickle
 
 import numpy as np
 import pytest
@@ -67,6 +68,18 @@ def test_a_seeded_run_is_deterministic() -> None:
     a, b = _agent(), _agent()
     assert _steps(a, 3, seed=5) == _steps(b, 3, seed=5)
     assert np.array_equal(a.V, b.V)
+
+
+def test_a_pickled_agent_learns_on_exactly_as_the_original() -> None:
+    """A checkpoint continues the run: the model pickles its tables, not the views the compiled calls
+    take of them (`FittedModel.plain()`), which a pickle would copy."""
+    agent = _agent(preset="original")
+    _steps(agent, 1, seed=4)
+    copy = pickle.loads(pickle.dumps(agent))
+    assert _steps(agent, 2, seed=6) == _steps(copy, 2, seed=6)
+    assert np.array_equal(agent.V, copy.V) and np.array_equal(agent.C, copy.C)
+    for name in ("cnt", "wsum", "lst_slot"):
+        assert np.array_equal(getattr(agent.model, name), getattr(copy.model, name)), name
 
 
 def _packed_influence(m: FittedModel) -> tuple[np.ndarray, ...]:

@@ -14,6 +14,7 @@ Algorithm 1; the other modules are its fast form:
   fitted MDP;
 - `acting.py`: Q at the continuous state the agent acts in;
 - `guard.py`: the negative-transfer guard;
+- `plain.py`: the named structures as the compiled calls from Python take them;
 - `memory.py`, `value_grid.py`: a grid's memory before allocation, the value for drawing.
 """
 

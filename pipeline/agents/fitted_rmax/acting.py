@@ -8,9 +8,7 @@ allocated once per call (`grid.interpolate_with`), the same arithmetic as
 `grid.interpolate`.
 
 The calls from Python (`q_all`, `q_one`) take their named structures as
-plain tuples, `tuple(x)`, and name them again first thing: numba types a
-plain tuple argument in compiled code, a NamedTuple in Python, several
-times more slowly (docs/performance.md).
+plain tuples and name them again first thing (`plain.py`).
 """
 
 from __future__ import annotations

@@ -131,17 +131,17 @@ class FittedRMaxAgent:
         """Re-plan from the changed states until every Bellman residual is <= cfg.residual."""
         seeds = self._seeds()
         m, c = self.model, self.cfg
-        backups, jumps = plan_with_jumps(
+        planned = plan_with_jumps(
             self.V, self.C, seeds, m.mdp(), c.v_max, c.value_floor,
             c.residual, c.max_backups, int(c.jump_sweeps * m.grid.size * self.task.n_actions),
             not self._converged,
         )  # fmt: skip
-        self._converged = backups < c.max_backups
-        self._episode["backups"] += backups
+        self._converged = planned.backups < c.max_backups
+        self._episode["backups"] += planned.backups
         self._episode["planning_calls"] += 1
-        self._episode["capped"] += float(backups >= c.max_backups)
-        self._episode["jumps"] += jumps
-        return backups
+        self._episode["capped"] += float(planned.backups >= c.max_backups)
+        self._episode["jumps"] += planned.jumps
+        return planned.backups
 
     def _seeds(self) -> np.ndarray:
         """The states changed since the last planning call, sorted (each entry of `_dirty` is)."""

@@ -142,7 +142,10 @@ class BucketIndex:
         return self._arrays
 
     def _named(self) -> BucketArrays:
-        return BucketArrays(self.head, self.next, self.count, self.sub_of, self.sub_head, self.used)
+        return BucketArrays(
+            head=self.head, next=self.next, counts=self.count, sub_of=self.sub_of, sub_head=self.sub_head,
+            used=self.used,
+        )  # fmt: skip
 
     @property
     def splits(self) -> int:
@@ -382,6 +385,16 @@ def bucket_nearest_first(
                     )
     sort_ascending(out_idx, out_dist, count)
     return cutoff(out_dist, count, b2, min_fraction)
+
+
+@nb.njit(cache=True)
+def nearest_first_at(
+    q: np.ndarray, states: np.ndarray, index_t: tuple, m: int, b2: float, min_fraction: float,
+    min_weight: float, out_idx: np.ndarray, out_dist: np.ndarray,
+) -> tuple[int, float]:  # fmt: skip
+    """`bucket_nearest_first` called from Python: the index as a plain tuple (`plain.py`)."""
+    index = BucketArrays(*index_t)
+    return bucket_nearest_first(q, states, index, m, b2, min_fraction, min_weight, out_idx, out_dist)
 
 
 BUCKET_CELLS = {1: 64, 2: 32, 3: 12, 4: 8}

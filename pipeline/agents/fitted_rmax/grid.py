@@ -75,7 +75,10 @@ class StateGrid:
 
     def arrays(self) -> GridArrays:
         """The grid's arrays under their names, as the kernels take them."""
-        return GridArrays(self.states, self.index, self.points, self.strides, self.neighbours, self.center)
+        return GridArrays(
+            states=self.states, coords=self.index, points=self.points, strides=self.strides,
+            neighbours=self.neighbours, center=self.center,
+        )  # fmt: skip
 
     def flat(self, index: np.ndarray) -> np.ndarray:
         """Flat index of integer grid coordinates (..., dims)."""

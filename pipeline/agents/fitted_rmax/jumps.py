@@ -132,6 +132,15 @@ def policy_system(policy: np.ndarray, mdp: PlannerModel, v_max: float, floor: fl
     return PolicySystem(entry_rows, cols, vals, rhs)
 
 
+class Planned(NamedTuple):
+    """What a planning call did."""
+
+    backups: int
+    """State-action backups (the call converged iff fewer than its `max_backups`)."""
+    jumps: int
+    """Jumps to the exact value of the greedy policy."""
+
+
 def plan_with_jumps(
     V: np.ndarray,
     C: np.ndarray,
@@ -143,11 +152,11 @@ def plan_with_jumps(
     max_backups: int,
     jump_backups: int,
     scan_all: bool = True,
-) -> tuple[int, int]:
+) -> Planned:
     """`plan_worklist` in slices of `jump_backups`; after a slice that did not converge, jump to the
-    exact value of the greedy policy. Returns (state-action backups, jumps); the call converged iff
-    backups < max_backups. `scan_all=False` is for a call after one that converged (see
-    `plan_worklist`); every slice after the first scans all states."""
+    exact value of the greedy policy; the call converged iff backups < max_backups. `scan_all=False`
+    is for a call after one that converged (see `plan_worklist`); every slice after the first scans
+    all states."""
     backups = jumps = 0
     while True:
         budget = min(max(1, jump_backups), max_backups - backups)
@@ -158,7 +167,7 @@ def plan_with_jumps(
         scan_all = True
         backups += done
         if done < budget or backups >= max_backups:
-            return backups, jumps
+            return Planned(backups, jumps)
         jump_to_policy_value(V, C, mdp, v_max, floor)
         jumps += 1
         seeds = np.zeros(0, dtype=np.int64)
@@ -185,8 +194,7 @@ def jump_to_policy_value(V: np.ndarray, C: np.ndarray, mdp: PlannerModel, v_max:
 
 @nb.njit(cache=True)
 def _worklist(V, C, seeds, rows_t, inf_t, far_t, v_max, floor, theta, max_backups, hot, scan_all):
-    """`planner.plan_worklist` with the model's parts as plain tuples, `tuple(x)`, named again here:
-    numba types a NamedTuple argument several times more slowly, and a step plans once
-    (docs/performance.md)."""
+    """`planner.plan_worklist` with the model's parts as plain tuples, named again here (`plain.py`):
+    a step plans once."""
     mdp = PlannerModel(CompactRows(*rows_t), Influence(*inf_t), FarIndex(*far_t))
     return plan_worklist(V, C, seeds, mdp, v_max, floor, theta, max_backups, hot, scan_all)

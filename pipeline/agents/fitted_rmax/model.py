@@ -17,7 +17,7 @@ and drop out by themselves as own weight grows.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
@@ -40,6 +40,7 @@ from pipeline.agents.fitted_rmax.guard import Guard, GuardLog, drop_goal_contrad
 from pipeline.agents.fitted_rmax.influence import empty_influence, grow_influence
 from pipeline.agents.fitted_rmax.memory import model_bytes
 from pipeline.agents.fitted_rmax.own_instances import ActionInstances, Observed
+from pipeline.agents.fitted_rmax.plain import Plain
 from pipeline.agents.fitted_rmax.planner import PlannerModel
 from pipeline.agents.fitted_rmax.rebuild import StepRows, UpdateParams, dense_scratch
 from pipeline.agents.fitted_rmax.rows import InstanceArrays, RowStats, SourceRows
@@ -54,31 +55,6 @@ FETCH_ROWS = 4096
 their copies stay tens of MiB where a first fill of every row at once took hundreds."""
 
 
-class Plain(NamedTuple):
-    """The model's structures as plain tuples, `tuple(x)`, as the compiled calls from Python take them
-    (`rebuild.update_rows`, `acting.q_all`); kept until one of their arrays is replaced."""
-
-    lists: tuple
-    """By action: its `Lists`."""
-    own: tuple
-    """By action: its own `InstanceArrays`."""
-    buckets: tuple
-    """By action: their `BucketArrays`."""
-    fetched: tuple
-    pool: tuple
-    grid: tuple
-    stats: tuple
-    rows: tuple
-    inf: tuple
-    far: tuple
-    dense: tuple
-    step: tuple
-    update: tuple
-    """`UpdateParams`."""
-    act: tuple
-    """`ActParams`."""
-
-
 class FittedModel:
     """phi^S and phi^X over a grid for every action, rows kept up to date incrementally."""
 
@@ -91,7 +67,10 @@ class FittedModel:
         )
         self.task, self.cfg, self.source = task, cfg, source
         self._low, self._span = task.low, task.high - task.low
-        self._no_instance = tuple(Observed(self._low, self._low, 0.0, False))  # `rebuild` past INSERT
+        # What `rebuild` is given past INSERT, where it reads no instance.
+        self._no_instance = tuple(
+            Observed(state=self._low, next_state=self._low, reward=0.0, terminated=False)
+        )
         self.grid = StateGrid(cfg.points(task))
         g = self.grid
         n, na, k = self.grid.size, task.n_actions, cfg.max_included
@@ -126,7 +105,9 @@ class FittedModel:
         )
         self.src_pool = SourcePool(task.n_dims)
         # The rows being rebuilt, those that changed for planning (`rebuild.update_rows`).
-        self._step = StepRows(np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.bool_))
+        self._step = StepRows(
+            xs=np.zeros(n, np.int64), changed=np.zeros(n, np.int64), replan=np.zeros(n, np.bool_)
+        )
         self._dense = dense_scratch(min(self._reach, n), g.width, self._far)  # for the rows of one step
         self._plain: Plain | None = None
         self._mdp: PlannerModel | None = None  # the planner's, kept until an array grows
@@ -165,8 +146,10 @@ class FittedModel:
         if d.generation != self._generations[action]:
             self._plain = None  # an array grew
         self._reserve_lists(action, min(self._reach, self.grid.size))
-        obs = (np.asarray(state, np.float64), np.asarray(next_state, np.float64), float(reward), bool(term))
-        return self._update(action, rebuild.INSERT, 0, inst, obs)
+        obs = Observed(
+            np.asarray(state, np.float64), np.asarray(next_state, np.float64), float(reward), bool(term)
+        )
+        return self._update(action, rebuild.INSERT, 0, inst, tuple(obs))
 
     def _reserve_lists(self, a: int, points: int) -> None:
         """Make room in action a's list heap for an instance reaching `points` grid points (each list
@@ -249,7 +232,10 @@ class FittedModel:
                 max_src=c.max_source_instances, has_source=self.source is not None, low=self._low,
                 span=self._span, cells=self.data[0].cells,
             )  # fmt: skip
-            act = ActParams(self.b2, c.min_fraction, c.min_weight, c.threshold, c.v_max, c.max_included)
+            act = ActParams(
+                b2=self.b2, min_fraction=c.min_fraction, min_weight=c.min_weight, threshold=c.threshold,
+                v_max=c.v_max, k_cap=c.max_included,
+            )  # fmt: skip
             self._plain = Plain(
                 lists=tuple(tuple(self._lists(a)) for a in range(na)),
                 own=tuple(tuple(d.instances()) for d in self.data),
@@ -274,7 +260,7 @@ class FittedModel:
     def mdp(self) -> PlannerModel:
         """The arrays the planner reads (see `planner.py`), kept until one of them grows."""
         if self._mdp is None:
-            self._mdp = PlannerModel(self.rows, self.inf, self.far)
+            self._mdp = PlannerModel(rows=self.rows, inf=self.inf, far=self.far)
         return self._mdp
 
     def _fetch_source(self, a: int, xs: np.ndarray) -> None:

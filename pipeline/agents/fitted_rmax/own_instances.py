@@ -48,7 +48,9 @@ class ActionInstances:
         """The instances' arrays as the kernels read them (`acting.q_at`, `store_instance`), the first
         `n` in use; a new `InstanceArrays` only after they grew."""
         if self._instances is None:
-            self._instances = InstanceArrays(self.state, self.delta, self.reward, self.term)
+            self._instances = InstanceArrays(
+                state=self.state, delta=self.delta, reward=self.reward, term=self.term
+            )
         return self._instances
 
     def claim(self) -> int:

@@ -4,9 +4,8 @@
 nearest-first lists, the far index out and in, the dense rows, the
 predecessor lists out, the compact rows, the predecessor lists in), in the
 same order: each call from Python costs microseconds (docs/performance.md).
-It takes its named structures as plain tuples, `tuple(x)`, and names them
-again first thing: numba types a plain tuple argument in compiled code, a
-NamedTuple in Python, several times more slowly.
+It takes its named structures as plain tuples and names them again first
+thing (`plain.py`).
 
 Where a table runs short (a far list, the far index, the compact rows' pool,
 the predecessor lists' pool) or the source must be asked (Python code), the

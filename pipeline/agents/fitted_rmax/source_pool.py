@@ -84,7 +84,7 @@ class SourcePool:
 
     def arrays(self) -> InstanceArrays:
         """The pool's arrays as the kernels take them (the first `n` in use)."""
-        return InstanceArrays(self.state, self.delta, self.reward, self.term)
+        return InstanceArrays(state=self.state, delta=self.delta, reward=self.reward, term=self.term)
 
     def _rows(self, state: np.ndarray, delta: np.ndarray, reward: np.ndarray, term: np.ndarray) -> np.ndarray:
         """Instances as float64 rows (state, delta, reward, terminated as 0/1): hashed and compared so."""
