@@ -108,7 +108,7 @@ def instances(task: TaskSpec, n: int, seed: int) -> list[Transition]:
 def fast_rows(agent: FittedRMaxAgent) -> Rows:
     """The fast model's rows as the reference lays them out. The one place that reads the fast model's
     arrays (the planner's `FittedModel.mdp()` and the source counts): a rename there is fixed here."""
-    m, mdp = agent.model, agent.model.mdp()
+    m, mdp = agent.model, agent.model.mdp().rows
     n, na = mdp.qknown.shape
     successors = np.zeros((n, na, n))
     for x in range(n):
@@ -120,7 +120,7 @@ def fast_rows(agent: FittedRMaxAgent) -> Rows:
     known = mdp.qknown.copy()
     terminal = np.where(known, 1.0 - successors.sum(axis=2), 0.0)  # the rest of a row's mass is s_term's
     weight = np.full((n, na), np.nan)  # not compared: the fast model keeps its own instances' weight only
-    return Rows(known, weight, mdp.qrew.copy(), successors, terminal, m.nsrc.T.copy())
+    return Rows(known, weight, mdp.qrew.copy(), successors, terminal, m.row_stats.nsrc.T.copy())
 
 
 def fast_agent(

@@ -17,7 +17,9 @@ def test_used_sources_are_the_sorted_distinct_rows_of_the_used_slots() -> None:
     idx = rng.integers(0, len(pool), (n_actions, size, slots)).astype(np.int32)
     used = rng.integers(0, slots + 1, (n_actions, size))
     task = SimpleNamespace(n_dims=d, unscale=lambda s: 10.0 * s)
-    model = SimpleNamespace(task=task, source=object(), src_idx=idx, src_pool=SimpleNamespace(state=pool))
+    model = SimpleNamespace(
+        task=task, source=object(), fetched=SimpleNamespace(idx=idx), src_pool=SimpleNamespace(state=pool)
+    )
 
     states, actions = _used_sources(model, used)  # type: ignore[arg-type]
 

@@ -15,6 +15,7 @@ modules to it); the other modules are its fast form:
   fitted MDP;
 - `acting.py`: Q at the continuous state the agent acts in;
 - `guard.py`: the negative-transfer guard;
+- `plain.py`: the named structures as the compiled calls from Python take them;
 - `memory.py`, `value_grid.py`: a grid's memory before allocation, the value for drawing.
 """
 
