@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import NoReturn
 
 import pipeline
+from pipeline.core import files
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -51,13 +52,35 @@ def seconds(text: str) -> float:
     return value
 
 
-def path(text: str) -> Path:
-    """An argparse type: a non-empty path (an empty one would silently mean the current folder)."""
+def path(text: str, expect: str = "file or folder") -> Path:
+    """An argparse type: a non-empty path that is no FIFO, device or socket (opening one blocks or never
+    ends), checked up front for every input and output; an empty one would silently mean the current
+    folder. `file_path` and `folder_path` say what else the path must be."""
     if not text.strip():
         raise argparse.ArgumentTypeError("expected a path, got an empty string")
     if "\0" in text:
         raise argparse.ArgumentTypeError(f"a path cannot hold a NUL character: {text!r}")
+    found = files.special_kind(Path(text))
+    if found:
+        raise argparse.ArgumentTypeError(f"{text}: {found}, not a regular {expect}; pass a {expect} path")
     return Path(text)
+
+
+def file_path(text: str) -> Path:
+    """An argparse type: a `path` that is not a folder (a file to read, or to write or overwrite)."""
+    value = path(text, "file")
+    if value.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: a folder, not a file; pass a file path")
+    return value
+
+
+def folder_path(text: str) -> Path:
+    """An argparse type: a `path` for an output folder, never the file system's root (writing there
+    would mix our files with the system's)."""
+    value = path(text, "folder")
+    if value.resolve() == Path(value.resolve().anchor):
+        raise argparse.ArgumentTypeError(f"{text}: the file system's root; pass a folder of its own")
+    return value
 
 
 def port(text: str) -> int:
@@ -108,7 +131,10 @@ def add_demo(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "seeds, print a comparison table, save OUT/comparison.png and write OUT/timbrel.rrd.",
     )
     p.add_argument(
-        "--out", type=path, default=Path("demo-out"), help="output folder, overwritten (default: demo-out)"
+        "--out",
+        type=folder_path,
+        default=Path("demo-out"),
+        help="output folder, overwritten (default: demo-out)",
     )
     p.add_argument("--source-episodes", type=count(1), default=100, help="source episodes (default: 100)")
     p.add_argument(
@@ -179,7 +205,7 @@ def add_learn(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--task", default="mc3d", help="task id (see `timbrel tasks`; default: mc3d)")
     p.add_argument("--episodes", type=count(1), default=200, help="number of episodes (default: 200)")
     p.add_argument("--seed", type=count(0), default=0, help="seed of the start perturbation (default: 0)")
-    p.add_argument("--out", type=path, required=True, help="output folder, e.g. runs/mc3d-s0")
+    p.add_argument("--out", type=folder_path, required=True, help="output folder, e.g. runs/mc3d-s0")
     again = p.add_mutually_exclusive_group()
     again.add_argument(
         "--resume", action="store_true",
@@ -206,7 +232,7 @@ def add_learn(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )  # fmt: skip
     p.add_argument(
         "--record",
-        type=path,
+        type=folder_path,
         metavar="DIR",
         help="also write every observed instance as a dataset (Parquet + MCAP) in DIR "
         "(with --trials: DIR/seed-K)",
@@ -221,7 +247,7 @@ def add_learn(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--mapping",
-        type=path,
+        type=file_path,
         metavar="FILE",
         help="inter-task mapping TOML for --source (default: the built-in mapping for the two tasks)",
     )
@@ -229,7 +255,7 @@ def add_learn(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--agent", default="fitted-rmax", help="agent name (default: fitted-rmax)")
     add_quiet(p)
     p.add_argument(
-        "--rerun", type=path, metavar="FILE.rrd",
+        "--rerun", type=file_path, metavar="FILE.rrd",
         help="also log the run to a rerun recording (overwritten; with --trials: FILE-seed-K.rrd); "
         "open it with `timbrel replay FILE.rrd`",
     )  # fmt: skip
@@ -249,7 +275,7 @@ def add_replay(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("path", type=path, help="a dataset folder (with --out) or a .rrd recording")
     p.add_argument(
-        "--out", type=path, metavar="FILE.rrd", help="write the dataset's recording here (overwritten)"
+        "--out", type=file_path, metavar="FILE.rrd", help="write the dataset's recording here (overwritten)"
     )
     p.add_argument("--web", action="store_true", help="serve the web viewer on http://127.0.0.1:PORT")
     p.add_argument(
@@ -300,7 +326,7 @@ def add_experiment(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--address", default=None, help="with --backend ray: an existing cluster (e.g. auto)")
     p.add_argument(
         "--out",
-        type=path,
+        type=folder_path,
         default=Path("datasets/results"),
         help="results folder (default: datasets/results)",
     )
@@ -339,11 +365,11 @@ def add_summarize(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("folders", type=path, nargs="+", metavar="FOLDER", help="results folder(s)")
     p.add_argument(
-        "--out", type=path, default=Path("datasets/results/readings.csv"),
+        "--out", type=file_path, default=Path("datasets/results/readings.csv"),
         help="summary CSV to write or extend (default: datasets/results/readings.csv)",
     )  # fmt: skip
     p.add_argument(
-        "--root", type=path, default=None,
+        "--root", type=folder_path, default=None,
         help="folder names in the CSV are relative to this (default: the CSV's folder)",
     )  # fmt: skip
     return p
@@ -360,7 +386,7 @@ def add_reproduce(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "difference; exits 1 if any trial differs. Example: timbrel reproduce "
         "datasets/results/fig4a/no-transfer/trial-03.json --episodes 50",
     )
-    p.add_argument("markers", type=path, nargs="+", metavar="TRIAL.json", help="done marker(s)")
+    p.add_argument("markers", type=file_path, nargs="+", metavar="TRIAL.json", help="done marker(s)")
     p.add_argument(
         "--episodes", type=count(1), default=None,
         help="compare only the first N episodes (default: all of them)",

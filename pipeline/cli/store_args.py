@@ -6,9 +6,8 @@ Each `add_NAME(sub)` adds subcommand NAME to `sub` and returns its parser (`cli.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from pipeline.cli.args import AGENT_NAMES, TASK_IDS, add_quiet, count, path
+from pipeline.cli.args import AGENT_NAMES, TASK_IDS, add_quiet, count, file_path, folder_path, path
 
 
 def add_record(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -26,14 +25,14 @@ def add_record(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--agent", default="random", help=f"agent: {', '.join(AGENT_NAMES)} (default: random)")
     p.add_argument("--episodes", type=count(1), default=100, help="episodes to record (default: 100)")
     p.add_argument("--seed", type=count(0), default=0, help="seed of the trial: task and agent (default: 0)")
-    p.add_argument("--out", type=path, required=True, help="dataset folder to create")
+    p.add_argument("--out", type=folder_path, required=True, help="dataset folder to create")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--append", action="store_true", help="add episodes to the dataset in --out")
     mode.add_argument("--overwrite", action="store_true", help="replace the dataset in --out")
     p.add_argument("--format", choices=["parquet", "mcap", "both"], default="both", help="(default: both)")
     add_quiet(p)
     p.add_argument(
-        "--rerun", type=path, metavar="FILE.rrd",
+        "--rerun", type=file_path, metavar="FILE.rrd",
         help="also log the run to a rerun recording (overwritten); open it with `timbrel replay FILE.rrd`",
     )  # fmt: skip
     return p
@@ -44,7 +43,9 @@ def add_inspect(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser("inspect", help="summarize a dataset; --plot draws its state-space coverage")
     p.add_argument("dir", type=path, help="dataset folder")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--plot", type=path, metavar="FILE.png", help="write a coverage plot (states by action)")
+    p.add_argument(
+        "--plot", type=file_path, metavar="FILE.png", help="write a coverage plot (states by action)"
+    )
     return p
 
 
@@ -83,13 +84,13 @@ def add_export(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "and truncations, the task's Gymnasium env spec, and the manifest under the metadata key timbrel. "
         "It goes under Minari's datasets root (MINARI_DATASETS_PATH, else ~/.minari/datasets) or --root.",
     )
-    p.add_argument("dir", type=Path, metavar="DATASET", help="dataset folder")
+    p.add_argument("dir", type=path, metavar="DATASET", help="dataset folder")
     p.add_argument("--to", choices=["minari"], required=True, help="target format: minari")
     p.add_argument(
         "--name",
         help="Minari dataset id [NAMESPACE/]NAME-vN (default: timbrel/FOLDER-v0, FOLDER the dataset's)",
     )
-    p.add_argument("--root", type=Path, metavar="DIR", help="Minari datasets root to write under")
+    p.add_argument("--root", type=folder_path, metavar="DIR", help="Minari datasets root to write under")
     p.add_argument("--overwrite", action="store_true", help="replace a Minari dataset of the same name")
     p.add_argument(
         "--data-format",
@@ -115,11 +116,11 @@ def add_import(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "source", metavar="minari:NAME", help="the Minari dataset, e.g. minari:timbrel/random-mc2d-v0"
     )
-    p.add_argument("--out", type=Path, required=True, help="dataset folder to create")
+    p.add_argument("--out", type=folder_path, required=True, help="dataset folder to create")
     p.add_argument(
         "--task", choices=TASK_IDS, help="task of the observations (default: read from the dataset)"
     )
-    p.add_argument("--root", type=Path, metavar="DIR", help="Minari datasets root to read from")
+    p.add_argument("--root", type=path, metavar="DIR", help="Minari datasets root to read from")
     p.add_argument("--overwrite", action="store_true", help="replace the dataset in --out")
     p.add_argument("--format", choices=["parquet", "mcap", "both"], default="both", help="(default: both)")
     return p

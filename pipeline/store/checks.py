@@ -188,6 +188,17 @@ def counts_problem(index: EpisodeIndex, m: Manifest) -> str:
     return ""
 
 
+def declared_counts_problem(m: Manifest) -> str:
+    """The `counts` the manifest file holds against what its episode lists add up to ('' if they agree)."""
+    if m.declared_counts is None or m.declared_counts == m.counts:
+        return ""
+    key = next(k for k in m.counts if m.declared_counts.get(k) != m.counts[k])
+    return (
+        f"its counts say {m.declared_counts[key]} {key}, its episode lists {m.counts[key]} "
+        "(the manifest was edited)"
+    )
+
+
 def _task_difference(a: TaskSpec, b: TaskSpec) -> str:
     da, db = a.to_dict(), b.to_dict()
     keys = [k for k in da if k != "description" and da[k] != db.get(k)]

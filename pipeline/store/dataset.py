@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.core import files
 from pipeline.store import checks, checksums
 from pipeline.store.formats.storage import get_storage
 from pipeline.store.manifest import Manifest, read_manifest
@@ -66,8 +67,9 @@ class Dataset:
                 f"make one with timbrel convert {self.path} --to {fmt}"
             )
         path = self.file(fmt)
-        if not path.is_file():
-            raise DatasetError(f"{path}: missing; rebuild it with timbrel convert {self.path} --to {fmt}")
+        problem = files.file_problem(path)
+        if problem:
+            raise DatasetError(f"{path}: {problem}; rebuild it with timbrel convert {self.path} --to {fmt}")
         entry = self.manifest.files.get(path.name)
         if entry is None or path.stat().st_size != entry.bytes:
             raise DatasetError(
@@ -154,7 +156,9 @@ class Dataset:
         if not whole:
             return checks.values_problem(t, task)  # some episodes: their rows only
         problem, index = checks.tuples_problem(t, task)
-        return problem or ("" if index is None else checks.counts_problem(index, self.manifest))
+        if problem or index is None:
+            return problem
+        return checks.counts_problem(index, self.manifest) or checks.declared_counts_problem(self.manifest)
 
     def _refuse(self, path: Path, problem: str) -> None:
         if problem:

@@ -16,6 +16,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from pipeline.core import files
+from pipeline.store import strict
 from pipeline.store.schema import MANIFEST, SCHEMA_VERSION, DatasetError
 from pipeline.tasks.spec import TaskSpec
 
@@ -74,6 +76,9 @@ class Manifest:
     """Layout version; readers refuse versions they do not know."""
     notes: tuple[str, ...] = ()
     """What happened to the dataset beyond recording (e.g. a repair)."""
+    declared_counts: dict[str, int] | None = field(default=None, compare=False, repr=False)
+    """The `counts` the manifest file holds (None: none read); `counts` is what its lists add up to, and
+    `checks.declared_counts_problem` compares the two."""
 
     @property
     def params(self) -> dict[str, Any]:
@@ -126,31 +131,68 @@ class Manifest:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], where: Path) -> Manifest:
-        version = data.get("schema_version") if isinstance(data, dict) else None
-        if version != SCHEMA_VERSION:
+        """The manifest in `data`, every field of its exact JSON type and the counts agreeing with the
+        per-episode lists; else a `DatasetError` naming `where` and the field."""
+        f = strict.Fields(data, str(where))
+        version = f.data.get("schema_version")
+        if type(version) is not int or version != SCHEMA_VERSION:
+            kind = "" if type(version) is int else f" ({strict.json_type(version)})"
             raise DatasetError(
-                f"{where}: schema version {version!r}, this timbrel reads version {SCHEMA_VERSION}; "
-                "use the timbrel version that wrote it, or re-record the dataset"
+                f"{where}: schema version {version!r}{kind}, this timbrel reads version {SCHEMA_VERSION} "
+                "(a whole number); use the timbrel version that wrote it, or re-record the dataset"
             )
-        try:
-            return cls(
-                task=TaskSpec.from_dict(data["task"]),
-                agent=str(data["agent"]),
-                sessions=tuple(Session(**s) for s in data["sessions"]),
-                formats=tuple(data["formats"]),
-                episode_lengths=tuple(int(n) for n in data["episode_lengths"]),
-                episode_goals=tuple(bool(g) for g in data["episode_goals"]),
-                complete=bool(data["complete"]),
-                files={name: FileEntry(**f) for name, f in data["files"].items()},
-                created=str(data["created"]),
-                tool_version=str(data["tool_version"]),
-                notes=tuple(data.get("notes", ())),
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise DatasetError(f"{where}: invalid manifest ({exc!r}); re-record the dataset") from None
+        lengths = f.items("episode_lengths", lambda v, name: _length(f, v, name))
+        goals = f.items("episode_goals", lambda v, name: f.element(v, name, bool))
+        if len(goals) != len(lengths):
+            f.fail(f"has {len(goals)} entries for {len(lengths)} episode_lengths", "episode_goals")
+        manifest = cls(
+            task=strict.read_task(f.get("task", dict), str(where)),
+            agent=f.get("agent", str),
+            sessions=f.items("sessions", lambda v, name: _session(v, str(where), name)),
+            formats=f.items("formats", lambda v, name: f.element(v, name, str)),
+            episode_lengths=lengths,
+            episode_goals=goals,
+            complete=f.get("complete", bool),
+            files={name: _file_entry(v, str(where), name) for name, v in f.get("files", dict).items()},
+            created=f.get("created", str),
+            tool_version=f.get("tool_version", str),
+            notes=f.items("notes", lambda v, name: f.element(v, name, str), []),
+            declared_counts=_declared_counts(f),
+        )
+        if len(set(manifest.formats)) != len(manifest.formats):
+            f.fail(f"lists {list(manifest.formats)}; name each format once", "formats")
+        return manifest
 
     def with_counts(self, lengths: list[int], goals: list[bool]) -> Manifest:
-        return replace(self, episode_lengths=tuple(lengths), episode_goals=tuple(goals))
+        return replace(self, episode_lengths=tuple(lengths), episode_goals=tuple(goals), declared_counts=None)
+
+
+def _length(f: strict.Fields, value: object, name: str) -> int:
+    n = f.element(value, name, int)
+    if n < 1:
+        f.fail(f"is {n}: an episode holds at least one tuple", name)
+    return n
+
+
+def _session(data: object, where: str, name: str) -> Session:
+    s = strict.Fields(data, where, name)
+    return Session(s.whole("seed"), s.get("params", dict), s.whole("first_episode"), s.get("created", str))
+
+
+def _file_entry(data: object, where: str, name: str) -> FileEntry:
+    e = strict.Fields(data, where, f"files.{name}")
+    digest = e.get("sha256", str)
+    if len(digest) != 64 or digest.strip("0123456789abcdef"):
+        e.fail(f"is {digest!r:.20}, not 64 hex digits", "sha256")
+    return FileEntry(e.get("format", str), e.whole("bytes"), digest)
+
+
+def _declared_counts(f: strict.Fields) -> dict[str, int] | None:
+    """`counts` (optional: manifests before it lacked it), each a whole number >= 0."""
+    if "counts" not in f.data:
+        return None
+    counts = strict.Fields(f.data["counts"], f.where, "counts")
+    return {key: counts.whole(key) for key in ("episodes", "transitions", "goals")}
 
 
 def now() -> str:
@@ -170,16 +212,29 @@ def sha256(path: Path) -> str:
 def read_manifest(folder: Path) -> Manifest:
     """The manifest of a dataset folder, or a `DatasetError` saying what is wrong."""
     path = folder / MANIFEST
-    if not folder.is_dir():
+    found = files.kind(folder)
+    if found.startswith("missing"):
         raise DatasetError(f"{folder}: no such dataset folder; record one with timbrel record --out {folder}")
-    if not path.is_file():
+    if found != "a folder":
         raise DatasetError(
-            f"{path}: missing, so {folder} is not a timbrel dataset; "
+            f"{folder}: {found}, not a dataset folder; record one with timbrel record --out FOLDER"
+        )
+    found = files.kind(path)
+    if found != "a file":
+        raise DatasetError(
+            f"{path}: {found}, so {folder} is not a timbrel dataset; "
             f"record one with timbrel record --out {folder}"
         )
     try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{path}: unreadable ({exc}); re-record the dataset") from None
+    deep = files.nesting_problem(text)
+    if deep:  # the JSON parser recurses once per level: refuse before it runs out of stack
+        raise DatasetError(f"{path}: not a timbrel manifest ({deep}); re-record the dataset")
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
         raise DatasetError(f"{path}: not valid JSON ({exc}); re-record the dataset") from None
     return Manifest.from_dict(data, path)
 

@@ -20,7 +20,7 @@ from pipeline.store import checks
 from pipeline.store.dataset import Dataset, open_dataset
 from pipeline.store.formats.storage import get_storage
 from pipeline.store.manifest import Manifest
-from pipeline.store.schema import DatasetError, TupleArrays
+from pipeline.store.schema import MANIFEST, DatasetError, TupleArrays
 from pipeline.store.writer import rewrite
 
 
@@ -62,6 +62,10 @@ def verify(path: Path) -> list[Check]:
         lines.append(check)
         if t is not None:
             read[fmt] = t
+    declared = checks.declared_counts_problem(ds.manifest)
+    if declared:
+        where = ds.path / MANIFEST
+        lines.append(Check("manifest counts", f"{where}: {declared}; run timbrel verify --repair {ds.path}"))
     if len(read) > 1:
         (fa, a), *others = read.items()
         for fb, b in others:

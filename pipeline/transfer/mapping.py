@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.core import files
 from pipeline.tasks.spec import TaskSpec
 
 BUILTIN_PACKAGE = "pipeline.transfer.mappings"
@@ -218,10 +219,18 @@ def parse_mapping(data: dict[str, Any], source: TaskSpec, target: TaskSpec, orig
 def load_mapping(path: Path | str, source: TaskSpec, target: TaskSpec) -> InterTaskMapping:
     """Read and validate a mapping file; every problem is a `ValueError` naming the file and entry."""
     path = Path(path)
+    found = files.kind(path)
+    if found == "missing":
+        raise FileNotFoundError(f"mapping {path}: no such file")
+    if found != "a file":  # a FIFO would block the read forever
+        raise ValueError(f"mapping {path}: {found}, not a TOML file; pass a mapping file with --mapping")
     try:
         text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FileNotFoundError(f"mapping {path}: no such file") from None
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"mapping {path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    deep = files.nesting_problem(text)
+    if deep:  # tomllib recurses once per level: refuse before it runs out of stack
+        raise ValueError(f"mapping {path}: {deep}; a mapping file is a few flat tables")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

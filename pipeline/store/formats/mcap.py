@@ -31,6 +31,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
 
+from pipeline.core import files
 from pipeline.store.formats import proto
 from pipeline.store.formats.mcap_chunks import read_transitions
 from pipeline.store.formats.storage import FileInfo, FileMeta, register_storage
@@ -150,8 +151,9 @@ class McapStorage:
         return self._read(path, task, start * STEP_NS, stop * STEP_NS)
 
     def _read(self, path: Path, task: TaskSpec, start: int | None, end: int | None) -> TupleArrays:
-        if not path.is_file():
-            raise DatasetError(f"{path}: missing; rebuild it with timbrel convert {path.parent} --to mcap")
+        problem = files.file_problem(path)
+        if problem:
+            raise DatasetError(f"{path}: {problem}; rebuild it with timbrel convert {path.parent} --to mcap")
         try:
             with open(path, "rb") as f:
                 reader = make_reader(f)

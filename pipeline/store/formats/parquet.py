@@ -36,6 +36,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from pipeline.core import files
 from pipeline.store.formats.row_groups import RowGroupWriter
 from pipeline.store.formats.storage import FileInfo, FileMeta, register_storage
 from pipeline.store.manifest import FileEntry
@@ -213,8 +214,9 @@ class ParquetJournalWriter:
 
 
 def _open(path: Path) -> pq.ParquetFile:
-    if not path.is_file():
-        raise DatasetError(f"{path}: missing; rebuild it with timbrel convert {path.parent} --to parquet")
+    problem = files.file_problem(path)
+    if problem:
+        raise DatasetError(f"{path}: {problem}; rebuild it with timbrel convert {path.parent} --to parquet")
     try:
         return pq.ParquetFile(pa.memory_map(str(path)))
     except (pa.ArrowInvalid, OSError) as exc:
