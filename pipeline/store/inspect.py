@@ -159,7 +159,21 @@ def plot_coverage(ds: Dataset, out: Path, max_points: int = 100_000) -> Path:
         f"{task.id}, agent {m.agent}: {m.episodes} episodes\n{m.transitions:,} states by action{shown}"
     )
     fig.tight_layout()
+    out = _plot_file(out, fig.canvas.get_supported_filetypes())
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=90)
     plt.close(fig)
+    return out
+
+
+def _plot_file(out: Path, supported: dict[str, str]) -> Path:
+    """The file the plot really goes to: matplotlib adds `.png` to a name without a suffix."""
+    suffix = out.suffix.lower().removeprefix(".")
+    if not suffix:
+        return out.with_name(out.name + ".png")
+    if suffix not in supported:
+        raise DatasetError(
+            f"{out}: a plot cannot be written as .{suffix}; name it FILE.png "
+            f"(or {', '.join(sorted(supported))})"
+        )
     return out

@@ -262,8 +262,12 @@ def structure_problem(t: TupleArrays, first_episode: int = 0) -> tuple[str, Epis
     problems = (
         (lambda: _step_breaks(t.step, first, last), "step does not count 0, 1, 2, ... within its episode"),
         (
-            lambda: (t.terminated | t.truncated) != last,
+            lambda: (t.terminated | t.truncated) & ~last,
             "terminated/truncated is set on a row that is not its episode's last",
+        ),
+        (
+            lambda: ~(t.terminated | t.truncated) & last,
+            "the episode's last row is neither terminated nor truncated (a flag is missing)",
         ),
         (lambda: _chain_breaks(t, ends), "next_state differs from the state of the next step"),
     )

@@ -59,6 +59,22 @@ def dataset_files(folder: Path) -> list[Path]:
     return [folder / n for n in names if (folder / n).exists()]
 
 
+def check_out_folder(folder: Path) -> list[Path]:
+    """The dataset files in `folder`; refuses a file in the way, or a folder holding other things and no
+    dataset (`--out ~` would scatter our files among the user's, and `--overwrite` never deletes theirs)."""
+    if folder.exists() and not folder.is_dir():
+        raise DatasetError(f"{folder}: exists and is not a folder; choose another --out")
+    existing = dataset_files(folder) if folder.is_dir() else []
+    if not existing and folder.is_dir():
+        other = next(iter(sorted(folder.iterdir())), None)
+        if other is not None:
+            raise DatasetError(
+                f"{folder}: a folder that holds no dataset but other files ({other.name}, ...); "
+                "write the dataset to a new or empty folder (--out)"
+            )
+    return existing
+
+
 class DatasetWriter:
     """Streams episodes into a dataset folder; `close()` finalizes it (idempotent)."""
 
@@ -104,7 +120,7 @@ class DatasetWriter:
         self.lengths: list[int] = []
         self.goals: list[bool] = []
         self._previous: TupleArrays | None = None
-        existing = dataset_files(self.path) if self.path.is_dir() else []
+        existing = check_out_folder(self.path)
         if mode == "append" and existing:
             return self._check_append(run, formats)
         if existing and mode == "new":

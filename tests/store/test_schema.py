@@ -64,7 +64,7 @@ def _set(value: object) -> Callable[[np.ndarray], None]:
             "truncated",
             39,
             _set(False),
-            "terminated/truncated is set on a row that is not its episode's last at row 39",
+            "the episode's last row is neither terminated nor truncated (a flag is missing) at row 39",
         ),
         ("next_state", 25, _set(0.5), "next_state differs from the state of the next step at row 25 "),
         ("state", 26, _set(0.5), "next_state differs from the state of the next step at row 25 "),

@@ -66,6 +66,11 @@ class FittedRMaxConfig:
             (self.position_points >= 2, "position_points must be >= 2 (an empty or 1-point grid)"),
             (self.velocity_points >= 2, "velocity_points must be >= 2 (an empty or 1-point grid)"),
             (self.breadth > 0 and math.isfinite(self.breadth), "breadth b must be a positive number"),
+            (  # the model divides by b^2: it must be a finite, non-zero float too
+                0 < self.breadth * self.breadth < math.inf,
+                f"breadth b = {self.breadth:g}: its square b^2 is not a finite, non-zero number "
+                "(keep b between about 1e-150 and 1e150)",
+            ),
             (0 < self.min_fraction < 1, "min_fraction must lie in (0, 1)"),
             (0 <= self.min_weight < 1, "min_weight must lie in [0, 1)"),
             (self.threshold > 0, "threshold must be positive"),

@@ -18,6 +18,7 @@ variable, timbrel does not) unless a `root` folder is given.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
@@ -44,6 +45,8 @@ DATA_FORMATS = ("hdf5", "arrow")
 """Minari storage formats timbrel writes (`hdf5` is Minari's default)."""
 METADATA_KEY = "timbrel"
 """Key of the Minari dataset metadata that holds the timbrel manifest."""
+PAYLOAD_KEY = "payload_sha256"
+"""Key, inside the `timbrel` metadata, of the SHA-256 of the exported episodes (`PayloadDigest`)."""
 NAMESPACE_FILE = "namespace_metadata.json"
 """What marks a Minari namespace folder (Minari's `create_namespace` writes it)."""
 
@@ -201,7 +204,8 @@ def _write(data: Path, ds: Dataset, name: str, data_format: str, minari_version:
         env_spec=_env_spec(m.task),
         data_format=data_format,
     )
-    storage.update_episodes(_episodes(ds))
+    digest = PayloadDigest()
+    storage.update_episodes(digest.add_buffer(buffer) for buffer in _episodes(ds))
     storage.update_metadata(
         {
             "dataset_id": name,
@@ -210,9 +214,40 @@ def _write(data: Path, ds: Dataset, name: str, data_format: str, minari_version:
             "description": f"{m.episodes} episodes of timbrel task {m.task.id} ({m.task.description}) "
             f"by agent {m.agent}, exported by timbrel {pipeline.__version__}",
             "requirements": [f"timbrel>={pipeline.__version__}"],
-            METADATA_KEY: manifest_summary(m),
+            METADATA_KEY: {**manifest_summary(m), PAYLOAD_KEY: digest.hexdigest()},
         }
     )
+
+
+class PayloadDigest:
+    """SHA-256 of a Minari dataset's episodes, whatever its storage format: each episode's observations
+    (float64), actions (int64), rewards (float64), terminations and truncations (bool), with their shapes.
+
+    Minari's formats keep no checksum of their own, so `timbrel export` stores this one in its metadata
+    (`PAYLOAD_KEY`) and `timbrel import` recomputes it from what Minari reads back."""
+
+    def __init__(self) -> None:
+        self._sha = hashlib.sha256()
+
+    def add(self, obs: Any, actions: Any, rewards: Any, terminations: Any, truncations: Any) -> None:
+        for values, dtype in (
+            (obs, np.float64),
+            (actions, np.int64),
+            (rewards, np.float64),
+            (terminations, np.bool_),
+            (truncations, np.bool_),
+        ):
+            array = np.ascontiguousarray(values, dtype=dtype)
+            self._sha.update(repr(array.shape).encode())
+            self._sha.update(array.tobytes())
+
+    def add_buffer(self, buffer: Any) -> Any:
+        """`buffer` (an `EpisodeBuffer`), after adding it."""
+        self.add(buffer.observations, buffer.actions, buffer.rewards, buffer.terminations, buffer.truncations)
+        return buffer
+
+    def hexdigest(self) -> str:
+        return self._sha.hexdigest()
 
 
 def _episodes(ds: Dataset) -> Iterator[Any]:

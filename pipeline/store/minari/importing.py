@@ -18,6 +18,7 @@ collection stopped mid-episode) is marked truncated, and the manifest says so.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,11 +27,12 @@ import numpy as np
 
 import pipeline
 from pipeline import tasks
+from pipeline.store import checks, strict
 from pipeline.store.manifest import Manifest, Session, now
 from pipeline.store.minari import exporting as minari_io
 from pipeline.store.schema import DatasetError, TupleArrays
 from pipeline.store.unlink import unlink_later
-from pipeline.store.writer import FORMATS, dataset_files, rewrite
+from pipeline.store.writer import FORMATS, check_out_folder, rewrite
 from pipeline.tasks.spec import TaskSpec
 
 ROUNDING = 1e-6
@@ -63,9 +65,12 @@ def import_minari(cfg: ImportConfig) -> tuple[Manifest, list[str]]:
     data = _open(where, folder, cfg.root)
     spec = _task(data, cfg.task, where)
     _check_spaces(data, spec, where)
-    tuples, cut = _tuples(data, spec, where)
+    tuples, cut = _tuples(data, spec, where, folder / "data")
+    _check_content(data, tuples, spec, where)
     changes = [f"episode {e} ended neither terminated nor truncated: marked truncated" for e in cut]
     manifest = _manifest(cfg, data, spec, folder, changes)
+    # What a read of the result will check of the manifest (exact JSON types), checked before it exists:
+    Manifest.from_dict(json.loads(json.dumps(manifest.to_dict())), Path(f"{where} timbrel metadata"))
     _make_room(cfg.out, cfg.overwrite)
     try:
         return rewrite(cfg.out, manifest, tuples, cfg.formats), changes
@@ -106,10 +111,12 @@ def _task(data: Any, task: str | None, where: str) -> TaskSpec:
     embedded = data.storage.metadata.get(minari_io.METADATA_KEY)
     env_id = data.env_spec.id if data.env_spec is not None else None
     if isinstance(embedded, dict) and "task" in embedded:
-        try:
-            known, how = TaskSpec.from_dict(embedded["task"]), "its timbrel metadata"
-        except ValueError as exc:
-            raise DatasetError(f"{where}: bad timbrel metadata ({exc})") from None
+        known, how = strict.read_task(embedded["task"], f"{where} timbrel metadata"), "its timbrel metadata"
+        if env_id is not None and env_id != known.gym_id:
+            raise DatasetError(
+                f"{where}: its timbrel metadata says task {known.id} (Gymnasium id {known.gym_id}) but its "
+                f"env spec is {env_id}: the metadata contradicts itself; export the dataset again"
+            )
     else:
         by_gym_id = {s.gym_id: s for s in tasks.SPECS.values()}
         if env_id in by_gym_id:
@@ -152,17 +159,61 @@ def _check_spaces(data: Any, spec: TaskSpec, where: str) -> None:
         )
 
 
-def _tuples(data: Any, spec: TaskSpec, where: str) -> tuple[TupleArrays, list[int]]:
-    """Every episode as tuples (checked), and the episodes that were marked truncated."""
-    parts, cut = [], []
-    for e, episode in enumerate(data.iterate_episodes()):
+def _tuples(data: Any, spec: TaskSpec, where: str, files: Path) -> tuple[TupleArrays, list[int]]:
+    """Every episode as tuples (checked), and the episodes that were marked truncated; the episodes'
+    `PayloadDigest` is checked against the one a timbrel export stored."""
+    parts, cut, digest = [], [], minari_io.PayloadDigest()
+    episodes = iter(data.iterate_episodes())
+    e = 0
+    while True:
+        try:
+            episode = next(episodes, None)
+        except Exception as exc:  # h5py and pyarrow fail in their own ways on a damaged file
+            raise DatasetError(
+                f"{where}: cannot read episode {e} from {files} ({type(exc).__name__}: {exc}); "
+                "the Minari files are damaged: export or download the dataset again"
+            ) from None
+        if episode is None:
+            break
+        digest.add(episode.observations, episode.actions, episode.rewards, episode.terminations,
+                   episode.truncations)  # fmt: skip
         t, open_end = _episode(e, episode, spec, f"{where} episode {e}")
         parts.append(t)
         if open_end:
             cut.append(e)
+        e += 1
     if not parts:
         raise DatasetError(f"{where}: holds no episode; nothing to import")
+    _check_payload(data, digest.hexdigest(), where, files)
     return TupleArrays.concat(parts, spec.n_dims), cut
+
+
+def _check_payload(data: Any, digest: str, where: str, files: Path) -> None:
+    """Refuse episodes that no longer hash to the `PayloadDigest` their timbrel export stored."""
+    embedded = data.storage.metadata.get(minari_io.METADATA_KEY)
+    expected = embedded.get(minari_io.PAYLOAD_KEY) if isinstance(embedded, dict) else None
+    if expected is not None and expected != digest:
+        raise DatasetError(
+            f"{where}: the episodes in {files} do not match the checksum timbrel export stored with them "
+            "(an observation, action, reward or flag changed since); export the dataset again"
+        )
+
+
+def _check_content(data: Any, tuples: TupleArrays, spec: TaskSpec, where: str) -> None:
+    """What `timbrel verify` checks of the tuples and of the counts the export stored, before any write:
+    an import never writes a dataset that `verify` and `inspect` refuse."""
+    problem, index = checks.tuples_problem(tuples, spec)
+    if not problem and index is not None:
+        embedded = data.storage.metadata.get(minari_io.METADATA_KEY)
+        stored = embedded.get("counts") if isinstance(embedded, dict) else None
+        own = checks.own_counts(index)
+        if isinstance(stored, dict) and {k: stored.get(k) for k in own} != own:
+            problem = f"its timbrel metadata counts {stored}, its episodes hold {own}"
+    if problem:
+        raise DatasetError(
+            f"{where}: not imported, {problem}; the Minari dataset does not hold what task {spec.id} "
+            "gives (pass the right --task, or export the dataset again)"
+        )
 
 
 def _episode(e: int, episode: Any, spec: TaskSpec, where: str) -> tuple[TupleArrays, bool]:
@@ -254,10 +305,7 @@ def _manifest(cfg: ImportConfig, data: Any, spec: TaskSpec, folder: Path, change
 
 def _make_room(out: Path, overwrite: bool) -> None:
     """Refuse an `out` that holds a dataset, unless `overwrite` (then remove its files)."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise DatasetError(f"{out}: exists and is not a folder; choose another --out")
-    existing = dataset_files(out) if out.is_dir() else []
+    existing = check_out_folder(Path(out))
     if existing and not overwrite:
         raise DatasetError(
             f"{out} already holds a dataset; pass --overwrite to replace it or choose another --out"
