@@ -29,6 +29,7 @@ from pipeline.core.loop import EpisodeResult
 from pipeline.tasks.spec import TaskSpec
 from replay import scene
 from replay.blueprint import default_blueprint
+from replay.checksum import forget_checksum, write_checksum
 from replay.episode import EpisodeLog, Episodes, log_episodes
 from replay.snapshot import ValueSnapshot, check_snapshot
 from replay.value import PlaneImages, log_plane_images, log_snapshot
@@ -86,6 +87,7 @@ class RerunLogger:
             raise ValueError(f"rerun recording {self.path}: the file name must end in .rrd")
         if not self.path.parent.is_dir():
             raise FileNotFoundError(f"rerun recording {self.path}: folder {self.path.parent} does not exist")
+        forget_checksum(self.path)
         self.path.open("wb").close()  # an OSError naming the path (rerun's own is a bare RuntimeError)
         self.task = task
         self.config = config or LoggerConfig()
@@ -177,6 +179,7 @@ class RerunLogger:
                 f"rerun recording {self.path} was not written: "
                 "is rerun disabled (environment variable RERUN=off)?"
             )
+        write_checksum(self.path)
 
     def __enter__(self) -> RerunLogger:
         return self

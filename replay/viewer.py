@@ -19,6 +19,9 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.core import files
+from replay.checksum import check_checksum
+
 
 def rerun_binary() -> Path:
     """The `rerun` executable installed with rerun-sdk (the `rerun_cli` package)."""
@@ -34,10 +37,14 @@ def check_recording(path: str | Path) -> Path:
         raise ValueError(
             f"{path}: not a rerun recording (expected a .rrd file, or a dataset folder with --out)"
         )
-    if not path.is_file():
+    found = files.kind(path)
+    if found == "missing":
         raise FileNotFoundError(
             f"{path}: no such recording; write one with `timbrel replay DATASET --out {path}`"
         )
+    if found != "a file":
+        raise ValueError(f"{path}: {found}, not a rerun recording file; pass a .rrd file")
+    check_checksum(path)
     return path
 
 

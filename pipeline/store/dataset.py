@@ -121,6 +121,11 @@ class Dataset:
             )
         if check:
             self._refuse(path, self._content_problem(t, episodes is None))
+            declared = checks.declared_counts_problem(self.manifest) if episodes is None else ""
+            if declared:  # the files agree with the lists: it is the manifest's counts that are wrong
+                raise DatasetError(
+                    f"{self.path / MANIFEST}: {declared}; run timbrel verify --repair {self.path}"
+                )
             if episodes is None:
                 checksums.remember_checked(path, sha, facts)
         if action is not None:
@@ -158,7 +163,7 @@ class Dataset:
         problem, index = checks.tuples_problem(t, task)
         if problem or index is None:
             return problem
-        return checks.counts_problem(index, self.manifest) or checks.declared_counts_problem(self.manifest)
+        return checks.counts_problem(index, self.manifest)
 
     def _refuse(self, path: Path, problem: str) -> None:
         if problem:
