@@ -16,11 +16,9 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 
 from pipeline import cli
-from pipeline.store import open_dataset
 from pipeline.tasks import get_spec
 from pipeline.transfer.mapping import load_mapping
 
