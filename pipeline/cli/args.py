@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import NoReturn
 
 import pipeline
-from pipeline.core import files
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -60,6 +59,8 @@ def path(text: str, expect: str = "file or folder") -> Path:
         raise argparse.ArgumentTypeError("expected a path, got an empty string")
     if "\0" in text:
         raise argparse.ArgumentTypeError(f"a path cannot hold a NUL character: {text!r}")
+    from pipeline.core import files  # here, not at the top: `--help` imports no NumPy (pipeline.core's)
+
     found = files.special_kind(Path(text))
     if found:
         raise argparse.ArgumentTypeError(f"{text}: {found}, not a regular {expect}; pass a {expect} path")

@@ -21,6 +21,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from pipeline.core import files
 from pipeline.core.agent import Agent
 from pipeline.core.loop import EpisodeResult
 from pipeline.experiments.trials import write_parquet
@@ -29,6 +30,9 @@ TABLE = "episodes.parquet"
 CHECKPOINT = "checkpoint.pkl"
 RUN_FILES = (TABLE, CHECKPOINT)
 """Files whose presence means the folder holds a run (one that never finished an episode loses nothing)."""
+OURS = (*RUN_FILES, "config.json", "task.json", "curve.png", "minari-source")
+"""What a run folder may hold before its first episode (`--source minari:NAME` imports into minari-source
+first; a run killed before its first episode leaves config.json): a folder of other files holds no run."""
 NOT_THE_RUN = ("out", "progress", "overwrite", "resume", "checkpoint_seconds", "episodes", "rerun", "record")
 """`LearnConfig` fields that do not change what the run computes (episodes: a run can be extended)."""
 STATS = ("known_fraction", "backups", "planning_calls", "jumps", "source_rows", "source_instances")
@@ -45,6 +49,12 @@ def check_out(out: Path, overwrite: bool, resume: bool) -> None:
     if (out / "manifest.json").exists():
         raise ValueError(f"{out} holds a dataset (manifest.json): write the run to another --out")
     held = [name for name in RUN_FILES if (out / name).exists()]
+    others = sorted(p.name for p in out.iterdir() if p.name not in OURS) if out.is_dir() else []
+    if others and not any((out / name).exists() for name in OURS):
+        raise ValueError(
+            f"{out}: a folder that holds no run but other files ({others[0]}, ...); write the run to a new "
+            "or empty folder (--out)"
+        )
     if held and not (overwrite or resume):
         raise ValueError(
             f"{out} already holds a run ({held[0]}): continue it with --resume, replace it with "
@@ -67,8 +77,8 @@ def check_same_run(out: Path, learn: Mapping[str, Any]) -> None:
     if not path.exists():
         return
     try:
-        theirs = fingerprint(json.loads(path.read_text())["learn"])
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        theirs = fingerprint(files.loads_json(path.read_text(), "JSON")["learn"])
+    except (ValueError, KeyError, TypeError) as exc:
         raise ValueError(
             f"{path}: not a timbrel learn config ({exc}); use --overwrite to replace it"
         ) from None

@@ -7,10 +7,12 @@ refused here, up front, with a line that names the path and says what it is.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import stat
 from pathlib import Path
+from typing import Any
 
 MAX_NESTING = 64
 """Deepest bracket nesting a manifest, task or mapping file may have (ours nest 4 deep)."""
@@ -78,3 +80,12 @@ def nesting_problem(text: str, limit: int = MAX_NESTING) -> str:
         elif char in "]}":
             depth = max(depth - 1, 0)
     return ""
+
+
+def loads_json(text: str, where: object) -> Any:
+    """`json.loads(text)`, refusing nesting deeper than `MAX_NESTING` first (a `ValueError` naming `where`,
+    as `json.JSONDecodeError` is one), where the parser would raise `RecursionError`."""
+    deep = nesting_problem(text)
+    if deep:
+        raise ValueError(f"{where}: {deep}, deeper than any timbrel file")
+    return json.loads(text)

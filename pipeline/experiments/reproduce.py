@@ -17,6 +17,7 @@ from typing import Any
 
 import pyarrow.parquet as pq
 
+from pipeline.core import files
 from pipeline.experiments.trials import Condition, SourceRecipe, TrialJob, run_trial_job
 
 TIMING_COLUMNS = frozenset({"seconds"})
@@ -78,7 +79,7 @@ def _is_nan(x: object) -> bool:
 def reproduce(marker_path: Path, episodes: int | None = None) -> Comparison:
     """Run the trial of a done marker again (its first `episodes` episodes; None: all) and compare."""
     try:
-        marker = json.loads(marker_path.read_text())
+        marker = files.loads_json(marker_path.read_text(), "JSON")
         fingerprint, seed, trial = marker["condition"], int(marker["seed"]), int(marker["trial"])
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"{marker_path}: not a trial done marker ({exc})") from None

@@ -162,6 +162,16 @@ def test_record_refuses_a_folder_of_other_files(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
 
 
+@pytest.mark.parametrize("extra", [(), ("--overwrite",), ("--resume",)], ids=["new", "overwrite", "resume"])
+def test_learn_refuses_a_folder_of_other_files(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, extra: tuple[str, ...]
+) -> None:
+    (tmp_path / "thesis.tex").write_text("mine")
+    err = refused(capsys, "learn", "--episodes", "1", "--out", tmp_path, *extra, names=tmp_path)
+    assert "holds no run but other files (thesis.tex" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["thesis.tex"]
+
+
 @pytest.mark.parametrize("name", ["manifest.json", "tuples.parquet"])
 @pytest.mark.parametrize("what", ["folder", "fifo", "device"])
 def test_a_file_that_is_no_regular_file_is_named_as_what_it_is(
@@ -369,3 +379,45 @@ def test_a_missing_end_flag_is_called_missing(capsys: pytest.CaptureFixture[str]
     path = rewrite_parquet(ds, unflag)
     err = refused(capsys, "inspect", ds, names=path)
     assert "last row is neither terminated nor truncated (a flag is missing) at row 499" in err
+
+
+# --- JSON a command reads besides the manifest: nested too deep ------------------------------------------
+
+DEEP = "[" * 100_000 + "]" * 100_000
+
+
+def test_a_done_marker_nested_too_deep_is_one_line(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    marker = tmp_path / "trial-00.json"
+    marker.write_text(DEEP)
+    assert "nest more than" in refused(capsys, "reproduce", marker, names=marker)
+
+
+def test_a_run_config_nested_too_deep_is_one_line(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(DEEP)
+    (run / "episodes.parquet").write_bytes(b"")
+    err = refused(capsys, "learn", "--episodes", "1", "--out", run, "--resume", names=run / "config.json")
+    assert "nest more than" in err
+
+
+def test_file_metadata_nested_too_deep_is_one_line(
+    capsys: pytest.CaptureFixture[str], copy: Callable
+) -> None:
+    """Metadata inside a data file (its checksum made to match): the file is named, no RecursionError."""
+    import pyarrow.parquet as pq
+
+    from pipeline.store.manifest import FileEntry, read_manifest, sha256, write_manifest
+
+    ds = copy("random2d")
+    path = ds / "tuples.parquet"
+    table = pq.read_table(path)
+    meta = {**(table.schema.metadata or {}), b"timbrel.manifest": DEEP.encode()}
+    pq.write_table(table.replace_schema_metadata(meta), path)
+    m = read_manifest(ds)
+    files = {**m.files, path.name: FileEntry("parquet", path.stat().st_size, sha256(path))}
+    write_manifest(ds, m.__class__(**{**m.__dict__, "files": files}))
+    for command in ("inspect", "verify"):
+        assert "nest more than" in refused(capsys, command, ds, names=path)

@@ -9,8 +9,7 @@ writes a dataset. A `.rrd` with flipped bits is refused by the checksum beside i
 from __future__ import annotations
 
 import json
-import signal
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import h5py
@@ -20,31 +19,9 @@ import pyarrow.ipc as ipc
 import pytest
 
 from pipeline import cli
+from tests.store.test_hostile import no_hang, refused
 
-HANG_SECONDS = 20
-
-
-@pytest.fixture(autouse=True)
-def no_hang() -> Iterator[None]:
-    def hung(signum: int, frame: object) -> None:
-        raise TimeoutError(f"hung for more than {HANG_SECONDS} s")
-
-    previous = signal.signal(signal.SIGALRM, hung)
-    signal.alarm(HANG_SECONDS)
-    try:
-        yield
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, previous)
-
-
-def refused(capsys: pytest.CaptureFixture[str], *args: str | Path, names: str | Path) -> str:
-    capsys.readouterr()
-    code = cli.main([str(a) for a in args])
-    err = capsys.readouterr().err.strip()
-    assert code == 2, err
-    assert err and err.count("\n") == 0 and "Traceback" not in err and str(names) in err, err
-    return err
+__all__ = ["no_hang"]  # the autouse 20 s alarm of test_hostile.py, here too
 
 
 @pytest.fixture(scope="module")

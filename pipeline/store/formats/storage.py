@@ -9,12 +9,12 @@ file.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+from pipeline.core import files
 from pipeline.store.manifest import FileEntry
 from pipeline.store.schema import DatasetError, EpisodeIndex, TupleArrays
 from pipeline.tasks.spec import TaskSpec
@@ -52,9 +52,9 @@ class FileMeta:
     def parse(task: str | None, agent: str | None, manifest: str | None, path: Path) -> FileMeta:
         """From the JSON texts a format stores (any of them may be absent)."""
         try:
-            summary = json.loads(manifest) if manifest else {}
+            summary = files.loads_json(manifest, "manifest") if manifest else {}
             return FileMeta(
-                TaskSpec.from_dict(json.loads(task)) if task else None,
+                TaskSpec.from_dict(files.loads_json(task, "task")) if task else None,
                 agent if agent is not None else summary.get("agent"),
                 {k: int(v) for k, v in summary["counts"].items()} if "counts" in summary else None,
             )
