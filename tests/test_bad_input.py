@@ -107,6 +107,15 @@ def test_a_bad_learn_option_is_one_line(
     assert not (out / "episodes.parquet").exists()
 
 
+@pytest.mark.parametrize("value", ["inf", "1e308"])
+def test_jump_sweeps_of_infinity_means_never_jump(tmp_path: Path, value: str) -> None:
+    """The documented `inf` (and a finite value whose backups overflow) made int() raise OverflowError
+    (a Numba compile on a cold cache: not under test_hostile.py's 20 s alarm)."""
+    small = ("--set", "position_points=3", "--set", "velocity_points=3")
+    args = ["learn", "--task", "mc2d-standard", "--episodes", "1", "--out", str(tmp_path), *small]
+    assert cli.main([*args, "--set", f"jump_sweeps={value}"]) == 0
+
+
 def test_a_grid_too_large_names_its_size_and_memory(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:

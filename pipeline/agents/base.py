@@ -79,8 +79,10 @@ def typed_options(defaults: Any, options: Mapping[str, Any], agent: str) -> dict
                 typed[name] = {"true": True, "1": True, "false": False, "0": False}[value.strip().lower()]
             else:
                 typed[name] = kind(value)
+            if kind is int and not -(2**63) <= typed[name] < 2**63:  # the kernels' int64
+                raise ValueError(value)
         except (KeyError, TypeError, ValueError):
-            expected = {int: "a whole number", float: "a number", bool: "true or false"}.get(
+            expected = {int: "a whole number below 2**63", float: "a number", bool: "true or false"}.get(
                 kind, kind.__name__
             )
             raise ValueError(f"bad {agent} option {name}={value!r}: expected {expected}") from None

@@ -307,15 +307,27 @@ def test_a_manifest_nested_too_deep_or_unreadable_is_one_line(
 # --- --set: derived values -------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("value", ["1e308", "1e200", "1e-200", "1e-170"])
-def test_a_breadth_whose_square_is_not_a_finite_number_is_refused(
-    capsys: pytest.CaptureFixture[str], tmp_path: Path, value: str
+DERIVED = [
+    # (--set, words): values that pass their own range check but not what the learner derives from them
+    ("breadth=1e308", "b^2"),
+    ("breadth=1e200", "b^2"),
+    ("breadth=1e-200", "b^2"),
+    ("breadth=1e-170", "b^2"),
+    ("min_weight=1e-320", "its reciprocal overflows"),
+    ("position_points=99999999999999999999", "below 2**63"),
+    ("max_source_instances=100000000000000000000", "below 2**63"),
+    ("max_backups=-99999999999999999999", "below 2**63"),
+]
+
+
+@pytest.mark.parametrize(("option", "words"), DERIVED, ids=[o for o, _ in DERIVED])
+def test_a_value_whose_derived_values_overflow_is_refused(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, option: str, words: str
 ) -> None:
     out = tmp_path / "run"
-    err = refused(
-        capsys, "learn", "--episodes", "1", "--out", out, "--set", f"breadth={value}", names="breadth"
-    )
-    assert "b^2" in err
+    name = option.split("=")[0]
+    err = refused(capsys, "learn", "--episodes", "1", "--out", out, "--set", option, names=name)
+    assert words in err
     assert not (out / "episodes.parquet").exists()
 
 
@@ -421,3 +433,36 @@ def test_file_metadata_nested_too_deep_is_one_line(
     write_manifest(ds, m.__class__(**{**m.__dict__, "files": files}))
     for command in ("inspect", "verify"):
         assert "nest more than" in refused(capsys, command, ds, names=path)
+
+
+# --- the real command line: no hang, one line -------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda fifo, d: (
+            "learn",
+            "--episodes",
+            "1",
+            "--source",
+            d,
+            "--mapping",
+            fifo,
+            "--out",
+            fifo.parent / "r",
+        ),
+        lambda fifo, d: ("record", "--episodes", "1", "--out", fifo),
+        lambda fifo, d: ("replay", fifo, "--summary"),
+    ],
+    ids=["learn --mapping FIFO", "record --out FIFO", "replay FIFO"],
+)
+def test_the_command_line_refuses_a_fifo_without_hanging(
+    tmp_path: Path, datasets: dict[str, Path], make: Callable
+) -> None:
+    from tests.conftest import timbrel
+
+    fifo = special("fifo", tmp_path)
+    done = timbrel(*make(fifo, datasets["random2d"]), timeout=HANG_SECONDS)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+    assert str(fifo) in done.stderr and "FIFO" in done.stderr

@@ -9,6 +9,7 @@ writes a dataset. A `.rrd` with flipped bits is refused by the checksum beside i
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -194,6 +195,8 @@ def test_metadata_that_contradicts_itself_is_refused(
         ("arrow", "zeros"),
         ("arrow", "truncated"),
         ("arrow", "missing"),
+        ("hdf5", "fifo"),
+        ("arrow", "fifo"),
     ],
 )
 def test_a_damaged_minari_file_is_named(
@@ -211,6 +214,9 @@ def test_a_damaged_minari_file_is_named(
         path.write_bytes(raw[:512] + bytes(len(raw) - 1024) + raw[-512:])
     elif damage == "truncated":
         path.write_bytes(raw[: len(raw) // 2])
+    elif damage == "fifo":
+        path.unlink()
+        os.mkfifo(path)
     else:
         path.unlink()
     out = tmp_path / "out"

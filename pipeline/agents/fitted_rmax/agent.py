@@ -28,6 +28,9 @@ from pipeline.core.agent import Transition
 from pipeline.core.instances import InstanceSource
 from pipeline.tasks.spec import TaskSpec
 
+NEVER = 2.0**62
+"""More backups than any planning call makes: `jump_sweeps = inf` (never jump) as a whole number."""
+
 
 class FittedRMaxAgent:
     """Model-based, optimistic, greedy: the learner on both sides of TIMBREL."""
@@ -133,7 +136,7 @@ class FittedRMaxAgent:
         m, c = self.model, self.cfg
         backups, jumps = plan_with_jumps(
             self.V, self.C, seeds, m.mdp(), c.v_max, c.value_floor,
-            c.residual, c.max_backups, int(c.jump_sweeps * m.grid.size * self.task.n_actions),
+            c.residual, c.max_backups, int(min(c.jump_sweeps * m.grid.size * self.task.n_actions, NEVER)),
             not self._converged,
         )  # fmt: skip
         self._converged = backups < c.max_backups

@@ -73,6 +73,11 @@ class FittedRMaxConfig:
             ),
             (0 < self.min_fraction < 1, "min_fraction must lie in (0, 1)"),
             (0 <= self.min_weight < 1, "min_weight must lie in [0, 1)"),
+            (  # the reach of an instance is sqrt(b^2 log(1 / min_weight)): 1 / min_weight must be finite
+                self.min_weight == 0 or 1.0 / self.min_weight < math.inf,
+                f"min_weight = {self.min_weight:g} is too small a number (its reciprocal overflows); "
+                "use 0 for no minimum weight",
+            ),
             (self.threshold > 0, "threshold must be positive"),
             (self.residual > 0, "residual must be positive"),
             (self.value_floor < self.v_max, "value_floor must be below v_max"),

@@ -58,8 +58,10 @@ class FittedModel:
         points = "x".join(map(str, cfg.points(task)))
         check_memory(
             model_bytes(task, cfg, source is not None),
-            f"a Fitted R-MAX grid of {points} points x {task.n_actions} actions",
-            "use fewer --set position_points / velocity_points",
+            f"a Fitted R-MAX grid of {points} points x {task.n_actions} actions "
+            f"(with {cfg.max_included} instances per point, {cfg.max_source_instances} from the source)",
+            "use fewer --set position_points / velocity_points, a larger min_fraction or a smaller "
+            "max_source_instances",
         )
         self.task, self.cfg, self.source = task, cfg, source
         self._low, self._span = task.low, task.high - task.low

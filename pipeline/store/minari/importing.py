@@ -27,6 +27,7 @@ import numpy as np
 
 import pipeline
 from pipeline import tasks
+from pipeline.core import files
 from pipeline.store import checks, strict
 from pipeline.store.manifest import Manifest, Session, now
 from pipeline.store.minari import exporting as minari_io
@@ -99,6 +100,12 @@ def _open(where: str, folder: Path, root: Path | None) -> Any:
             f"{where}: no Minari dataset at {folder}; export one with timbrel export DATASET --to minari "
             f"--name {where.removeprefix(minari_io.PREFIX)}, {elsewhere}"
         )
+    for path in sorted(data.rglob("*")):  # h5py and pyarrow would block on a FIFO forever
+        found = files.special_kind(path)
+        if found:
+            raise DatasetError(
+                f"{where}: {path} is {found}, not a Minari data file; export the dataset again"
+            )
     try:
         return MinariDataset(data)
     except Exception as exc:  # a foreign file can fail in any way; the user gets one line
