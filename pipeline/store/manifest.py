@@ -131,8 +131,8 @@ class Manifest:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], where: Path) -> Manifest:
-        """The manifest in `data`, every field of its exact JSON type and the counts agreeing with the
-        per-episode lists; else a `DatasetError` naming `where` and the field."""
+        """The manifest in `data`, every field of its exact JSON type (`counts` kept as `declared_counts`
+        for `checks.declared_counts_problem`); else a `DatasetError` naming `where` and the field."""
         f = strict.Fields(data, str(where))
         version = f.data.get("schema_version")
         if type(version) is not int or version != SCHEMA_VERSION:

@@ -109,7 +109,7 @@ EDITS: dict[str, tuple[str, Callable[[np.ndarray], None], str, str | None]] = {
     # import from elsewhere is not held to them (docs/datasets.md); the same for push right -> push left
     "an observation": ("observations", _nudge, CHECKSUM, None),
     "an action": ("actions", _at(2, 0), CHECKSUM, None),
-    "a flag": ("terminations", _at(10, True), "the episode ends before its last step", "ends before"),
+    "a flag": ("terminations", _at(10, True), CHECKSUM, "the episode ends before its last step"),
 }
 
 

@@ -167,32 +167,33 @@ def _check_spaces(data: Any, spec: TaskSpec, where: str) -> None:
 
 
 def _tuples(data: Any, spec: TaskSpec, where: str, files: Path) -> tuple[TupleArrays, list[int]]:
-    """Every episode as tuples (checked), and the episodes that were marked truncated; the episodes'
-    `PayloadDigest` is checked against the one a timbrel export stored."""
-    parts, cut, digest = [], [], minari_io.PayloadDigest()
-    episodes = iter(data.iterate_episodes())
-    e = 0
-    while True:
-        try:
-            episode = next(episodes, None)
-        except Exception as exc:  # h5py and pyarrow fail in their own ways on a damaged file
-            raise DatasetError(
-                f"{where}: cannot read episode {e} from {files} ({type(exc).__name__}: {exc}); "
-                "the Minari files are damaged: export or download the dataset again"
-            ) from None
-        if episode is None:
-            break
-        digest.add(episode.observations, episode.actions, episode.rewards, episode.terminations,
-                   episode.truncations)  # fmt: skip
+    """Every episode as tuples (checked), and the episodes that were marked truncated; first, the
+    episodes' `PayloadDigest` against the one a timbrel export stored."""
+    episodes = _read_episodes(data, where, files)
+    digest = minari_io.PayloadDigest()
+    for ep in episodes:
+        digest.add(ep.observations, ep.actions, ep.rewards, ep.terminations, ep.truncations)
+    _check_payload(data, digest.hexdigest(), where, files)
+    parts, cut = [], []
+    for e, episode in enumerate(episodes):
         t, open_end = _episode(e, episode, spec, f"{where} episode {e}")
         parts.append(t)
         if open_end:
             cut.append(e)
-        e += 1
     if not parts:
         raise DatasetError(f"{where}: holds no episode; nothing to import")
-    _check_payload(data, digest.hexdigest(), where, files)
     return TupleArrays.concat(parts, spec.n_dims), cut
+
+
+def _read_episodes(data: Any, where: str, files: Path) -> list[Any]:
+    """Minari's episodes, read; a damaged file is a `DatasetError` naming the files."""
+    try:
+        return list(data.iterate_episodes())
+    except Exception as exc:  # h5py and pyarrow fail in their own ways on a damaged file
+        raise DatasetError(
+            f"{where}: cannot read its episodes from {files} ({type(exc).__name__}: {exc!s:.200}); "
+            "the Minari files are damaged: export or download the dataset again"
+        ) from None
 
 
 def _check_payload(data: Any, digest: str, where: str, files: Path) -> None:
