@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
+from pipeline.core import files
 from pipeline.core.agent import Transition
 from pipeline.core.loop import EpisodeResult
 from pipeline.tasks.spec import TaskSpec
@@ -87,6 +88,11 @@ class RerunLogger:
             raise ValueError(f"rerun recording {self.path}: the file name must end in .rrd")
         if not self.path.parent.is_dir():
             raise FileNotFoundError(f"rerun recording {self.path}: folder {self.path.parent} does not exist")
+        found = files.special_kind(self.path)
+        if found:  # opening a FIFO for writing blocks until a reader comes
+            raise ValueError(
+                f"rerun recording {self.path}: {found}, not a file; write the recording elsewhere"
+            )
         forget_checksum(self.path)
         self.path.open("wb").close()  # an OSError naming the path (rerun's own is a bare RuntimeError)
         self.task = task

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.core import files
 from pipeline.store import checks
 from pipeline.store.dataset import Dataset
 from pipeline.store.formats.storage import get_storage
@@ -129,7 +130,9 @@ def plot_coverage(ds: Dataset, out: Path, max_points: int = 100_000) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.backend_bases import FigureCanvasBase
 
+    out = _plot_file(out, FigureCanvasBase.get_supported_filetypes())  # before the work, not after
     t: TupleArrays = ds.arrays()
     task = ds.manifest.task
     if len(t) > max_points:
@@ -159,7 +162,6 @@ def plot_coverage(ds: Dataset, out: Path, max_points: int = 100_000) -> Path:
         f"{task.id}, agent {m.agent}: {m.episodes} episodes\n{m.transitions:,} states by action{shown}"
     )
     fig.tight_layout()
-    out = _plot_file(out, fig.canvas.get_supported_filetypes())
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=90)
     plt.close(fig)
@@ -170,7 +172,11 @@ def _plot_file(out: Path, supported: dict[str, str]) -> Path:
     """The file the plot really goes to: matplotlib adds `.png` to a name without a suffix."""
     suffix = out.suffix.lower().removeprefix(".")
     if not suffix:
-        return out.with_name(out.name + ".png")
+        out = out.with_name(out.name + ".png")
+        suffix = "png"
+    found = files.kind(out)
+    if found != "a file" and not found.startswith("missing"):  # a FIFO would block the write
+        raise DatasetError(f"{out}: {found}, not a file; write the plot elsewhere")
     if suffix not in supported:
         raise DatasetError(
             f"{out}: a plot cannot be written as .{suffix}; name it FILE.png "

@@ -466,3 +466,19 @@ def test_the_command_line_refuses_a_fifo_without_hanging(
     done = timbrel(*make(fifo, datasets["random2d"]), timeout=HANG_SECONDS)
     assert done.returncode == 2 and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
     assert str(fifo) in done.stderr and "FIFO" in done.stderr
+
+
+def test_the_python_api_refuses_a_fifo_where_it_would_write(
+    tmp_path: Path, datasets: dict[str, Path]
+) -> None:
+    """Not only the command line: the writers a library user calls check the path too."""
+    from pipeline.store import DatasetError, open_dataset
+    from pipeline.store.inspect import plot_coverage
+    from replay import open_logger
+
+    plot = tmp_path / "plot.png"
+    os.mkfifo(plot)
+    with pytest.raises(DatasetError, match="a FIFO"):
+        plot_coverage(open_dataset(datasets["random2d"]), plot)
+    with pytest.raises(ValueError, match="a FIFO"):
+        open_logger(special("fifo", tmp_path), get_spec("mc2d-standard"))
