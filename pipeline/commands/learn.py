@@ -40,6 +40,7 @@ from pipeline import tasks
 from pipeline.agents import make_agent
 from pipeline.commands.checks import check_count, check_seconds
 from pipeline.commands.rerun_hook import check_rerun_path, rerun_hooks
+from pipeline.core import files
 from pipeline.core.agent import Agent
 from pipeline.core.instances import InstanceSource
 from pipeline.core.loop import EpisodeResult, RunHook
@@ -51,6 +52,9 @@ TABLE = "episodes.parquet"
 CHECKPOINT = "episodes.ckpt.pkl"
 RUN_FILES = (TABLE, CHECKPOINT)
 """Files whose presence means the folder holds a run (one that never finished an episode loses nothing)."""
+OURS = (*RUN_FILES, "config.json", "task.json", "curve.png", "minari-source")
+"""What a run folder may hold before its first episode (a run killed before its first episode leaves
+config.json): a folder of other files holds no run."""
 MINARI = "minari:"
 """`--source minari:NAME`: a Minari dataset, imported into `OUT/minari-source` when the run starts."""
 FORMAT_1_CHECKPOINT = "checkpoint.pkl"
@@ -158,6 +162,12 @@ def check_out(out: Path, overwrite: bool, resume: bool) -> None:
     if (out / "manifest.json").exists():
         raise ValueError(f"{out} holds a dataset (manifest.json): write the run to another --out")
     held = [name for name in RUN_FILES if (out / name).exists()]
+    others = sorted(p.name for p in out.iterdir() if p.name not in OURS) if out.is_dir() else []
+    if others and not any((out / name).exists() for name in OURS):
+        raise ValueError(
+            f"{out}: a folder that holds no run but other files ({others[0]}, ...); write the run to a new "
+            "or empty folder (--out)"
+        )
     if held and not (overwrite or resume):
         raise ValueError(
             f"{out} already holds a run ({held[0]}): continue it with --resume, replace it with "
@@ -171,8 +181,8 @@ def check_same_run(cfg: LearnConfig) -> None:
     if not path.exists():
         return
     try:
-        theirs = runner.fingerprint(json.loads(path.read_text())["learn"], NOT_THE_RUN)
-    except (json.JSONDecodeError, KeyError, TypeError, AttributeError) as exc:
+        theirs = runner.fingerprint(files.loads_json(path.read_text(), "JSON")["learn"], NOT_THE_RUN)
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
         raise ValueError(
             f"{path}: not a timbrel learn config ({exc}); use --overwrite to replace it"
         ) from None

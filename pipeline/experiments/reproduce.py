@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from pipeline.core import files
 from pipeline.experiments.table import read_table
 from pipeline.experiments.trials import Condition, SourceRecipe, TrialJob, run_trial_job
 
@@ -77,7 +78,7 @@ def _is_nan(x: object) -> bool:
 def reproduce(marker_path: Path, episodes: int | None = None) -> Comparison:
     """Run the trial of a done marker again (its first `episodes` episodes; None: all) and compare."""
     try:
-        marker = json.loads(marker_path.read_text())
+        marker = files.loads_json(marker_path.read_text(), "JSON")
         fingerprint, seed, trial = marker["condition"], int(marker["seed"]), int(marker["trial"])
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"{marker_path}: not a trial done marker ({exc})") from None

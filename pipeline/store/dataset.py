@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.core import files
 from pipeline.store import checks, checksums
 from pipeline.store.formats.storage import get_storage
 from pipeline.store.manifest import Manifest, read_manifest
@@ -66,8 +67,9 @@ class Dataset:
                 f"make one with timbrel convert {self.path} --to {fmt}"
             )
         path = self.file(fmt)
-        if not path.is_file():
-            raise DatasetError(f"{path}: missing; rebuild it with timbrel convert {self.path} --to {fmt}")
+        problem = files.file_problem(path)
+        if problem:
+            raise DatasetError(f"{path}: {problem}; rebuild it with timbrel convert {self.path} --to {fmt}")
         entry = self.manifest.files.get(path.name)
         if entry is None or path.stat().st_size != entry.bytes:
             raise DatasetError(
@@ -119,6 +121,11 @@ class Dataset:
             )
         if check:
             self._refuse(path, self._content_problem(t, episodes is None))
+            declared = checks.declared_counts_problem(self.manifest) if episodes is None else ""
+            if declared:  # the files agree with the lists: it is the manifest's counts that are wrong
+                raise DatasetError(
+                    f"{self.path / MANIFEST}: {declared}; run timbrel verify --repair {self.path}"
+                )
             if episodes is None:
                 checksums.remember_checked(path, sha, facts)
         if action is not None:
@@ -154,7 +161,9 @@ class Dataset:
         if not whole:
             return checks.values_problem(t, task)  # some episodes: their rows only
         problem, index = checks.tuples_problem(t, task)
-        return problem or ("" if index is None else checks.counts_problem(index, self.manifest))
+        if problem or index is None:
+            return problem
+        return checks.counts_problem(index, self.manifest)
 
     def _refuse(self, path: Path, problem: str) -> None:
         if problem:

@@ -66,8 +66,18 @@ class FittedRMaxConfig:
             (self.position_points >= 2, "position_points must be >= 2 (an empty or 1-point grid)"),
             (self.velocity_points >= 2, "velocity_points must be >= 2 (an empty or 1-point grid)"),
             (self.breadth > 0 and math.isfinite(self.breadth), "breadth b must be a positive number"),
+            (  # the model divides by b^2: it must be a finite, non-zero float too
+                0 < self.breadth * self.breadth < math.inf,
+                f"breadth b = {self.breadth:g}: its square b^2 is not a finite, non-zero number "
+                "(keep b between about 1e-150 and 1e150)",
+            ),
             (0 < self.min_fraction < 1, "min_fraction must lie in (0, 1)"),
             (0 <= self.min_weight < 1, "min_weight must lie in [0, 1)"),
+            (  # the reach of an instance is sqrt(b^2 log(1 / min_weight)): 1 / min_weight must be finite
+                self.min_weight == 0 or 1.0 / self.min_weight < math.inf,
+                f"min_weight = {self.min_weight:g} is too small a number (its reciprocal overflows); "
+                "use 0 for no minimum weight",
+            ),
             (self.threshold > 0, "threshold must be positive"),
             (self.residual > 0, "residual must be positive"),
             (self.value_floor < self.v_max, "value_floor must be below v_max"),
