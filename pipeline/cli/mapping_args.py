@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pipeline.cli.args import count, path
+from pipeline.cli.args import count, file_path, folder_path
 
 
 def add_mapping(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -26,11 +26,13 @@ def add_mapping(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "termination, in units of the target's own changes). Prints the ranked table and writes the best "
         "as a mapping file for `timbrel learn --mapping`. See docs/mappings.md.",
     )
-    s.add_argument("source", type=path, metavar="SOURCE", help="source dataset folder (timbrel record)")
+    s.add_argument(
+        "source", type=folder_path, metavar="SOURCE", help="source dataset folder (timbrel record)"
+    )
     s.add_argument("--target", required=True, help="target task id (see `timbrel tasks`)")
     data = s.add_mutually_exclusive_group()
     data.add_argument(
-        "--target-data", type=path, metavar="DIR",
+        "--target-data", type=folder_path, metavar="DIR",
         help="a dataset of the target's own instances (default: run Fitted R-MAX alone on the target)",
     )  # fmt: skip
     data.add_argument(
@@ -50,7 +52,7 @@ def add_mapping(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="also keep alternatives explaining at least 1 - SHARE of what the best explains (default: 0.25)",
     )  # fmt: skip
     s.add_argument("--top", type=count(1), default=10, help="rows of the table (default: 10)")
-    s.add_argument("--out", type=path, metavar="FILE.toml", help="write the best mapping here")
+    s.add_argument("--out", type=file_path, metavar="FILE.toml", help="write the best mapping here")
     s.add_argument("--json", action="store_true", help="print the whole ranking as JSON")
     st = verbs.add_parser(
         "study",
@@ -60,7 +62,7 @@ def add_mapping(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "Resumable: each pair and seed is one JSON file in --out, skipped once written. Then writes "
         "--out/report.md.",
     )
-    st.add_argument("--out", type=path, default=Path("datasets/results/mappings"),
+    st.add_argument("--out", type=folder_path, default=Path("datasets/results/mappings"),
                     help="results folder (default: datasets/results/mappings)")  # fmt: skip
     st.add_argument("--seeds", type=count(1), default=12, help="seeds per pair (default: 12)")
     st.add_argument("--workers", type=count(1), default=1, help="processes, at most 2 (default: 1)")

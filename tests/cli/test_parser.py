@@ -23,20 +23,38 @@ PATHS = {
     "reproduce": {"markers"},
     "export": {"dir", "root"},
     "import": {"out", "root"},
+    "mapping search": {"source", "target_data", "out"},
+    "mapping study": {"out"},
 }
 """Every command's path arguments (`import`'s SOURCE is a Minari name, `minari:NAME`, not a path)."""
 
 
+CHECKED = (cli_args.path, cli_args.file_path, cli_args.folder_path)
+"""The checked path type and its two narrower forms (a file; a folder other than the root)."""
+
+
+def _sub(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    found = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return dict(found[0].choices) if found else {}
+
+
 def commands() -> dict[str, argparse.ArgumentParser]:
-    parser = cli.build_parser()
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    return dict(sub.choices)
+    return _sub(cli.build_parser())
+
+
+def leaves() -> dict[str, argparse.ArgumentParser]:
+    """Every command, and every verb of a command that has verbs (`mapping search`)."""
+    out = {}
+    for name, p in commands().items():
+        verbs = _sub(p)
+        out.update({f"{name} {v}": q for v, q in verbs.items()} if verbs else {name: p})
+    return out
 
 
 def test_every_path_argument_is_the_checked_path_type() -> None:
-    found = {name: {a.dest for a in p._actions if a.type is cli_args.path} for name, p in commands().items()}
+    found = {name: {a.dest for a in p._actions if a.type in CHECKED} for name, p in leaves().items()}
     assert {name: dests for name, dests in found.items() if dests} == PATHS
-    bare = [(name, a.dest) for name, p in commands().items() for a in p._actions if a.type in (Path, str)]
+    bare = [(name, a.dest) for name, p in leaves().items() for a in p._actions if a.type in (Path, str)]
     assert not bare
 
 
