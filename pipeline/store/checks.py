@@ -29,6 +29,7 @@ import numpy as np
 from pipeline.store.formats.storage import FileMeta
 from pipeline.store.manifest import Manifest
 from pipeline.store.schema import EpisodeIndex, TupleArrays, at_row, finite_problem, structure_problem
+from pipeline.tasks.mountain_car import SPECS
 from pipeline.tasks.physics import step_dynamics
 from pipeline.tasks.spec import TaskSpec
 
@@ -168,6 +169,12 @@ def dynamics_problem(t: TupleArrays, task: TaskSpec, rows: np.ndarray) -> str:
     if bad is None:
         return ""
     return f"next_state does not follow task {task.id}'s dynamics at {at_row(t, int(rows[bad]))}"
+
+
+def knows_dynamics(task: TaskSpec) -> bool:
+    """Whether `dynamics_problem` can prove tuples belong to `task`: one of the Mountain Car tasks of
+    `pipeline.tasks`, exactly as registered (a task from elsewhere may follow physics that are not ours)."""
+    return task in SPECS.values()
 
 
 def counts_problem(index: EpisodeIndex, m: Manifest) -> str:

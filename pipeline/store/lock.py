@@ -32,14 +32,18 @@ class FolderLock:
         self.folder = Path(folder)
         self.doing = doing
         self._fd: int | None = None
+        self.created: Path | None = None
+        """The outermost folder `acquire` made (the folder itself or an ancestor); None if it existed."""
 
     def acquire(self) -> FolderLock:
         if self._fd is not None:
             return self
         if self.folder.exists() and not self.folder.is_dir():
             raise DatasetError(f"{self.folder}: exists and is not a folder; choose another folder")
+        missing = [p for p in (self.folder, *self.folder.parents) if not p.exists()]
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
+            self.created = missing[-1] if missing else None
             fd = os.open(self.folder, os.O_RDONLY)
         except OSError as exc:
             raise DatasetError(
@@ -56,6 +60,20 @@ class FolderLock:
                 ) from None
         self._fd = fd
         return self
+
+    def remove_created(self) -> None:
+        """Remove the folders `acquire` made, innermost first, as far as they are empty (after a command
+        that failed before it wrote anything that must stay)."""
+        if self.created is None:
+            return
+        for folder in (self.folder, *self.folder.parents):
+            try:
+                folder.rmdir()
+            except OSError:
+                return  # not empty: something else lives here now
+            if folder == self.created:
+                self.created = None
+                return
 
     def release(self) -> None:
         if self._fd is not None:

@@ -55,7 +55,8 @@ def replace_file(src: Path, dst: Path) -> None:
     `dst`, which the store allows because it only finalizes data files while
     the manifest says `complete: false`, and a crash in that moment leaves
     `src` whole: `timbrel verify --repair` reads the journals and the `.tmp`
-    files too (`verify._candidates`).
+    files too (`repair._candidates`). A rewrite of a whole dataset renames the
+    old file aside instead, so that it can put it back (`commit.swap_in`).
     """
     unlink_later(dst)
     os.replace(src, dst)

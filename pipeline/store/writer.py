@@ -7,7 +7,10 @@
 Each finished episode is checked (its structure, and its content against the
 task: `checks.py`) and flushed to every format's journal; the
 manifest says `complete: false` until `close()` has written the final files,
-their checksums and the counts.
+their checksums and the counts. When appending, the old manifest stays until
+every old episode is in the journals; a writer that cannot open removes what
+it made (files, the folders it created) and leaves an old dataset as it was.
+`rewrite` replaces a whole dataset's files from tuples in memory (`commit.py`).
 """
 
 from __future__ import annotations
@@ -21,11 +24,19 @@ import numpy as np
 
 import pipeline
 from pipeline.store import checks
+from pipeline.store.commit import LEFTOVER_SUFFIXES, put_back, read_previous, remove_files, swap_in, unchanged
 from pipeline.store.dataset import open_dataset
-from pipeline.store.formats.storage import STORAGES, FileInfo, FormatWriter, get_storage
+from pipeline.store.formats.storage import STORAGES, FileInfo, FormatWriter, Storage, get_storage
 from pipeline.store.lock import FolderLock
-from pipeline.store.manifest import Manifest, Session, now, write_manifest
-from pipeline.store.schema import MANIFEST, DatasetError, TupleArrays, as_episodes, check_structure
+from pipeline.store.manifest import FileEntry, Manifest, Session, now, write_manifest
+from pipeline.store.schema import (
+    MANIFEST,
+    DatasetError,
+    EpisodeIndex,
+    TupleArrays,
+    as_episodes,
+    check_structure,
+)
 from pipeline.store.unlink import unlink_later
 from pipeline.tasks.spec import TaskSpec
 
@@ -52,10 +63,10 @@ class RunInfo:
 
 
 def dataset_files(folder: Path) -> list[Path]:
-    """The files of ours present in `folder` (manifest, data files, journals)."""
+    """The files of ours present in `folder` (manifest, data files, journals, `.tmp` and `.old` files)."""
     names = [MANIFEST, MANIFEST + ".tmp"]
     for s in STORAGES.values():
-        names += [s.filename, s.journal, s.filename + ".tmp"]
+        names += [s.filename, s.journal, *(s.filename + suffix for suffix in LEFTOVER_SUFFIXES)]
     return [folder / n for n in names if (folder / n).exists()]
 
 
@@ -67,10 +78,18 @@ class DatasetWriter:
     ) -> None:
         self.path = Path(path)
         self.storages = [get_storage(f) for f in formats]
+        self.writers: list[FormatWriter] = []
+        self._opened: list[Storage] = []
+        """The formats whose files this writer made (or began to)."""
+        self._made_manifest = False
+        """This writer made the folder's manifest (a new dataset, or one being overwritten)."""
+        self._old_manifest: bytes | None = None
+        """The text of the manifest of the dataset appended to, to put back if the writer cannot open."""
         self._lock = FolderLock(self.path, "record into it").acquire()  # before any file is touched
         try:
             self._open(run, formats, mode)
         except BaseException:
+            self._undo_open()
             self._lock.release()
             raise
 
@@ -87,13 +106,31 @@ class DatasetWriter:
             tool_version=pipeline.__version__,
             notes=previous.notes if previous else (),
         ).with_counts(self.lengths, self.goals)
-        write_manifest(self.path, self.manifest)  # complete: false from here on
+        if previous is None:
+            self._made_manifest = True
+            write_manifest(self.path, self.manifest)  # a new dataset: complete: false from here on
         start = FileInfo(run.task, run.agent, {})
-        self.writers: list[FormatWriter] = [s.writer(self.path, start) for s in self.storages]
+        for s in self.storages:
+            self._opened.append(s)  # before: a writer that fails may have made its files
+            self.writers.append(s.writer(self.path, start))
         self._closed = False
         self._buffer: list[Transition] = []
         if previous is not None:
             self._copy_previous()
+            # The journals hold every old episode: from here on a crash is repaired from them.
+            self._old_manifest = read_previous(self.path)
+            write_manifest(self.path, self.manifest)
+
+    def _undo_open(self) -> None:
+        """After a failure to open: what this writer made goes, and an old dataset stays as it was."""
+        for w in self.writers:
+            w.abort()
+        remove_files([self.path / n for s in self._opened for n in (s.journal, s.filename + ".tmp")])
+        if self._made_manifest:
+            (self.path / MANIFEST).unlink(missing_ok=True)
+        elif self._old_manifest is not None:
+            put_back(self.path, self._old_manifest)
+        self._lock.remove_created()
 
     @property
     def first_episode(self) -> int:
@@ -250,38 +287,80 @@ class Recorder:
         self.writer.end_episode()
 
 
-def rewrite(folder: Path, manifest: Manifest, tuples: TupleArrays, formats: tuple[str, ...]) -> Manifest:
+def rewrite(
+    folder: Path, manifest: Manifest, tuples: TupleArrays, formats: tuple[str, ...], replace_all: bool = False
+) -> Manifest:
     """Write `tuples` (whole, checked episodes) as the files of `formats`; returns the complete manifest.
 
-    The manifest is marked incomplete while the files are rewritten, so a crash
-    here is caught like a crash while recording; the writers keep no journal
-    (the tuples come from a file, or a journal, that stays until its
-    replacement is whole: `unlink.replace_file` removes it just before the
-    rename), so a crash leaves the source, or its whole `.tmp` replacement,
-    for the next `verify --repair`.
+    The new files are written whole beside the old ones, then swapped in (`commit.py`): a failure leaves
+    the folder as it was, a crash leaves the old files or the new ones for `verify --repair`. With
+    `replace_all`, the dataset's other files (other formats, journals) go too. A new folder gets an
+    incomplete manifest first, so a crash leaves a folder `verify --repair` knows; a failure removes it.
     """
-    with FolderLock(folder, "rewrite its files"):
-        return _rewrite(folder, manifest, tuples, formats)
+    with FolderLock(folder, "rewrite its files") as lock:
+        try:
+            return write_files(folder, manifest, tuples, formats, replace_all)
+        except BaseException:
+            lock.remove_created()
+            raise
 
 
-def _rewrite(folder: Path, manifest: Manifest, tuples: TupleArrays, formats: tuple[str, ...]) -> Manifest:
+def write_files(
+    folder: Path, manifest: Manifest, tuples: TupleArrays, formats: tuple[str, ...], replace_all: bool = False
+) -> Manifest:
+    """`rewrite`, for a caller that holds the folder's lock."""
     index = check_structure(tuples, folder)
     manifest = manifest.with_counts([int(n) for n in index.length], [bool(g) for g in index.goal])
-    write_manifest(folder, replace(manifest, complete=False))
-    info = FileInfo(manifest.task, manifest.agent, {"manifest": manifest_summary(manifest)})
-    files = dict(manifest.files)
-    for fmt in formats:
-        storage = get_storage(fmt)
-        w = storage.writer(folder, info.start(), journal=False)  # the source stays until the rename
-        try:
-            w.write_episodes(tuples, index)
-            files[storage.filename] = w.close(info)
-        except BaseException:
-            w.abort()  # stopped now: a writer left running writes on into the next attempt's file
-            raise
-    formats_now = tuple(f for f in FORMATS if f in set(manifest.formats) | set(formats))
-    manifest = replace(
-        manifest, files=files, formats=formats_now, complete=True, tool_version=pipeline.__version__
+    previous = read_previous(folder)
+    if previous is None:
+        write_manifest(folder, replace(manifest, complete=False, files={}))
+    try:
+        files = _stage(folder, manifest, tuples, index, formats)
+    except BaseException:
+        if previous is None:
+            (folder / MANIFEST).unlink(missing_ok=True)
+        raise
+    kept = {} if replace_all else manifest.files
+    formats_now = tuple(
+        f for f in FORMATS if f in set(formats) | (set() if replace_all else set(manifest.formats))
     )
-    write_manifest(folder, manifest)
+    manifest = replace(
+        manifest,
+        files={**kept, **files},
+        formats=formats_now,
+        complete=True,
+        tool_version=pipeline.__version__,
+    )
+    others = (
+        [p for p in dataset_files(folder) if p.name != MANIFEST and p.name not in files]
+        if replace_all
+        else []
+    )
+    swap_in(folder, manifest, list(files), previous)
+    remove_files(others)
     return manifest
+
+
+def _stage(
+    folder: Path, manifest: Manifest, tuples: TupleArrays, index: EpisodeIndex, formats: tuple[str, ...]
+) -> dict[str, FileEntry]:
+    """Every format's new file, whole, as `NAME.tmp`; on a failure none stays."""
+    info = FileInfo(manifest.task, manifest.agent, {"manifest": manifest_summary(manifest)})
+    writers: list[FormatWriter] = []
+    files: dict[str, FileEntry] = {}
+    try:
+        for fmt in formats:
+            storage = get_storage(fmt)
+            try:
+                w = storage.writer(folder, info.start(), journal=False)
+            except OSError as exc:
+                raise unchanged(folder / (storage.filename + ".tmp"), exc, "write it") from None
+            writers.append(w)
+            w.write_episodes(tuples, index)
+            files[storage.filename] = w.finish(info)
+    except BaseException:
+        for w in writers:
+            w.abort()  # stopped now: a writer left running writes on into the next attempt's file
+        remove_files([folder / (name + ".tmp") for name in files])
+        raise
+    return files

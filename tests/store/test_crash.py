@@ -116,7 +116,7 @@ def test_ctrl_c_leaves_an_incomplete_dataset_and_says_how_to_repair(tmp_path: Pa
 def test_a_crash_between_removing_a_file_and_renaming_its_replacement_loses_nothing(
     copy: Callable[[str], Path], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """`replace_file` removes the old final file before it renames the new one over it.
+    """A rewrite renames the old final files aside before it renames the new ones in (`commit.swap_in`).
 
     A repair that rewrites the Parquet file from itself (the MCAP file is the damaged one) dies in
     that moment: the only whole copy is then `tuples.parquet.tmp`, and the next repair must use it.
@@ -130,7 +130,7 @@ def test_a_crash_between_removing_a_file_and_renaming_its_replacement_loses_noth
 
     def crash(src: Path, dst: Path) -> None:
         if Path(dst).name == "tuples.parquet":
-            raise KeyboardInterrupt  # after `replace_file` removed the old one
+            raise KeyboardInterrupt  # after the old one was renamed aside
         real(src, dst)
 
     monkeypatch.setattr(os, "replace", crash)

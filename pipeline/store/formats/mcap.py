@@ -63,6 +63,7 @@ class McapJournalWriter:
     def __init__(self, folder: Path, info: FileInfo, filename: str, journal: str | None) -> None:
         self.task = task = info.task
         self.final = folder / filename
+        self.journaled = journal is not None
         self.path = folder / (journal or filename + ".tmp")  # without a journal: a plain temporary file
         self.file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115  (closed by close/abort)
         # A chunk never fills up on its own: each episode's flush() ends it.
@@ -104,8 +105,14 @@ class McapJournalWriter:
     def abort(self) -> None:
         if not self.file.closed:
             self.file.close()
+            if not self.journaled:
+                self.path.unlink(missing_ok=True)  # a plain temporary file: the source keeps the data
 
-    def close(self, info: FileInfo) -> FileEntry:
+    @property
+    def staged(self) -> Path:
+        return self.path
+
+    def finish(self, info: FileInfo) -> FileEntry:
         try:
             self.writer.add_metadata("timbrel.manifest", {k: json.dumps(v) for k, v in info.extra.items()})
             self.writer.finish()
@@ -113,8 +120,12 @@ class McapJournalWriter:
         except BaseException:
             self.abort()  # closed now, not whenever the buffered file is collected
             raise
+        return FileEntry("mcap", self.path.stat().st_size, sha256(self.path))
+
+    def close(self, info: FileInfo) -> FileEntry:
+        entry = self.finish(info)
         replace_file(self.path, self.final)
-        return FileEntry("mcap", self.final.stat().st_size, sha256(self.final))
+        return entry
 
 
 def task_metadata(task: TaskSpec) -> dict[str, str]:

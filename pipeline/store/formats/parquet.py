@@ -193,7 +193,11 @@ class ParquetJournalWriter:
                 self.journal.close()
             self.groups.abort()
 
-    def close(self, info: FileInfo) -> FileEntry:
+    @property
+    def staged(self) -> Path:
+        return self.groups.path
+
+    def finish(self, info: FileInfo) -> FileEntry:
         self.closed = True
         try:
             if self.journal is not None:
@@ -206,10 +210,14 @@ class ParquetJournalWriter:
             # path holds by then, such as the next attempt's file.
             self.groups.abort()
             raise
+        return FileEntry("parquet", size, digest)
+
+    def close(self, info: FileInfo) -> FileEntry:
+        entry = self.finish(info)
         replace_file(self.groups.path, self.final)
         if self.journal is not None:
             unlink_later(self.journal.path)
-        return FileEntry("parquet", size, digest)
+        return entry
 
 
 def _open(path: Path) -> pq.ParquetFile:

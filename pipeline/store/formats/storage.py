@@ -71,12 +71,22 @@ class FormatWriter(Protocol):
         """Append whole, checked episodes (`index` says where each lies) and flush them to the OS."""
         ...
 
+    @property
+    def staged(self) -> Path:
+        """Where the file is written before it takes its final name (`NAME.tmp`, or the MCAP journal)."""
+        ...
+
+    def finish(self, info: FileInfo) -> FileEntry:
+        """Finish the file, whole, where it was written (`staged`); returns its size and SHA-256."""
+        ...
+
     def close(self, info: FileInfo) -> FileEntry:
-        """Finish the final file (atomically, under its final name); returns its size and SHA-256."""
+        """`finish`, then rename the file to its final name; returns its size and SHA-256."""
         ...
 
     def abort(self) -> None:
-        """Stop writing and leave the journal as it is (for `timbrel verify --repair`)."""
+        """Stop writing and leave the journal as it is (for `timbrel verify --repair`); a writer without a
+        journal removes its unfinished file."""
         ...
 
 

@@ -12,12 +12,14 @@ manifest (task, agent, sessions) so that `timbrel import` restores it.
 
 Minari is an optional dependency (`pip install 'timbrel[minari]'`), imported
 only when a command needs it. Its datasets root is Minari's own
-(`MINARI_DATASETS_PATH`, else `~/.minari/datasets`; Minari reads that
-variable, timbrel does not) unless a `root` folder is given.
+(`MINARI_DATASETS_PATH`, else `~/.minari/datasets`: Minari's setting, found
+as Minari finds it, and made only by an export) unless a `root` folder is
+given.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -79,16 +81,15 @@ def dataset_folder(name: str, root: Path | None) -> Path:
     fails for a relative folder.
     """
     check_name(name)
-    if root is not None:
-        return Path(root).absolute() / name
-    from minari.storage import get_dataset_path
+    return (Path(root) if root is not None else minari_root()).absolute() / name
 
-    try:
-        return Path(get_dataset_path(name)).absolute()  # Minari makes its root folder here
-    except OSError as exc:
-        raise DatasetError(
-            f"{exc.filename}: cannot make Minari's datasets root ({exc.strerror}); pass --root DIR"
-        ) from None
+
+def minari_root() -> Path:
+    """Minari's own datasets root, found as Minari finds it (`MINARI_DATASETS_PATH`, else
+    ~/.minari/datasets), without making it: Minari's `get_dataset_path` makes the folder even for a
+    lookup that then fails. An export makes it when it writes."""
+    setting = os.environ.get("MINARI_DATASETS_PATH")  # Minari's setting, read on its behalf
+    return Path(setting) if setting is not None else Path.home() / ".minari" / "datasets"
 
 
 def default_name(dataset: Path) -> str:
@@ -152,6 +153,8 @@ def export_minari(cfg: ExportConfig) -> Exported:
     folder = dataset_folder(name, cfg.root)
     _check_free(folder, name, cfg.overwrite)
     tmp = folder.parent / f".{folder.name}.tmp-{os.getpid()}"
+    made = [p for p in (folder.parent, *folder.parent.parents) if not p.exists()]  # innermost first
+    done = False
     try:
         folder.parent.mkdir(parents=True, exist_ok=True)
         shutil.rmtree(tmp, ignore_errors=True)
@@ -159,6 +162,7 @@ def export_minari(cfg: ExportConfig) -> Exported:
         _write(tmp / "data", ds, name, cfg.data_format, minari.__version__)
         _swap_in(tmp, folder)
         _mark_namespaces(folder, name)
+        done = True
     except OSError as exc:
         raise DatasetError(
             f"{exc.filename or folder}: cannot write the Minari dataset ({exc.strerror}); "
@@ -166,6 +170,9 @@ def export_minari(cfg: ExportConfig) -> Exported:
         ) from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+        for made_here in made if not done else ():
+            with contextlib.suppress(OSError):  # not empty: something else lives there now
+                made_here.rmdir()
     return Exported(name, folder, ds.manifest.episodes, ds.manifest.transitions)
 
 

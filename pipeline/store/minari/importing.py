@@ -29,7 +29,6 @@ from pipeline import tasks
 from pipeline.store.manifest import Manifest, Session, now
 from pipeline.store.minari import exporting as minari_io
 from pipeline.store.schema import DatasetError, TupleArrays
-from pipeline.store.unlink import unlink_later
 from pipeline.store.writer import FORMATS, dataset_files, rewrite
 from pipeline.tasks.spec import TaskSpec
 
@@ -66,9 +65,9 @@ def import_minari(cfg: ImportConfig) -> tuple[Manifest, list[str]]:
     tuples, cut = _tuples(data, spec, where)
     changes = [f"episode {e} ended neither terminated nor truncated: marked truncated" for e in cut]
     manifest = _manifest(cfg, data, spec, folder, changes)
-    _make_room(cfg.out, cfg.overwrite)
-    try:
-        return rewrite(cfg.out, manifest, tuples, cfg.formats), changes
+    _check_room(cfg.out, cfg.overwrite)
+    try:  # an old dataset in `out` stays until the new one is whole
+        return rewrite(cfg.out, manifest, tuples, cfg.formats, replace_all=True), changes
     except OSError as exc:
         raise DatasetError(
             f"{exc.filename or cfg.out}: cannot write the dataset ({exc.strerror}); choose another --out"
@@ -252,15 +251,12 @@ def _manifest(cfg: ImportConfig, data: Any, spec: TaskSpec, folder: Path, change
     )
 
 
-def _make_room(out: Path, overwrite: bool) -> None:
-    """Refuse an `out` that holds a dataset, unless `overwrite` (then remove its files)."""
+def _check_room(out: Path, overwrite: bool) -> None:
+    """Refuse an `out` that holds a dataset, unless `overwrite`."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise DatasetError(f"{out}: exists and is not a folder; choose another --out")
-    existing = dataset_files(out) if out.is_dir() else []
-    if existing and not overwrite:
+    if out.is_dir() and dataset_files(out) and not overwrite:
         raise DatasetError(
             f"{out} already holds a dataset; pass --overwrite to replace it or choose another --out"
         )
-    for f in existing:
-        unlink_later(f)
