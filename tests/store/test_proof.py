@@ -240,3 +240,44 @@ def test_a_failed_minari_lookup_creates_no_minari_root(
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     assert "no Minari dataset" in fails(capsys, "import", "minari:tests/none-v0", "--out", tmp_path / "ds")
     assert not (tmp_path / "home" / ".minari").exists() and not (tmp_path / "ds").exists()
+
+
+def test_an_import_that_cannot_write_creates_no_folder(
+    capsys: pytest.CaptureFixture[str],
+    copy: Callable[[str], Path],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    pytest.importorskip("minari")
+    from pipeline.store.formats import mcap
+
+    root = tmp_path / "minari-root"
+    export = ["export", str(copy("goal")), "--to", "minari", "--name", "tests/goal-v0", "--root", str(root)]
+    assert cli.main(export) == 0
+
+    def cannot(*args: object, **kwargs: object) -> None:
+        raise PermissionError(13, "Permission denied", "tuples.mcap.tmp")
+
+    monkeypatch.setattr(mcap.McapJournalWriter, "__init__", cannot)
+    out = tmp_path / "new" / "ds"
+    assert "tuples.mcap.tmp" in fails(capsys, "import", "minari:tests/goal-v0", "--root", root, "--out", out)
+    assert not (tmp_path / "new").exists()
+
+
+def test_an_export_that_cannot_write_creates_no_minari_root(
+    capsys: pytest.CaptureFixture[str],
+    copy: Callable[[str], Path],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    pytest.importorskip("minari")
+    from pipeline.store.minari import exporting
+
+    def full(data: Path, *args: object) -> None:
+        raise OSError(28, "No space left on device", str(data))
+
+    monkeypatch.setattr(exporting, "_write", full)
+    root = tmp_path / "new" / "minari-root"
+    err = fails(capsys, "export", copy("goal"), "--to", "minari", "--name", "tests/goal-v0", "--root", root)
+    assert "cannot write the Minari dataset" in err
+    assert not (tmp_path / "new").exists()
