@@ -63,6 +63,7 @@ def _proof_text(proof: Proof, m: Manifest) -> str:
     }[proof]
 
 
+NO_METADATA = "it has no timbrel metadata"
 KINDS = ("journal", "tmp", "final")
 """The files a format may leave, least finished first."""
 
@@ -126,13 +127,12 @@ def _candidate(folder: Path, m: Manifest, fmt: str, kind: str) -> _Candidate | N
     if meta.task is not None and meta.agent is not None:
         return replace(c, proof=Proof.METADATA)
     if not checks.knows_dynamics(m.task):
-        unknown = f"the dynamics of task {m.task.id} are unknown to timbrel"
         return replace(
-            c, problem=f"it has no timbrel metadata, and {unknown}, so nothing proves what it holds"
+            c, problem=f"{NO_METADATA}, and the dynamics of task {m.task.id} are unknown to timbrel"
         )
     physics = checks.dynamics_problem(t, m.task, np.arange(len(t)))
     if physics:
-        return replace(c, problem=f"it has no timbrel metadata, and its {physics}")
+        return replace(c, problem=f"{NO_METADATA}, and its {physics}")
     return replace(c, proof=Proof.DYNAMICS)
 
 
@@ -154,6 +154,11 @@ def _refusal(folder: Path, m: Manifest, found: list[_Candidate]) -> str:
         return (
             f"{folder}: cannot repair: the manifest names task {m.task.id} and agent {m.agent}, but {why}; "
             "repair never relabels a dataset: put back the manifest that came with the files, or re-record it"
+        )
+    if all(c.problem.startswith(NO_METADATA) for c in found):
+        return (
+            f"{folder}: cannot repair: nothing proves that a copy holds task {m.task.id} ({why}); "
+            "repair never relabels a dataset: restore the files from a backup, or re-record it"
         )
     return f"{folder}: cannot repair: no copy passes the checks ({why}); re-record the dataset"
 

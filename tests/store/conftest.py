@@ -72,3 +72,9 @@ def valid_tuples(task: TaskSpec, n_episodes: int, length: int, seed: int) -> Tup
         terminated=last.copy(),
         truncated=np.zeros(n, dtype=bool),
     )
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers", "crash_matrix_large: the large crash matrix, run only when selected with -m"
+    )
