@@ -146,8 +146,8 @@ def _refusal(folder: Path, m: Manifest, found: list[_Candidate]) -> str:
     """Why no copy can be kept, in one line."""
     if not found:
         return (
-            f"{folder}: no finished episode survives in any file; record it again with timbrel record "
-            f"--overwrite --out {folder}"
+            f"{folder}: no finished episode survives in any file; make it again with timbrel record "
+            f"--overwrite --out {folder} (or timbrel import ... --overwrite --out {folder}, for an import)"
         )
     why = "; ".join(f"{c.source}: {c.problem}" for c in sorted(found, key=_Candidate.rank, reverse=True))
     if all("(its metadata)" in c.problem for c in found):
