@@ -321,23 +321,18 @@ def write_files(
             (folder / MANIFEST).unlink(missing_ok=True)
         raise
     kept = {} if replace_all else manifest.files
-    formats_now = tuple(
-        f for f in FORMATS if f in set(formats) | (set() if replace_all else set(manifest.formats))
-    )
+    held = set(formats) if replace_all else set(formats) | set(manifest.formats)
     manifest = replace(
         manifest,
         files={**kept, **files},
-        formats=formats_now,
+        formats=tuple(f for f in FORMATS if f in held),
         complete=True,
         tool_version=pipeline.__version__,
     )
-    others = (
-        [p for p in dataset_files(folder) if p.name != MANIFEST and p.name not in files]
-        if replace_all
-        else []
-    )
+    ours = {MANIFEST, *files, *(name + ".tmp" for name in files)}
+    others = [p for p in dataset_files(folder) if p.name not in ours] if replace_all else []
     swap_in(folder, manifest, list(files), previous)
-    remove_files(others)
+    remove_files(others)  # the old dataset's other formats and journals
     return manifest
 
 
