@@ -32,7 +32,6 @@ from pipeline.store import checks, strict
 from pipeline.store.manifest import Manifest, Session, now
 from pipeline.store.minari import exporting as minari_io
 from pipeline.store.schema import DatasetError, TupleArrays
-from pipeline.store.unlink import unlink_later
 from pipeline.store.writer import FORMATS, check_out_folder, rewrite
 from pipeline.tasks.spec import TaskSpec
 
@@ -72,9 +71,9 @@ def import_minari(cfg: ImportConfig) -> tuple[Manifest, list[str]]:
     manifest = _manifest(cfg, data, spec, folder, changes)
     # What a read of the result will check of the manifest (exact JSON types), checked before it exists:
     Manifest.from_dict(json.loads(json.dumps(manifest.to_dict())), Path(f"{where} timbrel metadata"))
-    _make_room(cfg.out, cfg.overwrite)
-    try:
-        return rewrite(cfg.out, manifest, tuples, cfg.formats), changes
+    _check_room(cfg.out, cfg.overwrite)
+    try:  # an old dataset in `out` stays until the new one is whole
+        return rewrite(cfg.out, manifest, tuples, cfg.formats, replace_all=True), changes
     except OSError as exc:
         raise DatasetError(
             f"{exc.filename or cfg.out}: cannot write the dataset ({exc.strerror}); choose another --out"
@@ -302,12 +301,9 @@ def _manifest(cfg: ImportConfig, data: Any, spec: TaskSpec, folder: Path, change
     )
 
 
-def _make_room(out: Path, overwrite: bool) -> None:
-    """Refuse an `out` that holds a dataset, unless `overwrite` (then remove its files)."""
-    existing = check_out_folder(Path(out))
-    if existing and not overwrite:
+def _check_room(out: Path, overwrite: bool) -> None:
+    """Refuse an `out` that holds a dataset, unless `overwrite`, or other files (`check_out_folder`)."""
+    if check_out_folder(Path(out)) and not overwrite:
         raise DatasetError(
             f"{out} already holds a dataset; pass --overwrite to replace it or choose another --out"
         )
-    for f in existing:
-        unlink_later(f)
