@@ -16,7 +16,7 @@ import sys
 from collections.abc import Sequence
 
 from pipeline.cli import args as cli_args
-from pipeline.cli import mapping_args
+from pipeline.cli import experiment_args, mapping_args
 from pipeline.cli import store_args as cli_store_args
 from pipeline.commands import dataset, runs
 from pipeline.commands.bench import cmd_bench
@@ -47,9 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
         cli_store_args.add_inspect: dataset.cmd_inspect,
         cli_store_args.add_convert: dataset.cmd_convert,
         cli_store_args.add_verify: dataset.cmd_verify,
-        cli_args.add_experiment: runs.cmd_experiment,
-        cli_args.add_summarize: cmd_summarize,
-        cli_args.add_reproduce: runs.cmd_reproduce,
+        experiment_args.add_experiment: runs.cmd_experiment,
+        experiment_args.add_summarize: cmd_summarize,
+        experiment_args.add_reproduce: runs.cmd_reproduce,
         cli_store_args.add_export: dataset.cmd_export,
         cli_store_args.add_import: dataset.cmd_import,
         mapping_args.add_mapping: cmd_mapping,

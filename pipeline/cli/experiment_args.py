@@ -1,0 +1,155 @@
+"""The parsers of `timbrel experiment`, `summarize` and `reproduce`: the experiments and their results."""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import textwrap
+from pathlib import Path
+
+from pipeline.cli.args import (
+    add_merge,
+    add_quiet,
+    count,
+    file_path,
+    folder_path,
+    path,
+    seconds,
+)
+
+
+def experiments_description() -> str:
+    """`timbrel experiment --help`'s description: every experiment of the registry, one a line."""
+    from pipeline.experiments.registry import EXPERIMENTS
+
+    width = shutil.get_terminal_size().columns - 2  # as argparse wraps the rest of the help
+
+    column = max(map(len, [*EXPERIMENTS, "all"])) + 2
+
+    def fill(text: str, indent: str = "", hang: str = "") -> str:
+        return textwrap.fill(text, width, initial_indent=indent, subsequent_indent=hang)
+
+    def item(name: str, text: str) -> str:
+        return fill(f"{name:<{column}}{text}", "  ", " " * (2 + column))
+
+    lines = [
+        fill(
+            "Run the paper's experiments (Section 6) as sets of independent trials, then analyse them in "
+            "OUT/NAME/: a figure gets per-episode tables, curves.png, ttests.csv, success.csv, "
+            "wall_time.csv and report.md; the sensitivity map (where transfer pays: the transfer benefit "
+            "in mean steps over episodes 1-20 and 1-50, TIMBREL minus no transfer, with Welch p, trials "
+            "reaching the goal and the baseline's first-goal episode, per setting of the target learner) "
+            "gets sensitivity.csv, sensitivity-1-20.png, sensitivity-1-50.png and report.md. Rerunning the "
+            "same command resumes: finished trials are never run again."
+        ),
+        "",
+        "NAME is one of:",
+    ]
+    for e in EXPERIMENTS.values():
+        episodes = sorted({c.episodes for c in e.conditions})
+        span = f"{episodes[0]}" if len(episodes) == 1 else f"{episodes[0]}-{episodes[-1]}"
+        size = f"{len(e.conditions)} conditions x {e.trials} trials of {span} episodes"
+        lines.append(item(e.name, f"{e.title} ({size}{'; not in all' if e.hidden else ''})"))
+    figures = ", ".join(e.name for e in EXPERIMENTS.values() if not e.hidden)
+    lines += [item("all", f"every paper figure: {figures}"), ""]
+    lines.append(
+        fill(
+            "The figures run the paper's TIMBREL (transfer_guard=none); --set transfer_guard=on runs them "
+            "with the negative-transfer guard (docs/guard.md)."
+        )
+    )
+    return "\n".join(lines)
+
+
+def add_experiment(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """`timbrel experiment`."""
+    p = sub.add_parser(
+        "experiment",
+        help="reproduce a figure of the paper: resumable trials, plot, t-tests, report.md",
+        describe=experiments_description,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("name", metavar="NAME", help="an experiment listed above, or all")
+    p.add_argument(
+        "--trials", type=count(1), default=None, help="trials per condition (default: the paper's 12)"
+    )
+    p.add_argument(
+        "--episodes", type=count(1), default=None,
+        help="episodes per trial for every condition (default: the paper's: 1000; Sarsa in fig3: 20000)",
+    )  # fmt: skip
+    p.add_argument(
+        "--workers", type=count(1), default=2, help="trials run at once (default: 2; 1: in this process)"
+    )
+    p.add_argument(
+        "--backend", choices=["local", "ray"], default="local",
+        help="local: worker processes on this machine (default); ray: Ray tasks (pip install 'timbrel[ray]')",
+    )  # fmt: skip
+    p.add_argument("--address", default=None, help="with --backend ray: an existing cluster (e.g. auto)")
+    p.add_argument(
+        "--out",
+        type=folder_path,
+        default=Path("datasets/results"),
+        help="results folder (default: datasets/results)",
+    )
+    p.add_argument("--seed", type=count(0), default=0, help="trial k uses seed SEED + k (default: 0)")
+    p.add_argument(
+        "--only", action="append", metavar="CONDITION",
+        help="run only this condition (its label or folder name, e.g. sarsa); repeatable; the report "
+        "still lists every condition",
+    )  # fmt: skip
+    p.add_argument(
+        "--checkpoint-seconds", type=seconds, default=120.0,
+        help="pickle each running trial's agent and task this often, so a rerun continues it after a kill "
+        "(default: 120; 0: never, a killed trial restarts)",
+    )  # fmt: skip
+    p.add_argument(
+        "--set", action="append", default=[], metavar="NAME=VALUE",
+        help="override a Fitted R-MAX config field in every target Fitted R-MAX condition, e.g. "
+        "--set breadth=0.3 (repeatable; sources keep their defaults); results differ: use a new --out",
+    )  # fmt: skip
+    add_merge(p, default=None)
+    add_quiet(p)
+    return p
+
+
+def add_summarize(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """`timbrel summarize`."""
+    p = sub.add_parser(
+        "summarize",
+        help="fold results folders into one CSV row per transfer condition against its baseline",
+        description="For every condition folder with finished trials under FOLDER (searched recursively), "
+        "pair each transfer condition with the condition without transfer beside it and write one row: "
+        "mean steps over episodes 1-20 (and 11-20, and the last 10) with and without transfer, Welch's p, "
+        "trials reaching the goal, median first-goal episodes, the settings and the commits the trials "
+        "ran with. Rows of folders already in OUT are replaced, others kept: a probe's numbers survive "
+        "its raw trials being deleted.",
+    )
+    p.add_argument("folders", type=path, nargs="+", metavar="FOLDER", help="results folder(s)")
+    p.add_argument(
+        "--out", type=file_path, default=Path("datasets/results/readings.csv"),
+        help="summary CSV to write or extend (default: datasets/results/readings.csv)",
+    )  # fmt: skip
+    p.add_argument(
+        "--root", type=folder_path, default=None,
+        help="folder names in the CSV are relative to this (default: the CSV's folder)",
+    )  # fmt: skip
+    return p
+
+
+def add_reproduce(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """`timbrel reproduce`."""
+    p = sub.add_parser(
+        "reproduce",
+        help="run a committed trial again from its done marker and compare the tables",
+        description="Rebuild the condition and seed a trial's done marker (trial-k.json) records, run the "
+        "trial again in a temporary folder (its source recorded afresh) and compare every column of the "
+        "new table with the committed trial-k.parquet but seconds. Prints 'identical' or the first "
+        "difference; exits 1 if any trial differs. Example: timbrel reproduce "
+        "datasets/results/fig4a/no-transfer/trial-03.json --episodes 50",
+    )
+    p.add_argument("markers", type=file_path, nargs="+", metavar="TRIAL.json", help="done marker(s)")
+    p.add_argument(
+        "--episodes", type=count(1), default=None,
+        help="compare only the first N episodes (default: all of them)",
+    )  # fmt: skip
+    return p
