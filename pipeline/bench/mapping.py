@@ -9,7 +9,6 @@ does not decompose must; it finds the same best mapping.
 
 from __future__ import annotations
 
-import itertools
 import time
 
 import numpy as np
@@ -18,34 +17,9 @@ from pipeline.bench.table import BenchConfig, BenchRow, Spread, register_bench
 from pipeline.bench.transfer import record
 from pipeline.experiments.target_data import learn_alone
 from pipeline.tasks import get_spec
-from pipeline.transfer.search import (
-    SearchConfig,
-    _errors,
-    _Source,
-    _Target,
-    candidate_alternatives,
-    search_mappings,
-)
-from pipeline.transfer.source import SourceInstances
+from pipeline.transfer.search import SearchConfig, joint_search, search_mappings
 
 SOURCE_TASK, TARGET_TASK = "mc2d-standard", "mc3d"
-
-
-def joint_search(source: SourceInstances, target: SourceInstances, cfg: SearchConfig) -> tuple[float, int]:
-    """The best mean error over every joint mapping, and how many joint mappings were scored."""
-    tgt = _Target(target)
-    sources = [_Source(source, a) for a in range(source.task.n_actions)]
-    by_action = [np.flatnonzero(tgt.action == a) for a in range(target.task.n_actions)]
-    best, scored = np.inf, 0
-    for pairs in candidate_alternatives(source.task, target.task):
-        cols = tuple((target.task.index(t), source.task.index(s)) for t, s in pairs)
-        for table in itertools.product(range(source.task.n_actions), repeat=target.task.n_actions):
-            total = sum(
-                float(_errors(tgt, rows, sources[a_s], cols, cfg)[0].sum())
-                for rows, a_s in zip(by_action, table, strict=True)
-            )
-            best, scored = min(best, total / target.n), scored + 1
-    return best, scored
 
 
 @register_bench("mapping")

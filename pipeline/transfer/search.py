@@ -347,3 +347,21 @@ def search_mappings(
         source_instances=source.n,
         null_error=null,
     )
+
+
+def joint_search(source: SourceInstances, target: SourceInstances, cfg: SearchConfig) -> tuple[float, int]:
+    """The search the decomposition avoids, as a baseline (`timbrel bench mapping`): every alternative with
+    every whole action table scored on every target instance; the best mean error, and how many."""
+    tgt = _Target(target)
+    sources = [_Source(source, a) for a in range(source.task.n_actions)]
+    by_action = [np.flatnonzero(tgt.action == a) for a in range(target.task.n_actions)]
+    best, scored = np.inf, 0
+    for pairs in candidate_alternatives(source.task, target.task):
+        cols = tuple((target.task.index(t), source.task.index(s)) for t, s in pairs)
+        for table in itertools.product(range(source.task.n_actions), repeat=target.task.n_actions):
+            total = sum(
+                float(_errors(tgt, rows, sources[a_s], cols, cfg)[0].sum())
+                for rows, a_s in zip(by_action, table, strict=True)
+            )
+            best, scored = min(best, total / target.n), scored + 1
+    return best, scored

@@ -15,7 +15,7 @@ from pipeline.tasks import get_spec
 from pipeline.tasks.spec import Action, TaskSpec, Variable
 from pipeline.transfer.index import SourceIndex
 from pipeline.transfer.mapping import format_mapping, parse_mapping
-from pipeline.transfer.search import SearchConfig, candidate_alternatives, search_mappings
+from pipeline.transfer.search import SearchConfig, candidate_alternatives, joint_search, search_mappings
 from pipeline.transfer.source import SourceInstances
 
 # A made-up task: a cart whose push changes its speed (by -1, 0, +1 times 0.05), whose speed moves its
@@ -194,8 +194,6 @@ def test_mapping_search_command_writes_a_mapping_that_learn_would_take(tmp_path:
 
 
 def test_the_decomposed_search_finds_what_the_joint_search_finds() -> None:
-    from pipeline.bench.mapping import joint_search
-
     source, target = source_instances(2000, 0), target_instances(200, 1)
     best, scored = joint_search(source, target, SearchConfig())
     result = search_mappings(source, target)
