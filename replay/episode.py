@@ -16,6 +16,7 @@ from functools import cached_property
 import numpy as np
 import rerun as rr
 
+from pipeline.tasks.mountain_car import PHYSICS
 from pipeline.tasks.spec import TaskSpec
 from replay.scene import ARROW_LENGTH, CAR_LIFT, Plane, is_3d, on_mountain
 
@@ -118,7 +119,7 @@ def log_action(rec: rr.RecordingStream, task: TaskSpec, eps: Episodes) -> None:
     The action index is its class id: name and colour come from the entity's
     annotation context (`scene.log_styles`), so no strings are sent per step.
     """
-    pushes = np.array([a.push for a in task.actions], dtype=np.float64)[eps.actions] * ARROW_LENGTH
+    pushes = np.array(PHYSICS[task.id].pushes, dtype=np.float64)[eps.actions] * ARROW_LENGTH
     zeros = np.zeros(len(eps.actions))
     if is_3d(task):
         origins = on_mountain(task, eps.states, lift=CAR_LIFT)

@@ -80,11 +80,11 @@ SETS = [
     (("--set", "value_floor=-inf"), "value_floor"),
     (("--set", "v_max=inf"), "v_max"),
     (("--set", "min_fraction=nan"), "min_fraction"),
-    (("--set", "position_points=2.5"), "position_points"),
+    (("--set", "grid_points=2.5"), "grid_points"),
     (("--set", "breadth="), "breadth"),
     (("--set", "=3"), "NAME=VALUE"),
     (("--set", "no_such_field=1"), "no_such_field"),
-    (("--set", "position_points=200", "--task", "mc3d"), "GiB of memory"),
+    (("--set", "points.x=200", "--task", "mc3d"), "GiB of memory"),
     (("--agent", "sarsa", "--set", "alpha=inf"), "alpha"),
     (("--agent", "sarsa", "--set", "tiles_per_dim=0"), "tiles_per_dim"),
     (("--agent", "sarsa", "--set", "n_tilings=abc"), "n_tilings"),
@@ -111,7 +111,7 @@ def test_a_bad_learn_option_is_one_line(
 def test_jump_sweeps_of_infinity_means_never_jump(tmp_path: Path, value: str) -> None:
     """The documented `inf` (and a finite value whose backups overflow) made int() raise OverflowError
     (a Numba compile on a cold cache: not under test_hostile.py's 20 s alarm)."""
-    small = ("--set", "position_points=3", "--set", "velocity_points=3")
+    small = ("--set", "grid_points=3")
     args = ["learn", "--task", "mc2d-standard", "--episodes", "1", "--out", str(tmp_path), *small]
     assert cli.main([*args, "--set", f"jump_sweeps={value}"]) == 0
 
@@ -119,8 +119,8 @@ def test_jump_sweeps_of_infinity_means_never_jump(tmp_path: Path, value: str) ->
 def test_a_grid_too_large_names_its_size_and_memory(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
-    err = fails(capsys, "learn", "--out", tmp_path / "r", "--set", "position_points=200")
-    assert "200x9x200x9 points x 5 actions" in err and "position_points" in err
+    err = fails(capsys, "learn", "--out", tmp_path / "r", "--set", "points.x=200", "--set", "points.y=200")
+    assert "200x9x200x9 points x 5 actions" in err and "points.NAME" in err
     assert not (tmp_path / "r").exists()
 
 

@@ -30,7 +30,7 @@ def test_tasks_table_lists_every_task() -> None:
 
 def test_demo_records_transfers_compares_and_replays(tmp_path: Path) -> None:
     out = tmp_path / "demo"
-    coarse = ("--set", "position_points=3", "--set", "velocity_points=3")  # a coarse target: a fast test
+    coarse = ("--set", "grid_points=3")  # a coarse target: a fast test
     args = ("--out", str(out), "--source-episodes", "3", "--target-episodes", "2", "--trials", "1", *coarse)
     done = timbrel("demo", *args, "--quiet")
     assert done.returncode == 0, done.stderr

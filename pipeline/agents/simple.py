@@ -40,14 +40,18 @@ class BangBangAgent:
     """Push each spatial dimension in the direction of its velocity (energy pumping).
 
     With several dimensions it alternates between them step by step. Actions
-    are found from the task's pushes, not from their names.
+    are found from the task's pushes (its Mountain Car physics), not from their names.
     """
 
     name = "bang-bang"
 
     def __init__(self, task: TaskSpec, seed: int = 0) -> None:
+        from pipeline.tasks.mountain_car import PHYSICS
+
+        if task.family != "mountain-car" or task.id not in PHYSICS:
+            raise ValueError(f"the bang-bang policy pumps a Mountain Car's energy; task {task.id} is none")
         self.task = task
-        pushes = np.array([a.push for a in task.actions])
+        pushes = np.array(PHYSICS[task.id].pushes)
         self._velocity = [i for i, v in enumerate(task.variables) if v.unit == "position/step"]
         # For each dimension d: (action pushing d negative, action pushing d positive).
         self._actions = [

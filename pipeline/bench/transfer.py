@@ -38,6 +38,7 @@ from pipeline.core.instances import InstanceSource
 from pipeline.core.loop import run_trial
 from pipeline.experiments.target_data import Collect
 from pipeline.tasks import get_spec, make
+from pipeline.tasks.mountain_car import PHYSICS
 from pipeline.tasks.physics import step_dynamics
 from pipeline.transfer import SourceIndex, SourceInstances, StateAlternative, find_mapping
 
@@ -93,7 +94,8 @@ def synthetic_source(n: int, cars: int, seed: int) -> SourceInstances:
     task = get_spec(SOURCE_TASK)
     rng = np.random.default_rng(seed)
     steps = -(-n // cars)
-    push = np.array([a.push[0] for a in task.actions])
+    physics = PHYSICS[SOURCE_TASK]
+    push = np.array([p[0] for p in physics.pushes])
     goal = dict(task.goal or ())
     state = np.empty((steps * cars, 2))
     next_state = np.empty_like(state)
@@ -103,7 +105,7 @@ def synthetic_source(n: int, cars: int, seed: int) -> SourceInstances:
     for t in range(steps):
         rows = slice(t * cars, (t + 1) * cars)
         state[rows, 0], state[rows, 1] = p, v
-        p, v = step_dynamics(p, v, push[action[rows]], task.force, task.gravity)
+        p, v = step_dynamics(p, v, push[action[rows]], physics.force, physics.gravity)
         next_state[rows, 0], next_state[rows, 1] = p, v
         done = p >= goal.get("x", np.inf)
         terminated[rows] = done

@@ -154,7 +154,7 @@ def add_demo(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     add_quiet(p)
     p.add_argument(
         "--set", action="append", default=[], metavar="NAME=VALUE",
-        help="override a Fitted R-MAX config field of the target learner, e.g. --set position_points=4 "
+        help="override a Fitted R-MAX config field of the target learner, e.g. --set grid_points=4 "
         "for a faster, coarser demo (repeatable)",
     )  # fmt: skip
     return p

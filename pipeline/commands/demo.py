@@ -90,14 +90,14 @@ class Row:
 
 def _row(condition: str, trials: list[list[EpisodeResult]]) -> Row:
     steps = np.array([[r.steps for r in t] for t in trials], dtype=float)
-    firsts = [next((r.episode + 1 for r in t if r.goal), np.inf) for t in trials]
+    firsts = [next((r.episode + 1 for r in t if r.success), np.inf) for t in trials]
     seconds = sum(r.seconds for t in trials for r in t)
     return Row(
         condition=condition,
         mean_steps=float(steps.mean()),
         first10=float(steps[:, :10].mean()),
         first_goal=float(np.median(firsts)),
-        goals=int(sum(r.goal for t in trials for r in t)),
+        goals=int(sum(r.success for t in trials for r in t)),
         ms_per_step=1000.0 * seconds / float(steps.sum()),
     )
 

@@ -284,13 +284,13 @@ class _Bar:
         pass
 
     def on_episode_end(self, result: EpisodeResult, agent: Agent) -> None:
-        self.done, self.goals = self.done + 1, self.goals + result.goal
+        self.done, self.goals = self.done + 1, self.goals + result.success
         self.bar.set_postfix(steps=result.steps, goals=self.goals)
         self.bar.update()
 
 
 def _run(cfg: LearnConfig, plan: runner.RunPlan, ckpt: Checkpoint, hooks: list[RunHook]) -> runner.RunOutcome:
-    bar = _Bar(cfg, len(ckpt.columns["episode"]), sum(ckpt.columns["goal"]))
+    bar = _Bar(cfg, len(ckpt.columns["episode"]), sum(ckpt.columns["success"]))
     with bar.bar:
         try:
             return runner.run(plan, ckpt, [*hooks, bar])
@@ -345,7 +345,7 @@ def main_trials(cfg: LearnConfig, trials: int) -> dict[str, Any]:
         rerun = None if cfg.rerun is None else cfg.rerun.with_name(f"{cfg.rerun.stem}-seed-{seed}.rrd")
         found = main(replace(cfg, seed=seed, out=cfg.out / f"seed-{seed}", record=record, rerun=rerun))
         steps.append([r.steps for r in found])
-        first.append(next((r.episode + 1 for r in found if r.goal), 0))
+        first.append(next((r.episode + 1 for r in found if r.success), 0))
     summary = summarize(steps, first)
     (cfg.out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary

@@ -71,7 +71,7 @@ def record(cfg: RecordConfig) -> Manifest:
         try:
             for result in episodes:
                 bar.update()
-                bar.set_postfix(steps=result.steps, goal=result.goal)
+                bar.set_postfix(steps=result.steps, goal=result.success)
         except KeyboardInterrupt:
             raise RecordInterrupted(
                 f"recording interrupted: {cfg.out} is marked incomplete; run timbrel verify --repair "

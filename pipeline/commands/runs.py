@@ -60,7 +60,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
         print(f"wrote {cfg.out}/seed-*/ and {cfg.out}/summary.json")
         return 0
     results = main(cfg)
-    goals = [r.episode + 1 for r in results if r.goal]
+    goals = [r.episode + 1 for r in results if r.success]
     first = f"first goal in episode {goals[0]}" if goals else "goal never reached"
     print(f"{len(results)} episodes, {sum(r.steps for r in results)} steps, {len(goals)} goals, {first}")
     print(f"wrote {cfg.out}/episodes.parquet, config.json, task.json, curve.png")

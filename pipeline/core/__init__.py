@@ -2,7 +2,7 @@
 
 from pipeline.core import run_trial
 for result in run_trial(env, agent, episodes=10, seed=0):
-    print(result.episode, result.steps, result.goal)
+    print(result.episode, result.steps, result.success)
 """
 
 from pipeline.core.agent import Agent, Transition

@@ -7,13 +7,16 @@ transition and every episode end; the agent never sees them.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import gymnasium as gym
 
 from pipeline.core.agent import Agent, Transition
+
+TASK_ATTRIBUTE = "timbrel_task"
+"""The attribute of an environment `tasks.make` made that holds its `TaskSpec`."""
 
 
 @dataclass(frozen=True)
@@ -26,8 +29,9 @@ class EpisodeResult:
     """Number of transitions."""
     ret: float
     """Sum of rewards."""
-    goal: bool
-    """True when the episode ended by reaching the goal (terminated)."""
+    success: bool
+    """True when the episode succeeded by its task's rule (`TaskSpec.success`): it terminated, for a
+    task whose end is its goal (Mountain Car), or it lasted to the step limit (CartPole)."""
     seconds: float
     """Wall-clock time of the episode, learning included."""
     stats: dict[str, float] = field(default_factory=dict)
@@ -42,10 +46,16 @@ class RunHook(Protocol):
     def on_episode_end(self, result: EpisodeResult, agent: Agent) -> None: ...
 
 
+def success_rule(env: gym.Env) -> Callable[[bool, bool], bool]:
+    """How an episode of `env` is judged: its task's rule where `tasks.make` made it, else `terminated`."""
+    task = getattr(env, TASK_ATTRIBUTE, None)
+    return task.succeeded if task is not None else lambda terminated, truncated: bool(terminated)
+
+
 def run_episode(
     env: gym.Env, agent: Agent, episode: int, hooks: Sequence[RunHook] = (), seed: int | None = None
 ) -> EpisodeResult:
-    """Run one episode to its end (goal or step limit) and return its result."""
+    """Run one episode to its end (termination or step limit) and return its result."""
     start = time.perf_counter()
     state, _ = env.reset(seed=seed)
     ret, steps, terminated, truncated = 0.0, 0, False, False
@@ -60,7 +70,8 @@ def run_episode(
         steps += 1
         state = next_state
     stats = agent.end_episode()
-    result = EpisodeResult(episode, steps, ret, bool(terminated), time.perf_counter() - start, stats)
+    success = success_rule(env)(terminated, truncated)
+    result = EpisodeResult(episode, steps, ret, success, time.perf_counter() - start, stats)
     for hook in hooks:
         hook.on_episode_end(result, agent)
     return result

@@ -1,7 +1,8 @@
 """The per-episode table every run writes (`timbrel learn`'s `episodes.parquet`, a trial's `trial-k.parquet`).
 
-One row per finished episode: `episode`, `steps`, `return`, `goal`,
-`seconds` (wall time), then one float column per statistic the agent
+One row per finished episode: `episode`, `steps`, `return`, `success` (by
+the task's rule; tables written before the task layer call it `goal`, and
+`read_table` reads them so), `seconds` (wall time), then one float column per statistic the agent
 reported (`EpisodeResult.stats`), in the order they first appeared. A
 statistic an episode did not report is NaN in that episode's row, never 0: a
 column appears with the first episode that reports it, NaN above. A
@@ -32,7 +33,7 @@ BASE_TYPES = {
     "episode": pa.int64(),
     "steps": pa.int64(),
     "return": pa.float64(),
-    "goal": pa.bool_(),
+    "success": pa.bool_(),
     "seconds": pa.float64(),
 }
 """The columns of every table, with their types; statistics are float64."""
@@ -51,7 +52,7 @@ def stat_column(name: str) -> str:
 def append(columns: Columns, result: EpisodeResult) -> None:
     """Add one episode's row: its statistics, NaN under every column it did not report."""
     n = len(columns["episode"])
-    values = (result.episode, result.steps, result.ret, result.goal, result.seconds)
+    values = (result.episode, result.steps, result.ret, result.success, result.seconds)
     for name, value in zip(BASE_TYPES, values, strict=True):
         columns[name].append(value)
     for name, value in result.stats.items():
@@ -67,7 +68,7 @@ def results(columns: Mapping[str, list[Any]]) -> list[EpisodeResult]:
     return [
         EpisodeResult(
             int(columns["episode"][i]), int(columns["steps"][i]), float(columns["return"][i]),
-            bool(columns["goal"][i]), float(columns["seconds"][i]),
+            bool(columns["success"][i]), float(columns["seconds"][i]),
             {name: float(columns[name][i]) for name in stats if not math.isnan(columns[name][i])},
         )
         for i in range(len(columns["episode"]))
@@ -88,6 +89,8 @@ def write_table(
 def read_table(path: Path) -> Columns:
     """A table `write_table` wrote, by column; a `ValueError` naming the file if it is not one."""
     table = pq.read_table(path)
+    if "goal" in table.column_names and "success" not in table.column_names:  # written before tasks as data
+        table = table.rename_columns(["success" if c == "goal" else c for c in table.column_names])
     missing = [name for name in BASE_TYPES if name not in table.column_names]
     if missing:
         raise ValueError(f"{path}: not a timbrel episode table (no column {', '.join(missing)})")

@@ -200,7 +200,7 @@ def source_commit() -> str | None:
 
 def finish(job: TrialJob, outcome: TrialOutcome) -> dict[str, Any]:
     """Write a finished trial's table, then its done marker; returns the marker."""
-    goals = outcome.columns["goal"]
+    goals = outcome.columns["success"]
     marker = {
         "condition": job.condition.fingerprint(),
         "trial": job.trial,

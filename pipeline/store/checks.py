@@ -8,12 +8,11 @@ is a few whole-array NumPy operations, so readers run them on every open:
   its bound, so a recorded next state at a wall is on the boundary, not past
   it; the learner's relative effects `x + (s' - s)` may leave the ranges, but
   they are computed, never stored);
-- actions are indices of the task's actions; every reward is the task's reward;
+- actions are indices of the task's actions; every reward lies in the task's reward range;
 - episodes: ids count up from 0, steps from 0 without gaps, `next_state`
   chains into the next `state`, at most `max_episode_steps` steps (an episode
-  may be truncated sooner: another recorder's time limit), `terminated` exactly
-  where the goal condition holds on the next state (never, for a task without
-  a goal);
+  may be truncated sooner: another recorder's time limit), and, where the task
+  states a goal test, `terminated` exactly where it holds on the next state;
 - the counts (episodes, tuples, per-episode lengths and goals) equal the
   manifest's, and the task, agent and counts a file stores in its own metadata
   equal the manifest's.
@@ -29,8 +28,7 @@ import numpy as np
 from pipeline.store.formats.storage import FileMeta
 from pipeline.store.manifest import Manifest
 from pipeline.store.schema import EpisodeIndex, TupleArrays, at_row, finite_problem, structure_problem
-from pipeline.tasks.mountain_car import SPECS
-from pipeline.tasks.physics import step_dynamics
+from pipeline import tasks
 from pipeline.tasks.spec import TaskSpec
 
 
@@ -90,11 +88,14 @@ def range_problem(t: TupleArrays, task: TaskSpec, ends: np.ndarray | None = None
 
 
 def reward_problem(t: TupleArrays, task: TaskSpec) -> str:
-    bad = _first(t.reward != task.reward)
+    low, high = task.reward_range
+    bad = _first((t.reward < low) | (t.reward > high))
     if bad is None:
         return ""
     value = float(t.reward[bad])
-    return f"reward {value!r} where task {task.id} gives {task.reward} every step, at {at_row(t, bad)}"
+    if low == high:
+        return f"reward {value!r} where task {task.id} gives {low} every step, at {at_row(t, bad)}"
+    return f"reward {value!r} outside task {task.id}'s range [{low}, {high}], at {at_row(t, bad)}"
 
 
 def goal_reached(next_state: np.ndarray, task: TaskSpec) -> np.ndarray:
@@ -117,10 +118,12 @@ def ending_problem(t: TupleArrays, task: TaskSpec) -> str:
     if len(t) and int(t.step.max()) >= limit:
         beyond = int(np.argmax(t.step >= limit))
         return f"step beyond task {task.id}'s {limit}-step limit at {at_row(t, beyond)}"
+    if task.goal is None:
+        return ""  # no goal test stated: a task may end by its own rule (Acrobot, CartPole)
     row = _first(t.terminated != goal_reached(t.next_state, task))
     if row is None:
         return ""
-    goal = " and ".join(f"{n} >= {v}" for n, v in task.goal or ()) or "none"
+    goal = " and ".join(f"{n} >= {v}" for n, v in task.goal)
     if t.terminated[row]:
         return f"terminated where next_state does not reach the goal ({goal}) at {at_row(t, row)}"
     return f"next_state reaches the goal ({goal}) but the episode is not terminated at {at_row(t, row)}"
@@ -149,22 +152,14 @@ vectorize `cos` differently for one car than for many)."""
 
 
 def dynamics_problem(t: TupleArrays, task: TaskSpec, rows: np.ndarray) -> str:
-    """The first of `rows` whose next_state is not what the task's physics gives from its state and action.
-
-    The physics is `pipeline.tasks.physics`, parametrized by the task (force, gravity, walls, the push of
-    each action); a position variable is followed by its velocity, as in the tasks' observations.
-    """
+    """The first of `rows` whose next_state is not what the task's own physics gives from its state and
+    action ('' for a task whose physics timbrel does not know: `knows_dynamics`)."""
     rows = np.asarray(rows, dtype=np.int64)
-    positions = np.array([i for i, v in enumerate(task.variables) if v.unit == "position"], dtype=np.int64)
-    if rows.size == 0 or positions.size == 0:
+    if rows.size == 0:
         return ""
-    velocities = positions + 1
-    s, push = t.state[rows], np.array([a.push for a in task.actions])[t.action[rows].astype(np.int64)]
-    p, v = step_dynamics(
-        s[:, positions], s[:, velocities], push, task.force, task.gravity, right_wall=task.walls == "both"
-    )
-    expected = np.empty_like(s)
-    expected[:, positions], expected[:, velocities] = p, v
+    expected = tasks.next_states(task, t.state[rows], t.action[rows].astype(np.int64))
+    if expected is None:
+        return ""
     bad = _first(np.abs(expected - t.next_state[rows]) > DYNAMICS_ATOL)
     if bad is None:
         return ""
@@ -172,9 +167,9 @@ def dynamics_problem(t: TupleArrays, task: TaskSpec, rows: np.ndarray) -> str:
 
 
 def knows_dynamics(task: TaskSpec) -> bool:
-    """Whether `dynamics_problem` can prove tuples belong to `task`: one of the Mountain Car tasks of
-    `pipeline.tasks`, exactly as registered (a task from elsewhere may follow physics that are not ours)."""
-    return task in SPECS.values()
+    """Whether `dynamics_problem` can prove tuples belong to `task`: a built-in task whose physics timbrel
+    has, exactly as built in (a task from elsewhere may follow physics that are not ours)."""
+    return tasks.next_states(task, np.zeros((0, task.n_dims)), np.zeros(0, dtype=np.int64)) is not None
 
 
 def counts_problem(index: EpisodeIndex, m: Manifest) -> str:

@@ -18,7 +18,7 @@ from typing import Any
 
 from pipeline.core import files
 from pipeline.store import strict
-from pipeline.store.schema import MANIFEST, SCHEMA_VERSION, DatasetError
+from pipeline.store.schema import MANIFEST, READABLE_VERSIONS, SCHEMA_VERSION, DatasetError
 from pipeline.tasks.spec import TaskSpec
 
 
@@ -72,8 +72,9 @@ class Manifest:
     """UTC time the dataset was created, ISO 8601."""
     tool_version: str = ""
     """`pipeline.__version__` of the timbrel that last wrote it."""
-    schema_version: int = SCHEMA_VERSION
-    """Layout version; readers refuse versions they do not know."""
+    schema_version: int = field(default=SCHEMA_VERSION, compare=False)
+    """Layout version read (a manifest is written in `SCHEMA_VERSION`'s); readers refuse versions they do
+    not know."""
     notes: tuple[str, ...] = ()
     """What happened to the dataset beyond recording (e.g. a repair)."""
     declared_counts: dict[str, int] | None = field(default=None, compare=False, repr=False)
@@ -114,7 +115,7 @@ class Manifest:
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "schema_version": self.schema_version,
+            "schema_version": SCHEMA_VERSION,  # what it is once written by this code
             "complete": self.complete,
             "task": self.task.to_dict(),
             "agent": self.agent,
@@ -135,10 +136,11 @@ class Manifest:
         for `checks.declared_counts_problem`); else a `DatasetError` naming `where` and the field."""
         f = strict.Fields(data, str(where))
         version = f.data.get("schema_version")
-        if type(version) is not int or version != SCHEMA_VERSION:
+        if type(version) is not int or version not in READABLE_VERSIONS:
             kind = "" if type(version) is int else f" ({strict.json_type(version)})"
+            readable = " and ".join(str(v) for v in READABLE_VERSIONS)
             raise DatasetError(
-                f"{where}: schema version {version!r}{kind}, this timbrel reads version {SCHEMA_VERSION} "
+                f"{where}: schema version {version!r}{kind}, this timbrel reads versions {readable} "
                 "(a whole number); use the timbrel version that wrote it, or re-record the dataset"
             )
         lengths = f.items("episode_lengths", lambda v, name: _length(f, v, name))
@@ -158,6 +160,7 @@ class Manifest:
             tool_version=f.get("tool_version", str),
             notes=f.items("notes", lambda v, name: f.element(v, name, str), []),
             declared_counts=_declared_counts(f),
+            schema_version=version,
         )
         if len(set(manifest.formats)) != len(manifest.formats):
             f.fail(f"lists {list(manifest.formats)}; name each format once", "formats")

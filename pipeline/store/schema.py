@@ -12,8 +12,15 @@ from pathlib import Path
 
 import numpy as np
 
-SCHEMA_VERSION = 1
-"""Version of the dataset layout (manifest fields, columns, MCAP messages) this code reads and writes."""
+SCHEMA_VERSION = 2
+"""Version of the dataset layout (manifest fields, columns, MCAP messages) this code writes.
+
+Version 2 stores the task as data (`TaskSpec.to_dict`: variables, actions, step limit, reward range,
+discount, success rule); version 1 stored a Mountain Car task with its physics. Both are read
+(`READABLE_VERSIONS`); a dataset rewritten by this code (append, repair) becomes version 2."""
+
+READABLE_VERSIONS = (1, 2)
+"""The layout versions this code reads."""
 
 MANIFEST = "manifest.json"
 """Name of the manifest inside a dataset folder."""

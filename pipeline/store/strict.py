@@ -14,7 +14,7 @@ from typing import Any, TypeVar
 
 from pipeline import tasks
 from pipeline.store.schema import DatasetError
-from pipeline.tasks.spec import TaskSpec
+from pipeline.tasks.spec import TaskSpec, check_spec
 
 T = TypeVar("T")
 
@@ -87,24 +87,7 @@ def task_problem(spec: TaskSpec) -> str:
     A built-in id (or Gymnasium id) with other variables or another Gymnasium id (or id) contradicts
     itself: the checks would hold its tuples to one task while the id names another.
     """
-    names = spec.variable_names
-    if not spec.variables or len(set(names)) != len(names):
-        return f"task {spec.id} needs one or more variables with distinct names, it has {list(names)}"
-    for v in spec.variables:
-        if not (math.isfinite(v.low) and math.isfinite(v.high) and v.low < v.high):
-            return f"variable {v.name} of task {spec.id} has range [{v.low}, {v.high}]"
-    if not spec.actions or len(set(spec.action_names)) != spec.n_actions or spec.n_actions > 127:
-        return f"task {spec.id} needs 1 to 127 actions with distinct names, it has {list(spec.action_names)}"
-    numbers = {"force": spec.force, "gravity": spec.gravity, "reward": spec.reward, "noise": spec.start_noise}
-    for name, value in numbers.items():
-        if not math.isfinite(value):
-            return f"task {spec.id} has {name} {value}"
-    if spec.max_episode_steps < 1 or spec.walls not in ("left", "both"):
-        return f"task {spec.id} has step limit {spec.max_episode_steps} and walls {spec.walls!r}"
-    unknown = [n for n, t in spec.goal or () if n not in names or not math.isfinite(t)]
-    if unknown:
-        return f"task {spec.id}'s goal names {unknown[0]}, which is no variable of it (or not finite)"
-    return _builtin_contradiction(spec)
+    return check_spec(spec) or _builtin_contradiction(spec)
 
 
 def _builtin_contradiction(spec: TaskSpec) -> str:
@@ -122,21 +105,29 @@ def _builtin_contradiction(spec: TaskSpec) -> str:
 
 
 def read_task(data: object, where: str) -> TaskSpec:
-    """A `TaskSpec` from JSON, with exact types and `task_problem` refused."""
+    """A `TaskSpec` from JSON (today's form, or schema 1's), with exact types and `task_problem` refused."""
     f = Fields(data, where, "task")
-    for key, kind in (("id", str), ("gym_id", str), ("walls", str), ("variables", list), ("actions", list)):
+    for key, kind in (("id", str), ("gym_id", str), ("variables", list), ("actions", list)):
         f.get(key, kind)
-    for key in ("force", "gravity", "reward", "start_noise"):
-        f.get(key, float)
     f.whole("max_episode_steps", 1)
     for i, v in enumerate(f.data["variables"]):
         var = Fields(v, where, f"task.variables[{i}]")
         var.get("name", str), var.get("low", float), var.get("high", float), var.get("unit", str, "")
+        if var.data.get("period") is not None:
+            var.get("period", float)
     for i, a in enumerate(f.data["actions"]):
-        act = Fields(a, where, f"task.actions[{i}]")
-        act.get("name", str)
-        act.items("push", act.number)
-    f.items("start", f.number, [])
+        Fields(a, where, f"task.actions[{i}]").get("name", str)
+    if "force" in f.data:  # schema 1: a Mountain Car task with its physics
+        for key in ("force", "gravity", "reward", "start_noise"):
+            f.get(key, float)
+    else:
+        pair = f.get("reward_range", list)
+        if len(pair) != 2:
+            f.fail(f"is {pair!r:.40}, not a [low, high] pair", "reward_range")
+        for i, x in enumerate(pair):
+            f.number(x, f"reward_range[{i}]")
+        f.get("discount", float, 1.0), f.get("success", str, "terminated"), f.get("family", str, "")
+        f.get("make_kwargs", dict, {}), f.get("attributes", dict, {})
     if f.data.get("goal") is not None:
         for i, pair in enumerate(f.get("goal", list)):
             if not (isinstance(pair, list) and len(pair) == 2 and type(pair[0]) is str):

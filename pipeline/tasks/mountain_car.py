@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from pipeline.tasks.physics import POSITION_MAX, POSITION_MIN, SPEED_MAX, step_one
+from pipeline.tasks.physics import GRAVITY, POSITION_MAX, POSITION_MIN, SPEED_MAX, step_dynamics, step_one
 from pipeline.tasks.spec import Action, TaskSpec, Variable
 
 _START = -math.pi / 6
@@ -23,16 +24,39 @@ def _velocity(name: str) -> Variable:
     return Variable(name, -SPEED_MAX, SPEED_MAX, "position/step")
 
 
-def _spec_2d(task_id: str, gym_id: str, force: float, goal: bool, description: str) -> TaskSpec:
+@dataclass(frozen=True)
+class Physics:
+    """How one Mountain Car task moves: what its `TaskSpec` does not say, because no learner may know it."""
+
+    force: float
+    """Acceleration of one push (velocity change per step)."""
+    pushes: tuple[tuple[float, ...], ...]
+    """The push of each action on each spatial dimension, in action order."""
+    walls: str = "left"
+    """Which walls stop a dimension's velocity: `left` (2D) or `both` (3D)."""
+    gravity: float = GRAVITY
+    """Gravity coefficient g in `v += -g cos(3p)` (the paper's 0.025 is an erratum)."""
+    start: tuple[float, ...] = (_START, 0.0)
+    """Unperturbed start state, in observation order."""
+    start_noise: float = 0.005
+    """Half-width of the uniform perturbation of every position at task initialization."""
+    reward: float = -1.0
+    """Reward of every step."""
+
+
+_PUSHES_2D = ((-1.0,), (0.0,), (1.0,))
+
+
+def _spec_2d(task_id: str, gym_id: str, goal: bool, description: str) -> TaskSpec:
     return TaskSpec(
         id=task_id,
         gym_id=gym_id,
         variables=(_position("x"), _velocity("x_dot")),
-        actions=(Action("left", (-1.0,)), Action("neutral", (0.0,)), Action("right", (1.0,))),
-        force=force,
+        actions=(Action("left"), Action("neutral"), Action("right")),
+        max_episode_steps=500,
+        reward_range=(-1.0, -1.0),
         goal=(("x", 0.5),) if goal else None,
-        start=(_START, 0.0),
-        walls="left",
+        family="mountain-car",
         description=description,
     )
 
@@ -43,21 +67,18 @@ SPECS: dict[str, TaskSpec] = {
         _spec_2d(
             "mc2d-standard",
             "timbrel/MountainCar2D-Standard-v0",
-            0.0007,
             True,
             "2D Mountain Car, the paper's Standard 2D task",
         ),
         _spec_2d(
             "mc2d-nogoal",
             "timbrel/MountainCar2D-NoGoal-v0",
-            0.0007,
             False,
             "2D Mountain Car without a goal: every episode lasts 500 steps",
         ),
         _spec_2d(
             "mc2d-highpower",
             "timbrel/MountainCar2D-HighPower-v0",
-            0.0015,
             True,
             "2D Mountain Car with a motor over twice as strong",
         ),
@@ -65,21 +86,47 @@ SPECS: dict[str, TaskSpec] = {
             id="mc3d",
             gym_id="timbrel/MountainCar3D-v0",
             variables=(_position("x"), _velocity("x_dot"), _position("y"), _velocity("y_dot")),
-            actions=(
-                Action("neutral", (0.0, 0.0)),
-                Action("west", (-1.0, 0.0)),
-                Action("east", (1.0, 0.0)),
-                Action("south", (0.0, -1.0)),
-                Action("north", (0.0, 1.0)),
-            ),
-            force=0.0007,
+            actions=(Action("neutral"), Action("west"), Action("east"), Action("south"), Action("north")),
+            max_episode_steps=500,
+            reward_range=(-1.0, -1.0),
             goal=(("x", 0.5), ("y", 0.5)),
-            start=(_START, 0.0, _START, 0.0),
-            walls="both",
+            family="mountain-car",
             description="3D Mountain Car: the curve becomes a surface",
         ),
     )
 }
+"""The paper's four tasks by id."""
+
+PHYSICS: dict[str, Physics] = {
+    "mc2d-standard": Physics(0.0007, _PUSHES_2D),
+    "mc2d-nogoal": Physics(0.0007, _PUSHES_2D),
+    "mc2d-highpower": Physics(0.0015, _PUSHES_2D),
+    "mc3d": Physics(
+        0.0007,
+        ((0.0, 0.0), (-1.0, 0.0), (1.0, 0.0), (0.0, -1.0), (0.0, 1.0)),
+        walls="both",
+        start=(_START, 0.0, _START, 0.0),
+    ),
+}
+"""Each task's physics, by task id."""
+
+
+def next_states(task_id: str, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """(n, d) next states the task's physics gives from `states` and `actions` (vectorized).
+
+    Every position variable is followed by its velocity, as in the tasks' observations.
+    """
+    spec, physics = SPECS[task_id], PHYSICS[task_id]
+    positions = np.array([i for i, v in enumerate(spec.variables) if v.unit == "position"], dtype=np.int64)
+    velocities = positions + 1
+    s = np.asarray(states, dtype=np.float64)
+    push = np.array(physics.pushes, dtype=np.float64)[np.asarray(actions, dtype=np.int64)]
+    p, v = step_dynamics(
+        s[:, positions], s[:, velocities], push, physics.force, physics.gravity, physics.walls == "both"
+    )
+    out = np.empty_like(s)
+    out[:, positions], out[:, velocities] = p, v
+    return out
 
 
 class MountainCarEnv(gym.Env[np.ndarray, np.int64]):
@@ -144,25 +191,26 @@ class MountainCarEnv(gym.Env[np.ndarray, np.int64]):
         if task_id not in SPECS:
             raise ValueError(f"unknown task {task_id!r}; choose one of {', '.join(SPECS)}")
         self.task: TaskSpec = SPECS[task_id]
+        self.physics: Physics = PHYSICS[task_id]
         spec = self.task
         self.observation_space = spaces.Box(spec.low, spec.high, dtype=np.float64)
         self.action_space = spaces.Discrete(spec.n_actions)
         self._positions = np.array([i for i, v in enumerate(spec.variables) if v.unit == "position"])
         self._velocities = self._positions + 1
         self._dims = list(zip(self._positions.tolist(), self._velocities.tolist(), strict=True))
-        self._push_of = [tuple(float(p) for p in a.push) for a in spec.actions]
+        self._push_of = [tuple(float(p) for p in push) for push in self.physics.pushes]
         self._goal = None if spec.goal is None else [(spec.index(n), float(t)) for n, t in spec.goal]
         self._start: np.ndarray | None = None
-        self._state = np.array(spec.start, dtype=np.float64)
+        self._state = np.array(self.physics.start, dtype=np.float64)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         if seed is not None or self._start is None:
-            start = np.array(self.task.start, dtype=np.float64)
+            start = np.array(self.physics.start, dtype=np.float64)
             noise = self.np_random.uniform(
-                -self.task.start_noise, self.task.start_noise, len(self._positions)
+                -self.physics.start_noise, self.physics.start_noise, len(self._positions)
             )
             start[self._positions] += noise
             self._start = start
@@ -196,15 +244,15 @@ class MountainCarEnv(gym.Env[np.ndarray, np.int64]):
         a = int(action)
         if not 0 <= a < self.task.n_actions:
             raise ValueError(f"{self.task.id}: action {action!r} is not in 0..{self.task.n_actions - 1}")
-        state, right_wall = self._state.copy(), self.task.walls == "both"
+        state, right_wall, physics = self._state.copy(), self.physics.walls == "both", self.physics
         for d, (ip, iv) in enumerate(self._dims):
             state[ip], state[iv] = step_one(
-                float(state[ip]), float(state[iv]), self._push_of[a][d], self.task.force, self.task.gravity,
+                float(state[ip]), float(state[iv]), self._push_of[a][d], physics.force, physics.gravity,
                 right_wall,
             )  # fmt: skip
         self._state = state
         terminated = self.reached_goal(state)
-        return state.copy(), self.task.reward, terminated, False, {}
+        return state.copy(), physics.reward, terminated, False, {}
 
     def reached_goal(self, state: np.ndarray) -> bool:
         """True when `state` satisfies every goal condition of the task."""

@@ -98,7 +98,7 @@ def test_total_weight_below_the_threshold_makes_x_a_optimistic() -> None:
     from pipeline.agents.fitted_rmax.model import FittedModel
 
     spec = tasks.get_spec("mc2d-standard")
-    model = FittedModel(spec, FittedRMaxConfig(position_points=3, velocity_points=3, breadth=0.3))
+    model = FittedModel(spec, FittedRMaxConfig(grid_points=3, breadth=0.3))
     x = model.grid.states[4]
     raw = spec.unscale(x)
     model.add(raw, 1, -1.0, raw + np.array([0.01, 0.001]), False)

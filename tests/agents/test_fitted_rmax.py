@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+from dataclasses import replace
 import pickle
 
 import numpy as np
@@ -27,13 +28,13 @@ def _agent(task: str = "mc2d-standard", **options: object) -> FittedRMaxAgent:
 def test_registered_with_the_papers_defaults() -> None:
     assert "fitted-rmax" in AGENTS
     cfg = FittedRMaxConfig()
-    assert (cfg.position_points, cfg.velocity_points, cfg.breadth) == (8, 9, 0.4)
+    assert (cfg.grid_points, cfg.breadth) == (9, 0.4)
     assert (cfg.min_fraction, cfg.threshold, cfg.v_max) == (0.1, 1.0, 0.0)
     mc3d, preset = resolve_config(tasks.get_spec("mc3d"))
-    assert preset == "paper" and mc3d == cfg
-    assert mc3d.points(tasks.get_spec("mc3d")) == (8, 9, 8, 9)
+    assert preset == "paper" and mc3d == replace(cfg, points=(("x", 8), ("y", 8)))
+    assert mc3d.grid(tasks.get_spec("mc3d")) == (8, 9, 8, 9)
     original, _ = resolve_config(MC2D, {"preset": "original"})
-    assert original.breadth == 1 / 16 and original.position_points == 17
+    assert original.breadth == 1 / 16 and original.grid(MC2D) == (17, 17)
     assert original.min_weight == 0.01 and original.min_fraction == 0.01
     assert set(PRESETS) >= {"paper", "mc2d", "original"}
 
@@ -42,8 +43,10 @@ def test_registered_with_the_papers_defaults() -> None:
     ("options", "message"),
     [
         ({"breadth": -0.1}, "breadth"),
-        ({"position_points": 0}, "empty"),
-        ({"velocity_points": 1}, "grid"),
+        ({"grid_points": 0}, "empty"),
+        ({"points.x_dot": 1}, "grid"),
+        ({"points.z": 4}, "no variable 'z'"),
+        ({"points.x": "many"}, "points.x='many': expected a whole number"),
         ({"preset": "nope"}, "unknown Fitted R-MAX preset"),
         ({"bredth": 0.3}, "unknown Fitted R-MAX option bredth"),
         ({"breadth": "wide"}, "breadth=.wide.: expected a number"),
@@ -149,7 +152,7 @@ def test_planning_from_the_seeds_alone_after_a_converged_call_changes_nothing(ta
 
 def test_short_mc2d_run_reaches_the_goal() -> None:
     results = list(run_trial(tasks.make("mc2d-standard", seed=0), _agent(), 6, 0))
-    assert any(r.goal for r in results)
+    assert any(r.success for r in results)
     assert 0 < results[-1].stats["known_fraction"] <= 1
     assert sum(r.stats["backups"] for r in results) > 0
 

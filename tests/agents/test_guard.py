@@ -13,7 +13,7 @@ from pipeline.agents.fitted_rmax.config import FittedRMaxConfig
 from pipeline.agents.fitted_rmax.guard import GUARDS, drop_goal_contradictions
 from pipeline.core.instances import Neighbours
 from pipeline.core.loop import EpisodeResult, run_trial
-from pipeline.tasks.physics import step_dynamics
+from pipeline.tasks import mountain_car
 from pipeline.transfer import SourceIndex, SourceInstances
 from pipeline.transfer.mapping import parse_mapping
 
@@ -26,9 +26,7 @@ def physics_source(task_id: str, n: int = 3000) -> SourceInstances:
     rng = np.random.default_rng(1)
     s = rng.uniform(spec.low, spec.high, (n, 2))
     a = rng.integers(0, spec.n_actions, n)
-    push = np.array([act.push[0] for act in spec.actions])
-    p, v = step_dynamics(s[:, 0], s[:, 1], push[a], spec.force)
-    nxt = np.stack([p, v], axis=1)
+    nxt = mountain_car.next_states(task_id, s, a)
     return SourceInstances(spec, s, a, -np.ones(n), nxt, spec.at_goal(nxt))
 
 
@@ -57,11 +55,11 @@ def run(
 
 def test_a_no_goal_source_freezes_the_papers_timbrel_but_not_the_guarded_one() -> None:
     frozen, agent = run("none", "mc2d-nogoal", 3)
-    assert [r.steps for r in frozen] == [500, 500, 500] and not any(r.goal for r in frozen)
+    assert [r.steps for r in frozen] == [500, 500, 500] and not any(r.success for r in frozen)
     assert agent.guard_note() is None and not any(k.startswith("guard") for k in frozen[-1].stats)
     # The default guard: the values sink to the floor at the first step, so the source goes off there.
     guarded, agent = run("on", "mc2d-nogoal", 3)
-    assert any(r.goal for r in guarded)
+    assert any(r.success for r in guarded)
     assert guarded[0].stats["guard_source_off"] == 1.0 and guarded[-1].stats["source_rows"] == 0
     assert agent.model.source is None
     note = agent.guard_note()
@@ -71,7 +69,7 @@ def test_a_no_goal_source_freezes_the_papers_timbrel_but_not_the_guarded_one() -
 
 def test_the_goal_part_drops_what_contradicts_the_targets_goal_and_keeps_the_rest() -> None:
     results, agent = run("goal", "mc2d-nogoal", 3)
-    assert all(r.goal for r in results)
+    assert all(r.success for r in results)
     last = results[-1].stats
     assert last["guard_dropped"] > 0 and 0 < last["guard_dropped_share"] < 1
     assert last["source_rows"] > 0 and last["guard_source_off"] == 0.0
@@ -82,7 +80,7 @@ def test_the_goal_part_drops_what_contradicts_the_targets_goal_and_keeps_the_res
 def test_ties_at_the_floor_alone_do_not_unfreeze_it_but_follow_the_seed() -> None:
     first, _ = run("tie", "mc2d-nogoal", 2, seed=3)
     again, _ = run("tie", "mc2d-nogoal", 2, seed=3)
-    assert first[-1].stats["guard_ties"] > 0 and not any(r.goal for r in first)
+    assert first[-1].stats["guard_ties"] > 0 and not any(r.success for r in first)
     assert [r.stats for r in first] == [r.stats for r in again]
     assert [r.steps for r in first] == [r.steps for r in again]
 

@@ -26,9 +26,9 @@ def allocated(*objects: object) -> int:
     ("task", "cfg"),
     [
         ("mc3d", FittedRMaxConfig()),
-        ("mc3d", FittedRMaxConfig(position_points=5, velocity_points=4)),
-        ("mc2d-standard", FittedRMaxConfig(position_points=7, velocity_points=7)),
-        ("mc2d-standard", FittedRMaxConfig(position_points=30, velocity_points=20, min_fraction=0.02)),
+        ("mc3d", FittedRMaxConfig(grid_points=4, points=(("x", 5), ("y", 5)))),
+        ("mc2d-standard", FittedRMaxConfig(grid_points=7)),
+        ("mc2d-standard", FittedRMaxConfig(grid_points=20, points=(("x", 30),), min_fraction=0.02)),
     ],
 )
 def test_the_estimate_bounds_the_arrays_allocated(task: str, cfg: FittedRMaxConfig) -> None:
@@ -57,4 +57,4 @@ def test_the_estimate_bounds_a_model_whose_source_reaches_every_grid_point() -> 
 
 def test_a_huge_grid_is_estimated_without_overflow() -> None:
     spec = tasks.get_spec("mc3d")
-    assert model_bytes(spec, FittedRMaxConfig(position_points=10**9), False) > 2**64
+    assert model_bytes(spec, FittedRMaxConfig(grid_points=10**9), False) > 2**64

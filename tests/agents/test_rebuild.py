@@ -20,7 +20,7 @@ from pipeline.agents.fitted_rmax.rebuild import dense_scratch
 from tests.agents.test_source import StubSource
 
 SPEC = tasks.get_spec("mc2d-standard")
-CFG = FittedRMaxConfig(position_points=9, velocity_points=9, breadth=0.15, threshold=1.0)
+CFG = FittedRMaxConfig(grid_points=9, breadth=0.15, threshold=1.0)
 WALL_HITS = [(-1.19, v) for v in (-0.05, -0.04, -0.03, -0.02)] * 2
 """Just right of the left wall, moving left: the next state is at the wall with velocity 0."""
 TABLES = ("row_n", "pself", "qrew", "qknown", "known", "nsrc", "pterm", "rew", "cnt", "wsum")

@@ -39,21 +39,21 @@ CASES: dict[str, tuple[str, int, dict[str, Any]]] = {
     "mc2d": (
         "mc2d-standard",
         40,
-        {"position_points": 5, "velocity_points": 4, "breadth": 0.3, "threshold": 1.5},
+        {"points.x": 5, "grid_points": 4, "breadth": 0.3, "threshold": 1.5},
     ),
     "mc2d-min-weight": (
         "mc2d-standard",
         60,
         {
-            "position_points": 6,
-            "velocity_points": 5,
+            "points.x": 6,
+            "grid_points": 5,
             "breadth": 0.2,
             "threshold": 1.0,
             "min_fraction": 0.2,
             "min_weight": 0.05,
         },
     ),
-    "mc3d": ("mc3d", 150, {"position_points": 3, "velocity_points": 3, "breadth": 0.5, "threshold": 1.0}),
+    "mc3d": ("mc3d", 150, {"grid_points": 3, "breadth": 0.5, "threshold": 1.0}),
 }
 """Task, instances and Fitted R-MAX options (tiny grids); every case also plans to `RESIDUAL`."""
 

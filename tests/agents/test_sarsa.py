@@ -10,6 +10,7 @@ from pipeline.agents import Transition, make_agent
 from pipeline.agents.sarsa import SarsaAgent, SarsaConfig, sarsa_update, trace_capacity
 from pipeline.core.loop import run_trial
 from pipeline.tasks import get_spec
+from pipeline.tasks.mountain_car import PHYSICS
 
 
 def _update(theta, trace, in_list, active, n, feats, action, target, clear=True, step=0.1, decay=0.5):
@@ -79,14 +80,14 @@ def test_learns_mc2d_highpower_within_a_small_budget() -> None:
     results = list(run_trial(env, agent, 60, seed=0))
     first = np.mean([r.steps for r in results[:5]])
     last = np.mean([r.steps for r in results[-10:]])
-    assert all(r.goal for r in results[-10:])
+    assert all(r.success for r in results[-10:])
     assert last < 0.7 * first
 
 
 def test_epsilon_decays_per_episode_and_params_report_the_config() -> None:
     spec = get_spec("mc2d-standard")
     agent = SarsaAgent(spec, 0)
-    s = np.array(spec.start)
+    s = np.array(PHYSICS[spec.id].start)
     a = agent.act(s)
     agent.observe(Transition(s, a, -1.0, s, False, True))
     assert agent.end_episode() == {"epsilon": 0.1}

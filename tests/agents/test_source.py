@@ -13,7 +13,7 @@ from pipeline.core.instances import Neighbours
 
 SPEC = tasks.get_spec("mc2d-standard")
 B = 0.2
-OPTIONS = {"position_points": 3, "velocity_points": 3, "breadth": B, "threshold": 1.0}
+OPTIONS = {"grid_points": 3, "breadth": B, "threshold": 1.0}
 
 
 class StubSource:

@@ -24,7 +24,7 @@ def _fake_figure(folder: Path, means: tuple[float, ...], rng: np.random.Generato
             job.folder.mkdir(parents=True, exist_ok=True)
             columns = {
                 "episode": list(range(30)), "steps": row.tolist(), "return": (-row).tolist(),
-                "goal": (row < 500).tolist(), "seconds": [0.1] * 30,
+                "success": (row < 500).tolist(), "seconds": [0.1] * 30,
             }  # fmt: skip
             finish(job, TrialOutcome(columns, 5.0, {}))
         written[condition.label] = steps

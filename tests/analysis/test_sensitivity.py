@@ -52,7 +52,7 @@ def _fake_trials(folder: Path, trials: int, rng: np.random.Generator) -> None:
                 steps = np.minimum(rng.normal(mean, 30, 50).round(), 500).astype(int).tolist()
                 columns = {
                     "episode": list(range(50)), "steps": steps, "return": [-s for s in steps],
-                    "goal": [s < 500 for s in steps], "seconds": [0.1] * 50,
+                    "success": [s < 500 for s in steps], "seconds": [0.1] * 50,
                 }  # fmt: skip
                 finish(job, TrialOutcome(columns, 5.0, {}))
 
@@ -77,7 +77,7 @@ def test_analysis_writes_the_csv_heatmaps_and_report_from_trial_files(tmp_path: 
 def test_sensitivity_command_runs_and_documents_itself(tmp_path: Path) -> None:
     helped = timbrel("experiment", "--help")
     assert "sensitivity" in helped.stdout and "sensitivity.csv" in helped.stdout
-    coarse = ("--set", "position_points=3", "--set", "velocity_points=3")
+    coarse = ("--set", "grid_points=3")
     only = ("--only", CELLS[0].conditions()[0].label)  # no source to record: a quick run of the wiring
     args = ("sensitivity", "--trials", "2", "--episodes", "2", "--workers", "1", "--out", str(tmp_path))
     out = timbrel("experiment", *args, *coarse, *only)

@@ -144,7 +144,7 @@ def test_a_killed_driver_leaves_no_process_behind(tmp_path: Path) -> None:
 def test_every_paper_figure_runs_a_tiny_budget(tmp_path: Path) -> None:
     # A coarse 3^4 target grid keeps the paper's conditions (and their real 100-episode sources) cheap;
     # `all` in one results folder records each source once and reuses Figure 3's no-transfer trials.
-    coarse = ("--set", "position_points=3", "--set", "velocity_points=3")
+    coarse = ("--set", "grid_points=3")
     args = ("all", "--trials", "2", "--episodes", "5", "--out", str(tmp_path), *coarse)
     out = timbrel_experiment(*args, timeout=900)
     assert out.returncode == 0, out.stderr

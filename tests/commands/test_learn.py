@@ -104,7 +104,7 @@ def test_learn_with_a_source_uses_translated_instances(tmp_path: Path) -> None:
     )
     assert done.returncode == 0, done.stderr
     out = tmp_path / "run"
-    coarse = ("--set", "position_points=4", "--set", "velocity_points=4")  # a fast target grid
+    coarse = ("--set", "grid_points=4")  # a fast target grid
     done = timbrel(
         "learn", "--task", "mc3d", "--episodes", "1", "--source", str(source), "--out", str(out), *coarse
     )
@@ -141,7 +141,7 @@ def test_learn_says_when_the_guard_switched_transfer_off(tmp_path: Path) -> None
         "record", "--task", "mc2d-nogoal", "--agent", "fitted-rmax", "--episodes", "2", "--out", str(source)
     )
     assert done.returncode == 0, done.stderr
-    small = ("--task", "mc3d", "--episodes", "1", "--set", "position_points=3", "--set", "velocity_points=3")
+    small = ("--task", "mc3d", "--episodes", "1", "--set", "grid_points=3")
     guarded, paper = tmp_path / "guarded", tmp_path / "paper"
     done = timbrel("learn", *small, "--source", str(source), "--out", str(guarded), "--quiet")
     assert done.returncode == 0, done.stderr

@@ -54,7 +54,7 @@ def test_a_transfer_trial_records_its_source_again_and_matches(tmp_path: Path) -
     from pipeline.experiments.paper import Experiment
     from pipeline.experiments.trials import Condition, SourceRecipe
 
-    coarse = {"position_points": 3, "velocity_points": 3, "transfer_guard": "on"}
+    coarse = {"grid_points": 3, "transfer_guard": "on"}
     source = SourceRecipe("mc2d-standard", "random", 2)
     c = Condition(label="T", task="mc3d", agent="fitted-rmax", episodes=2, options=coarse, source=source)
     exp = Experiment(name="tiny", title="t", conditions=(c,), baseline="T", trials=1)

@@ -83,14 +83,14 @@ def test_a_statistic_an_episode_does_not_report_is_nan_in_learn_and_in_experimen
         "episode",
         "steps",
         "return",
-        "goal",
+        "success",
         "seconds",
         "even",
         "agent_steps",
         "odd",
     ]
     assert _nan_columns(learned.to_pydict()) == EXPECTED == _nan_columns(trial.to_pydict())
-    same = ["episode", "steps", "return", "goal"]
+    same = ["episode", "steps", "return", "success"]
     assert learned.select(same).equals(trial.select(same))  # the same seed: the same run
 
 
@@ -101,11 +101,16 @@ def test_a_table_reads_back_the_statistics_each_episode_reported(tmp_path: Path)
     write_table(columns, tmp_path / "t.parquet")
     back = results(read_table(tmp_path / "t.parquet"))
     assert [r.stats for r in back] == [{"a": 1.0}, {"b": 2.0}, {}]
-    assert [(r.episode, r.steps, r.ret, r.goal) for r in back] == [
+    assert [(r.episode, r.steps, r.ret, r.success) for r in back] == [
         (0, 10, -10.0, False), (1, 11, -11.0, False), (2, 12, -12.0, True),
     ]  # fmt: skip
-    pq.write_table(pq.read_table(tmp_path / "t.parquet").drop(["goal"]), tmp_path / "x.parquet")
-    with pytest.raises(ValueError, match=r"x.parquet: not a timbrel episode table \(no column goal\)"):
+    old = pq.read_table(tmp_path / "t.parquet").rename_columns(
+        ["episode", "steps", "return", "goal", "seconds", "a", "b"]
+    )
+    pq.write_table(old, tmp_path / "old.parquet")  # a table from before the task layer: `goal`
+    assert read_table(tmp_path / "old.parquet")["success"] == [False, False, True]
+    pq.write_table(pq.read_table(tmp_path / "t.parquet").drop(["success"]), tmp_path / "x.parquet")
+    with pytest.raises(ValueError, match=r"x.parquet: not a timbrel episode table \(no column success\)"):
         read_table(tmp_path / "x.parquet")
 
 

@@ -41,7 +41,7 @@ def test_inline_run_writes_tables_markers_and_outputs(tmp_path: Path) -> None:
     report = run_experiment(TINY, _cfg(tmp_path, workers=1))
     folder = tmp_path / "tiny"
     table = pq.read_table(folder / "sarsa" / "trial-01.parquet")
-    assert table.column_names[:5] == ["episode", "steps", "return", "goal", "seconds"]
+    assert table.column_names[:5] == ["episode", "steps", "return", "success", "seconds"]
     assert "epsilon" in table.column_names  # the agent's end_episode stats
     assert table.column("episode").to_pylist() == [0, 1, 2]
     assert table.column("epsilon").to_pylist()[1] == pytest.approx(0.0999)
@@ -140,7 +140,7 @@ def test_checkpoint_resumes_a_trial_exactly(tmp_path: Path) -> None:
     assert job.path(".ckpt.pkl").exists()
     resumed = run_trial_job(job)
     assert len(set(whole.columns["steps"])) > 2  # the curve moves: equality below means something
-    for column in ("episode", "steps", "return", "goal", "epsilon"):
+    for column in ("episode", "steps", "return", "success", "epsilon"):
         assert resumed.columns[column] == whole.columns[column], column
     starts = [json.loads(line) for line in job.path(".starts").read_text().splitlines()]
     assert [s["from_episode"] for s in starts] == [0, 3]

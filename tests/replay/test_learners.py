@@ -24,7 +24,7 @@ from tests.conftest import timbrel
 from .conftest import columns
 
 VALUE_ENTITIES = ("plane/value", "plane/value/range", "plane/sources", "mountain/sources")
-TINY = {"position_points": 4, "velocity_points": 3, "breadth": 0.3, "threshold": 2.0}
+TINY = {"points.x": 4, "grid_points": 3, "breadth": 0.3, "threshold": 2.0}
 
 
 def assert_learner_recording(path: Path, steps: list[int]) -> None:
@@ -79,7 +79,7 @@ def test_learn_and_record_without_rerun_never_import_replay(tmp_path: Path) -> N
         "from pipeline.cli import main\n"
         f"out = {str(tmp_path)!r}\n"
         "assert main(['learn', '--task', 'mc2d-standard', '--episodes', '1', '--out', out + '/run',\n"
-        "             '--quiet', '--set', 'position_points=3', '--set', 'velocity_points=3']) == 0\n"
+        "             '--quiet', '--set', 'grid_points=3']) == 0\n"
         "assert main(['record', '--episodes', '1', '--out', out + '/ds', '--quiet']) == 0\n"
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('rerun', 'rerun_bindings', 'replay')))\n"
     )
@@ -153,7 +153,7 @@ def test_transfer_snapshot_shows_the_source_instances_used(rrd: Callable[[str], 
 
 def test_value_snapshot_fits_the_3d_task() -> None:
     spec = pipeline.tasks.get_spec("mc3d")
-    agent = make_agent("fitted-rmax", spec, 0, {"position_points": 3, "velocity_points": 2})
+    agent = make_agent("fitted-rmax", spec, 0, {"points.x": 3, "grid_points": 2})
     snap = agent.value_snapshot()  # type: ignore[attr-defined]
     check_snapshot(spec, snap)
     assert snap.variables == spec.variable_names  # x, x_dot, y, y_dot

@@ -67,7 +67,7 @@ def valid_tuples(task: TaskSpec, n_episodes: int, length: int, seed: int) -> Tup
         step=np.tile(np.arange(length, dtype=np.int32), n_episodes),
         state=states[rows],
         action=rng.integers(0, task.n_actions, n).astype(np.int8),
-        reward=np.full(n, task.reward),
+        reward=np.full(n, task.reward_range[0]),
         next_state=states[rows + 1],
         terminated=last.copy(),
         truncated=np.zeros(n, dtype=bool),

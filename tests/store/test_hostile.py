@@ -314,7 +314,7 @@ DERIVED = [
     ("breadth=1e-200", "b^2"),
     ("breadth=1e-170", "b^2"),
     ("min_weight=1e-320", "its reciprocal overflows"),
-    ("position_points=99999999999999999999", "below 2**63"),
+    ("grid_points=99999999999999999999", "below 2**63"),
     ("max_source_instances=100000000000000000000", "below 2**63"),
     ("max_backups=-99999999999999999999", "below 2**63"),
 ]

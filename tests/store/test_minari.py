@@ -153,7 +153,7 @@ def test_learn_from_a_minari_source_equals_learn_from_the_folder(
 ) -> None:
     """End to end as a user runs it: export, then TIMBREL on mc3d from the Minari dataset."""
     assert timbrel("export", random3, "--to", "minari", "--name", "tests/source-v0").returncode == 0
-    small = ("--set", "position_points=3", "--set", "velocity_points=3", "--set", "plan_every=25")
+    small = ("--set", "grid_points=3", "--set", "plan_every=25")
     runs = {}
     for label, source in (("minari", "minari:tests/source-v0"), ("folder", str(random3))):
         out = tmp_path / label

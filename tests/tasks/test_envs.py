@@ -12,6 +12,7 @@ from gymnasium.utils.env_checker import check_env
 
 import pipeline
 from pipeline.tasks import SPECS, TaskSpec, get_spec, make
+from pipeline.tasks.mountain_car import PHYSICS
 
 TASK_IDS = list(SPECS)
 
@@ -86,7 +87,7 @@ def test_start_is_perturbed_per_trial_not_per_episode(task_id: str) -> None:
     env.step(0)
     second, _ = env.reset()
     np.testing.assert_array_equal(first, second)
-    base = np.array(spec.start)
+    base = np.array(PHYSICS[spec.id].start)
     delta = first - base
     positions = [spec.index(n) for n in ("x", "y") if n in spec.variable_names]
     velocities = [spec.index(n) for n in ("x_dot", "y_dot") if n in spec.variable_names]

@@ -121,10 +121,10 @@ def test_energy_pumping_reaches_the_goals() -> None:
     highpower = _pump("mc2d-highpower")
     mc3d = _pump("mc3d")
     nogoal = _pump("mc2d-nogoal")
-    assert standard.goal and standard.steps < 500
-    assert mc3d.goal and mc3d.steps < 500
-    assert highpower.goal and highpower.steps < standard.steps
-    assert not nogoal.goal and nogoal.steps == 500
+    assert standard.success and standard.steps < 500
+    assert mc3d.success and mc3d.steps < 500
+    assert highpower.success and highpower.steps < standard.steps
+    assert not nogoal.success and nogoal.steps == 500
 
 
 @pytest.mark.parametrize(

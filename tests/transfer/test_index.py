@@ -142,9 +142,9 @@ def made_up_tasks() -> tuple[TaskSpec, TaskSpec]:
             id=tid,
             gym_id=f"test/{tid}",
             variables=variables,
-            actions=tuple(Action(a, (0.0,)) for a in actions),
-            force=0.0,
-            goal=None,
+            actions=tuple(Action(a) for a in actions),
+            max_episode_steps=100,
+            reward_range=(-1.0, -1.0),
         )
 
     source = task(
@@ -365,7 +365,7 @@ def test_table_1_cannot_tell_east_from_north_until_own_data_do() -> None:
     # so a row filled from the source alone is the same for both: Q ties exactly, and the learner,
     # whose ties go to the lowest index, pushes in x (East, West) only. Own data break the tie.
     source = SourceIndex(find_mapping(MC2D, MC3D), big_source(3000))
-    options = {"position_points": 3, "velocity_points": 3}
+    options = {"grid_points": 3}
     agent = make_agent("fitted-rmax", MC3D, 0, options, source)
     assert isinstance(agent, FittedRMaxAgent)
     east, north, west, south = (MC3D.action_index(a) for a in ("east", "north", "west", "south"))

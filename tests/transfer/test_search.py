@@ -29,9 +29,9 @@ def _task(tid: str, variables: tuple[Variable, ...], actions: tuple[str, ...]) -
         id=tid,
         gym_id=f"test/{tid}",
         variables=variables,
-        actions=tuple(Action(a, (0.0,)) for a in actions),
-        force=0.0,
-        goal=None,
+        actions=tuple(Action(a) for a in actions),
+        max_episode_steps=100,
+        reward_range=(-1.0, -1.0),
     )
 
 

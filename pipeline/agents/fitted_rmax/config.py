@@ -26,10 +26,12 @@ MAY_BE_INFINITE = frozenset({"jump_sweeps"})
 class FittedRMaxConfig:
     """Parameters of Fitted R-MAX; defaults are the paper's `mc3d` values (Section 4.3)."""
 
-    position_points: int = 8
-    """Grid values per position variable, uniform over its scaled range [0, 1] (paper: 8)."""
-    velocity_points: int = 9
-    """Grid values per velocity variable (paper: 9)."""
+    grid_points: int = 9
+    """Grid values per state variable, uniform over its scaled range [0, 1], where `points` names none
+    (paper: 9 per velocity)."""
+    points: tuple[tuple[str, int], ...] = ()
+    """Grid values of named variables (`--set points.x=8`), overriding `grid_points` (paper: 8 per
+    position, `x` and `y`)."""
     breadth: float = 0.4
     """Model breadth b of the Gaussian weight exp(-(d/b)^2), d Euclidean in scaled units (paper: 0.4)."""
     min_fraction: float = 0.1
@@ -63,8 +65,14 @@ class FittedRMaxConfig:
             if isinstance(value, float) and not math.isfinite(value) and f.name not in MAY_BE_INFINITE:
                 raise ValueError(f"bad Fitted R-MAX config: {f.name} must be a finite number, got {value}")
         checks: list[tuple[bool, str]] = [
-            (self.position_points >= 2, "position_points must be >= 2 (an empty or 1-point grid)"),
-            (self.velocity_points >= 2, "velocity_points must be >= 2 (an empty or 1-point grid)"),
+            (self.grid_points >= 2, "grid_points must be >= 2 (an empty or 1-point grid)"),
+            *(
+                (
+                    type(k) is int and k >= 2,
+                    f"points.{name} must be a whole number >= 2 (an empty or 1-point grid)",
+                )
+                for name, k in self.points
+            ),
             (self.breadth > 0 and math.isfinite(self.breadth), "breadth b must be a positive number"),
             (  # the model divides by b^2: it must be a finite, non-zero float too
                 0 < self.breadth * self.breadth < math.inf,
@@ -96,12 +104,10 @@ class FittedRMaxConfig:
         """Capacity of a nearest-first list: instance j > 1 passes only if j - 1 <= 1 / min_fraction."""
         return math.floor(1.0 / self.min_fraction) + 2
 
-    def points(self, task: TaskSpec) -> tuple[int, ...]:
+    def grid(self, task: TaskSpec) -> tuple[int, ...]:
         """Grid values per state variable of `task`, in its variable order."""
-        return tuple(
-            self.velocity_points if v.unit == "position/step" else self.position_points
-            for v in task.variables
-        )
+        named = dict(self.points)
+        return tuple(named.get(v.name, self.grid_points) for v in task.variables)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -121,12 +127,13 @@ class Preset:
 
 PRESETS: dict[str, Preset] = {
     "paper": Preset(
-        {},
-        "The paper's mc3d values (Section 4.3): grid 8 per position, 9 per velocity, b = 0.4, "
+        {"points": (("x", 8), ("y", 8))},
+        "The paper's mc3d values (Section 4.3): grid 8 per position (x, y), 9 per velocity, b = 0.4, "
         "minFraction 0.1, threshold 1.0, V_max = 0.",
+        ("mc3d",),
     ),
     "mc2d": Preset(
-        {"position_points": 7, "velocity_points": 7, "breadth": 0.25, "threshold": 8.0},
+        {"grid_points": 7, "breadth": 0.25, "threshold": 8.0},
         "Chosen for mc2d-standard (the paper does not print its 2D values): a 7x7 grid, b = 0.25, "
         "threshold 8. Of about 25 settings tried (12 seeds x 100 episodes for the finalists; "
         "docs/reproduction.md), the one within 25% of all four of the paper's figures (422, 298, 238 steps "
@@ -136,8 +143,7 @@ PRESETS: dict[str, Preset] = {
     ),
     "original": Preset(
         {
-            "position_points": 17,
-            "velocity_points": 17,
+            "grid_points": 17,
             "breadth": 1.0 / 16.0,
             "min_weight": 0.01,
             "min_fraction": 0.01,
@@ -146,9 +152,21 @@ PRESETS: dict[str, Preset] = {
         "(17 points per variable), minWeight 0.01, minFraction 0.01.",
     ),
 }
-"""Presets by name; `paper` is the default for mc3d, `mc2d` for the 2D tasks."""
+PRESETS["default"] = Preset(
+    {},
+    "For a task no preset was chosen for: 9 grid values per variable, the paper's b = 0.4, minFraction 0.1 "
+    "and threshold 1.0.",
+)
+"""Presets by name; a task's default is the first whose `tasks` names it (`paper` for mc3d, `mc2d` for the
+2D tasks), else `default`."""
 
-DEFAULT_PRESET: Callable[[TaskSpec], str] = lambda task: "mc2d" if task.n_dims == 2 else "paper"  # noqa: E731
+
+def default_preset(task: TaskSpec) -> str:
+    """The preset a task runs with unless told otherwise."""
+    return next((name for name, p in PRESETS.items() if task.id in p.tasks), "default")
+
+
+DEFAULT_PRESET: Callable[[TaskSpec], str] = default_preset
 
 
 def resolve_config(task: TaskSpec, options: Mapping[str, Any] | None = None) -> tuple[FittedRMaxConfig, str]:
@@ -157,11 +175,27 @@ def resolve_config(task: TaskSpec, options: Mapping[str, Any] | None = None) -> 
     preset_name = str(opts.pop("preset", None) or DEFAULT_PRESET(task))
     if preset_name not in PRESETS:
         raise ValueError(f"unknown Fitted R-MAX preset {preset_name!r}; choose one of {', '.join(PRESETS)}")
-    names = {f.name for f in dataclasses.fields(FittedRMaxConfig)}
+    named = {k: opts.pop(k) for k in [k for k in opts if k.startswith("points.")]}
+    for key in named:
+        if key[len("points.") :] not in task.variable_names:
+            raise ValueError(
+                f"Fitted R-MAX option {key}: task {task.id} has no variable {key[len('points.') :]!r}; "
+                f"it has {', '.join(task.variable_names)}"
+            )
+    names = {f.name for f in dataclasses.fields(FittedRMaxConfig)} - {"points"}
     unknown = sorted(set(opts) - names)
     if unknown:
         raise ValueError(
             f"unknown Fitted R-MAX option {', '.join(unknown)}; valid: preset, {', '.join(sorted(names))}"
         )
-    values = {**PRESETS[preset_name].values, **opts}
-    return FittedRMaxConfig(**typed_options(FittedRMaxConfig(), values, "Fitted R-MAX")), preset_name
+    values = {k: v for k, v in PRESETS[preset_name].values.items() if k != "points"}
+    values = typed_options(FittedRMaxConfig(), {**values, **opts}, "Fitted R-MAX")
+    points = dict(PRESETS[preset_name].values.get("points", ()))
+    for key, value in named.items():
+        try:
+            points[key[len("points.") :]] = typed_options(FittedRMaxConfig(), {"grid_points": value}, "")[
+                "grid_points"
+            ]
+        except ValueError:
+            raise ValueError(f"bad Fitted R-MAX option {key}={value!r}: expected a whole number") from None
+    return FittedRMaxConfig(**values, points=tuple(points.items())), preset_name

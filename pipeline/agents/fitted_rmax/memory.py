@@ -11,7 +11,7 @@ from pipeline.tasks.spec import TaskSpec
 def grid_temporary_bytes(task: TaskSpec, cfg: FittedRMaxConfig) -> int:
     """Bytes of the temporaries `StateGrid` needs for its neighbour table (freed once it is built)."""
     width = 3**task.n_dims
-    return math.prod(cfg.points(task)) * width * (8 * task.n_dims + 9)  # idx, inside, flat
+    return math.prod(cfg.grid(task)) * width * (8 * task.n_dims + 9)  # idx, inside, flat
 
 
 def model_bytes(task: TaskSpec, cfg: FittedRMaxConfig, with_source: bool) -> int:
@@ -21,7 +21,7 @@ def model_bytes(task: TaskSpec, cfg: FittedRMaxConfig, with_source: bool) -> int
     In Python integers (a huge grid must not overflow before it is refused); `tests/agents/test_memory.py`
     checks it against the arrays really allocated, fresh and with a source that reaches everywhere.
     """
-    n, na, d = math.prod(cfg.points(task)), task.n_actions, task.n_dims
+    n, na, d = math.prod(cfg.grid(task)), task.n_actions, task.n_dims
     width, k, far, rows = 3**d, cfg.max_included, 1 << d, 2 << d
     s = max(cfg.max_source_instances, 1) if with_source else 1
     per_pair = (

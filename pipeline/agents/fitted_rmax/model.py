@@ -59,12 +59,12 @@ class FittedModel:
     """phi^S and phi^X over a grid for every action, rows kept up to date incrementally."""
 
     def __init__(self, task: TaskSpec, cfg: FittedRMaxConfig, source: InstanceSource | None = None) -> None:
-        points = "x".join(map(str, cfg.points(task)))
+        points = "x".join(map(str, cfg.grid(task)))
         check_memory(
             model_bytes(task, cfg, source is not None),
             f"a Fitted R-MAX grid of {points} points x {task.n_actions} actions "
             f"(with {cfg.max_included} instances per point, {cfg.max_source_instances} from the source)",
-            "use fewer --set position_points / velocity_points, a larger min_fraction or a smaller "
+            "use fewer grid points (--set grid_points=K, --set points.NAME=K), a larger min_fraction or a smaller "
             "max_source_instances",
         )
         self.task, self.cfg, self.source = task, cfg, source
@@ -73,7 +73,7 @@ class FittedModel:
         self._no_instance = tuple(
             Observed(state=self._low, next_state=self._low, reward=0.0, terminated=False)
         )
-        self.grid = StateGrid(cfg.points(task))
+        self.grid = StateGrid(cfg.grid(task))
         g = self.grid
         n, na, k = self.grid.size, task.n_actions, cfg.max_included
         self.b2 = cfg.breadth**2

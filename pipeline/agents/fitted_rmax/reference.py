@@ -45,7 +45,7 @@ Example: one instance of action 0 in the middle of a 3x3 grid of mc2d.
 >>> from pipeline import tasks
 >>> from pipeline.core.agent import Transition
 >>> task = tasks.get_spec("mc2d-standard")
->>> cfg = FittedRMaxConfig(position_points=3, velocity_points=3, breadth=0.5)
+>>> cfg = FittedRMaxConfig(grid_points=3, breadth=0.5)
 >>> middle = task.unscale(np.array([0.5, 0.5]))
 >>> seen = Transition(middle, 0, -1.0, middle + 0.01, False, False)
 >>> model = ReferenceModel(task, cfg, [seen])
@@ -220,7 +220,7 @@ class ReferenceModel:
         source: InstanceSource | None = None,
     ) -> None:
         self.task, self.cfg, self.source = task, cfg, source
-        self.points = cfg.points(task)
+        self.points = cfg.grid(task)
         self.X = uniform_grid(self.points)
         self.data = instances_by_action(task, transitions)
         self.rows = self._rows()
