@@ -25,10 +25,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline import tasks
 from pipeline.store.formats.storage import FileMeta
 from pipeline.store.manifest import Manifest
 from pipeline.store.schema import EpisodeIndex, TupleArrays, at_row, finite_problem, structure_problem
-from pipeline import tasks
 from pipeline.tasks.spec import TaskSpec
 
 

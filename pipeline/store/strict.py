@@ -8,7 +8,6 @@ a `DatasetError` naming the file and the field.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import Any, TypeVar
 

@@ -36,7 +36,7 @@ __all__ = [
 
 
 def get_spec(task: str | TaskSpec) -> TaskSpec:
-    """The `TaskSpec` of a built-in task id (a spec is returned as it is), or a `ValueError` listing the ids."""
+    """The `TaskSpec` of a built-in task id (a spec as it is), or a `ValueError` listing the ids."""
     if isinstance(task, TaskSpec):
         return task
     try:

@@ -180,16 +180,7 @@ class TaskSpec:
             return cls(
                 id=str(data["id"]),
                 gym_id=str(data["gym_id"]),
-                variables=tuple(
-                    Variable(
-                        str(v["name"]),
-                        float(v["low"]),
-                        float(v["high"]),
-                        str(v.get("unit", "")),
-                        None if v.get("period") is None else float(v["period"]),
-                    )
-                    for v in data["variables"]
-                ),  # fmt: skip
+                variables=tuple(_variable(v) for v in data["variables"]),
                 actions=tuple(Action(name=str(a["name"])) for a in data["actions"]),
                 max_episode_steps=int(data["max_episode_steps"]),
                 reward_range=(float(data["reward_range"][0]), float(data["reward_range"][1])),
@@ -207,6 +198,15 @@ class TaskSpec:
     @classmethod
     def from_json(cls, text: str) -> TaskSpec:
         return cls.from_dict(json.loads(text))
+
+
+def _variable(v: dict[str, Any]) -> Variable:
+    """One variable of `to_dict`'s form."""
+    period = v.get("period")
+    return Variable(
+        str(v["name"]), float(v["low"]), float(v["high"]), str(v.get("unit", "")),
+        None if period is None else float(period),
+    )  # fmt: skip
 
 
 def _from_version_1(data: dict[str, Any]) -> TaskSpec:

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import itertools
-from dataclasses import replace
 import pickle
+from dataclasses import replace
 
 import numpy as np
 import pytest

@@ -23,7 +23,7 @@ def test_learn_writes_the_run_folder(tmp_path: Path) -> None:
     table = pq.read_table(out / "episodes.parquet").to_pylist()
     assert [row["episode"] for row in table] == [0, 1, 2]
     assert all(0 < row["steps"] <= 500 and row["return"] == -row["steps"] for row in table)
-    assert {"goal", "seconds", "known_fraction", "backups", "source_rows", "source_instances"} <= set(
+    assert {"success", "seconds", "known_fraction", "backups", "source_rows", "source_instances"} <= set(
         table[0]
     )
     assert table[-1]["known_fraction"] > 0

@@ -114,7 +114,7 @@ def test_an_episode_at_the_goal_is_terminated_and_its_result_adds_up() -> None:
     events: Events = []
     hook = Hook(events, "hook")
     result = run_episode(line(events), Scripted(events, [0, 1, 1, 1]), 0, [hook], seed=0)
-    assert (result.episode, result.steps, result.ret, result.goal) == (0, 4, -4.0, True)
+    assert (result.episode, result.steps, result.ret, result.success) == (0, 4, -4.0, True)
     assert result.stats == {"episodes": 1.0} and result.seconds >= 0
     assert hook.results == [result]
     last = hook.transitions[-1][2]
@@ -128,7 +128,7 @@ def test_an_episode_cut_by_the_time_limit_is_truncated_not_a_goal() -> None:
     events: Events = []
     hook = Hook(events, "hook")
     result = run_episode(line(events, limit=3), Scripted(events, []), 0, [hook])
-    assert (result.steps, result.goal) == (3, False)
+    assert (result.steps, result.success) == (3, False)
     assert [(t.terminated, t.truncated) for _, _, t in hook.transitions] == [
         (False, False),
         (False, False),

@@ -153,7 +153,7 @@ def test_transfer_snapshot_shows_the_source_instances_used(rrd: Callable[[str], 
 
 def test_value_snapshot_fits_the_3d_task() -> None:
     spec = pipeline.tasks.get_spec("mc3d")
-    agent = make_agent("fitted-rmax", spec, 0, {"points.x": 3, "grid_points": 2})
+    agent = make_agent("fitted-rmax", spec, 0, {"points.x": 3, "points.y": 3, "grid_points": 2})
     snap = agent.value_snapshot()  # type: ignore[attr-defined]
     check_snapshot(spec, snap)
     assert snap.variables == spec.variable_names  # x, x_dot, y, y_dot

@@ -11,7 +11,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline import cli
+from pipeline import cli, tasks
 from pipeline.store import STORAGES, DatasetError, open_dataset
 from pipeline.store.manifest import FileEntry, read_manifest, sha256, write_manifest
 from tests.conftest import timbrel
@@ -95,11 +95,11 @@ def test_checksum_mismatch(capsys: pytest.CaptureFixture[str], copy: Callable[[s
 def test_unknown_schema_version(capsys: pytest.CaptureFixture[str], copy: Callable[[str], Path]) -> None:
     ds = copy("random2d")
     data = json.loads((ds / "manifest.json").read_text())
-    data["schema_version"] = 2
+    data["schema_version"] = 3
     (ds / "manifest.json").write_text(json.dumps(data))
     for command in ("inspect", "verify"):
         err = fails(capsys, command, ds)
-        assert "manifest.json: schema version 2, this timbrel reads version 1" in err
+        assert "manifest.json: schema version 3, this timbrel reads versions 1 and 2" in err
 
 
 @pytest.mark.parametrize(
@@ -210,3 +210,23 @@ def test_output_path_that_is_a_file(capsys: pytest.CaptureFixture[str], tmp_path
     err = fails(capsys, "record", "--episodes", "1", "--quiet", "--out", str(target))
     assert f"{target}: exists and is not a folder" in err
     assert target.read_text() == "mine"
+
+
+def test_a_schema_1_dataset_reads_as_the_task_it_was(copy: Callable[[str], Path]) -> None:
+    """Version 1 stored a Mountain Car task with its physics inline; it reads as today's spec."""
+    ds = copy("random2d")
+    data = json.loads((ds / "manifest.json").read_text())
+    spec = tasks.get_spec(data["task"]["id"])
+    v1 = {
+        "id": spec.id, "gym_id": spec.gym_id,
+        "variables": [{"name": v.name, "low": v.low, "high": v.high, "unit": v.unit} for v in spec.variables],
+        "actions": [{"name": a.name, "push": [0.0]} for a in spec.actions],
+        "force": 0.0007, "goal": None if spec.goal is None else [list(g) for g in spec.goal],
+        "max_episode_steps": 500, "gravity": 0.0025, "start": [-0.5, 0.0], "start_noise": 0.005,
+        "walls": "left", "reward": -1.0, "description": spec.description,
+    }  # fmt: skip
+    data["schema_version"], data["task"] = 1, v1
+    (ds / "manifest.json").write_text(json.dumps(data))
+    opened = open_dataset(ds)
+    assert opened.manifest.task == spec and opened.manifest.schema_version == 1
+    assert cli.main(["verify", str(ds)]) == 0

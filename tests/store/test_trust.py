@@ -290,7 +290,12 @@ MANIFEST_CORRUPTIONS = [
         False,
     ),
     ("agent", lambda d: d.update(agent="random"), "recorded by agent bang-bang (its metadata)", False),
-    ("force", lambda d: d["task"].update(force=0.0007), "as task mc2d-highpower with another force", False),
+    (
+        "reward range",
+        lambda d: d["task"].update(reward_range=[-2.0, -1.0]),
+        "as task mc2d-highpower with another reward_range",
+        False,
+    ),
     ("goals", lambda d: d["episode_goals"].__setitem__(1, False), "its metadata counts 3 goals", True),
     ("lengths", _shift_length, "episode 0 lengths differ from the manifest", True),
     (

@@ -64,8 +64,8 @@ class FittedModel:
             model_bytes(task, cfg, source is not None),
             f"a Fitted R-MAX grid of {points} points x {task.n_actions} actions "
             f"(with {cfg.max_included} instances per point, {cfg.max_source_instances} from the source)",
-            "use fewer grid points (--set grid_points=K, --set points.NAME=K), a larger min_fraction or a smaller "
-            "max_source_instances",
+            "use fewer grid points (--set grid_points=K, --set points.NAME=K), a larger min_fraction or a "
+            "smaller max_source_instances",
         )
         self.task, self.cfg, self.source = task, cfg, source
         self._low, self._span = task.low, task.high - task.low
