@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
-from pipeline.tasks.spec import TaskSpec
+if TYPE_CHECKING:  # `timbrel --help` imports neither NumPy nor Gymnasium
+    from pipeline.tasks.spec import TaskSpec
 
 
 def describe(spec: TaskSpec) -> str:
