@@ -9,9 +9,9 @@ In code, `open_logger(path, task)` gives a runner hook that writes a run:
 imports this package, so a run without a logger never loads rerun.
 """
 
-from replay.episode import EpisodeLog
 from replay.logger import LoggerConfig, RerunLogger, open_logger
 from replay.snapshot import HasValueSnapshot, Snapshot, ValueSnapshot
+from replay.timeline import EpisodeLog
 
 __all__ = [
     "EpisodeLog",

@@ -1,4 +1,4 @@
-"""A recorded dataset turned into a recording after the fact: car motion from the tuples alone.
+"""A recorded dataset turned into a recording after the fact, from the tuples alone, for any task.
 
     timbrel replay DATASET_DIR --out run.rrd
 
@@ -18,8 +18,8 @@ from tqdm import tqdm
 
 from pipeline.store import TupleArrays, open_dataset
 from pipeline.tasks.spec import TaskSpec
-from replay.episode import EpisodeLog
 from replay.logger import LoggerConfig, open_logger
+from replay.timeline import EpisodeLog
 
 
 def check_arrays(task: TaskSpec, arrays: TupleArrays, where: str) -> None:
@@ -42,8 +42,12 @@ def check_arrays(task: TaskSpec, arrays: TupleArrays, where: str) -> None:
         raise ValueError(f"{where}: column 'action' holds values outside 0..{task.n_actions - 1}")
 
 
-def episodes_from_tuples(arrays: TupleArrays) -> Iterator[EpisodeLog]:
-    """The episodes of a tuple table in (episode, step) order, with global steps counted across them."""
+def episodes_from_tuples(arrays: TupleArrays, task: TaskSpec | None = None) -> Iterator[EpisodeLog]:
+    """The episodes of a tuple table in (episode, step) order, with global steps counted across them.
+
+    An episode's success is judged by `task`'s rule (without a task: it terminated).
+    """
+    succeeded = task.succeeded if task is not None else lambda terminated, truncated: bool(terminated)
     order = np.lexsort((np.asarray(arrays.step), np.asarray(arrays.episode)))
     episode = np.asarray(arrays.episode)[order]
     bounds = np.flatnonzero(np.diff(episode)) + 1
@@ -59,7 +63,7 @@ def episodes_from_tuples(arrays: TupleArrays) -> Iterator[EpisodeLog]:
             actions=np.asarray(arrays.action, dtype=np.int64)[rows],
             rewards=np.asarray(arrays.reward, dtype=np.float64)[rows],
             final_state=np.asarray(arrays.next_state[last], dtype=np.float64),
-            goal=bool(arrays.terminated[last]),
+            success=succeeded(bool(arrays.terminated[last]), bool(arrays.truncated[last])),
         )
         first += len(rows)
 
@@ -73,7 +77,7 @@ def tuples_to_recording(
 ) -> tuple[int, int]:
     """Write the tuples' episodes to the recording `out`; returns (episodes, steps) written."""
     check_arrays(task, arrays, f"tuples of task {task.id}")
-    episodes = list(episodes_from_tuples(arrays))
+    episodes = list(episodes_from_tuples(arrays, task))
     with open_logger(out, task, config) as logger:
         for ep in tqdm(episodes, desc=f"replay {Path(out).name}", unit="episode", disable=not progress):
             logger.log_episode(ep)

@@ -9,8 +9,10 @@
 arrays; finished episodes are sent with `send_columns`, one call per entity for
 a batch of episodes (`LoggerConfig.batch_steps`), so logging does not dominate
 the run.
+What is drawn is the task's view (`replay.views.view_for`): the Mountain Car
+scenes for that family, the generic view (`replay.generic`) for any other task.
 An agent with a `value_snapshot()` method (`replay.snapshot`) also gets its
-value function and its known / optimistic / source map drawn once per episode.
+value function drawn once per episode.
 """
 
 from __future__ import annotations
@@ -28,12 +30,10 @@ from pipeline.core import files
 from pipeline.core.agent import Transition
 from pipeline.core.loop import EpisodeResult
 from pipeline.tasks.spec import TaskSpec
-from replay import scene
-from replay.blueprint import default_blueprint
 from replay.checksum import forget_checksum, write_checksum
-from replay.episode import EpisodeLog, Episodes, log_episodes
 from replay.snapshot import ValueSnapshot, check_snapshot
-from replay.value import PlaneImages, log_plane_images, log_snapshot
+from replay.timeline import EpisodeLog, Episodes
+from replay.views import view_for
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ class LoggerConfig:
 
 
 def _episode_log(
-    transitions: list[Transition], episode: int, first_step: int, stats: dict[str, float]
+    task: TaskSpec, transitions: list[Transition], episode: int, first_step: int, stats: dict[str, float]
 ) -> EpisodeLog:
     """One episode's transitions (at least one) as arrays."""
     last = transitions[-1]
@@ -72,7 +72,7 @@ def _episode_log(
         actions=np.array([t.action for t in transitions], dtype=np.int64),
         rewards=np.array([t.reward for t in transitions], dtype=np.float64),
         final_state=np.asarray(last.next_state, dtype=np.float64),
-        goal=last.terminated,
+        success=task.succeeded(last.terminated, last.truncated),
         stats=stats,
     )
 
@@ -97,7 +97,8 @@ class RerunLogger:
         self.path.open("wb").close()  # an OSError naming the path (rerun's own is a bare RuntimeError)
         self.task = task
         self.config = config or LoggerConfig()
-        self.plane = scene.Plane.for_task(task, self.config.plane_size)
+        self.view = view_for(task, self.config.plane_size)
+        """What draws the task: the Mountain Car scenes or the generic view (`replay.views`)."""
         self.episodes = 0
         """Episodes written so far."""
         self.steps = 0
@@ -105,26 +106,18 @@ class RerunLogger:
         self._transitions: list[Transition] = []
         """The episode in progress: one append per step, nothing else."""
         self._finished: list[EpisodeLog] = []
-        self._images: list[PlaneImages] = []
-        """Value images and status maps of the finished episodes, sent with their batch."""
         self._finished_steps = 0
         self._episode: int | None = None
         self._closed = False
         self.rec = rr.RecordingStream(self.config.application_id, recording_id=uuid.uuid4())
-        self.rec.save(self.path, default_blueprint=default_blueprint(task, self.plane, value_views))
+        self.rec.save(self.path, default_blueprint=self.view.blueprint(value_views))
         self.rec.set_log_time_enabled(False)
         self.rec.set_log_tick_enabled(False)
         self._log_static()
 
     def _log_static(self) -> None:
         self.rec.send_recording_name(f"{self.task.id}: {self.path.stem}")
-        scene.log_run_info(self.rec, self.task, self.config.description)
-        scene.log_mountain(self.rec, self.task)
-        scene.log_goal(self.rec, self.task)
-        scene.log_plane_axes(self.rec, self.plane)
-        scene.log_plane_goal(self.rec, self.plane)
-        scene.log_styles(self.rec, self.task)
-        scene.log_status_legend(self.rec)
+        self.view.log_static(self.rec, self.config.description)
 
     # --- the runner's hook protocol ---------------------------------------
     def on_transition(self, episode: int, step: int, transition: Transition) -> None:
@@ -134,7 +127,7 @@ class RerunLogger:
     def on_episode_end(self, result: EpisodeResult, agent: Any) -> None:
         transitions, self._transitions = self._transitions, []
         if transitions:
-            ep = _episode_log(transitions, result.episode, self.steps, dict(result.stats))
+            ep = _episode_log(self.task, transitions, result.episode, self.steps, dict(result.stats))
             self.log_episode(ep, self._snapshot(agent, result.episode))
 
     def _snapshot(self, agent: Any, episode: int) -> ValueSnapshot | None:
@@ -155,7 +148,7 @@ class RerunLogger:
         if self._closed:
             raise RuntimeError(f"rerun recording {self.path} is closed")
         if snapshot is not None:
-            self._images.append(log_snapshot(self.rec, self.task, self.plane, snapshot, ep))
+            self.view.add_snapshot(self.rec, snapshot, ep)
         self._finished.append(ep)
         self._finished_steps += ep.steps
         self.episodes += 1
@@ -165,16 +158,15 @@ class RerunLogger:
 
     def flush(self) -> None:
         """Send the finished episodes that wait for their batch."""
-        log_episodes(self.rec, self.task, self.plane, Episodes(self._finished))
-        log_plane_images(self.rec, self.task, self._images)
-        self._finished, self._finished_steps, self._images = [], 0, []
+        self.view.send(self.rec, Episodes(self._finished))
+        self._finished, self._finished_steps = [], 0
 
     def close(self) -> None:
         """Write any unfinished episode, flush and finalize the file; idempotent."""
         if self._closed:
             return
         if self._episode is not None and self._transitions:
-            self.log_episode(_episode_log(self._transitions, self._episode, self.steps, {}))
+            self.log_episode(_episode_log(self.task, self._transitions, self._episode, self.steps, {}))
             self._transitions = []
         self.flush()
         self._closed = True

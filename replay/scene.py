@@ -15,22 +15,16 @@ position in the state vector.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import rerun as rr
 
 from pipeline.tasks.physics import height
 from pipeline.tasks.spec import TaskSpec
+from replay.plane import GOAL_COLOR, Plane, action_classes, goal_segments, log_plane_axes, log_plane_goal
 from replay.snapshot import STATUS_CLASSES
 
-ACTION_COLORS = np.array(
-    [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189], [140, 86, 75]],
-    dtype=np.uint8,
-)
-"""One colour per action index (cycled), shared by arrows and source instances."""
+__all__ = ["Plane", "log_plane_axes", "log_plane_goal", "mountain_plane"]
 
-GOAL_COLOR = (230, 40, 40)
 MOUNTAIN_COLOR = (120, 120, 120)
 CAR_RADIUS = 0.04
 CAR_LIFT = 0.05
@@ -63,46 +57,14 @@ def on_mountain(task: TaskSpec, states: np.ndarray, lift: float = 0.0) -> np.nda
     return np.column_stack([positions[:, :2], h])
 
 
-@dataclass(frozen=True)
-class Plane:
-    """A 2D slice of the state space drawn in pixels: `u` to the right, `v` upwards."""
-
-    task: TaskSpec
-    """The task whose variables the axes are."""
-    u: str
-    """Variable on the horizontal axis."""
-    v: str
-    """Variable on the vertical axis (growing upwards)."""
-    size: int = 100
-    """Pixels per side."""
-
-    @classmethod
-    def for_task(cls, task: TaskSpec, size: int = 100) -> Plane:
-        """Position x velocity for 2D tasks; the first two positions (velocities at zero) for 3D."""
-        if is_3d(task):
-            u, v = position_names(task)[:2]
-        else:
-            u, v = position_names(task)[0], velocity_names(task)[0]
-        return cls(task, u, v, size)
-
-    def pixels(self, states: np.ndarray) -> np.ndarray:
-        """Pixel coordinates (n, 2) of raw states (n, d)."""
-        states = np.atleast_2d(states)
-        unit = self.task.scale(states)
-        return np.stack(
-            [
-                unit[:, self.task.index(self.u)] * self.size,
-                (1.0 - unit[:, self.task.index(self.v)]) * self.size,
-            ],
-            axis=1,
-        )
-
-    def pixel_centres(self) -> tuple[np.ndarray, np.ndarray]:
-        """Raw coordinates of the pixel centres: `u` left to right, `v` top to bottom."""
-        centres = (np.arange(self.size) + 0.5) / self.size
-        u = self.task.variables[self.task.index(self.u)]
-        v = self.task.variables[self.task.index(self.v)]
-        return u.low + centres * u.span, v.high - centres * v.span
+def mountain_plane(task: TaskSpec, size: int = 100) -> Plane:
+    """The state plane of a Mountain Car task: position x velocity in 2D; the first two positions
+    (velocities at zero) in 3D."""
+    if is_3d(task):
+        u, v = position_names(task)[:2]
+    else:
+        u, v = position_names(task)[0], velocity_names(task)[0]
+    return Plane(task, u, v, size)
 
 
 def log_mountain(rec: rr.RecordingStream, task: TaskSpec) -> None:
@@ -134,25 +96,6 @@ def _surface_mesh(task: TaskSpec, n: int = 60) -> rr.Mesh3D:
     return rr.Mesh3D(vertex_positions=vertices, triangle_indices=triangles, vertex_colors=colors)
 
 
-def _goal_segments(task: TaskSpec, names: tuple[str, ...]) -> list[np.ndarray]:
-    """Raw states along the boundary of the goal region, one array per threshold among `names`."""
-    if task.goal is None:
-        return []
-    thresholds = dict(task.goal)
-    segments = []
-    for name, threshold in task.goal:
-        if name not in names:
-            continue
-        for other in (n for n in names if n != name):
-            var = task.variables[task.index(other)]
-            start = thresholds.get(other, var.low)
-            states = np.zeros((50, task.n_dims))
-            states[:, task.index(name)] = threshold
-            states[:, task.index(other)] = np.linspace(start, var.high, 50)
-            segments.append(states)
-    return segments
-
-
 def log_goal(rec: rr.RecordingStream, task: TaskSpec) -> None:
     """`mountain/goal`: the goal line (2D) or the edges of the goal corner (3D), static."""
     if task.goal is None:
@@ -165,27 +108,8 @@ def log_goal(rec: rr.RecordingStream, task: TaskSpec) -> None:
         strip = np.array([[x, y - 0.4], [x, y + 0.4]])
         rec.log("mountain/goal", rr.LineStrips2D([strip], colors=[GOAL_COLOR], labels=["goal"]), static=True)
         return
-    strips = [on_mountain(task, s, lift=0.01) for s in _goal_segments(task, position_names(task)[:2])]
+    strips = [on_mountain(task, s, lift=0.01) for s in goal_segments(task, position_names(task)[:2])]
     rec.log("mountain/goal", rr.LineStrips3D(strips, colors=[GOAL_COLOR], radii=0.01), static=True)
-
-
-def log_plane_goal(rec: rr.RecordingStream, plane: Plane) -> None:
-    """`plane/goal`: where the goal thresholds cut the state plane, static."""
-    strips = [plane.pixels(s) for s in _goal_segments(plane.task, (plane.u, plane.v))]
-    if strips:
-        rec.log("plane/goal", rr.LineStrips2D(strips, colors=[GOAL_COLOR], draw_order=40.0), static=True)
-
-
-def log_plane_axes(rec: rr.RecordingStream, plane: Plane) -> None:
-    """`plane/axes`: the frame of the plane with its variables' ranges as labels, static."""
-    s = float(plane.size)
-    u = plane.task.variables[plane.task.index(plane.u)]
-    v = plane.task.variables[plane.task.index(plane.v)]
-    frame = np.array([[0, 0], [s, 0], [s, s], [0, s], [0, 0]])
-    rec.log("plane/axes", rr.LineStrips2D([frame], colors=[(200, 200, 200)], draw_order=35.0), static=True)
-    ticks = np.array([[0, s], [s, s], [0, 0]])
-    labels = [f"{u.name}={u.low:g}, {v.name}={v.low:g}", f"{u.name}={u.high:g}", f"{v.name}={v.high:g}"]
-    rec.log("plane/axes/ticks", rr.Points2D(ticks, labels=labels, radii=0.5, show_labels=True), static=True)
 
 
 def log_styles(rec: rr.RecordingStream, task: TaskSpec) -> None:
@@ -197,10 +121,7 @@ def log_styles(rec: rr.RecordingStream, task: TaskSpec) -> None:
     points = rr.Points3D if is_3d(task) else rr.Points2D
     rec.log("mountain/car", points.from_fields(radii=[CAR_RADIUS]), static=True)
     rec.log("plane/car", rr.Points2D.from_fields(radii=[1.5], draw_order=50.0), static=True)
-    classes = [
-        (i, name, tuple(int(c) for c in ACTION_COLORS[i % len(ACTION_COLORS)]))
-        for i, name in enumerate(task.action_names)
-    ]
+    classes = action_classes(task)
     arrows = rr.Arrows3D if is_3d(task) else rr.Arrows2D
     rec.log("mountain/action", rr.AnnotationContext(classes), static=True)
     rec.log("mountain/action", arrows.from_fields(show_labels=True), static=True)
@@ -209,13 +130,3 @@ def log_styles(rec: rr.RecordingStream, task: TaskSpec) -> None:
 def log_status_legend(rec: rr.RecordingStream) -> None:
     """`status`: the classes of the known / optimistic / source map, for every action under it."""
     rec.log("status", rr.AnnotationContext(list(STATUS_CLASSES)), static=True)
-
-
-def log_run_info(rec: rr.RecordingStream, task: TaskSpec, text: str) -> None:
-    """`run/info`: what was run, as markdown, static."""
-    variables = ", ".join(f"`{v.name}` in [{v.low:g}, {v.high:g}]" for v in task.variables)
-    body = (
-        f"# {task.id}\n\n{task.description}\n\n- variables: {variables}\n"
-        f"- actions: {', '.join(task.action_names)}\n\n{text}"
-    )
-    rec.log("run/info", rr.TextDocument(body, media_type=rr.MediaType.MARKDOWN), static=True)

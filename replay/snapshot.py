@@ -22,6 +22,7 @@ is the product of one axis of points per state variable:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -116,14 +117,21 @@ def nearest(points: np.ndarray, values: np.ndarray) -> np.ndarray:
 
 
 def slice_plane(
-    snap: ValueSnapshot, u: str, v: str, u_values: np.ndarray, v_values: np.ndarray
+    snap: ValueSnapshot,
+    u: str,
+    v: str,
+    u_values: np.ndarray,
+    v_values: np.ndarray,
+    rest: Mapping[str, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """V = max_a Q and the status sampled at plane pixels (nearest grid point), other variables at zero.
+    """V = max_a Q and the status sampled at plane pixels (nearest grid point), other variables fixed.
+
+    The other variables are held at `rest[name]` (default zero: the velocity
+    slice of the 3D Mountain Car tasks' position plane).
 
     Returns V (len(v_values), len(u_values)) and the status class ids
     (len(v_values), len(u_values), n_actions) (`OPTIMISTIC`, `KNOWN`,
-    `SOURCE`). Zero is the velocity slice of the 3D tasks' position plane.
-    Both are computed on the grid first and then sampled: the grid is much
+    `SOURCE`). Both are computed on the grid first and then sampled: the grid is much
     smaller than the image.
     """
     index: list[np.ndarray | int] = []
@@ -133,10 +141,19 @@ def slice_plane(
         elif name == v:
             index.append(nearest(axis, v_values)[:, None])
         else:
-            index.append(int(nearest(axis, np.zeros(1))[0]))
+            at = 0.0 if rest is None else rest.get(name, 0.0)
+            index.append(int(nearest(axis, np.full(1, at))[0]))
     where = tuple(index)
     value = np.asarray(snap.q).max(axis=-1)[where]
     known = np.asarray(snap.known, dtype=bool)
     source = np.asarray(snap.from_source, dtype=bool)
     status = np.where(known, np.where(source, SOURCE, KNOWN), OPTIMISTIC).astype(np.uint8)
     return value, status[where]
+
+
+def values_at(snap: ValueSnapshot, task: TaskSpec, states: np.ndarray) -> np.ndarray:
+    """V = max_a Q at each raw state (n, d) in task order, read at the nearest grid point."""
+    states = np.atleast_2d(np.asarray(states, dtype=np.float64))
+    grid = zip(snap.variables, snap.axes, strict=True)
+    where = tuple(nearest(axis, states[:, task.index(name)]) for name, axis in grid)
+    return np.asarray(np.asarray(snap.q).max(axis=-1)[where], dtype=np.float64)

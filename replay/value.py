@@ -1,10 +1,11 @@
-"""A learner's value function, once per episode: one `log_*` function per entity path.
+"""A learner's value function, once per episode, in a state plane: one `log_*` function per entity.
 
-Drawn from the agent's `value_snapshot()` (see `replay.snapshot`) in the state
-plane's pixels, so the car's state and the source instances lie on top of it.
-The images (value, status per action) wait with their episodes' batch and go
-in one `send_columns` call per entity (`PlaneImages`); the small rest is
-logged at once.
+Drawn from the agent's `value_snapshot()` (see `replay.snapshot`) in a state
+plane's pixels (`replay.plane.Plane`), so the state and the source instances
+lie on top of it. The images (value, status per action) wait with their
+episodes' batch and go in one `send_columns` call per entity (`PlaneImages`);
+the small rest is logged at once. Every view uses these: the Mountain Car view
+in its one plane (`plane/...`), the generic view in each projection.
 """
 
 from __future__ import annotations
@@ -17,9 +18,9 @@ import numpy as np
 import rerun as rr
 
 from pipeline.tasks.spec import TaskSpec
-from replay.episode import EpisodeLog, set_time
-from replay.scene import ACTION_COLORS, CAR_LIFT, Plane, is_3d, on_mountain
-from replay.snapshot import ValueSnapshot, slice_plane
+from replay.plane import ACTION_COLORS, Plane
+from replay.snapshot import ValueSnapshot
+from replay.timeline import EpisodeLog, set_time
 
 
 @functools.cache
@@ -47,8 +48,8 @@ class PlaneImages:
     """The episode's first global step (the `step` timeline)."""
     value: np.ndarray
     """(h, w, 3) uint8: V = max over actions of Q, viridis, low to high."""
-    status: np.ndarray
-    """(h, w, n_actions) uint8 status class ids (`replay.snapshot.STATUS_CLASSES`)."""
+    status: np.ndarray | None = None
+    """(h, w, n_actions) uint8 status class ids (`replay.snapshot.STATUS_CLASSES`); None: not drawn."""
 
 
 def _indexes(batch: Sequence[PlaneImages]) -> list[rr.TimeColumn]:
@@ -58,26 +59,31 @@ def _indexes(batch: Sequence[PlaneImages]) -> list[rr.TimeColumn]:
     ]
 
 
-def log_value(rec: rr.RecordingStream, batch: Sequence[PlaneImages]) -> None:
-    """`plane/value`: V = max over actions of Q in the state plane (viridis, low to high)."""
+def log_value(rec: rr.RecordingStream, batch: Sequence[PlaneImages], path: str = "plane/value") -> None:
+    """`plane/value` (or `path`): V = max over actions of Q in the state plane (viridis, low to high)."""
     h, w, _ = batch[0].value.shape
     fmt = rr.components.ImageFormat(width=w, height=h, color_model="RGB", channel_datatype="U8")
     buffers = np.stack([b.value for b in batch]).reshape(len(batch), -1)
     columns = rr.Image.columns(buffer=buffers, format=[fmt] * len(batch), draw_order=[-10.0] * len(batch))
-    rec.send_columns("plane/value", indexes=_indexes(batch), columns=columns)
+    rec.send_columns(path, indexes=_indexes(batch), columns=columns)
 
 
-def log_value_range(rec: rr.RecordingStream, v: np.ndarray, ep: EpisodeLog) -> None:
-    """`plane/value/range`: what the image's darkest and brightest colours stand for."""
+def log_value_range(
+    rec: rr.RecordingStream, v: np.ndarray, ep: EpisodeLog, path: str = "plane/value/range"
+) -> None:
+    """`plane/value/range` (or `path`): what the image's darkest and brightest colours stand for."""
     set_time(rec, ep.episode, ep.first_step)
-    rec.log("plane/value/range", rr.TextDocument(f"V from {v.min():.4g} (dark) to {v.max():.4g} (bright)"))
+    rec.log(path, rr.TextDocument(f"V from {v.min():.4g} (dark) to {v.max():.4g} (bright)"))
 
 
 def log_status(rec: rr.RecordingStream, task: TaskSpec, batch: Sequence[PlaneImages]) -> None:
     """`status/<action>`: which (x, a) are known, optimistic or filled by source instances."""
-    h, w, _ = batch[0].status.shape
+    statuses = [b.status for b in batch if b.status is not None]
+    if len(statuses) != len(batch):
+        raise ValueError("log_status: every image of the batch needs its status map")
+    h, w, _ = statuses[0].shape
     fmt = rr.components.ImageFormat(width=w, height=h, channel_datatype="U8")
-    stacked = np.stack([b.status for b in batch])  # (n, h, w, n_actions)
+    stacked = np.stack(statuses)  # (n, h, w, n_actions)
     for a, name in enumerate(task.action_names):
         buffers = np.ascontiguousarray(stacked[..., a]).reshape(len(batch), -1)
         columns = rr.SegmentationImage.columns(buffer=buffers, format=[fmt] * len(batch))
@@ -110,40 +116,14 @@ def log_status_fractions(rec: rr.RecordingStream, snap: ValueSnapshot, ep: Episo
         rec.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=[float(value)]))
 
 
-def log_plane_sources(rec: rr.RecordingStream, plane: Plane, snap: ValueSnapshot, ep: EpisodeLog) -> None:
-    """`plane/sources`: the source instances used this episode, in the target's state plane."""
+def log_plane_sources(
+    rec: rr.RecordingStream, plane: Plane, snap: ValueSnapshot, ep: EpisodeLog, path: str = "plane/sources"
+) -> None:
+    """`plane/sources` (or `path`): the source instances used this episode, in the target's state plane."""
     set_time(rec, ep.episode, ep.first_step)
     actions = np.asarray(snap.source_actions, dtype=np.int64)
     points = plane.pixels(snap.source_states) if len(actions) else np.zeros((0, 2))
     rec.log(
-        "plane/sources",
+        path,
         rr.Points2D(points, colors=ACTION_COLORS[actions % len(ACTION_COLORS)], radii=0.8, draw_order=48.0),
     )
-
-
-def log_mountain_sources(
-    rec: rr.RecordingStream, task: TaskSpec, snap: ValueSnapshot, ep: EpisodeLog
-) -> None:
-    """`mountain/sources`: the source instances used this episode, on the target's mountain."""
-    set_time(rec, ep.episode, ep.first_step)
-    actions = np.asarray(snap.source_actions, dtype=np.int64)
-    colors = ACTION_COLORS[actions % len(ACTION_COLORS)]
-    if is_3d(task):
-        points = on_mountain(task, snap.source_states, lift=CAR_LIFT) if len(actions) else np.zeros((0, 3))
-        rec.log("mountain/sources", rr.Points3D(points, colors=colors, radii=0.015))
-    else:
-        points = on_mountain(task, snap.source_states) if len(actions) else np.zeros((0, 2))
-        rec.log("mountain/sources", rr.Points2D(points, colors=colors, radii=0.015))
-
-
-def log_snapshot(
-    rec: rr.RecordingStream, task: TaskSpec, plane: Plane, snap: ValueSnapshot, ep: EpisodeLog
-) -> PlaneImages:
-    """Log what the value snapshot shows for one episode; return its images for `log_plane_images`."""
-    u_values, v_values = plane.pixel_centres()
-    v, status = slice_plane(snap, plane.u, plane.v, u_values, v_values)
-    log_value_range(rec, v, ep)
-    log_status_fractions(rec, snap, ep)
-    log_plane_sources(rec, plane, snap, ep)
-    log_mountain_sources(rec, task, snap, ep)
-    return PlaneImages(ep.episode, ep.first_step, colorize(v), status)
