@@ -275,9 +275,10 @@ def add_replay(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "replay",
         help="turn a dataset into a rerun recording, or open a recording in the rerun viewer",
-        description="`timbrel replay DATASET_DIR --out FILE.rrd` draws a recorded dataset's episodes "
-        "(the car on the mountain, its trajectory and actions, steps and return per episode) into a rerun "
-        "recording. "
+        description="`timbrel replay DATASET_DIR --out FILE.rrd` draws a recorded dataset's episodes into a "
+        "rerun recording: for any task each state variable over time, the visited states in 2-D projections "
+        "of pairs of variables, the action by name and the reward (a Mountain Car task: the car on its "
+        "mountain and its state plane), with steps, return and success per episode. "
         "`timbrel replay FILE.rrd` opens a recording in the rerun viewer; `--web` serves the web viewer on "
         "localhost instead.",
     )
