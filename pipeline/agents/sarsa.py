@@ -28,7 +28,7 @@ import numpy as np
 
 from pipeline.agents.base import check_memory, register_agent, typed_options
 from pipeline.agents.tiles import TileCoder, tile_indices
-from pipeline.core.agent import Transition
+from pipeline.core.agent import Frozen, Transition
 from pipeline.core.instances import InstanceSource
 from pipeline.tasks.spec import TaskSpec
 
@@ -236,6 +236,7 @@ class SarsaAgent:
         self._state: np.ndarray | None = None
         self._feats = np.zeros(self.cfg.n_tilings, dtype=np.int64)
         self._next_feats = np.zeros(self.cfg.n_tilings, dtype=np.int64)
+        self._greedy_feats = np.zeros(self.cfg.n_tilings, dtype=np.int64)  # scratch of `greedy`
         self._action = 0
 
     # --- the policy ---------------------------------------------------------
@@ -262,6 +263,14 @@ class SarsaAgent:
             self._state = np.asarray(state, dtype=np.float64)
             self._action = self._choose(self._state, self._feats)
         return self._action
+
+    def greedy(self, state: np.ndarray) -> int:
+        """argmax_a Q(s, a) (epsilon 0, ties to the lowest index); no random number is drawn."""
+        return self._tiles(np.asarray(state, dtype=np.float64), self._greedy_feats)
+
+    def freeze(self) -> Frozen:
+        """The greedy policy with learning off: epsilon 0, no weight or trace updates, no epsilon decay."""
+        return Frozen(self, self.greedy)
 
     # --- learning -----------------------------------------------------------
     def observe(self, transition: Transition) -> None:

@@ -35,6 +35,10 @@ class RandomAgent:
     def params(self) -> dict[str, Any]:
         return {"seed": self.seed}
 
+    def freeze(self) -> RandomAgent:
+        """It learns nothing: with learning off it is itself (its actions still random)."""
+        return self
+
 
 class BangBangAgent:
     """Push each spatial dimension in the direction of its velocity (energy pumping).
@@ -74,6 +78,10 @@ class BangBangAgent:
 
     def params(self) -> dict[str, Any]:
         return {}
+
+    def freeze(self) -> BangBangAgent:
+        """A fixed policy: with learning off it is itself."""
+        return self
 
 
 @register_agent("random")

@@ -16,7 +16,7 @@ import sys
 from collections.abc import Sequence
 
 from pipeline.cli import args as cli_args
-from pipeline.cli import experiment_args, mapping_args
+from pipeline.cli import evaluate_args, experiment_args, mapping_args
 from pipeline.cli import store_args as cli_store_args
 from pipeline.commands import dataset, runs
 from pipeline.commands.bench import cmd_bench
@@ -28,6 +28,7 @@ from pipeline.commands.errors import (
     error_line,
     sigterm_as_interrupt,
 )
+from pipeline.commands.evaluate import cmd_evaluate
 from pipeline.commands.mapping import cmd_mapping
 from pipeline.commands.replay import cmd_replay
 from pipeline.commands.summarize import cmd_summarize
@@ -42,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
         cli_args.add_demo: runs.cmd_demo,
         cli_args.add_bench: cmd_bench,
         cli_args.add_learn: runs.cmd_learn,
+        evaluate_args.add_evaluate: cmd_evaluate,
         cli_args.add_replay: cmd_replay,
         cli_store_args.add_record: dataset.cmd_record,
         cli_store_args.add_inspect: dataset.cmd_inspect,

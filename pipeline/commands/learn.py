@@ -7,7 +7,9 @@ goal, wall seconds, then what the agent reports: fraction of (x, a) known,
 planning backups and jumps, source statistics, and with a source what the
 transfer guard did: `guard_*`; NaN where an episode reports nothing),
 `config.json` (this config and the agent's parameters), `task.json` (the
-TaskSpec) and `curve.png`. With `--trials N` it runs seeds 0..N-1 into
+TaskSpec), `curve.png` and, once the run is finished, `agent.pkl`: the agent as
+the run left it, which `timbrel evaluate` runs greedily with learning off
+(`experiments/saved_agent.py`). With `--trials N` it runs seeds 0..N-1 into
 `OUT/seed-K` and prints (and writes to `OUT/summary.json`) the figures the
 paper reports: mean steps per episode over episodes 1-5, 1-10, 1-20 and the
 last 20, transitions in the first 100 episodes, and the episode
@@ -38,6 +40,7 @@ from tqdm import tqdm
 
 from pipeline import tasks
 from pipeline.agents import make_agent
+from pipeline.commands import evaluate
 from pipeline.commands.checks import check_count, check_seconds
 from pipeline.commands.rerun_hook import check_rerun_path, rerun_hooks
 from pipeline.core import files
@@ -46,11 +49,12 @@ from pipeline.core.instances import InstanceSource
 from pipeline.core.loop import EpisodeResult, RunHook
 from pipeline.experiments import runner
 from pipeline.experiments.checkpoint import Checkpoint
+from pipeline.experiments.saved_agent import AGENT, save_agent
 from pipeline.experiments.table import read_table, results
 
 TABLE = "episodes.parquet"
 CHECKPOINT = "episodes.ckpt.pkl"
-RUN_FILES = (TABLE, CHECKPOINT)
+RUN_FILES = (TABLE, CHECKPOINT, AGENT)
 """Files whose presence means the folder holds a run (one that never finished an episode loses nothing)."""
 OURS = (*RUN_FILES, "config.json", "task.json", "curve.png", "minari-source")
 """What a run folder may hold before its first episode (a run killed before its first episode leaves
@@ -147,6 +151,10 @@ def main(cfg: LearnConfig) -> list[EpisodeResult]:
         _write_folder(cfg, ckpt, staged)
         outcome = _run(cfg, plan, ckpt, hooks)
     found = results(outcome.columns)
+    failed = save_agent(cfg.out / AGENT, outcome.agent, tasks.get_spec(cfg.task), len(found))
+    if failed is not None:
+        print(f"timbrel: {cfg.out}: agent cannot be saved ({failed!r}); timbrel evaluate cannot run it",
+              file=sys.stderr)  # fmt: skip
     plot_curve(found, cfg.out / "curve.png", f"{cfg.agent} on {cfg.task}, seed {cfg.seed}")
     plan.checkpoint.unlink(missing_ok=True)
     note = getattr(outcome.agent, "guard_note", lambda: None)()
@@ -259,11 +267,16 @@ def _hooks(cfg: LearnConfig, stack: ExitStack, agent: Agent) -> list[RunHook]:
 
 
 def _write_folder(cfg: LearnConfig, ckpt: Checkpoint, staged: list[Path]) -> None:
-    """The run folder: an `overwrite`n run's files gone, task.json, config.json, the Minari source."""
+    """The run folder: an `overwrite`n run's files and evaluations gone, a saved agent of a run that goes
+    on gone, task.json, config.json, the Minari source."""
     cfg.out.mkdir(parents=True, exist_ok=True)
+    (cfg.out / AGENT).unlink(missing_ok=True)  # it is saved again when the run is finished
     if cfg.overwrite:
         for name in RUN_FILES:
             (cfg.out / name).unlink(missing_ok=True)
+        for folder in cfg.out.glob(f"{evaluate.PREFIX}*"):
+            if (folder / evaluate.EVALUATION).is_file():
+                shutil.rmtree(folder)
     (cfg.out / "task.json").write_text(tasks.get_spec(cfg.task).to_json())
     config = {"learn": asdict(cfg), "agent": ckpt.agent.params()}
     (cfg.out / "config.json").write_text(json.dumps(config, indent=2, default=str))  # paths as strings

@@ -14,6 +14,7 @@ not read. Checkpoints are pickles: load folders you trust only.
 from __future__ import annotations
 
 import functools
+import gzip
 import os
 import pickle
 import sys
@@ -88,12 +89,21 @@ def load_checkpoint(path: Path, fingerprint: dict[str, Any], seed: int) -> Check
 
 def save_checkpoint(path: Path, ckpt: Checkpoint) -> Exception | None:
     """Pickle `ckpt` to `path` atomically; returns why, if its agent cannot be pickled (nothing written)."""
+    return pickle_atomically(path, ckpt)
+
+
+def pickle_atomically(path: Path, thing: object, compress: bool = False) -> Exception | None:
+    """Pickle `thing` to `path` through a temporary file then renamed, so a kill leaves the previous file
+    whole (`compress`: gzip, at its fastest level); returns why, if it cannot be pickled (nothing written)."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        with tmp.open("wb") as f:
-            pickle.dump(ckpt, f, protocol=pickle.HIGHEST_PROTOCOL)
+        with gzip.open(tmp, "wb", compresslevel=1) if compress else tmp.open("wb") as f:
+            pickle.dump(thing, f, protocol=pickle.HIGHEST_PROTOCOL)
         os.replace(tmp, path)
     except (pickle.PicklingError, TypeError, AttributeError) as exc:
         tmp.unlink(missing_ok=True)
         return exc
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return None

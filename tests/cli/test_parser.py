@@ -21,6 +21,7 @@ PATHS = {
     "experiment": {"out"},
     "summarize": {"folders", "out", "root"},
     "reproduce": {"markers"},
+    "evaluate": {"run", "out"},
     "export": {"dir", "root"},
     "import": {"out", "root"},
     "mapping search": {"source", "target_data", "out"},

@@ -8,6 +8,7 @@ state, ties to the lowest action index. With a source, the negative-transfer
 guard (`guard.py`, `FittedRMaxConfig.transfer_guard`) may drop translated
 instances, switch the source off, or (its `tie` part) break ties at the value
 floor with `np.random.default_rng(seed)`, the only random numbers it draws.
+`freeze()` is the greedy policy on the current model with learning off (`timbrel evaluate`).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from pipeline.agents.fitted_rmax.jumps import plan_with_jumps
 from pipeline.agents.fitted_rmax.model import FittedModel
 from pipeline.agents.fitted_rmax.planner import bellman_residual, exact_sums, value_iteration
 from pipeline.agents.fitted_rmax.value_grid import ValueGrid, value_grid
-from pipeline.core.agent import Transition
+from pipeline.core.agent import Frozen, Transition
 from pipeline.core.instances import InstanceSource
 from pipeline.tasks.spec import TaskSpec
 
@@ -78,6 +79,15 @@ class FittedRMaxAgent:
             self.model.guard_log.ties += 1
             return int(self.rng.choice(ties))
         return int(ties[0])
+
+    def greedy(self, state: np.ndarray) -> int:
+        """argmax_a Q(s, a) at the actual state on the current model and values, ties to the lowest
+        index; it changes nothing (the guard does not act, no random number is drawn)."""
+        return int(self.model.evaluate(state, self.V).argmax())
+
+    def freeze(self) -> Frozen:
+        """The greedy policy with learning off: no instance joins the model, nothing is re-planned."""
+        return Frozen(self, self.greedy)
 
     def _switch_off_source(self) -> None:
         """The guard's `floor`: own data alone from now on, values re-planned from V_max."""
