@@ -8,6 +8,11 @@ transfer condition with the condition without transfer beside it, and
 writes one row per pair: the early means and Welch's p, the goal counts, the
 settings and the commit the trials were run with, so that a row still says
 how to rerun it after the trials are gone.
+
+The means are of the task's measure (`measure.py`): steps per episode for the
+paper's tasks (the columns of `HEADER`), return per episode for any other,
+whose summary speaks of success, not of the goal (`SUCCESS_HEADER`). One CSV
+holds one measure.
 """
 
 from __future__ import annotations
@@ -24,6 +29,8 @@ import pyarrow.parquet as pq
 import scipy.stats
 
 from pipeline.analysis import stats
+from pipeline.analysis.measure import STEPS, Measure, common, measure_of
+from pipeline.experiments.trials import marker_success
 
 HEADER = [
     "folder",
@@ -45,7 +52,21 @@ HEADER = [
     "first_goal_transfer",
     "commit",
 ]
-"""The columns of the summary CSV, in order."""
+"""The columns of the summary CSV, in order, where success is the goal (the paper's tasks)."""
+
+GOAL_COLUMNS = {
+    "goal_trials_none": "success_trials_none",
+    "goal_trials_transfer": "success_trials_transfer",
+    "first_goal_none": "first_success_none",
+    "first_goal_transfer": "first_success_transfer",
+}
+SUCCESS_HEADER = [GOAL_COLUMNS.get(name, name) for name in HEADER]
+"""The columns for any other task: the same, success by the task's rule for the goal."""
+
+
+def header_for(measure: Measure) -> list[str]:
+    """The summary's columns for conditions of `measure`."""
+    return HEADER if measure.goal else SUCCESS_HEADER
 
 
 @dataclass(frozen=True)
@@ -55,14 +76,16 @@ class Line:
     folder: Path
     condition: dict[str, Any]
     """The condition's fingerprint, from its first done marker."""
-    steps: np.ndarray
-    """(trials, episodes) steps per episode, NaN-padded."""
-    first_goals: tuple[int | None, ...]
-    """Per trial: the first episode (1-based) at the goal, None if none."""
+    values: np.ndarray
+    """(trials, episodes) the measure per episode (steps, or return), NaN-padded."""
+    first_successes: tuple[int | None, ...]
+    """Per trial: the first successful episode (1-based), None if none."""
     settings: dict[str, Any]
     """The agent's parameters, from the first done marker."""
     commits: tuple[str, ...]
     """The distinct commits the trials were run with."""
+    measure: Measure = STEPS
+    """What `values` holds (`measure.py`)."""
 
     @property
     def transfers(self) -> bool:
@@ -70,35 +93,36 @@ class Line:
         return c.get("source") is not None or c.get("source_dataset") is not None
 
     def mean(self, first: int, last: int) -> np.ndarray:
-        """Per trial: mean steps over episodes `first`-`last` (1-based, inclusive)."""
-        return np.nanmean(self.steps[:, first - 1 : last], axis=1)
+        """Per trial: the mean measure over episodes `first`-`last` (1-based, inclusive)."""
+        return np.nanmean(self.values[:, first - 1 : last], axis=1)
 
     def last(self, n: int) -> np.ndarray:
-        """Per trial: mean steps over its last `n` episodes."""
-        return np.array([np.mean(row[~np.isnan(row)][-n:]) for row in self.steps])
+        """Per trial: the mean measure over its last `n` episodes."""
+        return np.array([np.mean(row[~np.isnan(row)][-n:]) for row in self.values])
 
-    def goal_trials(self) -> int:
-        return sum(f is not None for f in self.first_goals)
+    def success_trials(self) -> int:
+        return sum(f is not None for f in self.first_successes)
 
-    def median_first_goal(self) -> float:
-        """Median first-goal episode (a trial that never got there counts as infinite)."""
-        return stats.median_first_goal(self.first_goals)
+    def median_first_success(self) -> float:
+        """Median first successful episode (a trial that never succeeded counts as infinite)."""
+        return stats.median_first_success(self.first_successes)
 
 
 def read_line(folder: Path) -> Line:
     """Read every finished trial (table with a done marker) of a condition folder."""
     markers = [json.loads(p.read_text()) for p in sorted(folder.glob("trial-*.json"))]
-    curves = [
-        pq.read_table(folder / f"trial-{m['trial']:02d}.parquet", columns=["steps"])
-        .column("steps")
-        .to_numpy()
-        .astype(float)
+    tables = [
+        pq.read_table(folder / f"trial-{m['trial']:02d}.parquet", columns=["steps", "return"])
         for m in markers
     ]
-    firsts = tuple(None if (f := m["first_goal_episode"]) is None else int(f) + 1 for m in markers)
-    commits = tuple(sorted({str(m.get("commit", "")) for m in markers}))
+    steps = [t.column("steps").to_numpy().astype(float) for t in tables]
+    returns = [t.column("return").to_numpy().astype(float) for t in tables]
     first = markers[0]
-    return Line(folder, first["condition"], stats.stack(curves), firsts, first["agent_params"], commits)
+    measure = measure_of(str(first["condition"]["task"]), steps, returns)
+    firsts = tuple(marker_success(m)[1] for m in markers)
+    commits = tuple(sorted({str(m.get("commit", "")) for m in markers}))
+    values = stats.stack(steps if measure.column == "steps" else returns)
+    return Line(folder, first["condition"], values, firsts, first["agent_params"], commits, measure)
 
 
 def condition_folders(root: Path) -> list[Path]:
@@ -122,7 +146,7 @@ def _changed(line: Line, base: Line) -> str:
 
 def pair_row(root: Path, line: Line, base: Line) -> list[object]:
     """One CSV row: `line` (with transfer) against `base` (without), over the episodes both have."""
-    episodes = min(line.steps.shape[1], base.steps.shape[1])
+    episodes = min(line.values.shape[1], base.values.shape[1])
     early = [x.mean(1, min(20, episodes)) for x in (base, line)]
     p = np.nan
     if min(map(len, early)) > 1:
@@ -133,8 +157,8 @@ def pair_row(root: Path, line: Line, base: Line) -> list[object]:
         str(line.folder.parent.relative_to(root)),
         line.condition["label"],
         episodes,
-        len(line.first_goals),
-        len(base.first_goals),
+        len(line.first_successes),
+        len(base.first_successes),
         _changed(line, base),
         stats.fmt(early[0].mean()),
         stats.fmt(early[1].mean()),
@@ -142,18 +166,21 @@ def pair_row(root: Path, line: Line, base: Line) -> list[object]:
     ]
     row += [stats.fmt(x.mean(11, min(20, episodes)).mean()) for x in (base, line)]
     row += [stats.fmt(x.last(10).mean()) for x in (base, line)]
-    row += [base.goal_trials(), line.goal_trials()]
-    row += [stats.fmt(x.median_first_goal(), "g") for x in (base, line)]
+    row += [base.success_trials(), line.success_trials()]
+    row += [stats.fmt(x.median_first_success(), "g") for x in (base, line)]
     row.append(" ".join(c[:10] for c in sorted(set(line.commits) | set(base.commits)) if c))
     return row
 
 
-def summarize(folders: list[Path], root: Path) -> list[list[object]]:
-    """A row per transfer condition under `folders`, against the condition without transfer beside it.
+def summarize(folders: list[Path], root: Path) -> tuple[list[str], list[list[object]]]:
+    """The columns and a row per transfer condition under `folders`, against the condition without
+    transfer beside it.
 
-    A folder whose conditions include no baseline (or more than one) is skipped, named in the error.
+    A folder whose conditions include no baseline (or more than one), or conditions measured apart
+    (steps and return), is an error that names it.
     """
     rows: list[list[object]] = []
+    measures: list[Measure] = []
     for top in folders:
         groups: dict[Path, list[Line]] = {}
         for folder in condition_folders(top):
@@ -162,21 +189,27 @@ def summarize(folders: list[Path], root: Path) -> list[list[object]]:
             bases = [x for x in lines if not x.transfers]
             if len(bases) != 1:
                 raise ValueError(f"{parent}: {len(bases)} conditions without transfer; need exactly one")
+            measures.append(common([x.measure for x in lines], str(parent)))
             rows += [pair_row(root, x, bases[0]) for x in lines if x.transfers]
-    return rows
+    return header_for(common(measures, ", ".join(map(str, folders)))), rows
 
 
-def write_summary(rows: list[list[object]], path: Path) -> Path:
+def write_summary(rows: list[list[object]], path: Path, header: list[str] = HEADER) -> Path:
     """Write (or extend: rows of folders already in the file are replaced) the summary CSV."""
     kept: list[list[str]] = []
     if path.exists():
         with path.open(newline="") as f:
             old = list(csv.reader(f))
+        if old and old[0] != header:
+            raise ValueError(
+                f"{path}: holds a summary of other columns ({', '.join(old[0][-5:-1])}...), of another "
+                "task's measure; write this one to another --out"
+            )
         new_folders = {r[0] for r in rows}
         kept = [r for r in old[1:] if r and r[0] not in new_folders]
     merged = sorted([*kept, *([str(v) for v in r] for r in rows)], key=lambda r: (r[0], r[1]))
     tmp = path.with_suffix(".csv.tmp")
     with tmp.open("w", newline="") as f:
-        csv.writer(f).writerows([HEADER, *merged])
+        csv.writer(f).writerows([header, *merged])
     tmp.replace(path)
     return path

@@ -1,25 +1,28 @@
 """An experiment's outputs from its finished trials: t-tests, success counts, wall times, report.md.
 
 Every number in these files is computed from the trial tables on disk; each
-claim's verdict follows the rule its metric's docstring states.
+claim's verdict follows the rule its metric's docstring states. What is
+compared is the task's measure (`measure.py`): steps per episode, fewer being
+better, for the paper's Mountain Car tasks; return per episode, higher being
+better, for any other; success is by the task's rule.
 """
 
 from __future__ import annotations
 
 import csv
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 import scipy.stats
 
 from pipeline.analysis import stats
+from pipeline.analysis.measure import STEPS, Measure, common, read_values
 from pipeline.analysis.plots import plot_curves
 from pipeline.experiments.paper import Claim, Experiment
-from pipeline.experiments.trials import Condition
+from pipeline.experiments.trials import Condition, marker_success
 
 
 @dataclass(frozen=True)
@@ -28,96 +31,133 @@ class ConditionResults:
 
     condition: Condition
     """The condition."""
-    steps: np.ndarray
-    """(trials, episodes) steps per episode, NaN-padded."""
-    final_goals: tuple[bool, ...]
-    """Per trial: its last episode reached the goal (its final policy succeeds)."""
-    first_goals: tuple[int | None, ...]
-    """Per trial: the first episode (1-based) that reached the goal, None if none did."""
+    values: np.ndarray
+    """(trials, episodes) the measure per episode (steps, or return), NaN-padded."""
+    final_successes: tuple[bool, ...]
+    """Per trial: its last episode succeeded (its final policy succeeds), by the task's rule."""
+    first_successes: tuple[int | None, ...]
+    """Per trial: the first episode (1-based) that succeeded, None if none did."""
     wall_seconds: tuple[float, ...]
     """Per trial: wall time."""
     seeds: tuple[int, ...]
     """Per trial: seed."""
+    measure: Measure = STEPS
+    """What `values` holds and which way is better (`measure.py`)."""
 
     @property
     def n(self) -> int:
         return len(self.seeds)
 
     def points(self, window: int) -> np.ndarray:
-        return stats.smooth(self.steps, window) if self.n else np.zeros((0, 0))
+        return stats.smooth(self.values, window) if self.n else np.zeros((0, 0))
 
 
 def load_condition(condition: Condition, folder: Path, trials: int) -> ConditionResults:
     """Read the finished trials (those with a done marker) among the first `trials` of a condition."""
-    curves, finals, firsts, walls, seeds = [], [], [], [], []
-    for k in range(trials):
-        marker_path = folder / f"trial-{k:02d}.json"
-        if not marker_path.exists():
-            continue
-        marker = json.loads(marker_path.read_text())
-        table = pq.read_table(marker_path.with_suffix(".parquet"), columns=["steps"])
-        curves.append(table.column("steps").to_numpy().astype(float))
-        finals.append(bool(marker["final_goal"]))
-        first = marker["first_goal_episode"]
-        firsts.append(None if first is None else int(first) + 1)
-        walls.append(float(marker["wall_seconds"]))
-        seeds.append(int(marker["seed"]))
+    markers = [
+        (path, json.loads(path.read_text()))
+        for path in (folder / f"trial-{k:02d}.json" for k in range(trials))
+        if path.exists()
+    ]
+    measure, values = read_values(condition.task, [path.with_suffix(".parquet") for path, _ in markers])
+    outcomes = [marker_success(marker) for _, marker in markers]
     return ConditionResults(
-        condition, stats.stack(curves), tuple(finals), tuple(firsts), tuple(walls), tuple(seeds)
+        condition,
+        values,
+        tuple(final for final, _ in outcomes),
+        tuple(first for _, first in outcomes),
+        tuple(float(marker["wall_seconds"]) for _, marker in markers),
+        tuple(int(marker["seed"]) for _, marker in markers),
+        measure,
     )
+
+
+def measure_of_results(results: Mapping[str, ConditionResults], what: str) -> Measure:
+    """The one measure of conditions compared together (those with finished trials, if any have)."""
+    ran = [r.measure for r in results.values() if r.n] or [r.measure for r in results.values()]
+    return common(ran, what)
 
 
 # --- metrics: (claim, results, window) -> (our finding, agrees?) -------------------
 Results = dict[str, ConditionResults]
 Metric = Callable[[Claim, Results, int], tuple[str, bool | None]]
 METRICS: dict[str, Metric] = {}
+"""Each claim metric by name; its docstring says how it decides, in the paper's words (steps, goal)."""
+OTHER_DOCS: dict[str, str] = {}
+"""The same, for any other measure: a template of `Measure` `m`'s words (return, success)."""
 
 
-def metric(name: str) -> Callable[[Metric], Metric]:
+def metric(name: str, other: str, alias: str = "") -> Callable[[Metric], Metric]:
+    """Register a metric; `other`: its rule in the words of any measure (`{m.name}`, `{m.better}`...);
+    `alias`: a name of it for claims about tasks whose success is not a goal."""
+
     def add(fn: Metric) -> Metric:
-        METRICS[name] = fn
+        for key in filter(None, (name, alias)):
+            METRICS[key] = fn
+            OTHER_DOCS[key] = other
         return fn
 
     return add
 
 
+def describe(name: str, measure: Measure) -> str:
+    """How metric `name` decides, in the words of `measure`."""
+    return str(METRICS[name].__doc__) if measure == STEPS else OTHER_DOCS[name].format(m=measure)
+
+
+def _measure(claim: Claim, results: Results) -> Measure:
+    return common([results[label].measure for label in claim.labels], claim.text)
+
+
 def _tests(claim: Claim, results: Results, window: int) -> stats.PointTests:
     a, b = (results[label].points(window) for label in claim.labels[:2])
-    return stats.welch(a, b)
+    return stats.welch(a, b, lower_is_better=_measure(claim, results).lower_is_better)
 
 
 def _worse(tests: stats.PointTests) -> str:
-    """ "; worse at k/n points" where the first condition takes significantly more steps, else ""."""
+    """ "; worse at k/n points" where the first condition is significantly worse, else ""."""
     worse = tests.b_better()
     return f"; **worse** at {int(worse.sum())}/{len(worse)} points" if worse.any() else ""
 
 
-@metric("first_goal")
+@metric(
+    "first_goal",
+    "Median {m.first} episode over the trials that had one; agrees within a factor of 3.",
+    alias="first_success",
+)
 def first_goal(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
     """Median first goal episode over the trials that found it; agrees within a factor of 3."""
     r = results[claim.labels[0]]
-    found = [f for f in r.first_goals if f is not None]
+    found = [f for f in r.first_successes if f is not None]
     if not found:
-        longest = r.steps.shape[1]
+        longest = r.values.shape[1]
         verdict = None if longest < claim.paper else False
-        return f"never found in {longest} episodes ({r.n} trials)", verdict
+        never = "never found" if r.measure.goal else "no success"
+        return f"{never} in {longest} episodes ({r.n} trials)", verdict
     median = float(np.median(found))
     agrees = claim.paper / 3 <= median <= claim.paper * 3 and 2 * len(found) >= r.n
+    had = "found it" if r.measure.goal else "succeeded"
     return (
-        f"median episode {median:g} ({len(found)}/{r.n} trials found it; range {min(found)}-{max(found)})",
+        f"median episode {median:g} ({len(found)}/{r.n} trials {had}; range {min(found)}-{max(found)})",
         agrees,
     )
 
 
-@metric("success")
+@metric(
+    "success",
+    "Trials whose last episode {m.succeeded}; agrees within 2 trials in 12 of the paper's fraction.",
+)
 def success(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
     """Trials whose last episode reached the goal; agrees within 2 trials in 12 of the paper's fraction."""
     r = results[claim.labels[0]]
-    k = stats.successes(r.final_goals)
+    k = stats.successes(r.final_successes)
     return f"{k}/{r.n} trials", bool(abs(k / max(r.n, 1) - claim.paper) <= 2 / 12 + 1e-9)
 
 
-@metric("better_points")
+@metric(
+    "better_points",
+    "Points where the first condition {m.better}; agrees if >= paper - 5%.",
+)
 def better_points(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
     """Points where the first condition takes significantly fewer steps; agrees if >= paper - 5%."""
     tests = _tests(claim, results, window)
@@ -133,7 +173,10 @@ def better_points(claim: Claim, results: Results, window: int) -> tuple[str, boo
     return f"{int(better.sum())}/{total} points (p < 0.05){note}{_worse(tests)}", agrees
 
 
-@metric("similar")
+@metric(
+    "similar",
+    "Points with no significant difference; agrees if at least the paper's fraction (0.8) of them.",
+)
 def similar(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
     """Points with no significant difference; agrees if at least the paper's fraction (0.8) of them."""
     tests = _tests(claim, results, window)
@@ -143,7 +186,11 @@ def similar(claim: Claim, results: Results, window: int) -> tuple[str, bool | No
     )
 
 
-@metric("early_better")
+@metric(
+    "early_better",
+    "Significantly better ({m.name}) at the first 5 points; agrees if at least the paper's fraction x 5 of "
+    "them are.",
+)
 def early_better(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
     """Significantly better at the first 5 points; agrees if at least the paper's fraction x 5 of them are."""
     tests = _tests(claim, results, window)
@@ -153,7 +200,11 @@ def early_better(claim: Claim, results: Results, window: int) -> tuple[str, bool
     )
 
 
-@metric("early_only")
+@metric(
+    "early_only",
+    "Better ({m.name}) early (>= paper x 5 of the first 5 points) and at <= 10% of the points after the "
+    "first 20%.",
+)
 def early_only(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
     """Better early (>= paper x 5 of the first 5 points) and at <= 10% of the points after the first 20%."""
     tests = _tests(claim, results, window)
@@ -168,66 +219,89 @@ def early_only(claim: Claim, results: Results, window: int) -> tuple[str, bool |
     return text, bool(early_ok and late_share <= 0.1)
 
 
-@metric("early_mean")
-def early_mean(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
-    """Per-trial mean steps over the first `paper` episodes, Welch t-test; agrees if lower with p < 0.05."""
-    n = int(claim.paper)
-    a, b = (np.nanmean(results[label].steps[:, :n], axis=1) for label in claim.labels[:2])
-    if len(a) < 2 or len(b) < 2:
-        return f"needs 2 trials of each ({len(a)} and {len(b)})", None
-    test = scipy.stats.ttest_ind(a, b, equal_var=False)
-    text = f"{a.mean():.1f} vs {b.mean():.1f} steps per episode (Welch p = {test.pvalue:.3g})"
-    return text, bool(a.mean() < b.mean() and test.pvalue < 0.05)
-
-
 def _per_trial_means(claim: Claim, results: Results, n: int | None) -> tuple[np.ndarray, np.ndarray]:
-    a, b = (np.nanmean(results[label].steps[:, :n], axis=1) for label in claim.labels[:2])
+    a, b = (np.nanmean(results[label].values[:, :n], axis=1) for label in claim.labels[:2])
     return a, b
 
 
-@metric("reach_goal")
+@metric(
+    "early_mean",
+    "Per-trial mean {m.name} over the first `paper` episodes, Welch t-test; agrees if better with p < 0.05.",
+)
+def early_mean(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
+    """Per-trial mean steps over the first `paper` episodes, Welch t-test; agrees if lower with p < 0.05."""
+    m = _measure(claim, results)
+    a, b = _per_trial_means(claim, results, int(claim.paper))
+    if len(a) < 2 or len(b) < 2:
+        return f"needs 2 trials of each ({len(a)} and {len(b)})", None
+    test = scipy.stats.ttest_ind(a, b, equal_var=False)
+    text = f"{a.mean():.1f} vs {b.mean():.1f} {m.per_episode} (Welch p = {test.pvalue:.3g})"
+    return text, bool(m.better_than(a.mean(), b.mean()) and test.pvalue < 0.05)
+
+
+@metric(
+    "reach_goal",
+    "Trials that succeed at least once; agrees if at least the paper's (the issue's) fraction.",
+    alias="ever_succeeds",
+)
 def reach_goal(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
     """Trials that reach the goal at least once; agrees if at least the paper's (the issue's) fraction."""
     r = results[claim.labels[0]]
-    found = sum(f is not None for f in r.first_goals)
+    found = sum(f is not None for f in r.first_successes)
     return f"{found}/{r.n} trials", bool(r.n and found / r.n >= claim.paper - 1e-9)
 
 
 def _within(claim: Claim, results: Results, n: int | None) -> tuple[str, bool | None]:
+    m = _measure(claim, results)
     a, b = _per_trial_means(claim, results, n)
     if len(a) < 2 or len(b) < 2:
         return f"needs 2 trials of each ({len(a)} and {len(b)})", None
+    if not m.lower_is_better:  # a return may be negative or 0: worse by at most `paper` of its size
+        gap = a.mean() - b.mean()
+        text = f"{a.mean():.1f} vs {b.mean():.1f} {m.per_episode} ({gap:+.1f})"
+        return text, bool(gap >= -claim.paper * abs(b.mean()))
     ratio = a.mean() / b.mean()
-    return f"{a.mean():.1f} vs {b.mean():.1f} steps per episode ({ratio:.3f}x)", bool(
-        ratio <= 1 + claim.paper
-    )
+    return f"{a.mean():.1f} vs {b.mean():.1f} {m.per_episode} ({ratio:.3f}x)", bool(ratio <= 1 + claim.paper)
 
 
-@metric("mean_within")
+@metric(
+    "mean_within",
+    "Mean {m.per_episode} over all episodes; agrees if worse than the second condition's by at most paper x "
+    "its size.",
+)
 def mean_within(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
     """Mean steps per episode over all episodes; agrees if at most (1 + paper) x the second condition's."""
     return _within(claim, results, None)
 
 
-@metric("early20_within")
+@metric(
+    "early20_within",
+    "Mean {m.per_episode} over episodes 1-20; agrees if worse than the second condition's by at most paper x "
+    "its size.",
+)
 def early20_within(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
     """Mean steps per episode over episodes 1-20; agrees if at most (1 + paper) x the second condition's."""
     return _within(claim, results, 20)
 
 
-@metric("not_worse")
+@metric(
+    "not_worse",
+    'Mean {m.name} over all episodes, one-sided Welch test of "{m.worse}"; agrees if p >= the paper\'s.',
+)
 def not_worse(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
     """Mean steps over all episodes, one-sided Welch test of "more steps"; agrees if p >= the paper's."""
+    m = _measure(claim, results)
     a, b = _per_trial_means(claim, results, None)
     if len(a) < 2 or len(b) < 2:
         return f"needs 2 trials of each ({len(a)} and {len(b)})", None
-    p = float(scipy.stats.ttest_ind(a, b, equal_var=False, alternative="greater").pvalue)
-    return f"{a.mean():.1f} vs {b.mean():.1f} steps per episode (one-sided p = {p:.3g})", bool(
-        p >= claim.paper
-    )
+    p = float(scipy.stats.ttest_ind(a, b, equal_var=False, alternative=m.worse_alternative).pvalue)
+    return f"{a.mean():.1f} vs {b.mean():.1f} {m.per_episode} (one-sided p = {p:.3g})", bool(p >= claim.paper)
 
 
-@metric("wall_ratio")
+@metric(
+    "wall_ratio",
+    "Mean wall time per trial, first condition over second; agrees within [0.7, 1.5] x the paper's.",
+)
 def wall_ratio(claim: Claim, results: Results, window: int) -> tuple[str, bool | None]:
     """Mean wall time per trial, first condition over second; agrees within [0.7, 1.5] x the paper's."""
     a, b = (float(np.mean(results[label].wall_seconds)) for label in claim.labels[:2])
@@ -245,17 +319,18 @@ def _write_csv(path: Path, header: list[str], rows: list[list[object]]) -> None:
 
 
 def write_ttests(exp: Experiment, results: Results, path: Path) -> None:
-    """Per-point Welch t-tests of every condition against the baseline."""
+    """Per-point Welch t-tests of every condition against the baseline; `better` by the task's measure."""
+    lower = measure_of_results(results, exp.name).lower_is_better
     base = results[exp.baseline].points(exp.window)
     rows: list[list[object]] = []
     for label, r in results.items():
         if label == exp.baseline or not r.n or not base.size:
             continue
         a = r.points(exp.window)
-        tests = stats.welch(a, base)
+        tests = stats.welch(a, base, lower_is_better=lower)
         mean_a, mean_b = stats.mean_sem(a)[0], stats.mean_sem(base)[0]
         episodes = stats.block_episodes(
-            min(r.steps.shape[1], results[exp.baseline].steps.shape[1]), exp.window
+            min(r.values.shape[1], results[exp.baseline].values.shape[1]), exp.window
         )
         for i in range(len(tests.p)):
             rows.append([
@@ -278,19 +353,27 @@ def write_ttests(exp: Experiment, results: Results, path: Path) -> None:
     _write_csv(path, header, rows)
 
 
+SUCCESS_HEADERS = {
+    True: ["final_policy_reaches_goal", "ever_reached_goal", "median_first_goal_episode"],
+    False: ["final_policy_succeeds", "ever_succeeded", "median_first_success_episode"],
+}
+"""`success.csv`'s columns where success is the goal (the paper's tasks), and by any other task's rule."""
+
+
 def write_success(results: Results, path: Path) -> None:
+    """Per condition: trials whose final policy succeeds, that ever succeeded, the median first success."""
     rows: list[list[object]] = []
     for label, r in results.items():
-        found = [f for f in r.first_goals if f is not None]
+        found = [f for f in r.first_successes if f is not None]
         median = f"{np.median(found):g}" if found else ""
-        rows.append([label, r.n, stats.successes(r.final_goals), len(found), median])
-    _write_csv(path, ["condition", "trials", "final_policy_reaches_goal", "ever_reached_goal",
-                      "median_first_goal_episode"], rows)  # fmt: skip
+        rows.append([label, r.n, stats.successes(r.final_successes), len(found), median])
+    header = ["condition", "trials", *SUCCESS_HEADERS[measure_of_results(results, str(path.parent)).goal]]
+    _write_csv(path, header, rows)
 
 
 def write_wall_times(results: Results, path: Path) -> None:
     rows: list[list[object]] = [
-        [label, seed, int(np.sum(~np.isnan(r.steps[i]))), f"{wall:.2f}"]
+        [label, seed, int(np.sum(~np.isnan(r.values[i]))), f"{wall:.2f}"]
         for label, r in results.items()
         for i, (seed, wall) in enumerate(zip(r.seeds, r.wall_seconds, strict=True))
     ]
@@ -298,9 +381,11 @@ def write_wall_times(results: Results, path: Path) -> None:
 
 
 def _summary_rows(exp: Experiment, results: Results) -> list[str]:
+    m = measure_of_results(results, exp.name)
+    final = "final policy reaches goal" if m.goal else "final policy succeeds"
     lines = [
-        "| condition | agent | task | source | trials | episodes | mean steps, first 10 "
-        "| mean steps, last 10 | final policy reaches goal | wall s / trial |",
+        f"| condition | agent | task | source | trials | episodes | mean {m.name}, first 10 "
+        f"| mean {m.name}, last 10 | {final} | wall s / trial |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for label, r in results.items():
@@ -311,10 +396,10 @@ def _summary_rows(exp: Experiment, results: Results) -> list[str]:
         if not r.n:
             lines.append(f"| {label} | {c.agent} | {c.task} | {source} | 0 | - | - | - | - | - |")
             continue
-        first, last = np.nanmean(r.steps[:, :10]), np.nanmean(r.steps[:, -10:])
+        first, last = np.nanmean(r.values[:, :10]), np.nanmean(r.values[:, -10:])
         lines.append(
-            f"| {label} | {c.agent} | {c.task} | {source} | {r.n} | {r.steps.shape[1]} | {first:.1f} | "
-            f"{last:.1f} | {stats.successes(r.final_goals)}/{r.n} | {np.mean(r.wall_seconds):.1f} |"
+            f"| {label} | {c.agent} | {c.task} | {source} | {r.n} | {r.values.shape[1]} | {first:.1f} | "
+            f"{last:.1f} | {stats.successes(r.final_successes)}/{r.n} | {np.mean(r.wall_seconds):.1f} |"
         )
     return lines
 
@@ -360,12 +445,13 @@ def write_report(exp: Experiment, results: Results, folder: Path, png: Path, ext
     """report.md: the conditions, our numbers next to the paper's claim by claim, and the figure.
 
     `extra`: the shared `--set` options (`settings`), named in the command that generated it."""
+    m = measure_of_results(results, exp.name)
     lines = [
         f"# {exp.title}",
         "",
         f"Generated by `timbrel experiment {exp.name}{extra}` from the trial tables in this folder. "
         f"Points are means of {exp.window}-episode blocks; t-tests are Welch's (p < 0.05) per point against "
-        f"**{exp.baseline}** (`ttests.csv`). A trial succeeds when its last episode reaches the goal.",
+        f"**{exp.baseline}** (`ttests.csv`). {_success_sentence(m)}",
         "",
         "## Conditions",
         "",
@@ -377,7 +463,7 @@ def write_report(exp: Experiment, results: Results, folder: Path, png: Path, ext
         "",
         "How each verdict is decided:",
         "",
-        *(f"- `{c.metric}`: {METRICS[c.metric].__doc__}" for c in _unique_metrics(exp)),
+        *(f"- `{c.metric}`: {describe(c.metric, m)}" for c in _unique_metrics(exp)),
         "",
         f"![{exp.title}]({png.name})",
         "",
@@ -385,6 +471,17 @@ def write_report(exp: Experiment, results: Results, folder: Path, png: Path, ext
     path = folder / "report.md"
     path.write_text("\n".join(lines))
     return path
+
+
+def _success_sentence(m: Measure) -> str:
+    """What the report compares and what success is, in the task's terms."""
+    if m == STEPS:
+        return "A trial succeeds when its last episode reaches the goal."
+    better = "fewer is better" if m.lower_is_better else "higher is better"
+    return (
+        f"Each episode is measured by its {m.name} ({better}); an episode succeeds when {m.rule}, and a "
+        "trial succeeds when its last episode does."
+    )
 
 
 def _unique_metrics(exp: Experiment) -> list[Claim]:
@@ -399,11 +496,12 @@ def analyse(exp: Experiment, folder: Path, conditions: tuple[Condition, ...], tr
     results = {c.label: load_condition(c, folder / c.slug, trials) for c in conditions}
     extra = settings(exp, conditions)
     png = plot_curves(
-        {label: r.steps for label, r in results.items()},
+        {label: r.values for label, r in results.items()},
         folder / "curves.png",
         exp.title + (f"\n(timbrel experiment {exp.name}{extra})" if extra else ""),
         exp.window,
         exp.log_x,
+        measure_of_results(results, exp.name),
     )
     write_ttests(exp, results, folder / "ttests.csv")
     write_success(results, folder / "success.csv")

@@ -1,7 +1,8 @@
 """Statistics of learning curves across trials: means, standard errors, smoothing, Welch t-tests.
 
-A curve set is a (trials, episodes) array of steps per episode; a shorter
-trial is padded with NaN and left out of the points it did not reach.
+A curve set is a (trials, episodes) array of one measure per episode (steps,
+or return: `measure.py`); a shorter trial is padded with NaN and left out of
+the points it did not reach.
 
 >>> curves = np.array([[500.0, 400, 300, 200], [500, 300, 300, 100]])
 >>> smooth(curves, 2)
@@ -74,42 +75,49 @@ class PointTests:
     """Two-sided p-value per point (NaN where undefined)."""
     alpha: float = 0.05
     """Significance level."""
+    lower_is_better: bool = True
+    """Which way is better: fewer (steps) or more (return)."""
 
     @property
     def significant(self) -> np.ndarray:
         return np.nan_to_num(self.p, nan=1.0) < self.alpha
 
     def a_better(self) -> np.ndarray:
-        """Points where a takes significantly fewer steps than b."""
-        return self.significant & (self.t < 0)
+        """Points where a is significantly better than b (fewer steps, or a higher return)."""
+        return self.significant & ((self.t < 0) if self.lower_is_better else (self.t > 0))
 
     def b_better(self) -> np.ndarray:
-        return self.significant & (self.t > 0)
+        return self.significant & ((self.t > 0) if self.lower_is_better else (self.t < 0))
 
 
-def welch(a: np.ndarray, b: np.ndarray, alpha: float = 0.05) -> PointTests:
-    """`scipy.stats.ttest_ind(equal_var=False)` per point of two (trials, points) arrays."""
+def welch(a: np.ndarray, b: np.ndarray, alpha: float = 0.05, lower_is_better: bool = True) -> PointTests:
+    """`scipy.stats.ttest_ind(equal_var=False)` per point of two (trials, points) arrays; which of them is
+    better at a point follows `lower_is_better`."""
     points = min(a.shape[1], b.shape[1])
     with np.errstate(all="ignore"), _quiet_nanmean():
         result = sps.ttest_ind(a[:, :points], b[:, :points], axis=0, equal_var=False, nan_policy="omit")
     return PointTests(
-        np.asarray(result.statistic, dtype=float), np.asarray(result.pvalue, dtype=float), alpha
+        np.asarray(result.statistic, dtype=float),
+        np.asarray(result.pvalue, dtype=float),
+        alpha,
+        lower_is_better,
     )
 
 
-def successes(final_goals: Sequence[bool]) -> int:
-    """How many trials' final policy reached the goal (their last episode did)."""
-    return sum(bool(g) for g in final_goals)
+def successes(finals: Sequence[bool]) -> int:
+    """How many trials' final policy succeeds (their last episode did, by the task's rule)."""
+    return sum(bool(g) for g in finals)
 
 
-def median_first_goal(first_goals: Sequence[int | None]) -> float:
-    """Median first-goal episode over trials (one that never got there counts as infinite); NaN if none."""
-    found = [np.inf if f is None else f for f in first_goals]
+def median_first_success(firsts: Sequence[int | None]) -> float:
+    """Median first successful episode over trials (one that never succeeded counts as infinite); NaN if
+    none."""
+    found = [np.inf if f is None else f for f in firsts]
     return float(np.median(found)) if found else float("nan")
 
 
 def fmt(x: float, spec: str = ".1f") -> str:
-    """A number for a table: empty if NaN, "never" if infinite (a first goal never reached)."""
+    """A number for a table: empty if NaN, "never" if infinite (a first success never reached)."""
     return "" if np.isnan(x) else ("never" if np.isinf(x) else format(x, spec))
 
 

@@ -121,8 +121,9 @@ def add_summarize(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "pair each transfer condition with the condition without transfer beside it and write one row: "
         "mean steps over episodes 1-20 (and 11-20, and the last 10) with and without transfer, Welch's p, "
         "trials reaching the goal, median first-goal episodes, the settings and the commits the trials "
-        "ran with. Rows of folders already in OUT are replaced, others kept: a probe's numbers survive "
-        "its raw trials being deleted.",
+        "ran with (for a task whose rewards are not all -1: its return, higher is better, and success by "
+        "its rule, in a CSV of its own). Rows of folders already in OUT are replaced, others kept: a "
+        "probe's numbers survive its raw trials being deleted.",
     )
     p.add_argument("folders", type=path, nargs="+", metavar="FOLDER", help="results folder(s)")
     p.add_argument(

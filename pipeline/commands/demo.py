@@ -31,7 +31,9 @@ import numpy as np
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
+from pipeline import tasks
 from pipeline.analysis import plots
+from pipeline.analysis.measure import STEPS, Measure, measure_for
 from pipeline.commands import learn
 from pipeline.commands.checks import check_count
 from pipeline.commands.record import RecordConfig, record
@@ -78,43 +80,52 @@ class DemoConfig:
 
 @dataclass(frozen=True)
 class Row:
-    """One line of the comparison table."""
+    """One line of the comparison table, in the target task's measure (steps, or return)."""
 
     condition: str
-    mean_steps: float
+    mean: float
+    """The measure per episode, over every episode of every trial."""
     first10: float
-    first_goal: float
-    goals: int
+    """The same over episodes 1-10."""
+    first_success: float
+    """Median first successful episode over the trials (inf: never)."""
+    successes: int
+    """Successful episodes, all trials."""
     ms_per_step: float
 
 
-def _row(condition: str, trials: list[list[EpisodeResult]]) -> Row:
+def _row(condition: str, trials: list[list[EpisodeResult]], measure: Measure = STEPS) -> Row:
     steps = np.array([[r.steps for r in t] for t in trials], dtype=float)
+    values = steps if measure.column == "steps" else np.array([[r.ret for r in t] for t in trials])
     firsts = [next((r.episode + 1 for r in t if r.success), np.inf) for t in trials]
     seconds = sum(r.seconds for t in trials for r in t)
     return Row(
         condition=condition,
-        mean_steps=float(steps.mean()),
-        first10=float(steps[:, :10].mean()),
-        first_goal=float(np.median(firsts)),
-        goals=int(sum(r.success for t in trials for r in t)),
+        mean=float(values.mean()),
+        first10=float(values[:, :10].mean()),
+        first_success=float(np.median(firsts)),
+        successes=int(sum(r.success for t in trials for r in t)),
         ms_per_step=1000.0 * seconds / float(steps.sum()),
     )
 
 
-def format_rows(rows: list[Row], episodes: int, trials: int) -> str:
+def format_rows(rows: list[Row], episodes: int, trials: int, measure: Measure = STEPS) -> str:
+    """The comparison table; its words are the measure's (`steps/episode`, `goals`; `return/episode`...)."""
+    words = ("median 1st goal", "goals") if measure.goal else ("median 1st success", "successes")
+    wf, wc = max(16, len(words[0])), max(6, len(words[1]))
     lines = [
-        f"{'condition':<14} {'steps/episode':>14} {'episodes 1-10':>14} {'median 1st goal':>16} "
-        f"{'goals':>6} {'ms/step':>8}",
+        f"{'condition':<14} {measure.name + '/episode':>14} {'episodes 1-10':>14} {words[0]:>{wf}} "
+        f"{words[1]:>{wc}} {'ms/step':>8}",
     ]
     for r in rows:
-        first = "never" if np.isinf(r.first_goal) else f"{r.first_goal:g}"
+        first = "never" if np.isinf(r.first_success) else f"{r.first_success:g}"
         lines.append(
-            f"{r.condition:<14} {r.mean_steps:>14.1f} {r.first10:>14.1f} {first:>16} "
-            f"{r.goals:>6} {r.ms_per_step:>8.2f}"
+            f"{r.condition:<14} {r.mean:>14.1f} {r.first10:>14.1f} {first:>{wf}} "
+            f"{r.successes:>{wc}} {r.ms_per_step:>8.2f}"
         )
     each = f"{trials} trial{'s' if trials != 1 else ''} x {episodes} episodes each"
-    lines.append(f"({each}; fewer steps per episode is better)")
+    better = "fewer steps" if measure.lower_is_better else f"a higher {measure.name}"
+    lines.append(f"({each}; {better} per episode is better)")
     return "\n".join(lines)
 
 
@@ -190,7 +201,8 @@ def main(cfg: DemoConfig) -> list[Row]:
             progress=cfg.progress,
         )
     )
-    print(f"    {m.transitions} transitions, {m.goals} of {m.episodes} episodes reached the goal")
+    won = "reached the goal" if measure_for(tasks.resolve(cfg.source_task)).goal else "succeeded"
+    print(f"    {m.transitions} transitions, {m.goals} of {m.episodes} episodes {won}")
     runs = _runs(cfg, source)
     processes = min(cfg.workers, len(runs))
     print(
@@ -203,10 +215,14 @@ def main(cfg: DemoConfig) -> list[Row]:
     trials: dict[str, list[list[EpisodeResult]]] = {condition: [] for condition, _ in CONDITIONS}
     for (condition, _), results in zip(runs, found, strict=True):
         trials[condition].append(results)
-    rows = [_row(name, t) for name, t in trials.items()]
+    measure = measure_for(tasks.resolve(cfg.target_task))
+    rows = [_row(name, t, measure) for name, t in trials.items()]
     print(f"3/3 comparison on {cfg.target_task} ({time.monotonic() - started:.0f} s of learning)")
-    print(format_rows(rows, cfg.target_episodes, len(cfg.seeds)))
-    curves = {name: np.array([[r.steps for r in t] for t in ts]) for name, ts in trials.items()}
+    print(format_rows(rows, cfg.target_episodes, len(cfg.seeds), measure))
+    curves = {
+        name: np.array([[r.steps if measure.column == "steps" else r.ret for r in t] for t in ts])
+        for name, ts in trials.items()
+    }
     window = max(1, min(10, cfg.target_episodes // 10))
     plot = plots.plot_curves(
         curves,
@@ -214,6 +230,7 @@ def main(cfg: DemoConfig) -> list[Row]:
         f"{cfg.target_task}, original preset: TIMBREL from {cfg.source_episodes} {cfg.source_task} "
         "episodes vs no transfer",
         window=window,
+        measure=measure,
     )
     print(f"wrote {plot}" + (f" and {cfg.out / 'timbrel.rrd'} (timbrel replay it)" if cfg.rerun else ""))
     print(PAPER_NOTE)

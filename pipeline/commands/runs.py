@@ -9,9 +9,14 @@ are imported inside, so that `timbrel --help` imports none of them.
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from pipeline.commands.errors import CliError
 from pipeline.commands.options import parse_options, show_progress
+
+if TYPE_CHECKING:
+    from pipeline.analysis.measure import Measure
+    from pipeline.core.loop import EpisodeResult
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -59,14 +64,28 @@ def cmd_learn(args: argparse.Namespace) -> int:
             print(f"{key:<42} {value}")
         print(f"wrote {cfg.out}/seed-*/ and {cfg.out}/summary.json")
         return 0
+    from pipeline.analysis.measure import measure_of
+
     results = main(cfg)
-    goals = [r.episode + 1 for r in results if r.success]
-    first = f"first goal in episode {goals[0]}" if goals else "goal never reached"
-    print(f"{len(results)} episodes, {sum(r.steps for r in results)} steps, {len(goals)} goals, {first}")
+    print(outcome_line(results, measure_of(str(cfg.task))))
     print(f"wrote {cfg.out}/episodes.parquet, config.json, task.json, curve.png")
     if cfg.rerun is not None:
         print(f"wrote {cfg.rerun}; open it with `timbrel replay {cfg.rerun}`")
     return 0
+
+
+def outcome_line(results: list[EpisodeResult], measure: Measure) -> str:
+    """What a run did, in its task's words: goals for a goal task, else its mean return and successes."""
+    from pipeline.analysis.measure import STEPS
+
+    won = [r.episode + 1 for r in results if r.success]
+    steps = f"{len(results)} episodes, {sum(r.steps for r in results)} steps"
+    if measure == STEPS:
+        first = f"first goal in episode {won[0]}" if won else "goal never reached"
+        return f"{steps}, {len(won)} goals, {first}"
+    mean = sum(r.ret for r in results) / max(len(results), 1)
+    first = f"first success in episode {won[0]}" if won else "no episode succeeded"
+    return f"{steps}, mean return {mean:.4g} (higher is better), {len(won)} successes, {first}"
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:

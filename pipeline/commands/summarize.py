@@ -16,9 +16,9 @@ def cmd_summarize(args: argparse.Namespace) -> int:
             raise CliError(f"{folder}: no such results folder")
         if not folder.resolve().is_relative_to(root):
             raise CliError(f"{folder}: not under {root}; pass --root with a folder that holds it")
-    rows = summarize([f.resolve() for f in args.folders], root)
+    header, rows = summarize([f.resolve() for f in args.folders], root)
     if not rows:
         raise CliError(f"{', '.join(map(str, args.folders))}: no transfer condition with finished trials")
-    write_summary(rows, args.out)
+    write_summary(rows, args.out, header)
     print(f"{args.out}: {len(rows)} rows from {len(args.folders)} folder(s)")
     return 0

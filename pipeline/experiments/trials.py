@@ -199,16 +199,25 @@ def source_commit() -> str | None:
 
 
 def finish(job: TrialJob, outcome: TrialOutcome) -> dict[str, Any]:
-    """Write a finished trial's table, then its done marker; returns the marker."""
-    goals = outcome.columns["success"]
+    """Write a finished trial's table, then its done marker; returns the marker.
+
+    The marker says whether the last episode succeeded (`final_success`) and which episode (0-based)
+    first did (`first_success_episode`), by the task's rule; `final_goal` and `first_goal_episode` are
+    the same, under the names the markers before the task layer have (`marker_success` reads either).
+    """
+    successes = outcome.columns["success"]
+    final = bool(successes[-1]) if successes else False
+    first = next((i for i, g in enumerate(successes) if g), None)
     marker = {
         "condition": job.condition.fingerprint(),
         "trial": job.trial,
         "seed": job.seed,
-        "episodes": len(goals),
+        "episodes": len(successes),
         "wall_seconds": outcome.wall_seconds,
-        "final_goal": bool(goals[-1]) if goals else False,
-        "first_goal_episode": next((i for i, g in enumerate(goals) if g), None),
+        "final_success": final,
+        "first_success_episode": first,
+        "final_goal": final,
+        "first_goal_episode": first,
         "agent_params": outcome.agent_params,
         "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "timbrel": pipeline.__version__,
@@ -220,6 +229,16 @@ def finish(job: TrialJob, outcome: TrialOutcome) -> dict[str, Any]:
     job.path(".partial.parquet").unlink(missing_ok=True)
     job.path(".ckpt.pkl").unlink(missing_ok=True)
     return marker
+
+
+def marker_success(marker: Mapping[str, Any]) -> tuple[bool, int | None]:
+    """(the last episode succeeded, the first successful episode, 1-based or None) of a done marker,
+    new (`final_success`) or from before the task layer (`final_goal`, where success was the goal)."""
+    final = marker["final_success"] if "final_success" in marker else marker["final_goal"]
+    first = (
+        marker["first_success_episode"] if "first_success_episode" in marker else marker["first_goal_episode"]
+    )
+    return bool(final), None if first is None else int(first) + 1
 
 
 # --- running one trial ---------------------------------------------------------

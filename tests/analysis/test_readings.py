@@ -35,7 +35,8 @@ def test_each_transfer_condition_is_tested_against_its_own_baseline(tmp_path: Pa
     rng = np.random.default_rng(3)
     a = _fake_figure(tmp_path / "probe-a", (450, 500, 420), rng)
     _fake_figure(tmp_path / "probe-b" / "fig5b", (470, 480, 400), rng)
-    rows = summarize([tmp_path / "probe-a", tmp_path / "probe-b"], tmp_path)
+    header, rows = summarize([tmp_path / "probe-a", tmp_path / "probe-b"], tmp_path)
+    assert "goal_trials_none" in header
     labels = sorted(c.label for c in FIG5B.conditions[1:])
     want_rows = [("probe-a", x) for x in labels] + [("probe-b/fig5b", x) for x in labels]
     assert [(r[0], r[1]) for r in rows] == want_rows
