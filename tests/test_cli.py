@@ -24,8 +24,7 @@ def test_tasks_table_lists_every_task() -> None:
     for spec in pipeline.tasks.SPECS.values():
         assert spec.id in out.stdout
         assert spec.gym_id in out.stdout
-    assert "0.0015" in out.stdout
-    assert "north" in out.stdout
+    assert "north" in out.stdout and "truncated" in out.stdout  # mc3d's actions, CartPole's success rule
 
 
 def test_demo_records_transfers_compares_and_replays(tmp_path: Path) -> None:

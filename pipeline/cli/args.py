@@ -125,7 +125,15 @@ def new_parser() -> tuple[argparse.ArgumentParser, argparse._SubParsersAction]:
 
 def add_tasks(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """`timbrel tasks`."""
-    p = sub.add_parser("tasks", help="list the Mountain Car tasks, their variables, actions and physics")
+    p = sub.add_parser(
+        "tasks",
+        help="list the built-in tasks, or check a task file and print its spec",
+        description="Without FILE: a table of the built-in tasks (the paper's four Mountain Car tasks and "
+        "the Gymnasium families), their Gymnasium ids, step limits, rewards, discounts, success rules, "
+        "variables and actions. With FILE.toml: check that task file (one line naming the key that is "
+        "wrong) and print the spec it describes; every --task takes such a file. See docs/tasks.md.",
+    )
+    p.add_argument("file", nargs="?", type=file_path, metavar="FILE.toml", help="a task file to check")
     return p
 
 
@@ -183,8 +191,26 @@ def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 MERGES = ("pairs", "nearest", "whole-pairs")
 """`pipeline.transfer.IndexConfig.merge` choices (listed here so that `--help` imports no SciPy)."""
-TASK_IDS = ("mc2d-standard", "mc2d-nogoal", "mc2d-highpower", "mc3d")
+TASK_IDS = (
+    "mc2d-standard", "mc2d-nogoal", "mc2d-highpower", "mc3d",
+    "gym-mountaincar", "cartpole", "cartpole-long", "acrobot", "acrobot-light", "acrobot-angles",
+)  # fmt: skip
 """The ids of `pipeline.tasks.SPECS`, listed so that `--help` imports no Gymnasium (a test compares)."""
+TASK_HELP = "a built-in task id (timbrel tasks) or a task file FILE.toml (docs/tasks.md)"
+
+
+def task(text: str) -> str:
+    """An argparse type: a built-in task id (`TASK_IDS`) or the path of a task file (ending in .toml);
+    a file is read where the command resolves it (`pipeline.tasks.get_spec`), one line for a bad key."""
+    if text.lower().endswith(".toml"):
+        return str(file_path(text))
+    if text not in TASK_IDS:
+        raise argparse.ArgumentTypeError(
+            f"unknown task {text!r}; choose one of {', '.join(TASK_IDS)}, or pass a task file FILE.toml"
+        )
+    return text
+
+
 AGENT_NAMES = ("bang-bang", "fitted-rmax", "random", "sarsa")
 """The names in `pipeline.agents.AGENTS`, listed so that `--help` imports no numba (a test compares)."""
 
@@ -210,7 +236,7 @@ def add_learn(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "return, goal, wall seconds, fraction of (x, a) known, planning backups, source statistics), "
         "config.json, task.json and curve.png.",
     )
-    p.add_argument("--task", default="mc3d", help="task id (see `timbrel tasks`; default: mc3d)")
+    p.add_argument("--task", type=task, default="mc3d", help=f"{TASK_HELP} (default: mc3d)")
     p.add_argument("--episodes", type=count(1), default=200, help="number of episodes (default: 200)")
     p.add_argument("--seed", type=count(0), default=0, help="seed of the start perturbation (default: 0)")
     p.add_argument("--out", type=folder_path, required=True, help="output folder, e.g. runs/mc3d-s0")

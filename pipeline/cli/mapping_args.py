@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pipeline.cli.args import count, file_path, folder_path
+from pipeline.cli.args import TASK_HELP, count, file_path, folder_path, task
 
 
 def add_mapping(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -29,7 +29,7 @@ def add_mapping(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     s.add_argument(
         "source", type=folder_path, metavar="SOURCE", help="source dataset folder (timbrel record)"
     )
-    s.add_argument("--target", required=True, help="target task id (see `timbrel tasks`)")
+    s.add_argument("--target", type=task, required=True, help=f"target task: {TASK_HELP}")
     data = s.add_mutually_exclusive_group()
     data.add_argument(
         "--target-data", type=folder_path, metavar="DIR",

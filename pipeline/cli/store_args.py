@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from pipeline.cli.args import AGENT_NAMES, TASK_IDS, add_quiet, count, file_path, folder_path, path
+from pipeline.cli.args import AGENT_NAMES, TASK_HELP, add_quiet, count, file_path, folder_path, path, task
 
 
 def add_record(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -20,9 +20,7 @@ def add_record(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "manifest.json, tuples.parquet and tuples.mcap. Every finished episode is flushed, so a crash "
         "loses at most the episode in progress (recover with timbrel verify --repair).",
     )
-    p.add_argument(
-        "--task", default="mc2d-standard", choices=TASK_IDS, help="task id (default: mc2d-standard)"
-    )
+    p.add_argument("--task", type=task, default="mc2d-standard", help=f"{TASK_HELP} (default: mc2d-standard)")
     p.add_argument("--agent", default="random", help=f"agent: {', '.join(AGENT_NAMES)} (default: random)")
     p.add_argument("--episodes", type=count(1), default=100, help="episodes to record (default: 100)")
     p.add_argument("--seed", type=count(0), default=0, help="seed of the trial: task and agent (default: 0)")
@@ -119,7 +117,7 @@ def add_import(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("--out", type=folder_path, required=True, help="dataset folder to create")
     p.add_argument(
-        "--task", choices=TASK_IDS, help="task of the observations (default: read from the dataset)"
+        "--task", type=task, help=f"task of the observations: {TASK_HELP} (default: read from the dataset)"
     )
     p.add_argument("--root", type=path, metavar="DIR", help="Minari datasets root to read from")
     p.add_argument("--overwrite", action="store_true", help="replace the dataset in --out")

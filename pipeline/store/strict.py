@@ -91,7 +91,10 @@ def task_problem(spec: TaskSpec) -> str:
 
 
 def _builtin_contradiction(spec: TaskSpec) -> str:
-    by_gym_id = {s.gym_id: s for s in tasks.SPECS.values()}
+    # A Mountain Car environment of ours is one task (its id fixes the physics); a Gymnasium environment
+    # such as CartPole-v1 is the environment of many tasks (their attributes differ), so only the former
+    # names one task by its Gymnasium id.
+    by_gym_id = {s.gym_id: s for s in tasks.SPECS.values() if s.family == "mountain-car"}
     for known, how in ((tasks.SPECS.get(spec.id), "id"), (by_gym_id.get(spec.gym_id), "Gymnasium id")):
         if known is None:
             continue

@@ -11,6 +11,7 @@ from pipeline import cli
 from pipeline.cli import args as cli_args
 
 PATHS = {
+    "tasks": {"file"},
     "demo": {"out"},
     "learn": {"out", "record", "source", "mapping", "rerun"},
     "replay": {"path", "out"},

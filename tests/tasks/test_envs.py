@@ -1,4 +1,5 @@
-"""Contract tests over every task id (Gymnasium's tests/envs/test_envs.py pattern)."""
+"""Contract tests over every Mountain Car task id (Gymnasium's tests/envs/test_envs.py pattern); the
+Gymnasium families' are in test_families.py."""
 
 from __future__ import annotations
 
@@ -11,10 +12,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import pipeline
-from pipeline.tasks import SPECS, TaskSpec, get_spec, make
+from pipeline.tasks import TaskSpec, get_spec, make, mountain_car
 from pipeline.tasks.mountain_car import PHYSICS
 
-TASK_IDS = list(SPECS)
+TASK_IDS = list(mountain_car.SPECS)
 
 
 @pytest.mark.parametrize("task_id", TASK_IDS)
@@ -117,4 +118,4 @@ def test_unknown_task_lists_the_ids() -> None:
 def test_import_registers_every_id() -> None:
     for spec in pipeline.tasks.SPECS.values():
         assert spec.gym_id in gym.registry
-        assert gym.registry[spec.gym_id].max_episode_steps == 500
+        assert gym.registry[spec.gym_id].max_episode_steps == spec.max_episode_steps

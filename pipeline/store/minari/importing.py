@@ -115,9 +115,8 @@ def _task(data: Any, task: str | None, where: str) -> TaskSpec:
                 f"env spec is {env_id}: the metadata contradicts itself; export the dataset again"
             )
     else:
-        by_gym_id = {s.gym_id: s for s in tasks.SPECS.values()}
-        if env_id in by_gym_id:
-            known, how = by_gym_id[env_id], f"its env spec {env_id}"
+        known = tasks.as_registered(env_id) if env_id is not None else None
+        how = f"its env spec {env_id}"
     if task is None:
         if known is None:
             raise DatasetError(
