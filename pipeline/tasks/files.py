@@ -1,6 +1,6 @@
 """Task files (TOML) and Gymnasium environments as `TaskSpec`s: `load` and `from_gymnasium`.
 
-    id = "cartpole-long"                  # letters, digits and '-'
+    id = "my-cartpole-long"               # letters, digits and '-'
     env = "CartPole-v1"                   # anything gymnasium.make takes, including "module:Id"
     description = "CartPole with a pole twice as long"
     max_episode_steps = 500               # optional; default: the registration's
@@ -18,11 +18,12 @@
     low = -2.4
     high = 2.4
 
-What a file leaves out comes from the built-in task of its environment where there is one (a
-file on CartPole-v1 gets `cartpole`'s variables, actions, reward, discount and success), else
-from the environment: variables `x0, x1, ...` with the observation space's bounds, actions
-`a0, a1, ...`, the registration's step limit, the environment's `reward_range` if it has one,
-discount 1 and success `terminated`. A bound Gymnasium leaves infinite needs a range in the file.
+What a file leaves out comes from the built-in task of its environment where there is one and
+the file has no [make] (a file on CartPole-v1 gets `cartpole`'s variables, actions, reward,
+discount and success), else from the environment: variables `x0, x1, ...` with the observation
+space's bounds, actions `a0, a1, ...`, the registration's step limit, the environment's
+`reward_range` if it has one, discount 1 and success `terminated`. A bound Gymnasium leaves
+infinite needs a range in the file.
 
 Every problem is one `ValueError` line naming the file and the key. A spec from a file is plain
 data: datasets store it (`TaskSpec.to_dict`), so they read where the file is not.
@@ -295,7 +296,7 @@ def _build(
     if not ID.fullmatch(task_id):
         raise where.error("id", f"{task_id!r}: use letters, digits and '-' (e.g. my-task)")
     box, n_actions, limit, reward_range = _spaces(env_id, make_kwargs, where)
-    base = as_registered(env_id)
+    base = as_registered(env_id) if not make_kwargs else None  # make arguments may change anything
     if max_episode_steps is None:
         max_episode_steps = limit if base is None else base.max_episode_steps
         if max_episode_steps is None:

@@ -212,16 +212,19 @@ def test_a_gymnasium_mountain_car_dataset_imports_with_task(
 ) -> None:
     episodes = gym_mountain_car((1000, 40))  # one ends at the 200-step limit, one is cut at 40 steps
     foreign("gym/mountaincar-v0", episodes, env="MountainCar-v0")
-    err = fails(capsys, "import", "minari:gym/mountaincar-v0", "--out", tmp_path / "x")
-    assert "does not say which timbrel task" in err and "MountainCar-v0" in err and "--task" in err
+    err = fails(
+        capsys, "import", "minari:gym/mountaincar-v0", "--task", "mc2d-standard", "--out", tmp_path / "x"
+    )
+    assert "holds task gym-mountaincar (from its env spec MountainCar-v0), not mc2d-standard" in err
     out = tmp_path / "gym"
-    ok("import", "minari:gym/mountaincar-v0", "--task", "mc2d-standard", "--out", out)
+    ok("import", "minari:gym/mountaincar-v0", "--out", out)  # the env spec names the built-in task
     assert "episode 1 ended neither terminated nor truncated: marked truncated" in capsys.readouterr().err
     ds = open_dataset(out)
     t = ds.arrays()
     assert ds.manifest.episode_lengths == (200, 40) and ds.manifest.agent == "random"
     states = np.concatenate([e["observations"][:-1] for e in episodes]).astype(np.float64)
-    spec = tasks.get_spec("mc2d-standard")
+    spec = tasks.get_spec("gym-mountaincar")
+    assert ds.manifest.task == spec
     assert np.array_equal(t.state, np.clip(states, spec.low, spec.high))  # float32 values, nothing else
     assert np.array_equal(t.action, np.concatenate([e["actions"] for e in episodes]))
     assert t.truncated[[199, 239]].all() and not t.terminated.any()
@@ -253,10 +256,10 @@ FOREIGN: dict[str, tuple[Callable[[], None], tuple[str, ...], str]] = {
     "3d task on 2d observations": (
         lambda: foreign("bad/case-v0", gym_mountain_car((5,)), env="MountainCar-v0"),
         ("--task", "mc3d"),
-        "does not fit task mc3d",
+        "holds task gym-mountaincar (from its env spec MountainCar-v0), not mc3d",
     ),
     "bounds of another task": (
-        lambda: foreign("bad/case-v0", [episode([[0, 0, 0, 0]] * 3, [0, 1])], env="CartPole-v1"),
+        lambda: foreign("bad/case-v0", [episode([[0, 0, 0, 0]] * 3, [0, 1])], env="CartPole-v0"),
         ("--task", "mc3d"),
         "observation 0 spans [-4.8, 4.8] but x of task mc3d spans [-1.2, 0.6]",
     ),

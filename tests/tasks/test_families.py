@@ -122,15 +122,26 @@ def test_gym_mountaincar_starts_anew_every_episode() -> None:
     assert steps == 200 and truncated and first[0] != second[0]
 
 
-@pytest.mark.parametrize(
-    ("source", "target"),
-    [("mc2d-standard", "gym-mountaincar"), ("cartpole", "cartpole-long"), ("acrobot-light", "acrobot")],
-)
+IDENTITIES = [
+    ("mc2d-standard", "gym-mountaincar"), ("gym-mountaincar", "mc2d-standard"), ("cartpole", "cartpole-long"),
+    ("acrobot-light", "acrobot"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("source", "target"), IDENTITIES)
 def test_each_family_has_a_mapping_to_its_partner(source: str, target: str) -> None:
     mapping = find_mapping(tasks.get_spec(source), tasks.get_spec(target))
-    alternative = mapping.alternatives[0]
+    (alternative,) = mapping.alternatives
     assert [t for t, _ in alternative.pairs] == list(tasks.get_spec(target).variable_names)
     assert all(t == s for t, s in alternative.pairs)
+    assert all(t == s for t, s in mapping.action_pairs)
+
+
+def test_gymnasiums_mountain_car_is_a_source_for_mc3d() -> None:
+    ours = find_mapping(tasks.get_spec("mc2d-standard"), tasks.get_spec("mc3d"))
+    theirs = find_mapping(tasks.get_spec("gym-mountaincar"), tasks.get_spec("mc3d"))
+    assert theirs.action_pairs == ours.action_pairs  # Table 1
+    assert [a.pairs for a in theirs.alternatives] == [a.pairs for a in ours.alternatives]
 
 
 @pytest.mark.parametrize("task_id", FAMILY_TASKS)
