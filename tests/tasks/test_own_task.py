@@ -127,10 +127,6 @@ def test_record_verify_learn_with_source(files: dict[str, Path], tmp_path: Path)
     assert manifest["task"]["gym_id"] == "timbrel_own_line:Line-v0"
 
 
-@pytest.mark.xfail(
-    strict=True, raises=KeyError,
-    reason="replay draws Mountain Car only (its pushes by task id) until the generic replay lands",
-)  # fmt: skip
 def test_replay_summary(files: dict[str, Path], tmp_path: Path) -> None:
     dataset, rrd = tmp_path / "dataset", tmp_path / "line.rrd"
     assert (
