@@ -117,3 +117,29 @@ def test_whole_rounds_of_source_instances() -> None:
     for x in range(m.grid.size):
         q = m.evaluate(SPEC.unscale(m.grid.states[x]), agent.V)
         np.testing.assert_allclose(q, agent.C[x] + m.rows.pself[x] * agent.V[x], rtol=1e-9, atol=1e-9)
+
+
+def test_a_source_taken_mid_run_gives_the_rows_of_an_agent_built_with_it() -> None:
+    alone = make_agent("fitted-rmax", SPEC, 0, OPTIONS)
+    assert isinstance(alone, FittedRMaxAgent) and alone.model.source is None
+    built = _agent(StubSource(w=0.3))
+    rng = np.random.default_rng(0)
+    for _ in range(30):  # own instances near the middle: some rows reach the threshold alone
+        raw = SPEC.unscale(rng.uniform(0.3, 0.7, 2))
+        step = Transition(raw, int(rng.integers(3)), -1.0, raw + np.array([0.002, 0.0]), False, False)
+        alone.observe(step)
+        built.observe(step)
+    assert not alone.model.row_stats.nsrc.any() and not alone.model.row_stats.known.all()
+    late = StubSource(w=0.3)
+    alone.take_source(late)
+    a, b = alone.model.row_stats, built.model.row_stats
+    np.testing.assert_array_equal(a.known, b.known)
+    np.testing.assert_array_equal(a.nsrc, b.nsrc)
+    assert a.nsrc.any() and (a.nsrc == 0).any()  # source where own weight is short only
+    np.testing.assert_allclose(a.rew, b.rew, rtol=1e-12)
+    np.testing.assert_allclose(a.pterm, b.pterm, rtol=1e-12)
+    assert sum(late.calls) < 3 * 9  # rows own data already fill are never asked for
+    assert alone.residual() <= alone.cfg.residual and np.all(alone.V < 0)
+    np.testing.assert_allclose(alone.V, built.V, atol=1e-6)
+    with pytest.raises(ValueError, match="already transfers"):
+        alone.take_source(late)

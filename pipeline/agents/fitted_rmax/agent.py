@@ -81,9 +81,22 @@ class FittedRMaxAgent:
 
     def _switch_off_source(self) -> None:
         """The guard's `floor`: own data alone from now on, values re-planned from V_max."""
-        m, c = self.model, self.cfg
+        m = self.model
         m.switch_off_source()
         m.guard_log.off_at = Moment(self._episodes, self._episode_steps)
+        self._replan_everywhere()
+
+    def take_source(self, source: InstanceSource) -> None:
+        """TIMBREL from now on, for an agent built without a source (`learn --mapping auto` gives it the
+        source once it has searched the mapping): every row rebuilt with the source instances where own
+        weight is short, values re-planned from V_max as a fresh agent with a source plans them."""
+        self.model.take_source(source)
+        self._src_start = self.model.row_stats.nsrc.copy()
+        self._replan_everywhere()
+
+    def _replan_everywhere(self) -> None:
+        """Every row changed: values re-planned from V_max, the warm sums recomputed everywhere."""
+        m, c = self.model, self.cfg
         self.V[:] = c.v_max
         everywhere = np.arange(m.grid.size, dtype=np.int64)
         exact_sums(everywhere, self.V, self.C, m.mdp())

@@ -55,18 +55,23 @@ FETCH_ROWS = 4096
 their copies stay tens of MiB where a first fill of every row at once took hundreds."""
 
 
+def _check_memory(task: TaskSpec, cfg: FittedRMaxConfig, with_source: bool) -> None:
+    """Refuse, in one line, a model whose tables would not fit in memory."""
+    points = "x".join(map(str, cfg.grid(task)))
+    check_memory(
+        model_bytes(task, cfg, with_source),
+        f"a Fitted R-MAX grid of {points} points x {task.n_actions} actions "
+        f"(with {cfg.max_included} instances per point, {cfg.max_source_instances} from the source)",
+        "use fewer grid points (--set grid_points=K, --set points.NAME=K), a larger min_fraction or a "
+        "smaller max_source_instances",
+    )
+
+
 class FittedModel:
     """phi^S and phi^X over a grid for every action, rows kept up to date incrementally."""
 
     def __init__(self, task: TaskSpec, cfg: FittedRMaxConfig, source: InstanceSource | None = None) -> None:
-        points = "x".join(map(str, cfg.grid(task)))
-        check_memory(
-            model_bytes(task, cfg, source is not None),
-            f"a Fitted R-MAX grid of {points} points x {task.n_actions} actions "
-            f"(with {cfg.max_included} instances per point, {cfg.max_source_instances} from the source)",
-            "use fewer grid points (--set grid_points=K, --set points.NAME=K), a larger min_fraction or a smaller "
-            "max_source_instances",
-        )
+        _check_memory(task, cfg, source is not None)
         self.task, self.cfg, self.source = task, cfg, source
         self._low, self._span = task.low, task.high - task.low
         # What `rebuild` is given past INSERT, where it reads no instance.
@@ -99,13 +104,7 @@ class FittedModel:
         self.inf = empty_influence(n, self.grid.width, na)  # allocated where rows lead, grown on demand
         # One heap, an extent of it per state whose rows have entries, grown (and repacked) on demand.
         self.rows = empty_compact_rows(n, na)
-        s = max(cfg.max_source_instances, 1) if source is not None else 1
-        self.fetched = SourceRows(
-            cnt=np.full((na, n), -1 if source is not None else 0, dtype=np.int64),
-            idx=np.zeros((na, n, s), dtype=np.int32),  # into the pool: each distinct instance once
-            round=np.ones(na, dtype=np.int64),
-        )
-        self.src_pool = SourcePool(task.n_dims)
+        self.fetched, self.src_pool = self._source_tables(source is not None)
         # The rows being rebuilt, those that changed for planning (`rebuild.update_rows`).
         self._step = StepRows(
             xs=np.zeros(n, np.int64), changed=np.zeros(n, np.int64), replan=np.zeros(n, np.bool_)
@@ -121,6 +120,31 @@ class FittedModel:
         if source is not None:
             for a in range(na):
                 self._rebuild(a, np.arange(n, dtype=np.int64))
+
+    def _source_tables(self, with_source: bool) -> tuple[SourceRows, SourcePool]:
+        """Empty tables of the source instances each row fetches, and the pool they index."""
+        na, n = self.task.n_actions, self.grid.size
+        s = max(self.cfg.max_source_instances, 1) if with_source else 1
+        fetched = SourceRows(
+            cnt=np.full((na, n), -1 if with_source else 0, dtype=np.int64),
+            idx=np.zeros((na, n, s), dtype=np.int32),  # into the pool: each distinct instance once
+            round=np.ones(na, dtype=np.int64),
+        )
+        return fetched, SourcePool(self.task.n_dims)
+
+    def take_source(self, source: InstanceSource) -> None:
+        """Transfer from `source` from now on (a model built without one): every row is rebuilt with the
+        source instances where own weight is short, as a model built with it would have it after the
+        same own instances (the caller re-plans everywhere)."""
+        if self.source is not None:
+            raise ValueError("this Fitted R-MAX model already transfers from a source")
+        _check_memory(self.task, self.cfg, True)
+        self._plain = self._mdp = None  # they hold the tables replaced here; `UpdateParams.has_source`
+        self.fetched, self.src_pool = self._source_tables(True)
+        self.source = source
+        self.guard = guard_of(self.cfg.transfer_guard)
+        for a in range(self.task.n_actions):
+            self._rebuild(a, np.arange(self.grid.size, dtype=np.int64))
 
     def __getstate__(self) -> dict[str, Any]:
         """Pickled without the plain tuples: they hold views of the tables, which a pickle copies."""
