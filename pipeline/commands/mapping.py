@@ -63,37 +63,6 @@ def _target_instances(cmd: SearchCommand, spec: TaskSpec) -> SourceInstances:
     return data
 
 
-def _as_json(result: SearchResult, seconds: float) -> dict[str, Any]:
-    return {
-        "source_task": result.source.id,
-        "target_task": result.target.id,
-        "scored": result.scored,
-        "source_instances": result.source_instances,
-        "target_instances": result.target_instances,
-        "null_error": result.null_error,
-        "seconds": seconds,
-        "kept": [alt.label for alt in result.kept],
-        "ranked": [
-            {
-                "alternative": dict(alt.pairs),
-                "actions": dict(alt.actions),
-                "error": alt.error,
-                "spread": alt.spread,
-                "unpredicted": alt.unpredicted,
-                "explained": result.explained(alt),
-                "per_action": {
-                    t_name: [
-                        {"source_action": s.source_action, "error": s.error, "unpredicted": s.unpredicted}
-                        for s in scores
-                    ]
-                    for t_name, scores in zip(result.target.action_names, alt.per_action, strict=True)
-                },
-            }
-            for alt in result.ranked
-        ],
-    }
-
-
 def _print_table(result: SearchResult, top: int, seconds: float) -> None:
     n_alt = len(result.ranked)
     print(
@@ -134,20 +103,13 @@ def run(cmd: SearchCommand) -> SearchResult:
 
     from pipeline import tasks
     from pipeline.agents.fitted_rmax.config import resolve_config
-    from pipeline.transfer.mapping import format_mapping, parse_mapping
+    from pipeline.transfer.mapping import parse_mapping
     from pipeline.transfer.search import SearchConfig, search_mappings
     from pipeline.transfer.source import from_dataset
 
     spec = tasks.get_spec(cmd.target)
     rmax, _ = resolve_config(spec, cmd.options)
-    config = SearchConfig(
-        breadth=rmax.breadth,
-        min_fraction=rmax.min_fraction,
-        min_weight=rmax.min_weight,
-        threshold=rmax.threshold,
-        k=rmax.max_source_instances,
-        keep_within=cmd.keep_within,
-    )
+    config = SearchConfig.of_learner(rmax, cmd.keep_within)
     if cmd.out is not None and cmd.out.exists() and not cmd.out.is_file():
         raise ValueError(f"--out {cmd.out}: not a regular file; name a .toml file to write")
     source = from_dataset(cmd.source)
@@ -156,17 +118,12 @@ def run(cmd: SearchCommand) -> SearchResult:
     result = search_mappings(source, target, config)
     seconds = time.perf_counter() - start
     if cmd.json:
-        json.dump(_as_json(result, seconds), sys.stdout, indent=1)
+        json.dump(result.to_dict(seconds), sys.stdout, indent=1)
         print()
     else:
         _print_table(result, cmd.top, seconds)
     if cmd.out is not None:
-        text = format_mapping(
-            result.source,
-            result.target,
-            tuple((alt.pairs, alt.actions) for alt in result.kept),
-            _comment(result, cmd),
-        )
+        text = result.mapping_file(_comment(result, cmd))
         parse_mapping(tomllib.loads(text), result.source, result.target, str(cmd.out))  # it must load
         tmp = cmd.out.with_name(f".{cmd.out.name}.tmp")
         tmp.write_text(text, encoding="utf-8")

@@ -38,11 +38,14 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from pipeline.agents.fitted_rmax.config import FittedRMaxConfig
 from pipeline.tasks.spec import TaskSpec
+from pipeline.transfer.mapping import format_mapping
 from pipeline.transfer.source import SourceInstances
 
 MAX_ALTERNATIVES = 5000
@@ -78,6 +81,18 @@ class SearchConfig:
         for ok, message in checks:
             if not ok:
                 raise ValueError(f"mapping search: {message}")
+
+    @classmethod
+    def of_learner(cls, rmax: FittedRMaxConfig, keep_within: float = 0.25) -> SearchConfig:
+        """The averager's settings of a Fitted R-MAX config (the target learner's)."""
+        return cls(
+            breadth=rmax.breadth,
+            min_fraction=rmax.min_fraction,
+            min_weight=rmax.min_weight,
+            threshold=rmax.threshold,
+            k=rmax.max_source_instances,
+            keep_within=keep_within,
+        )
 
 
 @dataclass(frozen=True)
@@ -160,6 +175,42 @@ class SearchResult:
         gap = runner_up.error - best.error if runner_up is not None else float("inf")
         worst_case = min(gap, best.action_margin())
         return worst_case / self.null_error if self.null_error > 0 else 0.0
+
+    def mapping_file(self, comment: str = "") -> str:
+        """The kept alternatives, each with its action table, as a mapping file (the built-in format)."""
+        kept = tuple((alt.pairs, alt.actions) for alt in self.kept)
+        return format_mapping(self.source, self.target, kept, comment)
+
+    def to_dict(self, seconds: float) -> dict[str, Any]:
+        """The whole result as JSON-safe data (`mapping search --json`, `learn --mapping auto`'s table)."""
+        return {
+            "source_task": self.source.id,
+            "target_task": self.target.id,
+            "scored": self.scored,
+            "source_instances": self.source_instances,
+            "target_instances": self.target_instances,
+            "null_error": self.null_error,
+            "seconds": seconds,
+            "kept": [alt.label for alt in self.kept],
+            "ranked": [
+                {
+                    "alternative": dict(alt.pairs),
+                    "actions": dict(alt.actions),
+                    "error": alt.error,
+                    "spread": alt.spread,
+                    "unpredicted": alt.unpredicted,
+                    "explained": self.explained(alt),
+                    "per_action": {
+                        t_name: [
+                            {"source_action": s.source_action, "error": s.error, "unpredicted": s.unpredicted}
+                            for s in scores
+                        ]
+                        for t_name, scores in zip(self.target.action_names, alt.per_action, strict=True)
+                    },
+                }
+                for alt in self.ranked
+            ],
+        }
 
 
 def candidate_alternatives(source: TaskSpec, target: TaskSpec) -> list[tuple[tuple[str, str], ...]]:
