@@ -87,6 +87,11 @@ def file_path(text: str) -> Path:
     return value
 
 
+def mapping_file(text: str) -> Path | str:
+    """An argparse type: `--mapping`'s `auto` (the string, a search), else a `file_path`."""
+    return "auto" if text == "auto" else file_path(text)
+
+
 def folder_path(text: str) -> Path:
     """An argparse type: a `path` for an output folder, never the file system's root (writing there
     would mix our files with the system's)."""
@@ -255,10 +260,18 @@ def add_learn(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--mapping",
-        type=file_path,
-        metavar="FILE",
-        help="inter-task mapping TOML for --source (default: the built-in mapping for the two tasks)",
+        type=mapping_file,
+        metavar="FILE|auto",
+        help="inter-task mapping TOML for --source (default: the built-in mapping for the two tasks); auto: "
+        "learn alone for --mapping-episodes episodes, rank every candidate mapping on them (as `timbrel "
+        "mapping search` does), then transfer through the chosen one; OUT gets mapping-search.json (the "
+        "ranked table) and mapping.toml (the chosen mapping). A mapping file called auto: ./auto",
     )
+    p.add_argument(
+        "--mapping-episodes", type=count(1), metavar="N",
+        help="with --mapping auto: episodes learnt alone before the search, counted as the run's first "
+        "episodes (default: 1)",
+    )  # fmt: skip
     add_merge(p, default="pairs")
     p.add_argument("--agent", default="fitted-rmax", help="agent name (default: fitted-rmax)")
     add_quiet(p)

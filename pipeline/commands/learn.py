@@ -13,6 +13,12 @@ paper reports: mean steps per episode over episodes 1-5, 1-10, 1-20 and the
 last 20, transitions in the first 100 episodes, and the episode
 of each trial's first goal.
 
+With `mapping="auto"` (`--mapping auto`) it learns alone for `mapping_episodes`
+episodes, searches the mapping from them and transfers through the chosen one
+from then on (`experiments/auto_mapping.py`); the folder also gets
+`mapping-search.json` (the ranked table) and `mapping.toml` (the chosen
+mapping).
+
 The trial runs through the experiments' runner (`experiments/runner.py`):
 the table is rewritten after every episode and the agent checkpointed
 (`episodes.ckpt.pkl`) every `checkpoint_seconds`, so a killed run keeps its
@@ -46,13 +52,14 @@ from pipeline.core.instances import InstanceSource
 from pipeline.core.loop import EpisodeResult, RunHook
 from pipeline.experiments import runner
 from pipeline.experiments.checkpoint import Checkpoint
+from pipeline.experiments.settings import DEFAULT_MAPPING_EPISODES, SEARCH_FILES, is_auto
 from pipeline.experiments.table import read_table, results
 
 TABLE = "episodes.parquet"
 CHECKPOINT = "episodes.ckpt.pkl"
 RUN_FILES = (TABLE, CHECKPOINT)
 """Files whose presence means the folder holds a run (one that never finished an episode loses nothing)."""
-OURS = (*RUN_FILES, "config.json", "task.json", "curve.png", "minari-source")
+OURS = (*RUN_FILES, *SEARCH_FILES, "config.json", "task.json", "curve.png", "minari-source")
 """What a run folder may hold before its first episode (a run killed before its first episode leaves
 config.json): a folder of other files holds no run."""
 MINARI = "minari:"
@@ -87,8 +94,13 @@ class LearnConfig:
     source: Path | None = None
     """TIMBREL: a source-task dataset whose translated instances fill in where own data fall short;
     `minari:NAME` is a Minari dataset, imported into `out/minari-source` once the run is checked."""
-    mapping: Path | None = None
-    """Inter-task mapping file for `source`; None: the built-in one for the two tasks."""
+    mapping: Path | str | None = None
+    """Inter-task mapping file for `source`; None: the built-in one for the two tasks; the string `"auto"`:
+    learn alone for `mapping_episodes` episodes, search the mapping from them, then transfer through the
+    chosen one (`experiments/auto_mapping.py`; the folder keeps mapping-search.json and mapping.toml)."""
+    mapping_episodes: int | None = None
+    """With `mapping="auto"`: episodes learnt alone before the search (None: 1); they count as the run's
+    first episodes."""
     merge: str = "pairs"
     """How the source index interleaves the mapping's alternatives (`IndexConfig.merge`)."""
     rerun: Path | None = None
@@ -104,7 +116,12 @@ class LearnConfig:
         self.out = Path(self.out)
         self.record = None if self.record is None else Path(self.record)
         self.source = None if self.source is None else Path(self.source)
-        self.mapping = None if self.mapping is None else Path(self.mapping)
+        if self.mapping is not None and not is_auto(self.mapping):
+            self.mapping = Path(self.mapping)
+        if is_auto(self.mapping):
+            self._check_auto()
+        elif self.mapping_episodes is not None:
+            raise ValueError("--mapping-episodes is for --mapping auto (episodes alone before its search)")
         if self.mapping is not None and self.source is None:
             raise ValueError("a mapping file needs a source dataset (--source DIR)")
         from pipeline.transfer import IndexConfig
@@ -122,6 +139,18 @@ class LearnConfig:
             )
         tasks.get_spec(self.task)  # a clear error for an unknown task
 
+    def _check_auto(self) -> None:
+        if self.source is None:
+            raise ValueError("--mapping auto searches the mapping from a source dataset: add --source DIR")
+        if self.mapping_episodes is None:
+            self.mapping_episodes = DEFAULT_MAPPING_EPISODES
+        check_count("--mapping-episodes", self.mapping_episodes, 1)
+        if self.mapping_episodes >= self.episodes:
+            raise ValueError(
+                f"--mapping-episodes {self.mapping_episodes} leaves no episode of the {self.episodes} "
+                "(--episodes) to transfer in: learn alone for fewer"
+            )
+
     @property
     def minari(self) -> str | None:
         """The Minari dataset id of `source: minari:NAME`, else None."""
@@ -137,7 +166,7 @@ def main(cfg: LearnConfig) -> list[EpisodeResult]:
         if finished is not None:
             return finished
     plan = runner.RunPlan(
-        runner.fingerprint(asdict(cfg), NOT_THE_RUN), cfg.seed, cfg.episodes, cfg.out / TABLE,
+        run_fingerprint(asdict(cfg)), cfg.seed, cfg.episodes, cfg.out / TABLE,
         cfg.out / CHECKPOINT, checkpoint_seconds=cfg.checkpoint_seconds,
     )  # fmt: skip
     with ExitStack() as stack:
@@ -175,18 +204,25 @@ def check_out(out: Path, overwrite: bool, resume: bool) -> None:
         )
 
 
+def run_fingerprint(learn: dict[str, Any]) -> dict[str, Any]:
+    """What a run is, from a `LearnConfig` as a dict: `mapping_episodes` only where the mapping is
+    searched (the runs from before it existed keep their fingerprints)."""
+    searched = learn.get("mapping_episodes") is not None
+    return runner.fingerprint(learn, NOT_THE_RUN if searched else (*NOT_THE_RUN, "mapping_episodes"))
+
+
 def check_same_run(cfg: LearnConfig) -> None:
     """For `resume`: the run in `cfg.out` must be of this config (its config.json), else a `ValueError`."""
     path = cfg.out / "config.json"
     if not path.exists():
         return
     try:
-        theirs = runner.fingerprint(files.loads_json(path.read_text(), "JSON")["learn"], NOT_THE_RUN)
+        theirs = run_fingerprint(files.loads_json(path.read_text(), "JSON")["learn"])
     except (ValueError, KeyError, TypeError, AttributeError) as exc:
         raise ValueError(
             f"{path}: not a timbrel learn config ({exc}); use --overwrite to replace it"
         ) from None
-    ours = runner.fingerprint(asdict(cfg), NOT_THE_RUN)
+    ours = run_fingerprint(asdict(cfg))
     if theirs != ours:
         remedy = "--resume continues the same run only; use --overwrite or another --out"
         raise runner.another_run(cfg.out, theirs, ours, remedy)
@@ -231,9 +267,15 @@ def _fresh(cfg: LearnConfig, stack: ExitStack, staged: list[Path]) -> tuple[Agen
             staged.append(folder)
             origin = f"Minari dataset {cfg.minari}"
         instances = replace(from_dataset(folder), origin=origin)
-        source = SourceIndex(
-            find_mapping(instances.task, spec, cfg.mapping), instances, IndexConfig(merge=cfg.merge)
-        )
+        if is_auto(cfg.mapping):  # learns alone first: the source comes with the mapping it searches
+            from pipeline.experiments.auto_mapping import AutoMapping
+
+            alone = make_agent(cfg.agent, spec, cfg.seed, cfg.options)
+            episodes = cfg.mapping_episodes or DEFAULT_MAPPING_EPISODES
+            auto = AutoMapping(alone, spec, instances, episodes, IndexConfig(merge=cfg.merge))
+            return auto, tasks.make(cfg.task, seed=cfg.seed)
+        mapping = find_mapping(instances.task, spec, None if cfg.mapping is None else Path(cfg.mapping))
+        source = SourceIndex(mapping, instances, IndexConfig(merge=cfg.merge))
     agent = make_agent(cfg.agent, spec, cfg.seed, cfg.options, source)
     return agent, tasks.make(cfg.task, seed=cfg.seed)
 
@@ -255,6 +297,10 @@ def _hooks(cfg: LearnConfig, stack: ExitStack, agent: Agent) -> list[RunHook]:
             DatasetWriter(cfg.record, RunInfo(spec, cfg.agent, agent.params(), cfg.seed))
         )
         hooks.append(Recorder(writer))
+    if is_auto(cfg.mapping):
+        from pipeline.experiments.auto_mapping import MappingFiles
+
+        hooks.append(MappingFiles(cfg.out))
     return [*hooks, *rerun_hooks(stack, cfg.rerun, spec, agent, cfg.agent, cfg.seed)]
 
 
@@ -262,7 +308,7 @@ def _write_folder(cfg: LearnConfig, ckpt: Checkpoint, staged: list[Path]) -> Non
     """The run folder: an `overwrite`n run's files gone, task.json, config.json, the Minari source."""
     cfg.out.mkdir(parents=True, exist_ok=True)
     if cfg.overwrite:
-        for name in RUN_FILES:
+        for name in (*RUN_FILES, *SEARCH_FILES):
             (cfg.out / name).unlink(missing_ok=True)
     (cfg.out / "task.json").write_text(tasks.get_spec(cfg.task).to_json())
     config = {"learn": asdict(cfg), "agent": ckpt.agent.params()}

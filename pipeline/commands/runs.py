@@ -47,6 +47,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
         record=args.record,
         source=args.source,
         mapping=args.mapping,
+        mapping_episodes=args.mapping_episodes,
         merge=args.merge,
         rerun=args.rerun,
         overwrite=args.overwrite,
@@ -63,7 +64,8 @@ def cmd_learn(args: argparse.Namespace) -> int:
     goals = [r.episode + 1 for r in results if r.success]
     first = f"first goal in episode {goals[0]}" if goals else "goal never reached"
     print(f"{len(results)} episodes, {sum(r.steps for r in results)} steps, {len(goals)} goals, {first}")
-    print(f"wrote {cfg.out}/episodes.parquet, config.json, task.json, curve.png")
+    searched = ", mapping-search.json, mapping.toml" if cfg.mapping_episodes is not None else ""
+    print(f"wrote {cfg.out}/episodes.parquet, config.json, task.json, curve.png{searched}")
     if cfg.rerun is not None:
         print(f"wrote {cfg.rerun}; open it with `timbrel replay {cfg.rerun}`")
     return 0

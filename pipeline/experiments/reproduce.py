@@ -16,11 +16,17 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.core import files
+from pipeline.experiments.settings import is_auto
 from pipeline.experiments.table import read_table
 from pipeline.experiments.trials import Condition, SourceRecipe, TrialJob, run_trial_job
 
 TIMING_COLUMNS = frozenset({"seconds"})
 """Columns that measure time, not behaviour: never compared."""
+
+
+def _mapping(recorded: str | None) -> Path | str | None:
+    """A fingerprint's mapping: a file, the search (`auto`), or the built-in one (None)."""
+    return None if not recorded else recorded if is_auto(recorded) else Path(recorded)
 
 
 def condition_from_fingerprint(fingerprint: dict[str, Any]) -> Condition:
@@ -35,7 +41,7 @@ def condition_from_fingerprint(fingerprint: dict[str, Any]) -> Condition:
         label=fp["label"], task=fp["task"], agent=fp["agent"], episodes=int(fp["episodes"]),
         options=options, source=source,
         source_dataset=Path(fp["source_dataset"]) if fp.get("source_dataset") else None,
-        mapping=Path(fp["mapping"]) if fp.get("mapping") else None,
+        mapping=_mapping(fp.get("mapping")), mapping_episodes=fp.get("mapping_episodes"),
         index=dict(fp.get("index", {})) if transfers else {},
     )  # fmt: skip
     if condition.fingerprint() != fp:

@@ -7,18 +7,20 @@ source episodes is also a line of Figure 5a. A trial is the same trial when
 its condition matches in everything but the label (task, agent, options,
 episodes, source, mapping) and its seed matches. Before running a trial,
 `reuse_twin` looks for such a finished twin in the other experiments' folders
-under the same results folder and copies it (table and done marker, which
-says where it came from), instead of running it again.
+under the same results folder and copies it (table, done marker, which
+says where it came from, and a searched mapping's files), instead of running it again.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
 import pyarrow.parquet as pq
 
+from pipeline.experiments.settings import SEARCH_FILES
 from pipeline.experiments.table import write_json, write_parquet
 from pipeline.experiments.trials import TrialJob
 
@@ -58,5 +60,8 @@ def reuse_twin(job: TrialJob) -> bool:
     metadata = {b"timbrel.trial": json.dumps(marker, default=str).encode()}
     job.folder.mkdir(parents=True, exist_ok=True)
     write_parquet(table.replace_schema_metadata(metadata), job.path(".parquet"))
+    for name in SEARCH_FILES:  # a searched mapping's table and file (`auto_mapping.py`), if it has them
+        if twin.with_suffix(f".{name}").is_file():
+            shutil.copyfile(twin.with_suffix(f".{name}"), job.path(f".{name}"))
     write_json(marker, job.path(".json"))
     return True

@@ -39,10 +39,10 @@ from pipeline.core import InstanceSource
 from pipeline.core.agent import Agent
 from pipeline.experiments import runner
 from pipeline.experiments.runner import RunPlan, another_run, fingerprint
-from pipeline.experiments.settings import index_settings, transfer_guard
+from pipeline.experiments.settings import DEFAULT_MAPPING_EPISODES, index_settings, is_auto, transfer_guard
 from pipeline.experiments.sources import recording
 from pipeline.experiments.table import Columns, write_json, write_table
-from pipeline.transfer import IndexConfig, index_dataset
+from pipeline.transfer import IndexConfig, from_dataset, index_dataset
 
 
 @dataclass(frozen=True)
@@ -81,8 +81,11 @@ class Condition:
     """Record this source (once per seed, then reused) and transfer from it."""
     source_dataset: Path | None = None
     """An existing source dataset to transfer from, instead of a recipe."""
-    mapping: Path | None = None
-    """Inter-task mapping file; None: the transfer stage's default for the two tasks."""
+    mapping: Path | str | None = None
+    """Inter-task mapping file; None: the transfer stage's default for the two tasks; `"auto"`: learn alone
+    for `mapping_episodes` episodes, search the mapping from them, then transfer (`auto_mapping.py`)."""
+    mapping_episodes: int | None = None
+    """With `mapping="auto"`: episodes alone before the search (None: 1), the trial's first episodes."""
     index: dict[str, Any] = field(default_factory=dict)
     """Source index settings (`pipeline.transfer.IndexConfig` fields, e.g. `merge`); empty: its defaults."""
 
@@ -93,6 +96,17 @@ class Condition:
     @property
     def transfers(self) -> bool:
         return self.source is not None or self.source_dataset is not None
+
+    @property
+    def searches(self) -> bool:
+        """Whether the mapping is searched from the trial's first episodes (`mapping="auto"`)."""
+        return is_auto(self.mapping)
+
+    def __post_init__(self) -> None:
+        if self.searches and not self.transfers:
+            raise ValueError(f"condition {self.label!r}: mapping 'auto' needs a source to search from")
+        if self.mapping_episodes is not None and not self.searches:
+            raise ValueError(f"condition {self.label!r}: mapping_episodes is for mapping 'auto'")
 
     def fingerprint(self) -> dict[str, Any]:
         """What must match for a finished trial to count for this condition (JSON-safe).
@@ -111,6 +125,10 @@ class Condition:
             data["index"] = index_settings(self.index)
         else:
             del data["index"]
+        if self.searches:  # only then: the committed conditions' fingerprints have no such key
+            data["mapping_episodes"] = self.mapping_episodes or DEFAULT_MAPPING_EPISODES
+        else:
+            del data["mapping_episodes"]
         return fingerprint(data)
 
 
@@ -228,6 +246,14 @@ def source_for(job: TrialJob) -> InstanceSource | None:
     cond = job.condition
     if not cond.transfers:
         return None
+    mapping = cond.mapping
+    assert not is_auto(mapping), "a searched mapping has no source before its search (_fresh)"
+    return index_dataset(source_dataset(job), tasks.get_spec(cond.task), mapping, IndexConfig(**cond.index))
+
+
+def source_dataset(job: TrialJob) -> Path:
+    """The condition's source dataset folder, recorded first (once per seed) if it comes from a recipe."""
+    cond = job.condition
     dataset = cond.source_dataset
     if dataset is None:
         recipe = cond.source
@@ -244,7 +270,7 @@ def source_for(job: TrialJob) -> InstanceSource | None:
                     pass
             (tmp / ".complete").write_text(json.dumps(asdict(recipe), default=str))
             os.replace(tmp, dataset)
-    return index_dataset(dataset, tasks.get_spec(cond.task), cond.mapping, IndexConfig(**cond.index))
+    return dataset
 
 
 def plan_for(job: TrialJob) -> RunPlan:
@@ -258,7 +284,16 @@ def plan_for(job: TrialJob) -> RunPlan:
 
 def _fresh(job: TrialJob) -> tuple[Agent, gym.Env]:
     cond = job.condition
-    agent = make_agent(cond.agent, tasks.get_spec(cond.task), job.seed, cond.options, source_for(job))
+    spec = tasks.get_spec(cond.task)
+    if cond.searches:  # alone first: the source comes with the mapping searched from those episodes
+        from pipeline.experiments.auto_mapping import AutoMapping
+
+        alone = make_agent(cond.agent, spec, job.seed, cond.options)
+        instances = from_dataset(source_dataset(job))
+        episodes = cond.mapping_episodes or DEFAULT_MAPPING_EPISODES
+        agent: Agent = AutoMapping(alone, spec, instances, episodes, IndexConfig(**cond.index))
+    else:
+        agent = make_agent(cond.agent, spec, job.seed, cond.options, source_for(job))
     return agent, tasks.make(cond.task, seed=job.seed)
 
 
@@ -271,5 +306,10 @@ def run_trial_job(job: TrialJob, report: Callable[[int], None] = lambda n: None)
     with job.path(".starts").open("a") as f:
         line = {"started_at": time.time(), "pid": os.getpid(), "host": os.uname().nodename}
         f.write(json.dumps({**line, "from_episode": len(ckpt.columns["episode"])}) + "\n")
-    outcome = runner.run(plan, ckpt, report=report)
+    hooks = []
+    if job.condition.searches:  # trial-k.mapping-search.json and trial-k.mapping.toml
+        from pipeline.experiments.auto_mapping import MappingFiles
+
+        hooks.append(MappingFiles(job.folder, job.path(".").name, say=False))
+    outcome = runner.run(plan, ckpt, hooks, report=report)
     return TrialOutcome(outcome.columns, outcome.wall_seconds, outcome.agent.params())

@@ -29,8 +29,9 @@ PATHS = {
 """Every command's path arguments (`import`'s SOURCE is a Minari name, `minari:NAME`, not a path)."""
 
 
-CHECKED = (cli_args.path, cli_args.file_path, cli_args.folder_path)
-"""The checked path type and its two narrower forms (a file; a folder other than the root)."""
+CHECKED = (cli_args.path, cli_args.file_path, cli_args.folder_path, cli_args.mapping_file)
+"""The checked path type and its narrower forms (a file; a folder other than the root; learn's mapping
+file, or `auto`)."""
 
 
 def _sub(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
