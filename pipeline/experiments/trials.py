@@ -23,6 +23,7 @@ import functools
 import json
 import os
 import re
+import shutil
 import subprocess
 import time
 from collections.abc import Callable, Mapping
@@ -269,7 +270,12 @@ def source_dataset(job: TrialJob) -> Path:
                 for _ in trial:
                     pass
             (tmp / ".complete").write_text(json.dumps(asdict(recipe), default=str))
-            os.replace(tmp, dataset)
+            try:
+                os.replace(tmp, dataset)
+            except OSError:  # another worker recorded the same source (same recipe and seed) first
+                if not (dataset / ".complete").exists():
+                    raise
+                shutil.rmtree(tmp, ignore_errors=True)
     return dataset
 
 

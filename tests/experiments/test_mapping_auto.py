@@ -6,15 +6,17 @@ import dataclasses
 import json
 import tomllib
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from pipeline.commands.experiment import ExperimentConfig, run_experiment
+from pipeline.experiments import trials
 from pipeline.experiments.backends import BackendConfig
 from pipeline.experiments.mapping_transfer import AUTO_LABEL, AUTO_TABLE_1, MAPPING, MAPPING_AUTO
 from pipeline.experiments.registry import EXPERIMENTS, resolve
 from pipeline.experiments.reproduce import condition_from_fingerprint
-from pipeline.experiments.trials import Condition, SourceRecipe
+from pipeline.experiments.trials import Condition, SourceRecipe, TrialJob
 
 
 def test_mapping_auto_is_hidden_and_only_its_searching_condition_has_the_new_keys() -> None:
@@ -88,3 +90,25 @@ right = "right"
 x = "x"
 x_dot = "x_dot"
 """
+
+
+def test_two_workers_recording_one_source_keep_the_first_whole_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The experiment's two conditions share a source recipe: with one trial each, two workers record the
+    # same source (recipe and seed) at once, and the one that finishes second keeps the first's dataset.
+    recipe = SourceRecipe("mc2d-standard", "fitted-rmax", 1)
+    condition = Condition(label="T", task="mc3d", agent="fitted-rmax", source=recipe)
+    job = TrialJob(condition, 0, 0, tmp_path / "c", tmp_path / "sources")
+    theirs = tmp_path / "sources" / recipe.slug / "seed-0"
+    real = trials.recording
+
+    def racing(out: Path, *args: Any, **kwargs: Any) -> Any:
+        theirs.mkdir(parents=True)
+        (theirs / ".complete").write_text("the other worker's")
+        return real(out, *args, **kwargs)
+
+    monkeypatch.setattr(trials, "recording", racing)
+    assert trials.source_dataset(job) == theirs
+    assert (theirs / ".complete").read_text() == "the other worker's"
+    assert [p.name for p in theirs.parent.iterdir()] == ["seed-0"]  # no temporary folder left
