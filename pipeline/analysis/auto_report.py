@@ -74,6 +74,7 @@ def analyse_auto(exp: Experiment, folder: Path, conditions: tuple[Condition, ...
     """The figure's report (`report.analyse`), then a table of the mappings each searching trial chose."""
     path = analyse(exp, folder, conditions, trials)
     lines = [
+        "",
         "## The mappings the trials chose",
         "",
         "Each searching trial learnt alone for its first episode(s), ranked every candidate mapping on them "
@@ -86,7 +87,7 @@ def analyse_auto(exp: Experiment, folder: Path, conditions: tuple[Condition, ...
     for condition in (c for c in conditions if c.searches):
         rows = chosen_rows(condition, folder / condition.slug, trials)
         lines += [
-            f"**{condition.label}** ({len(rows)} trials)",
+            f"**{condition.label}** ({len(rows)} trial{'s' if len(rows) != 1 else ''})",
             "",
             "| trial | seed | episodes alone | chosen (actions) | built-in | explains | margin |",
             "|---|---|---|---|---|---|---|",
