@@ -22,8 +22,9 @@ if TYPE_CHECKING:
 
 def __getattr__(name: str) -> Any:
     if name == "ANALYSES":
+        from pipeline.analysis.auto_report import analyse_auto
         from pipeline.analysis.report import analyse
         from pipeline.analysis.sensitivity import analyse_sensitivity
 
-        return {"figure": analyse, "sensitivity": analyse_sensitivity}
+        return {"figure": analyse, "sensitivity": analyse_sensitivity, "mapping-auto": analyse_auto}
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -52,6 +52,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
         record=args.record,
         source=args.source,
         mapping=args.mapping,
+        mapping_episodes=args.mapping_episodes,
         merge=args.merge,
         rerun=args.rerun,
         overwrite=args.overwrite,
@@ -68,7 +69,8 @@ def cmd_learn(args: argparse.Namespace) -> int:
 
     results = main(cfg)
     print(outcome_line(results, measure_of(str(cfg.task))))
-    print(f"wrote {cfg.out}/episodes.parquet, config.json, task.json, curve.png")
+    searched = ", mapping-search.json, mapping.toml" if cfg.mapping_episodes is not None else ""
+    print(f"wrote {cfg.out}/episodes.parquet, config.json, task.json, curve.png{searched}")
     if cfg.rerun is not None:
         print(f"wrote {cfg.rerun}; open it with `timbrel replay {cfg.rerun}`")
     return 0
