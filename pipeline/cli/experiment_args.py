@@ -51,13 +51,35 @@ def experiments_description() -> str:
         size = f"{len(e.conditions)} conditions x {e.trials} trials of {span} episodes"
         lines.append(item(e.name, f"{e.title} ({size}{'; not in all' if e.hidden else ''})"))
     figures = ", ".join(e.name for e in EXPERIMENTS.values() if not e.hidden)
-    lines += [item("all", f"every paper figure: {figures}"), ""]
+    lines += [
+        item("all", f"every paper figure: {figures}"),
+        item(
+            "transfer",
+            "any pair of tasks (--source, --target): no transfer, TIMBREL (guard none), TIMBREL with the "
+            "default guard, Sarsa(lambda)/CMAC and random, 12 trials x 1000 episodes by default, in "
+            "OUT/transfer-SOURCE-to-TARGET/; not in all",
+        ),
+        "",
+    ]
     lines.append(
         fill(
             "The figures run the paper's TIMBREL (transfer_guard=none); --set transfer_guard=on runs them "
             "with the negative-transfer guard (docs/guard.md)."
         )
     )
+    lines += [
+        "",
+        fill(
+            "transfer's mapping is --mapping FILE, else the built-in one for the pair, else the identity "
+            "when both tasks have the same variable and action names (kept as OUT/NAME/mapping.toml). Each "
+            "TIMBREL trial records its own source: --source-episodes of Fitted R-MAX on the source task, "
+            "seeded as the trial. Before it runs, transfer prints the trials and an estimate of their CPU "
+            "time, made by timing the first --timing-episodes episodes of each condition (and of its "
+            "source) on one seed and scaling them up; --dry-run stops there and writes nothing (it works "
+            "for every NAME). Example: timbrel experiment transfer --source mc2d-standard --target "
+            "mc2d-highpower --episodes 100 --dry-run"
+        ),
+    ]
     return "\n".join(lines)
 
 
@@ -107,8 +129,34 @@ def add_experiment(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="override a Fitted R-MAX config field in every target Fitted R-MAX condition, e.g. "
         "--set breadth=0.3 (repeatable; sources keep their defaults); results differ: use a new --out",
     )  # fmt: skip
+    p.add_argument(
+        "--dry-run", action="store_true",
+        help="print the trials to run and an estimate of their CPU time, then stop: nothing is written",
+    )  # fmt: skip
+    p.add_argument(
+        "--timing-episodes", type=count(0), default=None, metavar="K",
+        help="episodes of each condition (and source) the estimate times (default: 3 for transfer and "
+        "--dry-run, else no timing run; 0: no estimate)",
+    )  # fmt: skip
     add_merge(p, default=None)
     add_quiet(p)
+    pair = p.add_argument_group("experiment transfer (any pair of tasks)")
+    pair.add_argument("--source", metavar="TASK", help="source task: a task id (see `timbrel tasks`)")
+    pair.add_argument("--target", metavar="TASK", help="target task: a task id")
+    pair.add_argument(
+        "--mapping", type=file_path, default=None, metavar="FILE",
+        help="inter-task mapping file (default: the built-in one for the pair, else the identity when "
+        "both tasks have the same variable and action names)",
+    )  # fmt: skip
+    pair.add_argument(
+        "--source-episodes", type=count(1), default=None, metavar="N",
+        help="episodes of each trial's source, Fitted R-MAX on the source task (default: 100, the paper's)",
+    )  # fmt: skip
+    pair.add_argument(
+        "--preset", default=None,
+        help="Fitted R-MAX preset of the target's learners (default: the target's; see `timbrel learn "
+        "--help`); --set overrides its fields",
+    )  # fmt: skip
     return p
 
 

@@ -9,6 +9,11 @@ was running continues from its last checkpoint (or from its start). A trial
 another experiment in the same results folder already finished (same
 condition but for its label, same seed) is copied, not run again
 (`reuse.py`): Figure 3's Fitted R-MAX is the "No transfer" of 4a, 5a and 5b.
+
+`timbrel experiment transfer --source S --target T` builds its experiment
+from the command line (`experiments/pair.py`), prints its plan with an
+estimate of its CPU time (`experiments/estimate.py`) and runs it like the
+figures; `--dry-run` prints any experiment's plan and estimate, writing nothing.
 """
 
 from __future__ import annotations
@@ -22,9 +27,11 @@ from pipeline.agents import AGENTS
 from pipeline.analysis import ANALYSES
 from pipeline.commands.checks import check_count, check_seconds
 from pipeline.experiments.backends import BackendConfig, Progress, run_jobs
+from pipeline.experiments.estimate import Stage, estimate, estimate_lines, plan_lines
+from pipeline.experiments.pair import PairConfig, prepare, timing_stage
 from pipeline.experiments.paper import Experiment
 from pipeline.experiments.registry import resolve
-from pipeline.experiments.reuse import reuse_twin
+from pipeline.experiments.reuse import find_twin, reuse_twin
 from pipeline.experiments.trials import Condition, TrialJob, TrialOutcome, done_marker, finish
 
 
@@ -33,7 +40,8 @@ class ExperimentConfig:
     """What to run and where; None falls back to the experiment's own (the paper's) values."""
 
     name: str = "all"
-    """An experiment of `registry.EXPERIMENTS` (fig3, fig4a, fig5a, fig5b, sensitivity), or `all`."""
+    """An experiment of `registry.EXPERIMENTS` (fig3, fig4a, fig5a, fig5b, sensitivity), or `all`
+    (`transfer` runs through `run_transfer`)."""
     trials: int | None = None
     """Trials per condition; None: the experiment's (the paper: 12)."""
     episodes: int | None = None
@@ -57,6 +65,11 @@ class ExperimentConfig:
     condition."""
     progress: bool = True
     """Show the progress bar."""
+    timing_episodes: int = 0
+    """Before running, time this many episodes of each condition and print the plan with an estimate of
+    its CPU time (`experiments/estimate.py`); 0: no timing run."""
+    dry_run: bool = False
+    """Print the plan (and the estimate, with `timing_episodes`) and stop: nothing is written."""
 
     def __post_init__(self) -> None:
         check_count("--trials", self.trials, 1, optional=True)
@@ -64,6 +77,7 @@ class ExperimentConfig:
         check_count("--seed", self.seed, 0)
         check_seconds("--checkpoint-seconds", self.checkpoint_seconds)
         check_seconds("flush_seconds", self.flush_seconds)
+        check_count("--timing-episodes", self.timing_episodes, 0)
 
 
 def _conditions(exp: Experiment, cfg: ExperimentConfig) -> tuple[Condition, ...]:
@@ -109,7 +123,8 @@ def _selected(exp: Experiment, conditions: tuple[Condition, ...], only: tuple[st
 def plan(
     exp: Experiment, cfg: ExperimentConfig
 ) -> tuple[tuple[Condition, ...], list[TrialJob], list[TrialJob]]:
-    """All the conditions, and the jobs of the selected ones still to run and finished."""
+    """All the conditions, and the jobs of the selected ones still to run and finished (a dry run only
+    counts a finished twin elsewhere as finished; it copies nothing)."""
     conditions = _conditions(exp, cfg)
     trials = exp.trials if cfg.trials is None else cfg.trials
     if trials < 1:
@@ -130,11 +145,12 @@ def plan(
                 cfg.checkpoint_seconds,
             )
             finished = done_marker(job) is not None
-            if not finished and reuse_twin(job):
+            if not finished and (find_twin(job) is not None if cfg.dry_run else reuse_twin(job)):
                 finished, reused = True, reused + 1
             (done if finished else todo).append(job)
     if reused:
-        print(f"{exp.name}: reused {reused} finished trial(s) of the same condition and seed from {cfg.out}")
+        verb = "would reuse" if cfg.dry_run else "reused"
+        print(f"{exp.name}: {verb} {reused} finished trial(s) of the same condition and seed from {cfg.out}")
     return conditions, todo, done
 
 
@@ -142,11 +158,44 @@ def _finish(job: TrialJob, outcome: TrialOutcome) -> None:
     finish(job, outcome)
 
 
-def run_experiment(exp: Experiment, cfg: ExperimentConfig) -> Path:
-    """Run every unfinished trial of `exp`, then write its outputs; returns its report.md."""
+def preview(
+    exp: Experiment,
+    cfg: ExperimentConfig,
+    conditions: tuple[Condition, ...],
+    todo: list[TrialJob],
+    done: list[TrialJob],
+    stage: Stage | None = None,
+) -> None:
+    """Print the trials to run, condition by condition, with the estimate of their CPU time if asked."""
+    found = estimate(todo, cfg.timing_episodes, stage) if todo and cfg.timing_episodes else None
+    print(f"{exp.name}: the plan in {cfg.out / exp.name}:")
+    for line in plan_lines(exp, conditions, todo, done, found):
+        print(line)
+    if found is not None:
+        for line in estimate_lines(found, len(todo), cfg.backend.workers):
+            print(line)
+    print(flush=True)
+
+
+def dry_run(exp: Experiment, cfg: ExperimentConfig, stage: Stage | None = None) -> None:
+    """Print the plan of `exp` (with the estimate, if `cfg.timing_episodes`) and write nothing."""
+    conditions, todo, done = plan(exp, dataclasses.replace(cfg, dry_run=True))
+    if todo:
+        check_available(exp, tuple({j.condition.label: j.condition for j in todo}.values()))
+    preview(exp, cfg, conditions, todo, done, stage)
+
+
+def run_experiment(exp: Experiment, cfg: ExperimentConfig, stage: Stage | None = None) -> Path:
+    """Run every unfinished trial of `exp`, then write its outputs; returns its report.md. With
+    `cfg.timing_episodes`, print the plan and its estimate first (`stage`: how the timing run runs a
+    condition)."""
+    if cfg.dry_run:
+        raise ValueError("a dry run runs nothing: call dry_run")
     conditions, todo, done = plan(exp, cfg)
     if todo:
         check_available(exp, tuple({j.condition.label: j.condition for j in todo}.values()))
+    if cfg.timing_episodes:
+        preview(exp, cfg, conditions, todo, done, stage)
     total = sum(j.condition.episodes for j in (*todo, *done))
     print(
         f"{exp.name}: {len(done)} of {len(todo) + len(done)} trials already finished in "
@@ -169,6 +218,22 @@ def run_experiment(exp: Experiment, cfg: ExperimentConfig) -> Path:
     return report
 
 
+def run_transfer(pair: PairConfig, cfg: ExperimentConfig) -> Path | None:
+    """`timbrel experiment transfer`: the pair's experiment, its plan and estimate printed, then run
+    (a dry run stops after the plan and writes nothing); returns its report.md (None: a dry run)."""
+    exp, choice = prepare(pair, cfg.out, write=not cfg.dry_run)
+    kept = next((c.mapping for c in exp.conditions if c.mapping is not None), None)
+    print(f"{exp.name}: {exp.title}; mapping: {choice.origin}" + (f", kept as {kept}" if kept else ""))
+    if cfg.dry_run:
+        dry_run(exp, cfg, timing_stage(choice))
+        return None
+    return run_experiment(exp, cfg, timing_stage(choice))
+
+
 def main(cfg: ExperimentConfig) -> list[Path]:
-    """Run the experiment(s) `cfg.name` names; returns their report.md paths."""
+    """Run the experiment(s) `cfg.name` names; returns their report.md paths (none for a dry run)."""
+    if cfg.dry_run:
+        for exp in resolve(cfg.name):
+            dry_run(exp, cfg)
+        return []
     return [run_experiment(exp, cfg) for exp in resolve(cfg.name)]

@@ -9,9 +9,13 @@ are imported inside, so that `timbrel --help` imports none of them.
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from pipeline.commands.errors import CliError
 from pipeline.commands.options import parse_options, show_progress
+
+if TYPE_CHECKING:
+    from pipeline.experiments.pair import PairConfig
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -69,21 +73,55 @@ def cmd_learn(args: argparse.Namespace) -> int:
     return 0
 
 
+PAIR_ONLY = ("source", "target", "mapping", "source_episodes", "preset")
+"""`timbrel experiment` options only `transfer` takes."""
+
+
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from pipeline.commands.experiment import ExperimentConfig, main
+    from pipeline.commands.experiment import ExperimentConfig, main, run_transfer
     from pipeline.experiments.backends import BackendConfig
 
     backend = BackendConfig(backend=args.backend, workers=args.workers, address=args.address)
     if args.address and args.backend != "ray":
         raise CliError("--address needs --backend ray")
+    transfer = args.name == "transfer"
+    given = [f"--{name.replace('_', '-')}" for name in PAIR_ONLY if getattr(args, name) is not None]
+    if given and not transfer:
+        raise CliError(f"{', '.join(given)}: only for `timbrel experiment transfer`, not {args.name}")
+    timing = args.timing_episodes
     cfg = ExperimentConfig(
-        name=args.name, trials=args.trials, episodes=args.episodes, out=args.out, seed=args.seed,
-        backend=backend, checkpoint_seconds=args.checkpoint_seconds, only=tuple(args.only or ()),
-        rmax_options=parse_options(args.set), index_options={"merge": args.merge} if args.merge else {},
-        progress=show_progress(args),
+        name=args.name, trials=None if transfer else args.trials,
+        episodes=None if transfer else args.episodes,
+        out=args.out, seed=args.seed, backend=backend, checkpoint_seconds=args.checkpoint_seconds,
+        only=tuple(args.only or ()), rmax_options={} if transfer else parse_options(args.set),
+        index_options={"merge": args.merge} if args.merge else {}, progress=show_progress(args),
+        timing_episodes=(3 if transfer or args.dry_run else 0) if timing is None else timing,
+        dry_run=args.dry_run,
     )  # fmt: skip
-    main(cfg)
+    if transfer:
+        run_transfer(_pair(args), cfg)
+    else:
+        main(cfg)
     return 0
+
+
+def _pair(args: argparse.Namespace) -> PairConfig:
+    from pipeline.experiments.pair import PairConfig
+
+    missing = [f"--{name}" for name in ("source", "target") if getattr(args, name) is None]
+    if missing:
+        raise CliError(
+            f"`timbrel experiment transfer` needs {' and '.join(missing)} TASK (see `timbrel tasks`)"
+        )
+    options: dict[str, str] = parse_options(args.set)
+    if args.preset:
+        options["preset"] = args.preset
+    defaults = PairConfig(args.source, args.target)
+    return PairConfig(
+        source=args.source, target=args.target, mapping=args.mapping, options=options,
+        source_episodes=args.source_episodes or defaults.source_episodes,
+        episodes=args.episodes or defaults.episodes, trials=args.trials or defaults.trials,
+    )  # fmt: skip
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:

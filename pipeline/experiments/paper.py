@@ -61,6 +61,12 @@ class Experiment:
     analysis: str = "figure"
     """How its results are analysed: a key of `pipeline.analysis.ANALYSES` (a figure's report, or the
     sensitivity map)."""
+    command: str = ""
+    """The command line that runs it, as its report and plot name it; empty: `timbrel experiment NAME`."""
+
+    @property
+    def command_line(self) -> str:
+        return self.command or f"timbrel experiment {self.name}"
 
 
 NO_TRANSFER = "No transfer"

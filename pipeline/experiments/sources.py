@@ -32,7 +32,8 @@ def recording(
 ) -> Iterator[Iterator[EpisodeResult]]:
     """Open (and lock) the dataset `out`, then give the trial of `agent` (registered as `name`) on `task`
     as an iterator of finished episodes, each written to the dataset; the dataset is final on exit."""
-    run = RunInfo(tasks.get_spec(task), name, agent.params(), seed)
+    spec = tasks.resolve(task)
+    run = RunInfo(spec, name, agent.params(), seed)
     with DatasetWriter(out, run, formats=formats, mode=mode) as writer:
         all_hooks = [Recorder(writer), *hooks]
-        yield run_trial(tasks.make(task), agent, episodes, seed, all_hooks, writer.first_episode)
+        yield run_trial(tasks.make(spec), agent, episodes, seed, all_hooks, writer.first_episode)

@@ -23,6 +23,7 @@ import functools
 import json
 import os
 import re
+import shutil
 import subprocess
 import time
 from collections.abc import Callable, Mapping
@@ -223,6 +224,24 @@ def finish(job: TrialJob, outcome: TrialOutcome) -> dict[str, Any]:
 
 
 # --- running one trial ---------------------------------------------------------
+def record_source(recipe: SourceRecipe, seed: int, dataset: Path) -> list[float]:
+    """Record `recipe`'s source of `seed` into `dataset` (written aside, then moved into place, with its
+    `.complete` marker); returns each episode's wall seconds. A dataset already complete is kept."""
+    tmp = dataset.with_name(f".{dataset.name}.{os.getpid()}.tmp")
+    tmp.mkdir(parents=True, exist_ok=True)
+    learner = make_agent(recipe.agent, tasks.resolve(recipe.task), seed, recipe.options or None)
+    with recording(tmp, recipe.task, recipe.agent, learner, recipe.episodes, seed, mode="overwrite") as trial:
+        seconds = [result.seconds for result in trial]
+    (tmp / ".complete").write_text(json.dumps(asdict(recipe), default=str))
+    try:
+        os.replace(tmp, dataset)
+    except OSError:  # another worker recorded the same source (same recipe and seed) meanwhile: keep it
+        if not (dataset / ".complete").exists():
+            raise
+        shutil.rmtree(tmp, ignore_errors=True)
+    return seconds
+
+
 def source_for(job: TrialJob) -> InstanceSource | None:
     """The condition's instance source: its dataset (recorded once per seed if a recipe) and mapping."""
     cond = job.condition
@@ -232,19 +251,15 @@ def source_for(job: TrialJob) -> InstanceSource | None:
     if dataset is None:
         recipe = cond.source
         assert recipe is not None
-        dataset = job.sources / recipe.slug / f"seed-{job.seed}"
+        dataset = source_path(job.sources, recipe, job.seed)
         if not (dataset / ".complete").exists():
-            tmp = dataset.with_name(f".{dataset.name}.{os.getpid()}.tmp")
-            tmp.mkdir(parents=True, exist_ok=True)
-            learner = make_agent(recipe.agent, tasks.get_spec(recipe.task), job.seed, recipe.options or None)
-            with recording(
-                tmp, recipe.task, recipe.agent, learner, recipe.episodes, job.seed, mode="overwrite"
-            ) as trial:
-                for _ in trial:
-                    pass
-            (tmp / ".complete").write_text(json.dumps(asdict(recipe), default=str))
-            os.replace(tmp, dataset)
-    return index_dataset(dataset, tasks.get_spec(cond.task), cond.mapping, IndexConfig(**cond.index))
+            record_source(recipe, job.seed, dataset)
+    return index_dataset(dataset, tasks.resolve(cond.task), cond.mapping, IndexConfig(**cond.index))
+
+
+def source_path(sources: Path, recipe: SourceRecipe, seed: int) -> Path:
+    """Where the source of `recipe` for `seed` is recorded in the shared sources folder."""
+    return sources / recipe.slug / f"seed-{seed}"
 
 
 def plan_for(job: TrialJob) -> RunPlan:
@@ -258,8 +273,9 @@ def plan_for(job: TrialJob) -> RunPlan:
 
 def _fresh(job: TrialJob) -> tuple[Agent, gym.Env]:
     cond = job.condition
-    agent = make_agent(cond.agent, tasks.get_spec(cond.task), job.seed, cond.options, source_for(job))
-    return agent, tasks.make(cond.task, seed=job.seed)
+    spec = tasks.resolve(cond.task)
+    agent = make_agent(cond.agent, spec, job.seed, cond.options, source_for(job))
+    return agent, tasks.make(spec, seed=job.seed)
 
 
 def run_trial_job(job: TrialJob, report: Callable[[int], None] = lambda n: None) -> TrialOutcome:
