@@ -167,7 +167,7 @@ def preview(
     stage: Stage | None = None,
 ) -> None:
     """Print the trials to run, condition by condition, with the estimate of their CPU time if asked."""
-    found = estimate(todo, cfg.timing_episodes, stage) if todo and cfg.timing_episodes else None
+    found = estimate(todo, cfg.timing_episodes, stage, done) if todo and cfg.timing_episodes else None
     print(f"{exp.name}: the plan in {cfg.out / exp.name}:")
     for line in plan_lines(exp, conditions, todo, done, found):
         print(line)

@@ -10,13 +10,22 @@ time of each (`time.process_time` of this process) is scaled up to a whole
 trial by the episodes' wall times: the set-up (agent,
 source index) and the first episode once, every later episode at the mean of
 episodes 2..K. A source is counted once per seed, and not at all where it is
-already recorded. A learner's episodes change in length and cost as it
-learns (Fitted R-MAX's first ones explore the most; its model grows), so the
-estimate is a rough guide, not a promise; the scratch folder is deleted.
+already recorded. A condition with finished trials (a resumed run) is not
+timed: a trial of it is taken to cost their mean wall time, source included. The scratch folder is deleted.
+
+For a learner that improves, this is an upper bound, often a loose one: its
+first episodes are its longest and costliest. Fitted R-MAX on mc3d at the
+paper's parameters (Figure 4a's no transfer, trial 0) spent 1.4 s on each of
+episodes 2-3 but 0.11 s per episode over its 1000, so the estimate of such a
+trial is about 13 times its cost; a learner that stays slow is estimated
+closely (Sarsa on mc3d: 9 s a trial, against 11-15 s per 1000 episodes in
+Figure 3's trials).
 """
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import tempfile
 import time
@@ -81,6 +90,8 @@ class Estimate:
     """The longest single trial (with its source): no number of workers finishes sooner."""
     seconds: float
     """Wall seconds the timing run took."""
+    measured: frozenset[str] = frozenset()
+    """Labels of the conditions estimated from their finished trials' wall times, not timed."""
 
 
 def _timed(run: Callable[[], T]) -> tuple[T, float, float]:
@@ -106,43 +117,60 @@ def _time_trial(job: TrialJob) -> Timing:
     return Timing(cpu, wall, tuple(outcome.columns["seconds"]))
 
 
-def estimate(todo: Sequence[TrialJob], episodes: int = 3, stage: Stage | None = None) -> Estimate:
+def finished_seconds(done: Sequence[TrialJob]) -> dict[str, float]:
+    """Per condition label: the mean wall seconds of its finished trials (their done markers)."""
+    walls: dict[str, list[float]] = {}
+    for job in done:
+        with contextlib.suppress(OSError, ValueError, KeyError, TypeError):
+            marker = json.loads(job.path(".json").read_text())
+            walls.setdefault(job.condition.label, []).append(float(marker["wall_seconds"]))
+    return {label: sum(w) / len(w) for label, w in walls.items()}
+
+
+def estimate(
+    todo: Sequence[TrialJob], episodes: int = 3, stage: Stage | None = None, done: Sequence[TrialJob] = ()
+) -> Estimate:
     """Time the first `episodes` episodes of each condition of `todo` (and of its source) on one seed,
-    in a scratch folder, and scale them to the trials `todo` holds (the module's docstring says how)."""
+    in a scratch folder, and scale them to the trials `todo` holds (the module's docstring says how). A
+    condition with finished trials in `done` is not timed: a trial of it costs their mean wall time."""
     if not todo:
         raise ValueError("nothing to estimate: every trial is finished")
     if episodes < 1:
         raise ValueError(f"timing episodes must be >= 1, got {episodes}")
     seed = min(job.seed for job in todo)
-    conditions = list({job.condition.label: job.condition for job in todo}.values())
+    measured = finished_seconds(done)
+    timed = [
+        c for c in {job.condition.label: job.condition for job in todo}.values() if c.label not in measured
+    ]
     runs: dict[str, Timing] = {}
     sources: dict[str, Timing] = {}
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="timbrel-timing-") as tmp:
         scratch = Path(tmp)
-        for condition in conditions:  # the warm-up: compiles (or loads) the kernels, not counted
+        for condition in timed:  # the warm-up: compiles (or loads) the kernels, not counted
             warm = _short((stage or (lambda c, _: c))(condition, scratch), 1)
             run_trial_job(TrialJob(warm, 0, seed, scratch / "warm-up" / warm.slug, scratch / "warm-up"))
-        for condition in conditions:
+        for condition in timed:
             short = _short((stage or (lambda c, _: c))(condition, scratch), episodes)
             full = condition.source
             if short.source is not None and full is not None and full.slug not in sources:
                 sources[full.slug] = _time_source(short.source, seed, scratch / "sources")
             job = TrialJob(short, 0, seed, scratch / short.slug, scratch / "sources", checkpoint_seconds=0)
             runs[condition.label] = _time_trial(job)
-    trial_cpu = {c.label: runs[c.label].extrapolate(c.episodes) for c in conditions}
+    trial_cpu = {**measured, **{c.label: runs[c.label].extrapolate(c.episodes) for c in timed}}
     source_cpu = {c.source.slug: sources[c.source.slug].extrapolate(c.source.episodes)
-                  for c in conditions if c.source is not None}  # fmt: skip
+                  for c in timed if c.source is not None}  # fmt: skip
     total, longest, counted = 0.0, 0.0, set()
     for job in todo:
         cpu = trial_cpu[job.condition.label]
         recipe = job.condition.source
-        if recipe is not None and (recipe.slug, job.seed) not in counted:
+        if recipe is not None and recipe.slug in source_cpu and (recipe.slug, job.seed) not in counted:
             counted.add((recipe.slug, job.seed))
             if not (source_path(job.sources, recipe, job.seed) / ".complete").exists():
                 cpu += source_cpu[recipe.slug]
         total, longest = total + cpu, max(longest, cpu)
-    return Estimate(episodes, seed, trial_cpu, source_cpu, total, longest, time.perf_counter() - started)
+    seconds = time.perf_counter() - started
+    return Estimate(episodes, seed, trial_cpu, source_cpu, total, longest, seconds, frozenset(measured))
 
 
 def duration(seconds: float) -> str:
@@ -180,7 +208,9 @@ def plan_lines(
         line = f"  {c.label} ({what}): {runs}, {finished} finished"
         if found is not None and mine:
             line += f"; ~{duration(found.trial_cpu[c.label])} CPU a trial"
-            if c.source is not None:
+            if c.label in found.measured:
+                line += " (the mean of its finished trials)"
+            elif c.source is not None:
                 line += f" + ~{duration(found.source_cpu[c.source.slug])} a source"
         lines.append(line)
     return lines
@@ -191,11 +221,17 @@ def estimate_lines(found: Estimate, trials: int, workers: int) -> list[str]:
     parallel = max(1, min(workers, os.cpu_count() or 1, trials))
     wall = max(found.total_cpu / parallel, found.longest_cpu)
     later = f"2-{found.episodes}" if found.episodes > 2 else ("2" if found.episodes == 2 else "1")
-    return [
+    total = (
         f"estimate: ~{duration(found.total_cpu)} of CPU for {trials} trial(s), about {duration(wall)} "
-        f"with {workers} worker(s) on {os.cpu_count() or 1} core(s)",
+        f"with {workers} worker(s) on {os.cpu_count() or 1} core(s)"
+    )
+    if found.measured >= found.trial_cpu.keys():
+        return [total, "  (from the mean wall time of each condition's finished trials)"]
+    return [
+        total,
         f"  (from a timing run of the first {found.episodes} episode(s) of each condition and of its source "
         f"on seed {found.seed}, after a one-episode warm-up, which took {duration(found.seconds)}: a trial's "
-        f"CPU time is the timing run's with later episodes at the mean of episode(s) {later}; learners "
-        f"change pace as they learn, so this is a rough guide)",
+        f"CPU time is the timing run's with later episodes at the mean of episode(s) {later}; a learner's "
+        f"first episodes are its costliest, so for one that learns this is an upper bound, often a loose "
+        f"one: about 13x for Fitted R-MAX on mc3d)",
     ]

@@ -18,7 +18,7 @@ PATHS = {
     "inspect": {"dir", "plot"},
     "convert": {"dir"},
     "verify": {"dir"},
-    "experiment": {"out"},
+    "experiment": {"out", "mapping"},
     "summarize": {"folders", "out", "root"},
     "reproduce": {"markers"},
     "export": {"dir", "root"},

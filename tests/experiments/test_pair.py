@@ -130,6 +130,14 @@ def test_a_tiny_run_writes_the_report_and_resumes(tmp_path: Path, capsys: pytest
     assert "estimate" not in text
     assert {p: p.read_text() for p in folder.rglob("*.starts")} == starts
 
+    (folder / "random" / "trial-01.json").unlink()  # a trial to run again: estimated from the finished one
+    files = sorted(out.rglob("*"))
+    assert cli.main([*args, "--dry-run"]) == 0
+    text = capsys.readouterr().out
+    assert "Random (random on mc2d-highpower, 2 episodes): 1 to run (seeds 1), 1 finished; ~" in text
+    assert "CPU a trial (the mean of its finished trials)" in text and "from the mean wall time" in text
+    assert sorted(out.rglob("*")) == files
+
     swapped = tmp_path / "swapped.toml"
     swapped.write_text((folder / MAPPING_FILE).read_text().replace('left = "left"', 'left = "right"'))
     assert cli.main([*args, "--mapping", str(swapped)]) == 2
