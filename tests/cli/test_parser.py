@@ -19,7 +19,7 @@ PATHS = {
     "inspect": {"dir", "plot"},
     "convert": {"dir"},
     "verify": {"dir"},
-    "experiment": {"out"},
+    "experiment": {"out", "mapping"},
     "summarize": {"folders", "out", "root"},
     "reproduce": {"markers"},
     "evaluate": {"run", "out"},
