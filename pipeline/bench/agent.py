@@ -75,6 +75,12 @@ CPP_PEAK_GIB = 4.2e9 / 2**30
 """The C++ code's peak memory on mc3d at its defaults: 4.2 GB (docs/reproduction.md)."""
 MEMORY_EPISODES = 10
 """Episodes of the mc3d `original` trial whose peak memory is measured (not with `--quick`)."""
+DISCOUNT = AgentCase("mc2d-standard", "mc2d", 40, 2, 0)
+"""The case timed at gamma = `GAMMA` and at gamma = 1 in one run (`discount_rows`)."""
+GAMMA = 0.99
+"""The discount of that row."""
+LINE4 = np.zeros(4)
+"""Scaled periods of four variables none of which wraps (the act query's)."""
 
 
 def _step(
@@ -107,11 +113,11 @@ class _Timings:
     peak_mib: float
 
 
-def _time(case: AgentCase, cfg: BenchConfig) -> _Timings:
+def _time(case: AgentCase, cfg: BenchConfig, options: dict[str, object] | None = None) -> _Timings:
     spec = tasks.get_spec(case.task)
     episodes = case.quick_episodes if cfg.quick else case.episodes
     tracemalloc.start()
-    agent = make_agent("fitted-rmax", spec, cfg.seed, {"preset": case.preset})
+    agent = make_agent("fitted-rmax", spec, cfg.seed, {"preset": case.preset, **(options or {})})
     assert isinstance(agent, FittedRMaxAgent)
     env = tasks.make(case.task, seed=cfg.seed)
     t = _Timings([], [], 0, [], 0, 0.0)
@@ -162,6 +168,36 @@ def _run(case: AgentCase, cfg: BenchConfig) -> list[BenchRow]:
         rows.append(BenchRow("agent", f"{what} mean, {episodes} episodes", ours.mean, case.cpp_ms, "ms/step",
                              CPP, False, cpp_note, ours))  # fmt: skip
     return rows
+
+
+def discount_rows(cfg: BenchConfig) -> list[BenchRow]:
+    """CPU ms per step of the same case planned with gamma = `GAMMA` (V_max = 0, floor -1 / (1 - gamma))
+    and with gamma = 1, one after the other in this run (the runs take their own paths)."""
+    case = DISCOUNT
+    discounted, plain = _time(case, cfg, {"discount": GAMMA}), _time(case, cfg)
+    ours, base = Spread.of(discounted.cpu, 1000.0), Spread.of(plain.cpu, 1000.0)
+    episodes = case.quick_episodes if cfg.quick else case.episodes
+    what, label = f"{case.task} {case.preset} gamma {GAMMA:g}", "gamma = 1, this run"
+    note = (
+        f"{episodes} episodes each: {len(discounted.cpu)} steps at gamma {GAMMA:g}, {len(plain.cpu)} at 1; "
+        "CPU time"
+    )
+    backups = (discounted.backups / len(discounted.cpu), plain.backups / len(plain.cpu))
+    return [
+        BenchRow(
+            "agent", f"{what} median", ours.median, base.median, "ms/step", label, False, note, ours, base
+        ),
+        BenchRow("agent", f"{what} mean", ours.mean, base.mean, "ms/step", label, False, note, ours, base),
+        BenchRow(
+            "agent",
+            f"{what} backups",
+            *backups,
+            "backups/step",
+            label,
+            False,
+            "state-action backups per step",
+        ),
+    ]
 
 
 def trial_memory(task: str, preset: str, episodes: int, seed: int, sources: str = "") -> dict[str, float]:
@@ -257,12 +293,12 @@ def _act_query_row(cfg: BenchConfig) -> BenchRow:
     def bucket() -> None:
         for q in qs:
             dist[:] = np.inf
-            nearest_first_at(q, states, index, m, b2, mf, 0.0, idx, dist)
+            nearest_first_at(q, states, index, m, b2, mf, 0.0, idx, dist, LINE4)
 
     def brute() -> None:
         for q in qs:
             dist[:] = np.inf
-            nearest_first(q, states, len(states), b2, mf, 0.0, idx, dist)
+            nearest_first(q, states, len(states), b2, mf, 0.0, idx, dist, LINE4)
 
     bucket()  # compile both
     brute()
@@ -283,7 +319,7 @@ def bench_agent(cfg: BenchConfig) -> list[BenchRow]:
     for case in CASES:
         if case.in_quick or not cfg.quick:
             rows.extend(_run(case, cfg))
-    return [*rows, *sarsa_rows(cfg)]
+    return [*rows, *discount_rows(cfg), *sarsa_rows(cfg)]
 
 
 def quick_memory_row(cfg: BenchConfig) -> BenchRow:

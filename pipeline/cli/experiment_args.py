@@ -107,6 +107,13 @@ def add_experiment(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="override a Fitted R-MAX config field in every target Fitted R-MAX condition, e.g. "
         "--set breadth=0.3 (repeatable; sources keep their defaults); results differ: use a new --out",
     )  # fmt: skip
+    p.add_argument(
+        "--task", default=None, metavar="TASK",
+        help="sensitivity only: map exploration threshold x breadth on this task (an id), without "
+        "transfer, around its own settings (a new task: the default rule, docs/design.md), into "
+        "OUT/sensitivity-TASK/; choose settings on seeds apart from the ones you report (--seed); "
+        "default: mc3d, the paper's map with transfer",
+    )  # fmt: skip
     add_merge(p, default=None)
     add_quiet(p)
     return p

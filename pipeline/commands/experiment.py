@@ -57,6 +57,8 @@ class ExperimentConfig:
     condition."""
     progress: bool = True
     """Show the progress bar."""
+    task: str | None = None
+    """`sensitivity` only: the task whose settings to map (`sensitivity.sensitivity_for`); None: mc3d."""
 
     def __post_init__(self) -> None:
         check_count("--trials", self.trials, 1, optional=True)
@@ -171,4 +173,10 @@ def run_experiment(exp: Experiment, cfg: ExperimentConfig) -> Path:
 
 def main(cfg: ExperimentConfig) -> list[Path]:
     """Run the experiment(s) `cfg.name` names; returns their report.md paths."""
+    if cfg.task is not None and cfg.name != "sensitivity":
+        raise ValueError(f"--task applies to experiment sensitivity only, not {cfg.name}")
+    if cfg.task is not None:
+        from pipeline.experiments.sensitivity import sensitivity_for
+
+        return [run_experiment(sensitivity_for(cfg.task), cfg)]
     return [run_experiment(exp, cfg) for exp in resolve(cfg.name)]

@@ -80,7 +80,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         name=args.name, trials=args.trials, episodes=args.episodes, out=args.out, seed=args.seed,
         backend=backend, checkpoint_seconds=args.checkpoint_seconds, only=tuple(args.only or ()),
         rmax_options=parse_options(args.set), index_options={"merge": args.merge} if args.merge else {},
-        progress=show_progress(args),
+        progress=show_progress(args), task=args.task,
     )  # fmt: skip
     main(cfg)
     return 0

@@ -14,7 +14,7 @@ def _brute(
 ) -> tuple[list[int], float]:
     k = int(np.floor(1 / mf)) + 2
     idx, dist = np.zeros(k, dtype=np.int64), np.full(k, np.inf)
-    inc, total = nearest_first(q, states, len(states), b * b, mf, mw, idx, dist)
+    inc, total = nearest_first(q, states, len(states), b * b, mf, mw, idx, dist, np.zeros(q.shape[0]))
     return idx[:inc].tolist(), total
 
 
@@ -66,7 +66,7 @@ def test_incremental_lists_equal_brute_force() -> None:
     changed = np.zeros(40, dtype=np.int64)
     states = rng.random((300, 3))
     for i, s in enumerate(states):
-        insert_instance(grid, s, i, b * b, mf, 0.0, lists, changed)
+        insert_instance(grid, s, i, b * b, mf, 0.0, lists, changed, np.zeros(grid.shape[1]))
     assert (lists.slot >= 0).all() and lists.used[0] <= heap  # every point reached
     for x in range(40):
         idx, total = _brute(grid[x], states, b, mf)
@@ -85,7 +85,7 @@ def test_lists_are_allocated_only_where_instances_reach() -> None:
         np.zeros(1, dtype=np.int64), 5,
     )  # fmt: skip
     changed = np.zeros(17, dtype=np.int64)
-    n = insert_instance(grid, np.array([0.5]), 0, b * b, 0.01, mw, lists, changed)
+    n = insert_instance(grid, np.array([0.5]), 0, b * b, 0.01, mw, lists, changed, np.zeros(1))
     reached = sorted(changed[:n])
     assert reached == [6, 7, 8, 9, 10]  # within b sqrt(ln 100) = 0.134 of 0.5
     assert (lists.slot >= 0).sum() == 5 and lists.used[0] == 5 * 3  # five lists of one, room for three
@@ -124,7 +124,9 @@ def test_bucket_query_equals_brute_force(dims: int, b: float, mf: float, mw: flo
     for q in np.concatenate([rng.random((30, dims)), states[-20:]]):
         want = _brute(q, states, b, mf, mw)
         idx, dist = np.zeros(k, dtype=np.int64), np.full(k, np.inf)
-        inc, total = bucket_nearest_first(q, states, index.arrays(), cells, b * b, mf, mw, idx, dist)
+        inc, total = bucket_nearest_first(
+            q, states, index.arrays(), cells, b * b, mf, mw, idx, dist, np.zeros(q.shape[0])
+        )
         assert idx[:inc].tolist() == want[0]
         assert np.isclose(total, want[1])
 
@@ -159,9 +161,11 @@ def test_bucket_query_skips_far_cells_without_changing_the_answer(
     k = int(np.floor(1 / mf)) + 2
     for q in queries:
         idx, dist = np.zeros(k, dtype=np.int64), np.full(k, np.inf)
-        inc, total = nearest_first(q, states, len(states), b * b, mf, mw, idx, dist)
+        inc, total = nearest_first(q, states, len(states), b * b, mf, mw, idx, dist, np.zeros(q.shape[0]))
         bidx, bdist = np.zeros(k, dtype=np.int64), np.full(k, np.inf)
-        binc, btotal = bucket_nearest_first(q, states, index.arrays(), cells, b * b, mf, mw, bidx, bdist)
+        binc, btotal = bucket_nearest_first(
+            q, states, index.arrays(), cells, b * b, mf, mw, bidx, bdist, np.zeros(q.shape[0])
+        )
         assert (binc, bidx[:binc].tolist(), bdist[:binc].tolist()) == (
             inc,
             idx[:inc].tolist(),

@@ -25,7 +25,7 @@ from pipeline.agents.fitted_rmax.config import resolve_config
 from pipeline.agents.fitted_rmax.reference import ReferenceLearner, ReferenceModel, Rows
 from pipeline.core.agent import Transition
 from pipeline.core.instances import InstanceSource, Neighbours
-from pipeline.tasks.spec import TaskSpec
+from pipeline.tasks.spec import Action, TaskSpec, Variable
 
 RESIDUAL = 1e-10
 """Both learners plan until their Bellman residual is at most this."""
@@ -117,6 +117,7 @@ def fast_rows(agent: FittedRMaxAgent) -> Rows:
             for j in range(start, start + mdp.row_n[x, a]):
                 successors[x, a, mdp.row_idx[j]] += mdp.row_p[j]
             successors[x, a, x] += mdp.pself[x, a]
+    successors /= agent.bounds.gamma  # the fast rows hold gamma P (rows.py); the reference's P
     known = mdp.qknown.copy()
     terminal = np.where(known, 1.0 - successors.sum(axis=2), 0.0)  # the rest of a row's mass is s_term's
     weight = np.full((n, na), np.nan)  # not compared: the fast model keeps its own instances' weight only
@@ -163,7 +164,7 @@ def assert_same_values_and_actions(agent: FittedRMaxAgent, ref: ReferenceModel, 
     assert np.abs(ref.backup(V) - V).max() <= RESIDUAL
     assert agent.residual() <= 10 * RESIDUAL  # the warm sums' own test, checked with the plain operator
     assert np.abs(agent.V - V).max() <= VALUE_TOL
-    assert V.min() < ref.cfg.v_max - 1.0  # the values say something
+    assert V.min() < ref.bounds.v_max - 1.0  # the values say something
     # Over the grid: the snapshot's flags, the planner's Q and its greedy actions.
     n, na = len(ref.X), ref.task.n_actions
     snapshot = agent.value_snapshot()
@@ -171,7 +172,7 @@ def assert_same_values_and_actions(agent: FittedRMaxAgent, ref: ReferenceModel, 
     assert np.array_equal(snapshot.from_source.reshape(n, na), ref.rows.n_source > 0)
     q_fast, q_ref = snapshot.q.reshape(n, na), ref.q_grid(V)
     assert np.abs(q_fast - q_ref).max() <= VALUE_TOL
-    sure = clear(q_ref, ref.cfg.v_max)
+    sure = clear(q_ref, ref.bounds.v_max)
     assert sure.sum() > n // 2
     assert np.array_equal(q_fast[sure].argmax(axis=1), q_ref[sure].argmax(axis=1))
     # At continuous states: acting's Q from the same V agrees to rounding; the actions where clear.
@@ -182,7 +183,7 @@ def assert_same_values_and_actions(agent: FittedRMaxAgent, ref: ReferenceModel, 
     for s in states:
         assert np.abs(agent.model.evaluate(s, agent.V) - ref.q(s, agent.V)).max() <= 1e-9
         q = ref.q(s, V)
-        if clear(q, ref.cfg.v_max):
+        if clear(q, ref.bounds.v_max):
             assert agent.act(s) == ref.greedy(s, V), s
             decided += 1
     assert decided > len(states) // 2
@@ -209,6 +210,30 @@ def test_with_source_instances_the_fast_learner_has_the_references_rows_values_a
     assert used.any() and (ref.rows.known & (used == 0)).any()  # rows with and without source instances
     assert_same_rows(fast_rows(agent), ref.rows)
     assert_same_values_and_actions(agent, ref, seed=4)
+
+
+ANGLE = TaskSpec(
+    id="angle",
+    gym_id="none",
+    variables=(Variable("theta", -np.pi, np.pi, "rad", 2 * np.pi), Variable("v", -1.0, 1.0)),
+    actions=(Action("push"), Action("coast"), Action("pull")),
+    max_episode_steps=50,
+    reward_range=(-1.0, -1.0),
+    discount=0.9,
+)
+"""A discounted task with an angle that wraps (defined here: no built-in task has one yet)."""
+
+
+def test_with_a_discount_and_an_angle_that_wraps_the_fast_learner_has_the_references_rows_and_values() -> (
+    None
+):
+    options = {"points.theta": 5, "grid_points": 4, "breadth": 0.3, "threshold": 1.5}
+    seen = instances(ANGLE, 50, seed=1)
+    assert any(abs(t.next_state[0]) > np.pi for t in seen), "some instances should step across the seam"
+    agent, ref = fast_agent(ANGLE, options, seen), reference_of(ANGLE, options, seen)
+    assert agent.bounds.gamma == ref.bounds.gamma == 0.9 and agent.bounds.floor == pytest.approx(-10.0)
+    assert_same_rows(fast_rows(agent), ref.rows)
+    assert_same_values_and_actions(agent, ref, seed=2)
 
 
 def test_a_reference_that_differs_is_caught() -> None:

@@ -20,8 +20,8 @@ import numpy as np
 
 from pipeline.agents.fitted_rmax.averager import weight
 from pipeline.agents.fitted_rmax.buckets import BucketArrays, bucket_nearest_first
-from pipeline.agents.fitted_rmax.grid import interpolate_with
-from pipeline.agents.fitted_rmax.rows import InstanceArrays, with_source
+from pipeline.agents.fitted_rmax.grid import interpolate_with, wrap_unit
+from pipeline.agents.fitted_rmax.rows import InstanceArrays, distance, with_source
 
 
 class ActParams(NamedTuple):
@@ -39,6 +39,10 @@ class ActParams(NamedTuple):
     """The value of an unknown (s, a)."""
     k_cap: int
     """K: at most this many own instances are included (`FittedRMaxConfig.max_included`)."""
+    gamma: float
+    """The discount of the successors' values (1: none; times 1 is exact)."""
+    period: np.ndarray
+    """(k,) scaled period per variable: 1 where it wraps, 0 for a line (`grid.GridArrays.period`)."""
 
 
 class ActScratch(NamedTuple):
@@ -70,13 +74,23 @@ def q_all(state, low, span, owns, indexes, cells, V, points, strides, params_t, 
     bucket cells per variable; params_t: an `ActParams` as a plain tuple.
     """
     params = ActParams(*params_t)
-    q = (state - low) / span
+    q = scaled_state(state, low, span, params.period)
     scratch = _scratch(q.shape[0], params.k_cap)
     k = q.shape[0]
     empty = InstanceArrays(np.zeros((0, k)), np.zeros((0, k)), np.zeros(0), np.zeros(0, dtype=np.bool_))
     for a in range(len(owns)):
         own, index = InstanceArrays(*owns[a]), BucketArrays(*indexes[a])
         out[a], short[a] = q_at(q, own, index, cells, empty, V, points, strides, params, 0, 1, scratch)
+
+
+@nb.njit(cache=True)
+def scaled_state(state: np.ndarray, low: np.ndarray, span: np.ndarray, period: np.ndarray) -> np.ndarray:
+    """The raw state scaled by (s - low) / span, a variable that wraps taken modulo 1."""
+    q = (state - low) / span
+    for d in range(q.shape[0]):
+        if period[d] > 0.0:
+            q[d] = wrap_unit(q[d])
+    return q
 
 
 @nb.njit(cache=True)
@@ -113,13 +127,14 @@ def q_at(
     b2, threshold = params.b2, params.threshold
     idx[:] = 0
     dist[:] = np.inf
+    period = params.period
     inc, total = bucket_nearest_first(
-        q, own.state, index, cells, b2, params.min_fraction, params.min_weight, idx, dist
+        q, own.state, index, cells, b2, params.min_fraction, params.min_weight, idx, dist, period
     )
     short = total < threshold
     n_given = src.state.shape[0]
     total, n_src = with_source(
-        q, total, src.state, np.arange(n_given), min(n_given, max_src), b2, threshold, round_size
+        q, total, src.state, np.arange(n_given), min(n_given, max_src), b2, threshold, round_size, period
     )
     if total < threshold:
         return params.v_max, short
@@ -127,10 +142,14 @@ def q_at(
     for j in range(inc + n_src):
         is_own = j < inc
         i = idx[j] if is_own else j - inc
-        p = (weight(dist[j], b2) if is_own else weight(np.sqrt(np.sum((src.state[i] - q) ** 2)), b2)) / total
+        p = (weight(dist[j], b2) if is_own else weight(distance(src.state[i], q, period), b2)) / total
         value += p * (own.reward[i] if is_own else src.reward[i])
         if not (own.term[i] if is_own else src.term[i]):
             for d in range(q.shape[0]):
                 y[d] = q[d] + (own.delta[i, d] if is_own else src.delta[i, d])
-            value += p * interpolate_with(V, y, points, strides, scratch.lows, scratch.fracs)
+            value += (
+                p
+                * params.gamma
+                * interpolate_with(V, y, points, strides, scratch.lows, scratch.fracs, period)
+            )
     return value, short

@@ -48,7 +48,8 @@ class FittedRMaxAgent:
         self.task, self.seed, self.preset = task, seed, preset
         self.cfg = cfg or FittedRMaxConfig()
         self.model = FittedModel(task, self.cfg, source)
-        self.V = np.full(self.model.grid.size, self.cfg.v_max)
+        self.bounds = self.model.bounds  # gamma, V_max and the floor (`config.planning_bounds`)
+        self.V = np.full(self.model.grid.size, self.bounds.v_max)
         self.C = np.zeros((self.model.grid.size, task.n_actions))  # warm sums, see planner.py
         self._dirty: list[np.ndarray] = []  # states whose rows changed since the last plan, each sorted
         self._converged = False  # the last planning call converged: the next scans its seeds only
@@ -67,21 +68,21 @@ class FittedRMaxAgent:
         """argmax_a Q(s, a) at the actual state (first index on ties; the guard may intervene)."""
         q = self.model.evaluate(state, self.V)
         best = int(q.argmax())
-        guard, c = self.model.guard, self.cfg
-        if not guard.active or not at_floor(float(q[best]), c.v_max, c.value_floor):
+        guard, c = self.model.guard, self.bounds
+        if not guard.active or not at_floor(float(q[best]), c.v_max, c.floor):
             return best
         if guard.floor and self.model.source is not None and (self.model.row_stats.nsrc > 0).any():
             self._switch_off_source()
             q = self.model.evaluate(state, self.V)
         ties = np.flatnonzero(q == q.max())
-        if guard.tie and len(ties) > 1 and at_floor(float(q.max()), c.v_max, c.value_floor):
+        if guard.tie and len(ties) > 1 and at_floor(float(q.max()), c.v_max, c.floor):
             self.model.guard_log.ties += 1
             return int(self.rng.choice(ties))
         return int(ties[0])
 
     def _switch_off_source(self) -> None:
         """The guard's `floor`: own data alone from now on, values re-planned from V_max."""
-        m, c = self.model, self.cfg
+        m, c = self.model, self.bounds
         m.switch_off_source()
         m.guard_log.off_at = Moment(self._episodes, self._episode_steps)
         self.V[:] = c.v_max
@@ -126,16 +127,16 @@ class FittedRMaxAgent:
         ever displace them, so that is every one used in the episode.
         """
         rows = self.model.rows
-        q = np.where(rows.qknown, self.C + rows.pself * self.V[:, None], self.cfg.v_max)
+        q = np.where(rows.qknown, self.C + rows.pself * self.V[:, None], self.bounds.v_max)
         return value_grid(self.model, q, self._src_episode)
 
     # --- planning -------------------------------------------------------------
     def plan(self) -> int:
         """Re-plan from the changed states until every Bellman residual is <= cfg.residual."""
         seeds = self._seeds()
-        m, c = self.model, self.cfg
+        m, c, b = self.model, self.cfg, self.bounds
         planned = plan_with_jumps(
-            self.V, self.C, seeds, m.mdp(), c.v_max, c.value_floor,
+            self.V, self.C, seeds, m.mdp(), b.v_max, b.floor,
             c.residual, c.max_backups, int(min(c.jump_sweeps * m.grid.size * self.task.n_actions, NEVER)),
             not self._converged,
         )  # fmt: skip
@@ -155,8 +156,8 @@ class FittedRMaxAgent:
 
     def residual(self) -> float:
         """The current Bellman residual of V on the model (for tests and checks)."""
-        m, c = self.model, self.cfg
-        return float(bellman_residual(self.V, m.mdp(), c.v_max, c.value_floor))
+        m, b = self.model, self.bounds
+        return float(bellman_residual(self.V, m.mdp(), b.v_max, b.floor))
 
     def plan_naive(self, max_sweeps: int = 100_000) -> int:
         """The naive learner's step: rebuild every row, full value iteration from the current V.
@@ -166,7 +167,9 @@ class FittedRMaxAgent:
         m, c = self.model, self.cfg
         m.rebuild_from_scratch()
         self._converged = False  # V and C change everywhere: the next call scans all states
-        sweeps = value_iteration(self.V, m.mdp(), c.v_max, c.value_floor, c.residual, max_sweeps)
+        sweeps = value_iteration(
+            self.V, m.mdp(), self.bounds.v_max, self.bounds.floor, c.residual, max_sweeps
+        )
         exact_sums(np.arange(m.grid.size), self.V, self.C, m.mdp())  # V changed everywhere
         return int(sweeps * m.grid.size * self.task.n_actions)
 
@@ -175,12 +178,12 @@ class FittedRMaxAgent:
         m, c = self.model, self.cfg
         m.rebuild_from_scratch()
         self._converged = False
-        V = np.full(m.grid.size, c.v_max)
+        V = np.full(m.grid.size, self.bounds.v_max)
         value_iteration(
             V,
             m.mdp(),
-            c.v_max,
-            c.value_floor,
+            self.bounds.v_max,
+            self.bounds.floor,
             c.residual if theta is None else theta,
             max_sweeps,
         )

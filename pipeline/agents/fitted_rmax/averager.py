@@ -1,7 +1,8 @@
 """The instance averager phi^S: which instances of action a count at a state, and how much.
 
 An instance (s_i, a, r_i, s'_i) weighs `w_i = exp(-(|x - s_i| / b)^2)` at x
-(Euclidean in scaled units). Instances are taken nearest first (ties by
+(Euclidean in scaled units; in a variable that wraps, the difference is taken
+the shorter way round, `wrapped`). Instances are taken nearest first (ties by
 arrival order); the first one that adds less than `min_fraction` of the
 cumulative weight so far ends the list (the original code: `sum == 0 or
 w / sum >= min_fraction`), and instances below `min_weight` never count.
@@ -88,15 +89,28 @@ def repack_lists(lists: Lists, idx: np.ndarray, dist: np.ndarray) -> int:
     return end
 
 
-def reach_bound(points: np.ndarray, b2: float, min_weight: float) -> int:
+def reach_bound(points: np.ndarray, b2: float, min_weight: float, period: np.ndarray | None = None) -> int:
     """At most how many grid points one instance reaches: those within the `min_weight` radius
-    (a box bound per variable), or all of them without a `min_weight`."""
+    (a box bound per variable; a variable that wraps has `points` cells, not `points - 1`), or all of
+    them without a `min_weight`."""
     total = int(np.prod(points))
     if min_weight <= 0.0:
         return total
     r = math.sqrt(b2 * math.log(1.0 / min_weight))
-    per_axis = [min(int(p), math.floor(2.0 * r * (int(p) - 1)) + 2) for p in points]
+    wraps = [False] * len(points) if period is None else [bool(t > 0) for t in period]
+    per_axis = [
+        min(int(p), math.floor(2.0 * r * (int(p) - (not w))) + 2) for p, w in zip(points, wraps, strict=True)
+    ]
     return min(total, math.prod(per_axis))
+
+
+@nb.njit(cache=True)
+def wrapped(u: float, period: float) -> float:
+    """A difference u in a scaled variable of that period the shorter way round, into [-period/2,
+    period/2] (0: a line, u as it is)."""
+    if period > 0.0:
+        return u - period * np.floor(u / period + 0.5)
+    return u
 
 
 @nb.njit(cache=True)
@@ -139,6 +153,7 @@ def insert_instance(
     min_weight: float,
     lists: Lists,
     changed: np.ndarray,
+    period: np.ndarray,
 ) -> int:
     """Offer instance `inst` at scaled state `s` to the lists of every grid point; return how many changed.
 
@@ -154,7 +169,7 @@ def insert_instance(
     for x in range(n_grid):
         d2 = 0.0
         for j in range(dims):
-            t = grid[x, j] - s[j]
+            t = wrapped(grid[x, j] - s[j], period[j])
             d2 += t * t
         c0 = cnt[x]
         row = lists.slot[x]
@@ -198,6 +213,7 @@ def nearest_first(
     min_weight: float,
     out_idx: np.ndarray,
     out_dist: np.ndarray,
+    period: np.ndarray,
 ) -> tuple[int, float]:
     """Brute force over `states[:n]`: the included instances at q, nearest first, and their total weight.
 
@@ -209,7 +225,7 @@ def nearest_first(
     for i in range(n):
         d2 = 0.0
         for j in range(dims):
-            t = states[i, j] - q[j]
+            t = wrapped(states[i, j] - q[j], period[j])
             d2 += t * t
         d = np.sqrt(d2)
         if m == k_cap and d >= out_dist[m - 1]:

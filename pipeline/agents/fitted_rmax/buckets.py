@@ -20,6 +20,13 @@ does not depend on which list an instance sits in: the top-K buffer
 
 The kernels take the index as `BucketArrays`, which `BucketIndex` owns and
 grows.
+
+A variable that wraps (`period[d] = 1`, its states kept in [0, 1)) is a
+circle of m cells: the rings visit each of its cells once (offsets from
+-(m // 2) to (m - 1) // 2, taken modulo m), distances go the shorter way
+round, and the bounds that skip cells and sub-cells are the circle's gaps
+(the box of sub-cells is the whole cell: a looser bound, never a wrong one).
+Where no variable wraps the arithmetic is as it was.
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from pipeline.agents.fitted_rmax.averager import cutoff
+from pipeline.agents.fitted_rmax.averager import cutoff, wrapped
 from pipeline.agents.fitted_rmax.topk import offer, sort_ascending
 
 
@@ -206,13 +213,21 @@ def _reach(radius: float) -> float:
 
 
 @nb.njit(cache=True)
-def _cell_gap2(q: np.ndarray, qc: np.ndarray, off: np.ndarray, m: int, h: float) -> float:
+def _circle_gap(q: float, lo: float, width: float) -> float:
+    """Distance round the unit circle from q to the arc [lo, lo + width]."""
+    return max(abs(wrapped(q - (lo + 0.5 * width), 1.0)) - 0.5 * width, 0.0)
+
+
+@nb.njit(cache=True)
+def _cell_gap2(q: np.ndarray, qc: np.ndarray, off: np.ndarray, m: int, h: float, period: np.ndarray) -> float:
     """Squared distance from q to the cell at offset `off` from q's cell (edge cells reach to infinity)."""
     g2 = 0.0
     for d in range(q.shape[0]):
         cd = qc[d] + off[d]
         gap = 0.0
-        if off[d] > 0:
+        if period[d] > 0.0:
+            gap = _circle_gap(q[d], (cd % m) * h, h)
+        elif off[d] > 0:
             gap = cd * h - q[d]
         elif off[d] < 0 and cd < m - 1:
             gap = q[d] - (cd + 1) * h
@@ -224,7 +239,7 @@ def _cell_gap2(q: np.ndarray, qc: np.ndarray, off: np.ndarray, m: int, h: float)
 @nb.njit(cache=True)
 def _scan(
     i: int, q: np.ndarray, states: np.ndarray, nxt: np.ndarray, b2: float, floor: WeightFloor,
-    out_idx: np.ndarray, out_dist: np.ndarray, count: int, reach: float, nearest: float,
+    out_idx: np.ndarray, out_dist: np.ndarray, count: int, reach: float, nearest: float, period: np.ndarray,
 ) -> tuple[int, float, float]:  # fmt: skip
     """Offer every instance of the list starting at i that lies within `reach` and weighs at least
     min_weight; returns (count, reach, the nearest distance offered so far).
@@ -237,7 +252,7 @@ def _scan(
     while i >= 0:
         d2 = 0.0
         for d in range(k):
-            diff = states[i, d] - q[d]
+            diff = wrapped(states[i, d] - q[d], period[d])
             d2 += diff * diff
         if d2 > reach * reach:
             i = nxt[i]
@@ -254,7 +269,7 @@ def _scan(
 
 
 @nb.njit(cache=True)
-def _sub_gap2(q: np.ndarray, qc: np.ndarray, off: np.ndarray, u: int, m: int) -> float:
+def _sub_gap2(q: np.ndarray, qc: np.ndarray, off: np.ndarray, u: int, m: int, period: np.ndarray) -> float:
     """Squared distance from q to sub-cell u of the cell at offset `off` (edge ones reach to infinity)."""
     k = q.shape[0]
     hs = 1.0 / (m * SUB)
@@ -266,7 +281,9 @@ def _sub_gap2(q: np.ndarray, qc: np.ndarray, off: np.ndarray, u: int, m: int) ->
         lo = (cd * SUB + v) * hs
         hi = (cd * SUB + v + 1) * hs
         gap = 0.0
-        if q[d] < lo and not (cd == 0 and v == 0):
+        if period[d] > 0.0:
+            gap = _circle_gap(q[d], ((cd % m) * SUB + v) * hs, hs)
+        elif q[d] < lo and not (cd == 0 and v == 0):
             gap = lo - q[d]
         elif q[d] > hi and not (cd == m - 1 and v == SUB - 1):
             gap = q[d] - hi
@@ -275,9 +292,10 @@ def _sub_gap2(q: np.ndarray, qc: np.ndarray, off: np.ndarray, u: int, m: int) ->
 
 
 @nb.njit(cache=True)
-def _ring_cell(t: int, r: int, qc: np.ndarray, m: int, off: np.ndarray) -> int:
+def _ring_cell(t: int, r: int, qc: np.ndarray, m: int, off: np.ndarray, period: np.ndarray) -> int:
     """The flat index of the t-th cell of the (2r + 1)^k box around q's cell qc if it lies on the box's
-    outer ring (or r == 0) and inside the grid, else -1; its offset from qc is left in `off`."""
+    outer ring (or r == 0) and inside the grid (round the circle where a variable wraps: each of its
+    cells at one offset only), else -1; its offset from qc is left in `off`."""
     side = 2 * r + 1
     ring = r == 0
     c = 0
@@ -288,7 +306,11 @@ def _ring_cell(t: int, r: int, qc: np.ndarray, m: int, off: np.ndarray) -> int:
         if o == r or o == -r:
             ring = True
         cd = qc[d] + o
-        if cd < 0 or cd >= m:
+        if period[d] > 0.0:
+            if o < -(m // 2) or o > (m - 1) // 2:
+                return -1
+            cd = cd % m
+        elif cd < 0 or cd >= m:
             return -1
         c = c * m + cd
     return c if ring else -1
@@ -296,14 +318,15 @@ def _ring_cell(t: int, r: int, qc: np.ndarray, m: int, off: np.ndarray) -> int:
 
 @nb.njit(cache=True)
 def _sub_box(
-    q: np.ndarray, qc: np.ndarray, off: np.ndarray, m: int, reach: float, lo_v: np.ndarray, hi_v: np.ndarray
-) -> int:
+    q: np.ndarray, qc: np.ndarray, off: np.ndarray, m: int, reach: float, lo_v: np.ndarray, hi_v: np.ndarray,
+    period: np.ndarray,
+) -> int:  # fmt: skip
     """The box of sub-cells of the cell at offset `off` that overlaps [q - reach, q + reach]: its
     per-variable bounds into lo_v and hi_v, and the number of sub-cells in it."""
     total = 1
     for d in range(q.shape[0]):
         base = (qc[d] + off[d]) * SUB
-        if reach == np.inf:
+        if reach == np.inf or period[d] > 0.0:
             lo_v[d], hi_v[d] = 0, SUB - 1
         else:
             lo_v[d] = min(max(int(np.floor((q[d] - reach) * m * SUB)) - base, 0), SUB - 1)
@@ -323,6 +346,7 @@ def bucket_nearest_first(
     min_weight: float,
     out_idx: np.ndarray,
     out_dist: np.ndarray,
+    period: np.ndarray,
 ) -> tuple[int, float]:
     """The included instances at q, nearest first, and their total weight (same answer as the brute force).
 
@@ -349,16 +373,16 @@ def bucket_nearest_first(
             break
         total_cells = (2 * r + 1) ** k
         for t in range(total_cells):
-            c = _ring_cell(t, r, qc, m, off)
+            c = _ring_cell(t, r, qc, m, off, period)
             if c < 0:
                 continue
             reach = _reach(_radius(nearest, out_dist, count, spread, max_d))
-            if _cell_gap2(q, qc, off, m, h) > reach * reach:
+            if _cell_gap2(q, qc, off, m, h, period) > reach * reach:
                 continue
             slot = sub_of[c]
             if slot < 0:
                 count, reach, nearest = _scan(
-                    head[c], q, states, nxt, b2, floor, out_idx, out_dist, count, reach, nearest
+                    head[c], q, states, nxt, b2, floor, out_idx, out_dist, count, reach, nearest, period
                 )
                 continue
             # q's own sub-cell first (its instances are the likeliest nearest: the reach shrinks
@@ -368,10 +392,10 @@ def bucket_nearest_first(
             if own >= 0 and sub_head[slot, own] >= 0:
                 count, reach, nearest = _scan(
                     sub_head[slot, own], q, states, nxt, b2, floor, out_idx, out_dist, count, reach,
-                    nearest,
+                    nearest, period,
                 )  # fmt: skip
                 reach = min(reach, _reach(_radius(nearest, out_dist, count, spread, max_d)))
-            for t in range(_sub_box(q, qc, off, m, reach, lo_v, hi_v)):
+            for t in range(_sub_box(q, qc, off, m, reach, lo_v, hi_v, period)):
                 u = 0
                 rest = t
                 for d in range(k):
@@ -379,9 +403,9 @@ def bucket_nearest_first(
                     u = u * SUB + lo_v[d] + rest % span
                     rest //= span
                 i = sub_head[slot, u]
-                if i >= 0 and u != own and _sub_gap2(q, qc, off, u, m) <= reach * reach:
+                if i >= 0 and u != own and _sub_gap2(q, qc, off, u, m, period) <= reach * reach:
                     count, reach, nearest = _scan(
-                        i, q, states, nxt, b2, floor, out_idx, out_dist, count, reach, nearest
+                        i, q, states, nxt, b2, floor, out_idx, out_dist, count, reach, nearest, period
                     )
     sort_ascending(out_idx, out_dist, count)
     return cutoff(out_dist, count, b2, min_fraction)
@@ -390,11 +414,11 @@ def bucket_nearest_first(
 @nb.njit(cache=True)
 def nearest_first_at(
     q: np.ndarray, states: np.ndarray, index_t: tuple, m: int, b2: float, min_fraction: float,
-    min_weight: float, out_idx: np.ndarray, out_dist: np.ndarray,
+    min_weight: float, out_idx: np.ndarray, out_dist: np.ndarray, period: np.ndarray,
 ) -> tuple[int, float]:  # fmt: skip
     """`bucket_nearest_first` called from Python: the index as a plain tuple (`plain.py`)."""
     index = BucketArrays(*index_t)
-    return bucket_nearest_first(q, states, index, m, b2, min_fraction, min_weight, out_idx, out_dist)
+    return bucket_nearest_first(q, states, index, m, b2, min_fraction, min_weight, out_idx, out_dist, period)
 
 
 BUCKET_CELLS = {1: 64, 2: 32, 3: 12, 4: 8}

@@ -40,12 +40,17 @@ class FittedRMaxConfig:
     """Ignore instances whose weight is below this (the original C++ code's `minWeight`; paper: none)."""
     threshold: float = 1.0
     """Exploration threshold: total weight below this makes (x, a) unknown, i.e. optimistic (paper: 1.0)."""
+    discount: float | None = None
+    """The discount gamma of planning (`--set discount=0.99`); None: the task's (`TaskSpec.discount`)."""
     v_max: float = 0.0
-    """Value of the optimistic state s_opt (R_max); 0 because every reward is -1."""
+    """Value of the optimistic state s_opt in undiscounted planning (gamma = 1): 0 because every reward
+    is at most 0. Where gamma < 1 it is derived from the task: max(R_max, 0) / (1 - gamma)
+    (`planning_bounds`)."""
     residual: float = 0.01
     """Plan after every step until the Bellman residual is at most this."""
     value_floor: float = -1.0e4
-    """Lower bound on V: keeps undiscounted planning finite where the model has closed loops."""
+    """Lower bound on V in undiscounted planning: keeps it finite where the model has closed loops. Where
+    gamma < 1 it is derived from the task: min(R_min, 0) / (1 - gamma) (`planning_bounds`)."""
     max_source_instances: int = 20
     """At most this many source (TIMBREL) instances per (x, a) (paper, Section 5: 20)."""
     max_backups: int = 50_000_000
@@ -87,6 +92,10 @@ class FittedRMaxConfig:
                 "use 0 for no minimum weight",
             ),
             (self.threshold > 0, "threshold must be positive"),
+            (
+                self.discount is None or (math.isfinite(self.discount) and 0 < self.discount <= 1),
+                f"discount must lie in (0, 1] (or be left out for the task's), got {self.discount}",
+            ),
             (self.residual > 0, "residual must be positive"),
             (self.value_floor < self.v_max, "value_floor must be below v_max"),
             (self.max_source_instances >= 0, "max_source_instances must be >= 0"),
@@ -114,6 +123,43 @@ class FittedRMaxConfig:
 
 
 @dataclass(frozen=True)
+class PlanningBounds:
+    """What planning on a task's fitted model uses: the discount and the two bounds of the values."""
+
+    gamma: float
+    """The discount: the config's `discount`, else the task's."""
+    v_max: float
+    """The value of an unknown (x, a), an upper bound on every value."""
+    floor: float
+    """The value floor, a lower bound on every value."""
+
+
+def planning_bounds(task: TaskSpec, cfg: FittedRMaxConfig) -> PlanningBounds:
+    """gamma, V_max and the floor of planning on `task` (docs/design.md, "Discount, V_max and wrapping").
+
+    gamma = 1 (the paper's tasks): the config's `v_max` and `value_floor`, unchanged; a task that can pay
+    a positive reward is refused, for its values would grow without bound. gamma < 1: every return lies
+    between min(R_min, 0) / (1 - gamma) and max(R_max, 0) / (1 - gamma) (terminal states are worth 0),
+    so those are V_max and the floor, from the task's reward range.
+    """
+    gamma = task.discount if cfg.discount is None else cfg.discount
+    r_min, r_max = task.reward_range
+    if gamma >= 1.0:
+        if r_max > 0:
+            raise ValueError(
+                f"task {task.id} pays rewards up to {r_max:g} and planning is undiscounted (gamma = 1): "
+                "its values would grow without bound and planning would not converge; set a discount < 1 "
+                "(--set discount=0.99, or the task's discount)"
+            )
+        return PlanningBounds(1.0, cfg.v_max, cfg.value_floor)
+    v_max = max(r_max, 0.0) / (1.0 - gamma)
+    floor = min(r_min, 0.0) / (1.0 - gamma)
+    if floor >= v_max:  # every reward is 0: any band below V_max does (the values are all 0)
+        floor = v_max - 1.0
+    return PlanningBounds(gamma, v_max, floor)
+
+
+@dataclass(frozen=True)
 class Preset:
     """A named set of config values, with the tasks it was chosen for."""
 
@@ -123,6 +169,12 @@ class Preset:
     """Why these values."""
     tasks: tuple[str, ...] = field(default=())
     """Tasks it was tuned on (empty: any task)."""
+    rule: Callable[[TaskSpec], Mapping[str, Any]] | None = None
+    """Values that depend on the task (`values` win over them): the `default` preset's."""
+
+    def values_for(self, task: TaskSpec) -> dict[str, Any]:
+        """The config fields it sets for `task`."""
+        return {**(self.rule(task) if self.rule is not None else {}), **self.values}
 
 
 PRESETS: dict[str, Preset] = {
@@ -152,10 +204,42 @@ PRESETS: dict[str, Preset] = {
         "(17 points per variable), minWeight 0.01, minFraction 0.01.",
     ),
 }
+DEFAULT_GRID_BUDGET = 5000
+"""About how many grid points the `default` preset's grid has at most (mc3d's paper grid: 5,184)."""
+DEFAULT_POINTS = (5, 17)
+"""The fewest and the most grid values per variable of the `default` preset."""
+DEFAULT_BREADTH_CELLS = 2.0
+"""The `default` preset's breadth b in grid spacings (the paper's mc3d: 3.2 of its 1/8 spacing; the mc2d
+preset: 1.5 of 1/6; the original C++ defaults: 1 of 1/16)."""
+
+
+def default_settings(task: TaskSpec) -> dict[str, Any]:
+    """The `default` preset's rule for a task of k variables (docs/design.md, "Settings for a new task").
+
+    Grid values per variable: round(5000^(1/k)) within [5, 17], the same for every variable (17 for
+    k <= 3, 8 for k = 4, 5 for k = 5 or 6: the grid stays near the mc3d paper grid's 5,184 points
+    until the floor of 5 values takes over). A variable that wraps gets one value fewer than the
+    others (its circle has as many cells as values, a line one cell fewer), so that both have the same
+    spacing. Breadth b: 2 grid spacings, b = 2 / (points - 1) in scaled units, so that a grid point's
+    model draws on the instances within about a cell or two of it, whatever the grid. The rest keeps
+    the paper's values (threshold 1.0, minFraction 0.1).
+    """
+    k = task.n_dims
+    low, high = DEFAULT_POINTS
+    points = min(max(round(DEFAULT_GRID_BUDGET ** (1.0 / k)), low), high)
+    values: dict[str, Any] = {"grid_points": points, "breadth": DEFAULT_BREADTH_CELLS / (points - 1)}
+    wraps = tuple((v.name, points - 1) for v in task.variables if v.period is not None)
+    if wraps:
+        values["points"] = wraps
+    return values
+
+
 PRESETS["default"] = Preset(
     {},
-    "For a task no preset was chosen for: 9 grid values per variable, the paper's b = 0.4, minFraction 0.1 "
-    "and threshold 1.0.",
+    "For a task no preset was chosen for (`default_settings`): grid values per variable round(5000^(1/k)) "
+    "within [5, 17] for k variables (a wrapping variable one fewer: the same spacing), breadth b = 2 grid "
+    "spacings, the paper's minFraction 0.1 and threshold 1.0.",
+    rule=default_settings,
 )
 """Presets by name; a task's default is the first whose `tasks` names it (`paper` for mc3d, `mc2d` for the
 2D tasks), else `default`."""
@@ -176,6 +260,8 @@ def resolve_config(task: TaskSpec, options: Mapping[str, Any] | None = None) -> 
     if preset_name not in PRESETS:
         raise ValueError(f"unknown Fitted R-MAX preset {preset_name!r}; choose one of {', '.join(PRESETS)}")
     named = {k: opts.pop(k) for k in [k for k in opts if k.startswith("points.")]}
+    preset = PRESETS[preset_name].values_for(task)
+    discount = _discount_option(opts.pop("discount", preset.get("discount")))
     for key in named:
         if key[len("points.") :] not in task.variable_names:
             raise ValueError(
@@ -188,9 +274,9 @@ def resolve_config(task: TaskSpec, options: Mapping[str, Any] | None = None) -> 
         raise ValueError(
             f"unknown Fitted R-MAX option {', '.join(unknown)}; valid: preset, {', '.join(sorted(names))}"
         )
-    values = {k: v for k, v in PRESETS[preset_name].values.items() if k != "points"}
+    values = {k: v for k, v in preset.items() if k not in ("points", "discount")}
     values = typed_options(FittedRMaxConfig(), {**values, **opts}, "Fitted R-MAX")
-    points = dict(PRESETS[preset_name].values.get("points", ()))
+    points = dict(preset.get("points", ()))
     for key, value in named.items():
         try:
             points[key[len("points.") :]] = typed_options(FittedRMaxConfig(), {"grid_points": value}, "")[
@@ -198,4 +284,43 @@ def resolve_config(task: TaskSpec, options: Mapping[str, Any] | None = None) -> 
             ]
         except ValueError:
             raise ValueError(f"bad Fitted R-MAX option {key}={value!r}: expected a whole number") from None
-    return FittedRMaxConfig(**values, points=tuple(points.items())), preset_name
+    return FittedRMaxConfig(**values, points=tuple(points.items()), discount=discount), preset_name
+
+
+def wrapping(task: TaskSpec, cfg: FittedRMaxConfig) -> tuple[bool, ...]:
+    """Which of `task`'s variables wrap on the grid (`Variable.period`), refusing what the grid cannot hold.
+
+    A variable that wraps must span exactly one period (its scaled period is then 1: the grid is a
+    circle of `points` values) and have at least 3 grid values (so that its stencil neighbours either
+    side are distinct points).
+    """
+    out = []
+    for v, n in zip(task.variables, cfg.grid(task), strict=True):
+        if v.period is None:
+            out.append(False)
+            continue
+        if not math.isclose(v.period, v.span, rel_tol=1e-9):
+            raise ValueError(
+                f"variable {v.name} of task {task.id} wraps with period {v.period:g} but its range "
+                f"[{v.low:g}, {v.high:g}] spans {v.span:g}: Fitted R-MAX needs a wrapping variable's range "
+                "to be one period (set low and high one period apart)"
+            )
+        if n < 3:
+            raise ValueError(
+                f"variable {v.name} of task {task.id} wraps: it needs at least 3 grid values, got {n} "
+                f"(--set points.{v.name}=3 or more)"
+            )
+        out.append(True)
+    return tuple(out)
+
+
+def _discount_option(value: Any) -> float | None:
+    """The `discount` option as a number, None (the task's) for none, '' or `task`."""
+    if value is None or (isinstance(value, str) and value.strip().lower() in ("", "task", "none")):
+        return None
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"bad Fitted R-MAX option discount={value!r}: expected a number in (0, 1] or 'task'"
+        ) from None

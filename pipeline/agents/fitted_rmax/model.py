@@ -23,7 +23,7 @@ import numpy as np
 
 from pipeline.agents.base import check_memory
 from pipeline.agents.fitted_rmax import rebuild
-from pipeline.agents.fitted_rmax.acting import NO_SOURCE, ActParams, q_all, q_one
+from pipeline.agents.fitted_rmax.acting import NO_SOURCE, ActParams, q_all, q_one, scaled_state
 from pipeline.agents.fitted_rmax.averager import (
     Lists,
     heap_room,
@@ -33,7 +33,7 @@ from pipeline.agents.fitted_rmax.averager import (
     repack_lists,
 )
 from pipeline.agents.fitted_rmax.compact import empty_compact_rows, repack
-from pipeline.agents.fitted_rmax.config import FittedRMaxConfig
+from pipeline.agents.fitted_rmax.config import FittedRMaxConfig, planning_bounds, wrapping
 from pipeline.agents.fitted_rmax.farindex import empty_far_index, grow_far_index
 from pipeline.agents.fitted_rmax.grid import StateGrid
 from pipeline.agents.fitted_rmax.guard import Guard, GuardLog, drop_goal_contradictions, guard_of
@@ -64,16 +64,17 @@ class FittedModel:
             model_bytes(task, cfg, source is not None),
             f"a Fitted R-MAX grid of {points} points x {task.n_actions} actions "
             f"(with {cfg.max_included} instances per point, {cfg.max_source_instances} from the source)",
-            "use fewer grid points (--set grid_points=K, --set points.NAME=K), a larger min_fraction or a smaller "
-            "max_source_instances",
+            "use fewer grid points (--set grid_points=K, --set points.NAME=K), a larger min_fraction or a "
+            "smaller max_source_instances",
         )
         self.task, self.cfg, self.source = task, cfg, source
+        self.bounds = planning_bounds(task, cfg)  # refuses undiscounted planning of positive rewards
         self._low, self._span = task.low, task.high - task.low
         # What `rebuild` is given past INSERT, where it reads no instance.
         self._no_instance = tuple(
             Observed(state=self._low, next_state=self._low, reward=0.0, terminated=False)
         )
-        self.grid = StateGrid(cfg.grid(task))
+        self.grid = StateGrid(cfg.grid(task), wrapping(task, cfg))
         g = self.grid
         n, na, k = self.grid.size, task.n_actions, cfg.max_included
         self.b2 = cfg.breadth**2
@@ -86,7 +87,7 @@ class FittedModel:
         self.lst_used = np.zeros(na, dtype=np.int64)
         self.lst_idx = [np.zeros(0, dtype=np.int32) for _ in range(na)]  # instance numbers
         self.lst_dist = [np.full(0, np.inf) for _ in range(na)]
-        self._reach = reach_bound(g.points, self.b2, cfg.min_weight)
+        self._reach = reach_bound(g.points, self.b2, cfg.min_weight, g.period)
         self.cnt = np.zeros((na, n), dtype=np.int64)
         self.wsum = np.zeros((na, n))
         self.reach2 = np.full((na, n), np.inf)
@@ -232,11 +233,12 @@ class FittedModel:
             update = UpdateParams(
                 b2=self.b2, min_fraction=c.min_fraction, min_weight=c.min_weight, threshold=c.threshold,
                 max_src=c.max_source_instances, has_source=self.source is not None, low=self._low,
-                span=self._span, cells=self.data[0].cells,
+                span=self._span, cells=self.data[0].cells, gamma=self.bounds.gamma,
             )  # fmt: skip
             act = ActParams(
                 b2=self.b2, min_fraction=c.min_fraction, min_weight=c.min_weight, threshold=c.threshold,
-                v_max=c.v_max, k_cap=c.max_included,
+                v_max=self.bounds.v_max, k_cap=c.max_included, gamma=self.bounds.gamma,
+                period=self.grid.period,
             )  # fmt: skip
             self._plain = Plain(
                 lists=tuple(tuple(self._lists(a)) for a in range(na)),
@@ -284,8 +286,7 @@ class FittedModel:
         self.guard_log.fetched += int(nb_.valid.sum())
         nb_ = self._guarded(at, nb_, count=True)
         k, valid = nb_.valid.shape[1], nb_.valid
-        states = self.task.scale(nb_.states)
-        delta = self.task.scale(nb_.next_states) - states
+        states, delta = self._scaled(nb_.states, nb_.next_states)
         idx = np.zeros(valid.shape, dtype=np.int32)
         idx[valid] = self.src_pool.add(states[valid], delta[valid], nb_.rewards[valid], nb_.terminated[valid])
         self.fetched.idx[a, xs, :k] = idx
@@ -320,7 +321,7 @@ class FittedModel:
         q_all(state, low, span, p.own, p.buckets, cells, V, g.points, g.strides, p.act, out, short)
         if self.source is None or c.max_source_instances == 0 or not short.any():
             return out
-        q = (state - self._low) / self._span
+        q = scaled_state(state, self._low, self._span, g.period)
         for a in map(int, np.flatnonzero(short)):
             # Own weight is short of the threshold: only now ask the source (the same answer as
             # asking first, without a k-d tree query per action and step once own data suffice).
@@ -340,14 +341,25 @@ class FittedModel:
         nb_ = self._guarded(at, self.source.neighbours(at, a, k))
         self.fetched.round[a] = nb_.round_size
         valid = nb_.valid[0]
-        states = self.task.scale(nb_.states[0][valid])
-        delta = self.task.scale(nb_.next_states[0][valid]) - states
+        states, delta = self._scaled(nb_.states[0][valid], nb_.next_states[0][valid])
         return InstanceArrays(
             state=states,
             delta=delta,
             reward=nb_.rewards[0][valid].astype(np.float64),
             term=nb_.terminated[0][valid].astype(np.bool_),
         )
+
+    def _scaled(self, states: np.ndarray, next_states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Raw instances' scaled states and effects as `own_instances.store_instance` keeps them (a
+        variable that wraps: the state modulo 1, the effect the shorter way round)."""
+        scaled = self.task.scale(states)
+        delta = self.task.scale(next_states) - scaled
+        wraps = self.grid.period > 0
+        if wraps.any():
+            scaled[..., wraps] %= 1.0
+            scaled[..., wraps] = np.where(scaled[..., wraps] >= 1.0, 0.0, scaled[..., wraps])
+            delta[..., wraps] -= np.floor(delta[..., wraps] + 0.5)
+        return scaled, delta
 
     # --- the naive reference ----------------------------------------------------
     def rebuild_from_scratch(self) -> None:
@@ -365,6 +377,7 @@ class FittedModel:
                     self.cfg.min_weight,
                     idx,
                     dist,
+                    self.grid.period,
                 )
                 if (inc > 0 or self.lst_slot[a, x] >= 0) and self.lst_cap[a, x] < k:  # a whole extent
                     self._reserve_lists(a, 1)

@@ -12,7 +12,9 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
+from pipeline.agents.fitted_rmax.averager import wrapped
 from pipeline.agents.fitted_rmax.buckets import BUCKET_CELLS, BucketArrays, BucketIndex, bucket_insert
+from pipeline.agents.fitted_rmax.grid import wrap_unit
 from pipeline.agents.fitted_rmax.rows import InstanceArrays
 
 
@@ -72,12 +74,19 @@ class ActionInstances:
 @nb.njit(cache=True)
 def store_instance(
     own: InstanceArrays, index: BucketArrays, cells: int, i: int, obs: Observed, low: np.ndarray,
-    span: np.ndarray,
+    span: np.ndarray, period: np.ndarray,
 ) -> None:  # fmt: skip
     """Store instance i, observed in the task's units, scaled by (x - low) / span, and index it: own and
-    index are `ActionInstances.instances()` and its index's arrays after `claim` (`cells` per variable)."""
+    index are `ActionInstances.instances()` and its index's arrays after `claim` (`cells` per variable).
+
+    In a variable that wraps (`period[d] = 1`) the state is kept modulo 1 and the effect s' - s is the
+    shorter way round (a step across the seam is a small one)."""
     s = (obs.state - low) / span
-    own.state[i] = s
     own.delta[i] = (obs.next_state - low) / span - s
+    for d in range(s.shape[0]):
+        if period[d] > 0.0:
+            s[d] = wrap_unit(s[d])
+            own.delta[i, d] = wrapped(own.delta[i, d], period[d])
+    own.state[i] = s
     own.reward[i], own.term[i] = obs.reward, obs.terminated
     bucket_insert(index, own.state, i, cells)

@@ -61,6 +61,8 @@ class UpdateParams(NamedTuple):
     """(k,) high - low."""
     cells: int
     """The own instances' bucket cells per variable."""
+    gamma: float
+    """The discount (`rows.RowParams.gamma`)."""
 
 
 class StepRows(NamedTuple):
@@ -114,10 +116,10 @@ def update_rows(
     fetched, grid, step = SourceRows(*fetched_t), GridArrays(*grid_t), StepRows(*step_t)
     if phase == INSERT:
         store_instance(own, BucketArrays(*index_t), params.cells, inst, Observed(*obs_t), params.low,
-                       params.span)  # fmt: skip
+                       params.span, grid.period)  # fmt: skip
         m = insert_instance(
             grid.states, own.state[inst], inst, params.b2, params.min_fraction, params.min_weight, lists,
-            step.xs,
+            step.xs, grid.period,
         )  # fmt: skip
         if params.has_source and _needs_source(step.xs[:m], fetched.cnt[a], lists.wsum, params.threshold):
             return FETCH, m, 0, 0
@@ -131,7 +133,7 @@ def update_rows(
     dense = Stencil(*dense_t)
     stats = action_stats(RowStats(*stats_t), a)
     if phase <= BUILD:
-        row_params = RowParams(params.b2, params.threshold, params.max_src, fetched.round[a])
+        row_params = RowParams(params.b2, params.threshold, params.max_src, fetched.round[a], params.gamma)
         src_cnt, src_idx, pool = fetched.cnt[a], fetched.idx[a], InstanceArrays(*pool_t)
         if build_rows(xs, grid, lists, own, src_cnt, src_idx, pool, row_params, dense, stats, replan) >= 0:
             return BUILD, m, 0, 0

@@ -28,12 +28,18 @@ The pieces, in the order Algorithm 1 uses them:
    `s + (s'_i - s_i)`, spread over the grid by phi^X; a terminated instance's
    probability goes to s_term, worth 0; R is the weighted mean reward
    (`ReferenceModel.row`).
-5. The values (line 17): undiscounted value iteration over X from V = V_max
-   until the Bellman residual is within a tolerance, V bounded below by the
-   value floor (`ReferenceModel.solve`).
-6. Acting (line 7): greedy on `Q(s, a) = R(s, a) + sum_x' P(x' | s, a) V(x')`
+5. The values (line 17): value iteration over X from V = V_max until the
+   Bellman residual is within a tolerance, V bounded below by the value floor,
+   successors' values discounted by gamma (1 for the paper's tasks; gamma,
+   V_max and the floor from `config.planning_bounds`) (`ReferenceModel.solve`).
+6. Acting (line 7): greedy on `Q(s, a) = R(s, a) + gamma sum_x' P(x' | s, a) V(x')`
    computed at the actual continuous state s, ties to the lowest action
    (`ReferenceModel.q`, `ReferenceLearner`).
+
+A variable that wraps (`Variable.period`, its range one period) is a circle
+in all of these: its grid values are i / points (i < points), phi^X's cells
+reach across the seam, distances and effects go the shorter way round, and
+states are taken modulo 1 (`wraps` below: one flag per variable).
 
 What it leaves out: the negative-transfer guard (`guard.py`; this is the
 paper's TIMBREL, `transfer_guard = "none"`), `plan_every` and the planner's
@@ -66,7 +72,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from pipeline.agents.fitted_rmax.config import FittedRMaxConfig
+from pipeline.agents.fitted_rmax.config import FittedRMaxConfig, planning_bounds, wrapping
 from pipeline.core.agent import Transition
 from pipeline.core.instances import InstanceSource
 from pipeline.tasks.spec import TaskSpec
@@ -116,25 +122,30 @@ class Rows(NamedTuple):
 # --- 1. The state sample X and phi^X --------------------------------------------------------
 
 
-def uniform_grid(points: Sequence[int]) -> np.ndarray:
-    """X as an (N, k) array: `points[i]` values in [0, 1] per variable, both ends included, the last
-    variable varying fastest (grid point x is row x)."""
-    axes = [np.arange(n) / (n - 1) for n in points]
+def uniform_grid(points: Sequence[int], wraps: Sequence[bool] = ()) -> np.ndarray:
+    """X as an (N, k) array: `points[i]` values in [0, 1] per variable, both ends included (in [0, 1),
+    i / points, where it wraps), the last variable varying fastest (grid point x is row x)."""
+    wraps = tuple(wraps) or (False,) * len(points)
+    axes = [np.arange(n) / (n if w else n - 1) for n, w in zip(points, wraps, strict=True)]
     return np.array(list(itertools.product(*axes)), dtype=np.float64)
 
 
-def interpolation(y: np.ndarray, points: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+def interpolation(
+    y: np.ndarray, points: Sequence[int], wraps: Sequence[bool] = ()
+) -> tuple[np.ndarray, np.ndarray]:
     """phi^X at the scaled point y: the 2^k corners of its grid cell (as grid point numbers) and their
     multilinear weights, which sum to 1. A point outside [0, 1] is clamped to the boundary first: there
-    are no values beyond the grid to extrapolate from."""
+    are no values beyond the grid to extrapolate from. Where a variable wraps, y is taken modulo 1 and
+    the last cell's upper corner is value 0."""
     n = np.asarray(points)
-    u = np.clip(y, 0.0, 1.0) * (n - 1)  # in grid steps
-    low = np.minimum(np.floor(u).astype(np.int64), n - 2)  # the cell's lowest corner
+    w = np.asarray(tuple(wraps) or (False,) * len(points), dtype=bool)
+    u = np.where(w, np.mod(y, 1.0) * n, np.clip(y, 0.0, 1.0) * (n - 1))  # in grid steps
+    low = np.minimum(np.floor(u).astype(np.int64), np.where(w, n - 1, n - 2))  # the cell's lowest corner
     frac = u - low
     upper = np.array(list(itertools.product((0, 1), repeat=len(n))), dtype=bool)  # (2^k, k) the corners
     # A grid point's number from its integer coordinates, the last variable fastest (as `uniform_grid`).
     strides = np.array([math.prod(points[i + 1 :]) for i in range(len(n))])
-    corners = (low + upper) @ strides
+    corners = np.where(w, (low + upper) % n, low + upper) @ strides
     weights = np.where(upper, frac, 1.0 - frac).prod(axis=1)
     return corners, weights
 
@@ -142,9 +153,14 @@ def interpolation(y: np.ndarray, points: Sequence[int]) -> tuple[np.ndarray, np.
 # --- 2. The instance averager phi^S ----------------------------------------------------------
 
 
-def distances(s: np.ndarray, states: np.ndarray) -> np.ndarray:
-    """|s - s_i| for every row s_i of `states`: Euclidean, in scaled units."""
-    return np.sqrt(((states - s) ** 2).sum(axis=1))
+def distances(s: np.ndarray, states: np.ndarray, wraps: Sequence[bool] = ()) -> np.ndarray:
+    """|s - s_i| for every row s_i of `states`: Euclidean, in scaled units, the shorter way round where a
+    variable wraps."""
+    diff = states - s
+    if any(wraps):
+        w = np.asarray(wraps, dtype=bool)
+        diff[:, w] -= np.floor(diff[:, w] + 0.5)
+    return np.sqrt((diff**2).sum(axis=1))
 
 
 def gaussian(distance: np.ndarray, cfg: FittedRMaxConfig) -> np.ndarray:
@@ -152,10 +168,12 @@ def gaussian(distance: np.ndarray, cfg: FittedRMaxConfig) -> np.ndarray:
     return np.exp(-((distance / cfg.breadth) ** 2))
 
 
-def averager(s: np.ndarray, data: Instances, cfg: FittedRMaxConfig) -> tuple[np.ndarray, np.ndarray, float]:
+def averager(
+    s: np.ndarray, data: Instances, cfg: FittedRMaxConfig, wraps: Sequence[bool] = ()
+) -> tuple[np.ndarray, np.ndarray, float]:
     """phi^S at the scaled state s: the instances of `data` that count (indices, nearest first, ties by
     arrival), their weights and the total weight."""
-    distance = distances(s, data.states)
+    distance = distances(s, data.states, wraps)
     weight = gaussian(distance, cfg)
     included: list[int] = []
     total = 0.0
@@ -172,9 +190,14 @@ def averager(s: np.ndarray, data: Instances, cfg: FittedRMaxConfig) -> tuple[np.
 def scaled_instances(
     task: TaskSpec, states: ArrayLike, next_states: ArrayLike, rewards: ArrayLike, terminated: ArrayLike
 ) -> Instances:
-    """Instances from n of each in raw task units, every variable scaled by its range."""
+    """Instances from n of each in raw task units, every variable scaled by its range (one that wraps
+    taken modulo 1, its effect the shorter way round)."""
     s = task.scale(np.asarray(states, dtype=np.float64).reshape(-1, task.n_dims))
     effects = task.scale(np.asarray(next_states, dtype=np.float64).reshape(-1, task.n_dims)) - s
+    w = np.array([v.period is not None for v in task.variables], dtype=bool)
+    if w.any():
+        s[:, w] = np.mod(s[:, w], 1.0)
+        effects[:, w] -= np.floor(effects[:, w] + 0.5)
     return Instances(
         s,
         effects,
@@ -220,8 +243,10 @@ class ReferenceModel:
         source: InstanceSource | None = None,
     ) -> None:
         self.task, self.cfg, self.source = task, cfg, source
+        self.bounds = planning_bounds(task, cfg)
         self.points = cfg.grid(task)
-        self.X = uniform_grid(self.points)
+        self.wraps = wrapping(task, cfg)
+        self.X = uniform_grid(self.points, self.wraps)
         self.data = instances_by_action(task, transitions)
         self.rows = self._rows()
 
@@ -229,7 +254,7 @@ class ReferenceModel:
         """The model of (s, a) at the scaled state s (a grid point, or the state the agent acts in)."""
         cfg, n = self.cfg, len(self.X)
         own = self.data[a]
-        picked, weight, total = averager(s, own, cfg)
+        picked, weight, total = averager(s, own, cfg, self.wraps)
         used = Instances(*(field[picked] for field in own))
         source, source_weight, total = self._top_up(s, a, total)
         if total < cfg.threshold:  # unknown: (s, a) leads to s_opt
@@ -241,7 +266,9 @@ class ReferenceModel:
         successors = np.zeros(n)
         for p_i, effect, terminated in zip(p, used.effects, used.terminated, strict=True):
             if not terminated:  # a terminated instance's probability goes to s_term
-                corners, w = interpolation(s + effect, self.points)  # the relative effect, by phi^X
+                corners, w = interpolation(
+                    s + effect, self.points, self.wraps
+                )  # the relative effect, by phi^X
                 successors[corners] += p_i * w
         return Row(
             known=True,
@@ -267,7 +294,9 @@ class ReferenceModel:
             self.task, found.states[0][valid], found.next_states[0][valid], found.rewards[0][valid],
             found.terminated[0][valid],
         )  # fmt: skip
-        weight = gaussian(distances(s, source.states), cfg)  # no cutoff: the source's order decides
+        weight = gaussian(
+            distances(s, source.states, self.wraps), cfg
+        )  # no cutoff: the source's order decides
         running = total + np.cumsum(weight)  # the total weight after each instance
         size = found.round_size
         ends = [min(end, len(weight)) for end in range(size, len(weight) + size, size)]  # where rounds end
@@ -281,18 +310,19 @@ class ReferenceModel:
 
     # --- values -------------------------------------------------------------------------------
     def q_grid(self, V: np.ndarray) -> np.ndarray:
-        """(N, A) Q(x, a) = R(x, a) + sum_x' P(x' | x, a) V(x') over X; V_max where (x, a) is unknown."""
-        r = self.rows
-        return np.where(r.known, r.reward + r.successors @ V, self.cfg.v_max)
+        """(N, A) Q(x, a) = R(x, a) + gamma sum_x' P(x' | x, a) V(x') over X; V_max where (x, a) is
+        unknown."""
+        r, b = self.rows, self.bounds
+        return np.where(r.known, r.reward + b.gamma * (r.successors @ V), b.v_max)
 
     def backup(self, V: np.ndarray) -> np.ndarray:
-        """The Bellman operator (undiscounted): max_a Q(x, a), at least the value floor."""
-        return np.maximum(self.cfg.value_floor, self.q_grid(V).max(axis=1))
+        """The Bellman operator: max_a Q(x, a), at least the value floor."""
+        return np.maximum(self.bounds.floor, self.q_grid(V).max(axis=1))
 
     def solve(self, tol: float, max_sweeps: int = 1_000_000) -> np.ndarray:
         """V over X by value iteration from V = V_max, returned once its Bellman residual
         max_x |(BV)(x) - V(x)| is at most `tol`."""
-        V = np.full(len(self.X), self.cfg.v_max)
+        V = np.full(len(self.X), self.bounds.v_max)
         for _ in range(max_sweeps):
             new = self.backup(V)
             if np.abs(new - V).max() <= tol:
@@ -306,10 +336,11 @@ class ReferenceModel:
     def q(self, state: np.ndarray, V: np.ndarray) -> np.ndarray:
         """Q(s, a) for every action at the raw continuous state s, from V over X (Algorithm 1, line 7)."""
         s = self.task.scale(state)
+        s = np.where(self.wraps, np.mod(s, 1.0), s) if any(self.wraps) else s
         q = np.empty(self.task.n_actions)
         for a in range(self.task.n_actions):
             row = self.row(s, a)
-            q[a] = row.reward + row.successors @ V if row.known else self.cfg.v_max
+            q[a] = row.reward + self.bounds.gamma * (row.successors @ V) if row.known else self.bounds.v_max
         return q
 
     def greedy(self, state: np.ndarray, V: np.ndarray) -> int:

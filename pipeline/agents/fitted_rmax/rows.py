@@ -5,6 +5,14 @@ clipped to the ranges; phi^X clamps it to the grid when it interpolates), a
 terminated instance sends its probability to `s_term`, and the reward is the
 weighted mean of the r_i. Probabilities are the normalized weights.
 
+The discount gamma is folded into the rows: a successor's probability is
+stored times gamma, so that every backup downstream (`planner.py`, `jumps.py`)
+computes `R + gamma sum_y P(y) V(y)` without knowing gamma. The mass missing
+from a row is then terminal mass plus `1 - gamma` (worth 0 alike), the
+discounted MDP as an undiscounted one that ends with probability 1 - gamma per
+step. At gamma = 1 the product is exact: the rows are bit for bit those of
+undiscounted planning.
+
 A row is stored densely over the 3^k stencil of offsets around x (see
 `grid.py`), where nearly all its mass lies; corners farther away (a wall
 resets the velocity: a jump of up to half the range) go to a short padded
@@ -19,8 +27,8 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from pipeline.agents.fitted_rmax.averager import Lists, weight
-from pipeline.agents.fitted_rmax.grid import GridArrays
+from pipeline.agents.fitted_rmax.averager import Lists, weight, wrapped
+from pipeline.agents.fitted_rmax.grid import GridArrays, cell_in
 
 
 @nb.njit(cache=True)
@@ -35,15 +43,17 @@ def add_successor(
     p: float,
     lows: np.ndarray,
     fracs: np.ndarray,
+    period: np.ndarray,
 ) -> bool:
-    """Add probability p at successor y (scaled) over its grid corners; False if the far list is full."""
+    """Add probability p at successor y (scaled) over its grid corners; False if the far list is full.
+
+    In a variable that wraps, y is taken modulo 1 and a corner's offset from x is the shorter way
+    round the circle (`grid.py`)."""
     k = y.shape[0]
     for d in range(k):
-        n1 = points[d] - 1
-        u = min(max(y[d], 0.0), 1.0) * n1
-        lo = min(int(np.floor(u)), n1 - 1)
+        lo, frac = cell_in(y[d], points[d], period[d])
         lows[d] = lo - ix[d]
-        fracs[d] = u - lo
+        fracs[d] = frac
     for c in range(1 << k):
         w = p
         o = 0
@@ -51,10 +61,14 @@ def add_successor(
         flat = 0
         for d in range(k):
             off = lows[d] + ((c >> d) & 1)
+            if period[d] > 0.0:
+                n = points[d]
+                off = (ix[d] + off) % n - ix[d]  # the corner's value, 0 past the last
+                off = off - n if 2 * off > n else (off + n if 2 * off < -n else off)
             w *= fracs[d] if (c >> d) & 1 else 1.0 - fracs[d]
             near = near and -1 <= off <= 1
             o = o * 3 + off + 1
-            flat += (ix[d] + off) * strides[d]
+            flat += ((ix[d] + off) % points[d] if period[d] > 0.0 else ix[d] + off) * strides[d]
         if w == 0.0:
             continue
         if near:
@@ -71,11 +85,11 @@ def add_successor(
 
 
 @nb.njit(cache=True)
-def _distance(g: np.ndarray, s: np.ndarray) -> float:
-    """|g - s| (Euclidean), summed in variable order."""
+def distance(g: np.ndarray, s: np.ndarray, period: np.ndarray) -> float:
+    """|g - s| (Euclidean, the shorter way round where a variable wraps), summed in variable order."""
     d2 = 0.0
     for d in range(g.shape[0]):
-        u = g[d] - s[d]
+        u = wrapped(g[d] - s[d], period[d])
         d2 += u * u
     return np.sqrt(d2)
 
@@ -90,6 +104,7 @@ def with_source(
     b2: float,
     threshold: float,
     round_size: int,
+    period: np.ndarray,
 ) -> tuple[float, int]:
     """(total weight, source instances used) at the scaled state g (a grid point, or the state acting
     asks at): own weight `total`, then the first of the n source states `states[pick[j]]`, whole rounds
@@ -97,7 +112,7 @@ def with_source(
     n_src = 0
     if total < threshold:
         for j in range(n):
-            total += weight(_distance(g, states[pick[j]]), b2)
+            total += weight(distance(g, states[pick[j]], period), b2)
             n_src = j + 1
             if total >= threshold and (n_src % round_size == 0 or n_src == n):
                 break
@@ -137,6 +152,8 @@ class RowParams(NamedTuple):
     """At most this many source instances per row."""
     round_size: int
     """Source instances are added this many at a time (`Neighbours.round_size`)."""
+    gamma: float
+    """The discount, folded into the successors' probabilities (1: none)."""
 
 
 class Stencil(NamedTuple):
@@ -206,7 +223,7 @@ def build_rows(
         was_known = stats.known[x]
         total, n_src = with_source(
             g, lists.wsum[x], src.state, src_idx[x], min(src_cnt[x], params.max_src), params.b2,
-            params.threshold, params.round_size,
+            params.threshold, params.round_size, grid.period,
         )  # fmt: skip
         is_known = total >= params.threshold
         stats.known[x] = is_known
@@ -226,7 +243,10 @@ def build_rows(
             i = lists.idx[row + j] if own_j else src_idx[x, j - cnt]
             delta = own.delta[i] if own_j else src.delta[i]
             # An own instance's distance is the list's (`insert_instance` computed it the same way).
-            p = weight(lists.dist[row + j] if own_j else _distance(g, src.state[i]), params.b2) / total
+            p = (
+                weight(lists.dist[row + j] if own_j else distance(g, src.state[i], grid.period), params.b2)
+                / total
+            )
             r += p * (own.reward[i] if own_j else src.reward[i])
             if own.term[i] if own_j else src.term[i]:
                 stats.pterm[x] += p
@@ -234,8 +254,8 @@ def build_rows(
             for d in range(k):
                 y[d] = g[d] + delta[d]
             ok = add_successor(
-                out.P[t], out.far_idx[t], out.far_p[t], y, grid.coords[x], grid.points, grid.strides, p,
-                lows, fracs,
+                out.P[t], out.far_idx[t], out.far_p[t], y, grid.coords[x], grid.points, grid.strides,
+                p * params.gamma, lows, fracs, grid.period,
             )  # fmt: skip
             if not ok:
                 return x
