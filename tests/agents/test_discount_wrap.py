@@ -287,3 +287,10 @@ def test_sensitivity_maps_any_task_around_its_own_settings() -> None:
     assert sorted({c.options["breadth"] for c in mc2d.conditions[1:]}) == pytest.approx(
         [1 / 6, 2 / 6, 3 / 6], abs=1e-6
     )
+
+
+def test_task_is_an_option_of_the_sensitivity_experiment_only() -> None:
+    from pipeline.commands.experiment import ExperimentConfig, main
+
+    with pytest.raises(ValueError, match="--task applies to experiment sensitivity only"):
+        main(ExperimentConfig(name="fig4a", task="mc2d-standard"))

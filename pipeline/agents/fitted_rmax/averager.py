@@ -166,10 +166,11 @@ def insert_instance(
     n_grid, k_cap = grid.shape[0], lists.k
     dims = s.shape[0]
     n_changed = 0
+    wraps = period.any()  # hoisted: a task without a wrapping variable runs the plain loop
     for x in range(n_grid):
         d2 = 0.0
         for j in range(dims):
-            t = wrapped(grid[x, j] - s[j], period[j])
+            t = wrapped(grid[x, j] - s[j], period[j]) if wraps else grid[x, j] - s[j]
             d2 += t * t
         c0 = cnt[x]
         row = lists.slot[x]

@@ -249,10 +249,11 @@ def _scan(
     """
     k = q.shape[0]
     min_weight, log_w = floor.weight, floor.log
+    wraps = period.any()  # hoisted: a task without a wrapping variable runs the plain loop
     while i >= 0:
         d2 = 0.0
         for d in range(k):
-            diff = wrapped(states[i, d] - q[d], period[d])
+            diff = wrapped(states[i, d] - q[d], period[d]) if wraps else states[i, d] - q[d]
             d2 += diff * diff
         if d2 > reach * reach:
             i = nxt[i]

@@ -50,6 +50,7 @@ def add_successor(
     In a variable that wraps, y is taken modulo 1 and a corner's offset from x is the shorter way
     round the circle (`grid.py`)."""
     k = y.shape[0]
+    wraps = period.any()  # hoisted: a task without a wrapping variable runs the plain loops
     for d in range(k):
         lo, frac = cell_in(y[d], points[d], period[d])
         lows[d] = lo - ix[d]
@@ -61,14 +62,17 @@ def add_successor(
         flat = 0
         for d in range(k):
             off = lows[d] + ((c >> d) & 1)
-            if period[d] > 0.0:
-                n = points[d]
-                off = (ix[d] + off) % n - ix[d]  # the corner's value, 0 past the last
-                off = off - n if 2 * off > n else (off + n if 2 * off < -n else off)
             w *= fracs[d] if (c >> d) & 1 else 1.0 - fracs[d]
+            if wraps and period[d] > 0.0:
+                n = points[d]
+                at = (ix[d] + off) % n  # the corner's value, 0 past the last
+                off = at - ix[d]
+                off = off - n if 2 * off > n else (off + n if 2 * off < -n else off)
+                flat += at * strides[d]
+            else:
+                flat += (ix[d] + off) * strides[d]
             near = near and -1 <= off <= 1
             o = o * 3 + off + 1
-            flat += ((ix[d] + off) % points[d] if period[d] > 0.0 else ix[d] + off) * strides[d]
         if w == 0.0:
             continue
         if near:
