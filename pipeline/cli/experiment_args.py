@@ -15,6 +15,7 @@ from pipeline.cli.args import (
     folder_path,
     path,
     seconds,
+    task,
 )
 
 
@@ -137,6 +138,13 @@ def add_experiment(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--timing-episodes", type=count(0), default=None, metavar="K",
         help="episodes of each condition (and source) the estimate times (default: 3 for transfer and "
         "--dry-run, else no timing run; 0: no estimate)",
+    )  # fmt: skip
+    p.add_argument(
+        "--task", type=task, default=None, metavar="TASK",
+        help="sensitivity only: map exploration threshold x breadth on this task (an id or FILE.toml), "
+        "without transfer, around its own settings (a new task: the default rule, docs/design.md), into "
+        "OUT/sensitivity-TASK/; choose settings on seeds apart from the ones you report (--seed); "
+        "default: mc3d, the paper's map with transfer",
     )  # fmt: skip
     add_merge(p, default=None)
     add_quiet(p)

@@ -70,6 +70,8 @@ class ExperimentConfig:
     its CPU time (`experiments/estimate.py`); 0: no timing run."""
     dry_run: bool = False
     """Print the plan (and the estimate, with `timing_episodes`) and stop: nothing is written."""
+    task: str | None = None
+    """`sensitivity` only: the task whose settings to map (`sensitivity.sensitivity_for`); None: mc3d."""
 
     def __post_init__(self) -> None:
         check_count("--trials", self.trials, 1, optional=True)
@@ -232,6 +234,12 @@ def run_transfer(pair: PairConfig, cfg: ExperimentConfig) -> Path | None:
 
 def main(cfg: ExperimentConfig) -> list[Path]:
     """Run the experiment(s) `cfg.name` names; returns their report.md paths (none for a dry run)."""
+    if cfg.task is not None and cfg.name != "sensitivity":
+        raise ValueError(f"--task applies to experiment sensitivity only, not {cfg.name}")
+    if cfg.task is not None:
+        from pipeline.experiments.sensitivity import sensitivity_for
+
+        return [run_experiment(sensitivity_for(cfg.task), cfg)]
     if cfg.dry_run:
         for exp in resolve(cfg.name):
             dry_run(exp, cfg)

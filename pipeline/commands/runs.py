@@ -89,6 +89,8 @@ def outcome_line(results: list[EpisodeResult], measure: Measure) -> str:
     mean = sum(r.ret for r in results) / max(len(results), 1)
     first = f"first success in episode {won[0]}" if won else "no episode succeeded"
     return f"{steps}, mean return {mean:.4g} (higher is better), {len(won)} successes, {first}"
+
+
 PAIR_ONLY = ("source", "target", "mapping", "source_episodes", "preset")
 """`timbrel experiment` options only `transfer` takes."""
 
@@ -113,6 +115,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         index_options={"merge": args.merge} if args.merge else {}, progress=show_progress(args),
         timing_episodes=(3 if transfer or args.dry_run else 0) if timing is None else timing,
         dry_run=args.dry_run,
+        task=args.task,
     )  # fmt: skip
     if transfer:
         run_transfer(_pair(args), cfg)
