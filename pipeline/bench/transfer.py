@@ -12,7 +12,10 @@ Rows, all measured in this process on the same synthetic source:
 - CPU per step, with and without transfer (`per_step_rows`): Fitted R-MAX
   on mc3d with a 100-episode source recorded by Fitted R-MAX on
   mc2d-standard, the two runs episode by episode in turn, over the first 20
-  episodes (where the source is used most: the worst case). With `--full`,
+  episodes (where the source is used most: the worst case); a third run in
+  turn with the relevance guard (`transfer_guard=relevance`), against the
+  first (the default guard, which never acts on this source: the paper's
+  TIMBREL step for step). With `--full`,
   12 seeds (each its own source) of whole 1000-episode trials, as Figure 4a,
   timed over their first 20 episodes and over the whole trials (what the
   paper's "about 2x" compares): about an hour. `--quick` skips it (one
@@ -43,6 +46,8 @@ from pipeline.tasks.physics import step_dynamics
 from pipeline.transfer import SourceIndex, SourceInstances, StateAlternative, find_mapping
 
 SOURCE_TASK, TARGET_TASK = "mc2d-standard", "mc3d"
+RELEVANCE = {"transfer_guard": "relevance"}
+"""The third run's options: TIMBREL with the relevance guard (`pipeline/agents/fitted_rmax/relevance.py`)."""
 FITTED_RMAX = "fitted-rmax"
 """Registry name of the Fitted R-MAX agent (another branch)."""
 """Module whose import registers it; the per-step rows are skipped while it is missing."""
@@ -272,10 +277,11 @@ class _Runs:
     """Per-episode CPU seconds, steps and planner backups of the runs with and without transfer, seed
     after seed."""
 
-    cpu: tuple[list[list[float]], list[list[float]]] = field(default_factory=lambda: ([], []))
-    steps: tuple[list[list[int]], list[list[int]]] = field(default_factory=lambda: ([], []))
-    backups: tuple[list[list[float]], list[list[float]]] = field(default_factory=lambda: ([], []))
+    cpu: tuple[list[list[float]], ...] = field(default_factory=lambda: ([], [], []))
+    steps: tuple[list[list[int]], ...] = field(default_factory=lambda: ([], [], []))
+    backups: tuple[list[list[float]], ...] = field(default_factory=lambda: ([], [], []))
     """State-action backups of the planner per episode."""
+    # Sides: 0 with the source (default options), 1 without, 2 with the source and `RELEVANCE`.
 
     def per_step(self, side: int, episodes: slice) -> tuple[float, Spread]:
         """CPU ms per step over those episodes of every seed (totals' ratio), and its spread by episode."""
@@ -287,25 +293,27 @@ class _Runs:
         """The planner's state-action backups per step over those episodes of every seed."""
         return sum(_flat(self.backups[side], episodes)) / sum(_flat(self.steps[side], episodes))
 
-    def trial_ratios(self, episodes: slice) -> list[float]:
-        """Per seed: transfer's CPU per step over no transfer's."""
+    def trial_ratios(self, episodes: slice, sides: tuple[int, int] = (0, 1)) -> list[float]:
+        """Per seed: side `sides[0]`'s CPU per step over side `sides[1]`'s (transfer's over no transfer's)."""
+        i, j = sides
         return [
             (sum(a[episodes]) / sum(na[episodes])) / (sum(b[episodes]) / sum(nb[episodes]))
-            for a, b, na, nb in zip(*self.cpu, *self.steps, strict=True)
+            for a, b, na, nb in zip(self.cpu[i], self.cpu[j], self.steps[i], self.steps[j], strict=True)
         ]
 
 
 def _interleaved_runs(
     source: InstanceSource, episodes: int, seed: int, runs: _Runs, progress: bool = True
 ) -> None:
-    """One mc3d run with `source` and one without, of `episodes` episodes each, episode by episode in
-    turn: a shared machine that slows down for a while slows both runs alike, not one of them."""
+    """One mc3d run with `source`, one without and one with `source` and the relevance guard, of
+    `episodes` episodes each, episode by episode in turn: a shared machine that slows down for a while
+    slows every run alike, not one of them."""
     spec = get_spec(TARGET_TASK)
     trials = [
-        run_trial(make(TARGET_TASK), make_agent(FITTED_RMAX, spec, seed, None, s), episodes, seed)
-        for s in (source, None)
+        run_trial(make(TARGET_TASK), make_agent(FITTED_RMAX, spec, seed, opts, s), episodes, seed)
+        for s, opts in ((source, None), (None, None), (source, RELEVANCE))
     ]
-    for side in (0, 1):
+    for side in range(len(trials)):
         runs.cpu[side].append([])
         runs.steps[side].append([])
         runs.backups[side].append([])
@@ -332,19 +340,24 @@ def per_step_rows(sizes: Sizes, seed: int, progress: bool = True) -> list[BenchR
         _interleaved_runs(index, episodes, s, runs, progress)
     trials = f"{sizes.seeds} seeds" if sizes.seeds > 1 else f"seed {seed}"
 
-    def row(what: str, part: slice, goal: str, note: str) -> BenchRow:
-        (ours, spread), (base, base_spread) = runs.per_step(0, part), runs.per_step(1, part)
+    def row(what: str, part: slice, goal: str, note: str, sides: tuple[int, int] = (0, 1)) -> BenchRow:
+        (ours, spread), (base, base_spread) = runs.per_step(sides[0], part), runs.per_step(sides[1], part)
         if sizes.seeds > 1:
-            ratios = runs.trial_ratios(part)
+            ratios = runs.trial_ratios(part, sides)
             note += f"; per-trial ratio median {np.median(ratios):.2f}x ({min(ratios):.2f}-{max(ratios):.2f})"
+        against = "Fitted R-MAX without transfer" if sides[1] == 1 else "TIMBREL with the default guard"
         return BenchRow(
-            "transfer", what, ours, base, "ms/step", "Fitted R-MAX without transfer", False,
+            "transfer", what, ours, base, "ms/step", against, False,
             f"{trials}, CPU; {note}; goal: cost <= {goal}", spread, base_spread,
         )  # fmt: skip
 
     n = sizes.target_episodes
     first = f"source {sizes.source_episodes} episodes; where the source is used most"
     rows = [row(f"mc3d transfer, first {n} episodes", slice(0, n), "1.3x (speed >= 0.77x)", first)]
+    guarded = "the relevance guard (issue #37) against the default guard, which does not act on this source"
+    rows.append(
+        row(f"mc3d transfer, relevance guard, first {n} episodes", slice(0, n), "1.1x", guarded, (2, 0))
+    )
     # Why: the planner's work. A source makes every (x, a) known from the start, so a change of value
     # travels through the whole grid, where without it much of the grid still sits at V_max.
     ours, base = runs.backups_per_step(0, slice(0, n)), runs.backups_per_step(1, slice(0, n))

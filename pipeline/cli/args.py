@@ -249,9 +249,12 @@ def add_learn(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--source",
         type=path,
         metavar="DIR",
+        action="append",
         help="TIMBREL: a recorded source-task dataset (timbrel record); its translated instances fill in "
         "the models of (x, a) that the target's own data cannot yet estimate. minari:NAME imports a Minari "
-        "dataset into OUT/minari-source first (see timbrel import)",
+        "dataset into OUT/minari-source first (see timbrel import). Repeat it for several sources at once "
+        "(each through its built-in mapping; --set transfer_guard=relevance weighs each by how well it "
+        "agrees with the target's own data, docs/guard.md)",
     )
     p.add_argument(
         "--mapping",

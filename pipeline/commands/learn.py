@@ -84,9 +84,11 @@ class LearnConfig:
     """Show a tqdm progress bar."""
     record: Path | None = None
     """Also write every observed instance as a dataset there (`pipeline.store`); None: don't."""
-    source: Path | None = None
+    source: Path | list[Path] | None = None
     """TIMBREL: a source-task dataset whose translated instances fill in where own data fall short;
-    `minari:NAME` is a Minari dataset, imported into `out/minari-source` once the run is checked."""
+    `minari:NAME` is a Minari dataset, imported into `out/minari-source` once the run is checked. A list:
+    several datasets at once, each through its built-in mapping (`pipeline.transfer.SourceSet`; with
+    `transfer_guard=relevance` each weighed by its own relevance)."""
     mapping: Path | None = None
     """Inter-task mapping file for `source`; None: the built-in one for the two tasks."""
     merge: str = "pairs"
@@ -103,7 +105,20 @@ class LearnConfig:
     def __post_init__(self) -> None:
         self.out = Path(self.out)
         self.record = None if self.record is None else Path(self.record)
-        self.source = None if self.source is None else Path(self.source)
+        if isinstance(self.source, (list, tuple)):
+            many = [Path(p) for p in self.source]
+            self.source = many[0] if len(many) == 1 else (many or None)
+        elif self.source is not None:
+            self.source = Path(self.source)
+        if isinstance(self.source, list):
+            if any(str(p).startswith(MINARI) for p in self.source):
+                raise ValueError(
+                    "--source minari:NAME works as the only --source; record it first for several"
+                )
+            if self.mapping is not None:
+                raise ValueError(
+                    "--mapping is for one --source; with several, each goes through its built-in mapping"
+                )
         self.mapping = None if self.mapping is None else Path(self.mapping)
         if self.mapping is not None and self.source is None:
             raise ValueError("a mapping file needs a source dataset (--source DIR)")
@@ -125,7 +140,7 @@ class LearnConfig:
     @property
     def minari(self) -> str | None:
         """The Minari dataset id of `source: minari:NAME`, else None."""
-        text = "" if self.source is None else str(self.source)
+        text = "" if self.source is None or isinstance(self.source, list) else str(self.source)
         return text[len(MINARI) :] if text.startswith(MINARI) else None
 
 
@@ -219,7 +234,12 @@ def _fresh(cfg: LearnConfig, stack: ExitStack, staged: list[Path]) -> tuple[Agen
     """A new agent (with its source, if any) and task; a Minari source is imported into `staged`."""
     spec = tasks.get_spec(cfg.task)
     source: InstanceSource | None = None
-    if cfg.source is not None:
+    if isinstance(cfg.source, list):
+        from pipeline.transfer import IndexConfig, SourceSet, index_dataset
+
+        indices = [index_dataset(p, spec, None, IndexConfig(merge=cfg.merge)) for p in cfg.source]
+        source = SourceSet(indices, [f"dataset {p}" for p in cfg.source])
+    elif cfg.source is not None:
         from pipeline.transfer import IndexConfig, SourceIndex, find_mapping, from_dataset
 
         folder, origin = cfg.source, f"dataset {cfg.source}"

@@ -45,7 +45,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
         options=options,
         progress=show_progress(args),
         record=args.record,
-        source=args.source,
+        source=args.source[0] if args.source and len(args.source) == 1 else args.source,
         mapping=args.mapping,
         merge=args.merge,
         rerun=args.rerun,

@@ -11,7 +11,7 @@ figure) tests the negative-transfer guard against it (docs/guard.md).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from pipeline.experiments.trials import Condition, SourceRecipe
 
@@ -242,6 +242,64 @@ GUARD = Experiment(
     hidden=True,
 )
 """The negative-transfer guard's test (not a paper figure): `timbrel experiment guard --episodes 200`."""
+
+_RELEVANT = tuple(
+    replace(_timbrel(task, 100, "relevance"), label=f"TIMBREL from 100 {task} episodes, relevance")
+    for task in ("mc2d-nogoal", "mc2d-highpower", "mc2d-standard")
+)
+_TWO = replace(
+    _RELEVANT[2],
+    label="TIMBREL from 100 mc2d-standard and 100 mc2d-nogoal episodes, relevance",
+    more_sources=(SourceRecipe("mc2d-nogoal", "fitted-rmax", 100),),
+)
+RELEVANCE = Experiment(
+    name="relevance",
+    title="The relevance guard (issue #37): sources of 100 mc2d-nogoal, -highpower, -standard episodes and "
+    "two at once, mc3d",
+    conditions=(_rmax(NO_TRANSFER), *_RELEVANT, _TWO, _GUARDED[0], _T100, _HIGHPOWER),
+    baseline=NO_TRANSFER,
+    claims=(
+        Claim(
+            "No-goal source, relevance: not worse than no transfer (one-sided Welch p >= 0.05)",
+            "not_worse",
+            (_RELEVANT[0].label, NO_TRANSFER),
+            0.05,
+            "p >= 0.05",
+        ),
+        Claim(
+            "No-goal source, relevance: >= 11 of 12 trials reach the goal",
+            "reach_goal",
+            (_RELEVANT[0].label,),
+            11 / 12,
+            ">= 11/12",
+        ),
+        Claim(
+            "High-power source, relevance: not worse than the paper's TIMBREL (one-sided Welch p >= 0.05)",
+            "not_worse",
+            (_RELEVANT[1].label, _HIGHPOWER.label),
+            0.05,
+            "p >= 0.05",
+        ),
+        Claim(
+            "Standard source, relevance: episodes 1-20 at most 2% above the paper's TIMBREL",
+            "early20_within",
+            (_RELEVANT[2].label, _T100.label),
+            0.02,
+            "<= 1.02x",
+        ),
+        Claim(
+            "Standard and no-goal sources together: not worse than the standard source alone "
+            "(one-sided Welch p >= 0.05)",
+            "not_worse",
+            (_TWO.label, _RELEVANT[2].label),
+            0.05,
+            "p >= 0.05",
+        ),
+    ),
+    hidden=True,
+)
+"""The relevance guard's test (not a paper figure): `timbrel experiment relevance --episodes 200`, and
+`--set preset=original` for the C++ defaults (docs/guard.md)."""
 
 SMOKE = Experiment(
     name="smoke",

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 from pipeline.experiments.mapping_transfer import MAPPING
-from pipeline.experiments.paper import FIG3, FIG4A, FIG5A, FIG5B, GUARD, SMOKE, Experiment
+from pipeline.experiments.paper import FIG3, FIG4A, FIG5A, FIG5B, GUARD, RELEVANCE, SMOKE, Experiment
 from pipeline.experiments.sensitivity import SENSITIVITY
 
 EXPERIMENTS: dict[str, Experiment] = {
-    e.name: e for e in (FIG3, FIG4A, FIG5A, FIG5B, GUARD, SENSITIVITY, MAPPING, SMOKE)
+    e.name: e for e in (FIG3, FIG4A, FIG5A, FIG5B, GUARD, RELEVANCE, SENSITIVITY, MAPPING, SMOKE)
 }
 """The experiments by name; `all` runs every one that is not hidden (the paper's figures)."""
 

@@ -42,7 +42,7 @@ from pipeline.experiments.runner import RunPlan, another_run, fingerprint
 from pipeline.experiments.settings import index_settings, transfer_guard
 from pipeline.experiments.sources import recording
 from pipeline.experiments.table import Columns, write_json, write_table
-from pipeline.transfer import IndexConfig, index_dataset
+from pipeline.transfer import IndexConfig, SourceSet, index_dataset
 
 
 @dataclass(frozen=True)
@@ -83,6 +83,9 @@ class Condition:
     """An existing source dataset to transfer from, instead of a recipe."""
     mapping: Path | None = None
     """Inter-task mapping file; None: the transfer stage's default for the two tasks."""
+    more_sources: tuple[SourceRecipe, ...] = ()
+    """Further sources, transferred from together with `source` (`pipeline.transfer.SourceSet`), each
+    through its built-in mapping."""
     index: dict[str, Any] = field(default_factory=dict)
     """Source index settings (`pipeline.transfer.IndexConfig` fields, e.g. `merge`); empty: its defaults."""
 
@@ -111,6 +114,8 @@ class Condition:
             data["index"] = index_settings(self.index)
         else:
             del data["index"]
+        if not self.more_sources:
+            del data["more_sources"]  # the trials from before there could be several keep their fingerprints
         return fingerprint(data)
 
 
@@ -230,21 +235,33 @@ def source_for(job: TrialJob) -> InstanceSource | None:
         return None
     dataset = cond.source_dataset
     if dataset is None:
-        recipe = cond.source
-        assert recipe is not None
-        dataset = job.sources / recipe.slug / f"seed-{job.seed}"
-        if not (dataset / ".complete").exists():
-            tmp = dataset.with_name(f".{dataset.name}.{os.getpid()}.tmp")
-            tmp.mkdir(parents=True, exist_ok=True)
-            learner = make_agent(recipe.agent, tasks.get_spec(recipe.task), job.seed, recipe.options or None)
-            with recording(
-                tmp, recipe.task, recipe.agent, learner, recipe.episodes, job.seed, mode="overwrite"
-            ) as trial:
-                for _ in trial:
-                    pass
-            (tmp / ".complete").write_text(json.dumps(asdict(recipe), default=str))
-            os.replace(tmp, dataset)
-    return index_dataset(dataset, tasks.get_spec(cond.task), cond.mapping, IndexConfig(**cond.index))
+        assert cond.source is not None
+        dataset = recorded(job, cond.source)
+    target = tasks.get_spec(cond.task)
+    index = index_dataset(dataset, target, cond.mapping, IndexConfig(**cond.index))
+    if not cond.more_sources:
+        return index
+    more = [
+        index_dataset(recorded(job, r), target, None, IndexConfig(**cond.index)) for r in cond.more_sources
+    ]
+    return SourceSet([index, *more])
+
+
+def recorded(job: TrialJob, recipe: SourceRecipe) -> Path:
+    """The recipe's source dataset for the job's seed, recorded first if it is not there yet."""
+    dataset = job.sources / recipe.slug / f"seed-{job.seed}"
+    if not (dataset / ".complete").exists():
+        tmp = dataset.with_name(f".{dataset.name}.{os.getpid()}.tmp")
+        tmp.mkdir(parents=True, exist_ok=True)
+        learner = make_agent(recipe.agent, tasks.get_spec(recipe.task), job.seed, recipe.options or None)
+        with recording(
+            tmp, recipe.task, recipe.agent, learner, recipe.episodes, job.seed, mode="overwrite"
+        ) as trial:
+            for _ in trial:
+                pass
+        (tmp / ".complete").write_text(json.dumps(asdict(recipe), default=str))
+        os.replace(tmp, dataset)
+    return dataset
 
 
 def plan_for(job: TrialJob) -> RunPlan:

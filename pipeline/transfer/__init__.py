@@ -9,7 +9,14 @@ from __future__ import annotations
 from pathlib import Path
 
 from pipeline.tasks.spec import TaskSpec
-from pipeline.transfer.index import DEFAULT_K, IndexConfig, IndexStats, NoSourceDataWarning, SourceIndex
+from pipeline.transfer.index import (
+    DEFAULT_K,
+    IndexConfig,
+    IndexStats,
+    NoSourceDataWarning,
+    SourceIndex,
+    SourceSet,
+)
 from pipeline.transfer.mapping import (
     InterTaskMapping,
     StateAlternative,
@@ -27,6 +34,7 @@ __all__ = [
     "NoSourceDataWarning",
     "SourceIndex",
     "SourceInstances",
+    "SourceSet",
     "StateAlternative",
     "builtin_pairs",
     "find_mapping",

@@ -115,7 +115,10 @@ class FittedRMaxAgent:
 
     def guard_note(self) -> str | None:
         """One line on what the transfer guard did to transfer, and why (None: nothing)."""
-        return self.model.guard_log.note(self.task) if self.model.guard.active else None
+        if not self.model.guard.active:
+            return None
+        self.model.note_relevance()
+        return self.model.guard_log.note(self.task)
 
     def value_snapshot(self) -> ValueGrid:
         """Q, known and source flags over the grid as of the last planning call (drawn by `replay`).

@@ -48,10 +48,16 @@ class Guard:
     """Switch the source off once the value where the agent acts is at the value floor."""
     tie: bool = False
     """Break exact ties at the value floor with the agent's seeded generator."""
+    relevance: bool = False
+    """Leave out, per region and action, sources whose translated instances the target's own contradict
+    (`relevance.py`); several sources are ranked by it."""
+    explore: bool = False
+    """With `relevance`: hold a source whose data hold no episode's end back from a region until the
+    target's own data there confirm it (R-MAX's optimism stays where the target has not been)."""
 
     @property
     def active(self) -> bool:
-        return self.goal or self.floor or self.tie
+        return self.goal or self.floor or self.tie or self.relevance
 
 
 GUARDS: dict[str, Guard] = {
@@ -61,8 +67,12 @@ GUARDS: dict[str, Guard] = {
     "floor": Guard(floor=True),
     "tie": Guard(tie=True),
     "all": Guard(goal=True, floor=True, tie=True),
+    "relevance": Guard(floor=True, relevance=True, explore=True),
+    "agree": Guard(relevance=True),
 }
-"""Guards by name: `on` is the default, `none` the paper's TIMBREL, the rest parts and mixes (comparisons)."""
+"""Guards by name: `on` is the default, `none` the paper's TIMBREL, `relevance` the floor rule with
+relevance and the drive-to-explore rule (docs/guard.md), the rest parts and mixes (comparisons; `agree`:
+relevance alone)."""
 
 FLOOR_BAND = 0.01
 """A value counts as at the floor within this fraction of (V_max - floor) above it."""
@@ -107,6 +117,45 @@ def drop_goal_contradictions(task: TaskSpec, xs: np.ndarray, nb: Neighbours) -> 
     return kept, dropped
 
 
+@dataclass
+class RelevanceNote:
+    """The `relevance` part's decisions per source, as of the last episode's end."""
+
+    names: list[str]
+    """The sources, in the order given."""
+    regions: int
+    """(action, region) pairs it decides on, per source."""
+    dropped: list[int]
+    """Per source: pairs where the target's own data contradict it (left out)."""
+    held: list[int]
+    """Per source: (x, a) it may not fill until the target tries them (`explore`)."""
+    explained: list[float]
+    """Per source: share of the null error its predictions explain, over all own instances (NaN: none)."""
+    ends: list[bool]
+    """Per source: its data hold an episode's end."""
+
+    def lines(self) -> list[str]:
+        out = []
+        for j, name in enumerate(self.names):
+            said = []
+            if self.dropped[j]:
+                said.append(
+                    f"left out of {self.dropped[j]} of {self.regions} (action, region) pairs, where the "
+                    "target's own instances contradict it"
+                )
+            if self.held[j]:
+                said.append(
+                    f"held back from the {self.held[j]} (x, a) the target has not tried yet (its data hold "
+                    "no episode's end: there it could only take the drive to explore away)"
+                )
+            if said:
+                ex = self.explained[j]
+                score = "" if ex != ex else f", explaining {100 * ex:.0f}% of the target's own changes"
+                parts = "; ".join(said)
+                out.append(f"{name} {parts}{score}")
+        return out
+
+
 class Moment(NamedTuple):
     """Where in a trial something happened."""
 
@@ -128,16 +177,27 @@ class GuardLog:
     """Where `floor` switched the source off; None: it did not."""
     ties: int = 0
     """Greedy ties broken at random at the value floor, this episode."""
+    relevance: RelevanceNote | None = None
+    """With the `relevance` part: what it decided, per source (refreshed by the model)."""
+    rebuilt: int = 0
+    """Rows rebuilt because relevance changed a region's sources, this episode."""
 
     def stats(self) -> dict[str, float]:
-        """The per-episode columns (`guard_*`); `ties` restarts at every episode."""
+        """The per-episode columns (`guard_*`); `ties` and `rebuilt` restart at every episode."""
         out = {
             "guard_dropped": float(self.dropped),
             "guard_dropped_share": self.dropped / self.fetched if self.fetched else 0.0,
             "guard_source_off": float(self.off_at is not None),
             "guard_ties": float(self.ties),
         }
-        self.ties = 0
+        if self.relevance is not None:
+            out["guard_rebuilt_rows"] = float(self.rebuilt)
+            for j in range(len(self.relevance.names)):
+                tag = "" if len(self.relevance.names) == 1 else f"_{j + 1}"
+                out[f"guard_relevance{tag}"] = float(self.relevance.explained[j])
+                out[f"guard_regions_dropped{tag}"] = float(self.relevance.dropped[j])
+                out[f"guard_held{tag}"] = float(self.relevance.held[j])
+        self.ties = self.rebuilt = 0
         return out
 
     def note(self, target: TaskSpec) -> str | None:
@@ -155,6 +215,8 @@ class GuardLog:
                 f"switched the source off in episode {off.episode + 1}, step {off.step}: with it the model "
                 "left no way out of the value floor"
             )
+        if self.relevance is not None:
+            parts.extend(self.relevance.lines())
         if not parts:
             return None
         return f"transfer guard {'; '.join(parts)} (--set transfer_guard=none: the paper's TIMBREL)"

@@ -36,13 +36,20 @@ from pipeline.agents.fitted_rmax.compact import empty_compact_rows, repack
 from pipeline.agents.fitted_rmax.config import FittedRMaxConfig
 from pipeline.agents.fitted_rmax.farindex import empty_far_index, grow_far_index
 from pipeline.agents.fitted_rmax.grid import StateGrid
-from pipeline.agents.fitted_rmax.guard import Guard, GuardLog, drop_goal_contradictions, guard_of
+from pipeline.agents.fitted_rmax.guard import (
+    Guard,
+    GuardLog,
+    RelevanceNote,
+    drop_goal_contradictions,
+    guard_of,
+)
 from pipeline.agents.fitted_rmax.influence import empty_influence, grow_influence
 from pipeline.agents.fitted_rmax.memory import model_bytes
 from pipeline.agents.fitted_rmax.own_instances import ActionInstances, Observed
 from pipeline.agents.fitted_rmax.plain import Plain
 from pipeline.agents.fitted_rmax.planner import PlannerModel
 from pipeline.agents.fitted_rmax.rebuild import StepRows, UpdateParams, dense_scratch
+from pipeline.agents.fitted_rmax.relevance import RelevanceConfig, RelevantSources
 from pipeline.agents.fitted_rmax.rows import InstanceArrays, RowStats, SourceRows
 from pipeline.agents.fitted_rmax.source_pool import SourcePool
 from pipeline.core.instances import InstanceSource, Neighbours
@@ -116,6 +123,14 @@ class FittedModel:
         self._short = np.zeros(na, dtype=np.bool_)  # acting: which actions' own weight is short
         self.guard = guard_of(cfg.transfer_guard) if source is not None else Guard()
         self.guard_log = GuardLog()
+        self.relevance: RelevantSources | None = None
+        if source is not None and self.guard.relevance:
+            rel = RelevanceConfig(explore=self.guard.explore)
+            self.relevance = RelevantSources(
+                source, task, cfg.breadth, cfg.max_source_instances, rel, cfg.grid(task)
+            )
+            self.source = self.relevance
+            self.note_relevance()
         if self._reach >= n or n * na * k * 16 <= DENSE_BYTES:
             self._allocate_all()
         if source is not None:
@@ -151,7 +166,34 @@ class FittedModel:
         obs = Observed(
             np.asarray(state, np.float64), np.asarray(next_state, np.float64), float(reward), bool(term)
         )
-        return self._update(action, rebuild.INSERT, 0, inst, tuple(obs))
+        changed = self._update(action, rebuild.INSERT, 0, inst, tuple(obs))
+        if self.relevance is not None and self.source is not None:
+            points = self.relevance.observe(obs.state, action, obs.reward, obs.next_state, obs.terminated)
+            if len(points):
+                changed = np.union1d(changed, self._refetch(action, points))
+        return changed
+
+    def _refetch(self, a: int, xs: np.ndarray) -> np.ndarray:
+        """Ask the source again for the rows (x, a), x in xs, that may use it (relevance changed which
+        sources they may use); return the rows that changed for planning."""
+        xs = xs[self.wsum[a, xs] < self.cfg.threshold]
+        if len(xs) == 0:
+            return xs
+        self.fetched.cnt[a, xs] = -1
+        self.guard_log.rebuilt += len(xs)
+        return self._rebuild(a, xs)
+
+    def note_relevance(self) -> None:
+        """The relevance part's decisions, into the guard's log."""
+        rel = self.relevance
+        if rel is None:
+            return
+        dropped, held, explained = rel.summary()
+        self.guard_log.relevance = RelevanceNote(
+            names=list(rel.set.names), regions=rel.n_regions * self.task.n_actions,
+            dropped=[int(v) for v in dropped], held=[int(v) for v in held],
+            explained=[float(v) for v in explained], ends=[bool(v) for v in rel.shows_end],
+        )  # fmt: skip
 
     def _reserve_lists(self, a: int, points: int) -> None:
         """Make room in action a's list heap for an instance reaching `points` grid points (each list
@@ -382,6 +424,7 @@ class FittedModel:
     def stats(self) -> dict[str, float]:
         """Fraction of (x, a) known, rows using source data, source instances in use."""
         known, nsrc = self.row_stats.known, self.row_stats.nsrc
+        self.note_relevance()
         return {
             "known_fraction": float(known.mean()),
             "source_rows": float((nsrc > 0).sum()),
