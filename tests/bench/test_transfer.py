@@ -91,30 +91,32 @@ def test_per_step_hook_runs_with_a_registered_learner(monkeypatch: pytest.Monkey
 
     monkeypatch.setitem(AGENTS, bench_transfer.FITTED_RMAX, factory)
     rows = bench_transfer.per_step_rows(replace(bench_transfer.QUICK, per_step=True), seed=0)
-    assert [r.unit for r in rows] == ["ms/step"] and rows[0].ours > 0 and rows[0].baseline > 0
-    # source recording, then mc3d with the index, then mc3d without
-    assert [m.source is not None for m in made] == [False, True, False]
+    assert [r.unit for r in rows] == ["ms/step", "ms/step"] and rows[0].ours > 0 and rows[0].baseline > 0
+    assert "relevance guard" in rows[1].what and rows[1].baseline == rows[0].ours  # against the first run
+    # source recording, then mc3d with the index, without, and with the index and the relevance guard
+    assert [m.source is not None for m in made] == [False, True, False, True]
     assert made[1].asked > 0
     # A longer trial adds its whole-run row, from the same two runs, run episode by episode in turn.
     made.clear()
     sizes = replace(bench_transfer.QUICK, per_step=True, target_episodes=1, trial_episodes=3, seeds=2)
     monkeypatch.setattr(AsksTheSource, "ended", [])
     rows = bench_transfer.per_step_rows(sizes, seed=0)
-    # per seed: its 1-episode source recording, then the two runs of 3 episodes in turn
-    assert AsksTheSource.ended == ([False] + [True, False] * 3) * 2
+    # per seed: its 1-episode source recording, then the three runs of 3 episodes in turn
+    assert AsksTheSource.ended == ([False] + [True, False, True] * 3) * 2
     assert [r.what for r in rows] == [
         "mc3d transfer, first 1 episodes",
+        "mc3d transfer, relevance guard, first 1 episodes",
         "mc3d transfer, 3-episode trials",
     ]
-    assert [m.source is not None for m in made] == [False, True, False] * 2  # each seed its own source
+    assert [m.source is not None for m in made] == [False, True, False, True] * 2  # each seed its own source
     assert all(r.ours > 0 and r.baseline > 0 for r in rows)
-    assert all(r.spread is not None and r.spread.total > 0 for r in rows) and "2 seeds" in rows[1].note
+    assert all(r.spread is not None and r.spread.total > 0 for r in rows) and "2 seeds" in rows[2].note
     # A learner that reports its planner's backups gets their row, per step, beside the first row.
     monkeypatch.setattr(AsksTheSource, "plans", True)
     rows = bench_transfer.per_step_rows(replace(bench_transfer.QUICK, per_step=True), seed=0)
-    assert [r.unit for r in rows] == ["ms/step", "backups/step"]
-    assert rows[1].ours == 2.0 and rows[1].baseline == 1.0  # the same steps: the policy ignores the source
-    assert "CPU per backup" in rows[1].note
+    assert [r.unit for r in rows] == ["ms/step", "ms/step", "backups/step"]
+    assert rows[2].ours == 2.0 and rows[2].baseline == 1.0  # the same steps: the policy ignores the source
+    assert "CPU per backup" in rows[2].note
 
 
 def test_table_says_n_a_where_a_ratio_is_undefined() -> None:

@@ -24,10 +24,11 @@ edge, 7 wrong-side steps against 6 episode ends, -17%), while a source that
 never ends scores 0 there, not below (it predicts what predicting nothing
 predicts), and one that predicts ends the target does not see is
 optimistic, which visits correct. Sources that never end are the explore
-rule's (below). The source's score is that of the part it explains worst: a source right about y and reversed in x is wrong. 1 is
-a source that predicts the target exactly there, 0 one no better than
-predicting nothing, below 0 one that is worse (a source whose actions have
-the opposite effect scores about -1). Once an action has `n_min` own
+rule's (below). The source's score is that of the part it explains
+worst: a source right about y and reversed in x is wrong. 1 is a source
+that predicts the target exactly there, 0 one no better than predicting
+nothing, below 0 one that is worse (a source whose actions have the
+opposite effect scores about -1). Once an action has `n_min` own
 instances, a source is **dropped** from a region where explained < 0
 (taken back where it rises above `readmit`), and several sources are ranked
 per region by explained (in steps of `step`; ties go to a source whose data
