@@ -43,7 +43,7 @@ from pipeline.experiments.runner import RunPlan, another_run, fingerprint
 from pipeline.experiments.settings import DEFAULT_MAPPING_EPISODES, index_settings, is_auto, transfer_guard
 from pipeline.experiments.sources import recording
 from pipeline.experiments.table import Columns, write_json, write_table
-from pipeline.transfer import IndexConfig, from_dataset, index_dataset
+from pipeline.transfer import IndexConfig, SourceSet, from_dataset, index_dataset
 
 
 @dataclass(frozen=True)
@@ -87,6 +87,9 @@ class Condition:
     for `mapping_episodes` episodes, search the mapping from them, then transfer (`auto_mapping.py`)."""
     mapping_episodes: int | None = None
     """With `mapping="auto"`: episodes alone before the search (None: 1), the trial's first episodes."""
+    more_sources: tuple[SourceRecipe, ...] = ()
+    """Further sources, transferred from together with `source` (`pipeline.transfer.SourceSet`), each
+    through its built-in mapping."""
     index: dict[str, Any] = field(default_factory=dict)
     """Source index settings (`pipeline.transfer.IndexConfig` fields, e.g. `merge`); empty: its defaults."""
 
@@ -130,6 +133,8 @@ class Condition:
             data["mapping_episodes"] = self.mapping_episodes or DEFAULT_MAPPING_EPISODES
         else:
             del data["mapping_episodes"]
+        if not self.more_sources:
+            del data["more_sources"]  # the trials from before there could be several keep their fingerprints
         return fingerprint(data)
 
 
@@ -286,7 +291,14 @@ def source_for(job: TrialJob) -> InstanceSource | None:
         return None
     mapping = cond.mapping
     assert not is_auto(mapping), "a searched mapping has no source before its search (_fresh)"
-    return index_dataset(source_dataset(job), tasks.resolve(cond.task), mapping, IndexConfig(**cond.index))
+    target = tasks.resolve(cond.task)
+    index = index_dataset(source_dataset(job), target, mapping, IndexConfig(**cond.index))
+    if not cond.more_sources:
+        return index
+    more = [
+        index_dataset(recorded(job, r), target, None, IndexConfig(**cond.index)) for r in cond.more_sources
+    ]
+    return SourceSet([index, *more])
 
 
 def source_dataset(job: TrialJob) -> Path:
@@ -294,11 +306,16 @@ def source_dataset(job: TrialJob) -> Path:
     cond = job.condition
     dataset = cond.source_dataset
     if dataset is None:
-        recipe = cond.source
-        assert recipe is not None
-        dataset = source_path(job.sources, recipe, job.seed)
-        if not (dataset / ".complete").exists():
-            record_source(recipe, job.seed, dataset)
+        assert cond.source is not None
+        dataset = recorded(job, cond.source)
+    return dataset
+
+
+def recorded(job: TrialJob, recipe: SourceRecipe) -> Path:
+    """The recipe's source dataset for the job's seed, recorded first if it is not there yet."""
+    dataset = source_path(job.sources, recipe, job.seed)
+    if not (dataset / ".complete").exists():
+        record_source(recipe, job.seed, dataset)
     return dataset
 
 
