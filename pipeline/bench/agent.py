@@ -45,6 +45,7 @@ from pipeline.bench.sarsa import sarsa_rows
 from pipeline.bench.table import BenchConfig, BenchRow, Spread, register_bench
 from pipeline.core.agent import Transition
 from pipeline.core.instances import InstanceSource
+from pipeline.tasks.spec import TaskSpec
 
 
 @dataclass(frozen=True)
@@ -167,6 +168,63 @@ def _run(case: AgentCase, cfg: BenchConfig) -> list[BenchRow]:
         cpp_note = "CPU, the mean (planning steps included); goal <= 0.5x the C++ (speed >= 2x)"
         rows.append(BenchRow("agent", f"{what} mean, {episodes} episodes", ours.mean, case.cpp_ms, "ms/step",
                              CPP, False, cpp_note, ours))  # fmt: skip
+    return rows
+
+
+PAIRS = (("cartpole", "cartpole-long"), ("acrobot-light", "acrobot"), ("mc2d-standard", "gym-mountaincar"))
+"""Task families beyond the paper's: each target timed without a source and with one from its partner."""
+PAIR_EPISODES = (2, 10)
+"""Target episodes of each `PAIRS` run: with `--quick`, without."""
+PAIR_SOURCE_EPISODES = (2, 20)
+"""Source episodes (Fitted R-MAX alone on the source task) of each `PAIRS` run: with `--quick`, without."""
+
+
+def _time_pair(target: TaskSpec, source: InstanceSource | None, episodes: int, seed: int) -> list[float]:
+    """CPU seconds of each step of Fitted R-MAX (the target's default settings) on `target`."""
+    agent = make_agent("fitted-rmax", target, seed, None, source)
+    env = tasks.make(target, seed=seed)
+    cpu: list[float] = []
+    for episode in range(episodes):
+        state, _ = env.reset(seed=seed if episode == 0 else None)
+        done = False
+        while not done:
+            c0 = time.process_time()
+            action = agent.act(state)
+            next_state, reward, term, trunc, _ = env.step(action)
+            agent.observe(Transition(state, action, float(reward), next_state, bool(term), bool(trunc)))
+            cpu.append(time.process_time() - c0)
+            state, done = next_state, bool(term or trunc)
+        agent.end_episode()
+    return cpu
+
+
+def pair_rows(cfg: BenchConfig) -> list[BenchRow]:
+    """CPU ms per step on the new task families: each target with a source from its partner task against
+    the same target without one, in this run (median, mean and total)."""
+    from pipeline.experiments.target_data import learn_alone
+    from pipeline.transfer import SourceIndex
+    from pipeline.transfer.mapping import find_mapping
+
+    episodes, source_episodes = PAIR_EPISODES[not cfg.quick], PAIR_SOURCE_EPISODES[not cfg.quick]
+    rows: list[BenchRow] = []
+    for source_task, target_task in PAIRS:
+        target, source_spec = tasks.get_spec(target_task), tasks.get_spec(source_task)
+        instances = learn_alone(source_spec, source_episodes, cfg.seed)
+        index = SourceIndex(find_mapping(source_spec, target), instances)
+        alone = _time_pair(target, None, episodes, cfg.seed)
+        transfer = _time_pair(target, index, episodes, cfg.seed)
+        ours, base = Spread.of(transfer, 1000.0), Spread.of(alone, 1000.0)
+        what, label = f"{target_task} from {source_task}", "no transfer, this run"
+        note = (
+            f"{episodes} episodes each ({len(transfer)} steps with the source, {len(alone)} without), "
+            f"source: {len(instances.state)} instances of {source_episodes} episodes; CPU time"
+        )
+        rows += [
+            BenchRow("agent", f"{what} median", ours.median, base.median, "ms/step", label, False, note,
+                     ours, base),
+            BenchRow("agent", f"{what} mean", ours.mean, base.mean, "ms/step", label, False, note,
+                     ours, base),
+        ]  # fmt: skip
     return rows
 
 
@@ -313,13 +371,14 @@ def _act_query_row(cfg: BenchConfig) -> BenchRow:
 
 @register_bench("agent")
 def bench_agent(cfg: BenchConfig) -> list[BenchRow]:
-    """Ms per step, backups per step and memory of Fitted R-MAX on mc3d and mc2d-standard; then
+    """Ms per step, backups per step and memory of Fitted R-MAX on mc3d and mc2d-standard, the discount's
+    cost, the new task families with and without a source (`pair_rows`); then
     microseconds per step of the Sarsa(lambda)/CMAC baseline (`bench_sarsa.py`)."""
     rows: list[BenchRow] = [_act_query_row(cfg)]
     for case in CASES:
         if case.in_quick or not cfg.quick:
             rows.extend(_run(case, cfg))
-    return [*rows, *discount_rows(cfg), *sarsa_rows(cfg)]
+    return [*rows, *discount_rows(cfg), *pair_rows(cfg), *sarsa_rows(cfg)]
 
 
 def quick_memory_row(cfg: BenchConfig) -> BenchRow:

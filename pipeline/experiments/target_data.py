@@ -73,7 +73,7 @@ def run_alone(
     """Run `agent` on `task` without a source for `episodes` episodes; the hook that saw every step."""
     if episodes < 1:
         raise ValueError(f"the target needs at least one episode of its own, got {episodes}")
-    env = tasks.make(task.id, seed=seed)
+    env = tasks.make(task, seed=seed)
     learner = make_agent(agent, task, seed, options)
     hook = Collect()
     try:
