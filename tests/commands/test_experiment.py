@@ -142,16 +142,17 @@ def test_a_killed_driver_leaves_no_process_behind(tmp_path: Path) -> None:
 
 
 def test_every_paper_figure_runs_a_tiny_budget(tmp_path: Path) -> None:
-    # A coarse 3^4 target grid keeps the paper's conditions (and their real 100-episode sources) cheap;
-    # `all` in one results folder records each source once and reuses Figure 3's no-transfer trials.
+    # A coarse 3^4 target grid and 2 target episodes keep the paper's conditions (and their real
+    # 100-episode sources, most of the cost) cheap; 2 trials keep the t-tests. `all` in one results
+    # folder records each source once and reuses Figure 3's no-transfer trials.
     coarse = ("--set", "grid_points=3")
-    args = ("all", "--trials", "2", "--episodes", "5", "--out", str(tmp_path), *coarse)
+    args = ("all", "--trials", "2", "--episodes", "2", "--out", str(tmp_path), *coarse)
     out = timbrel_experiment(*args, timeout=900)
     assert out.returncode == 0, out.stderr
     for name in ("fig3", "fig4a", "fig5a", "fig5b"):
         report = (tmp_path / name / "report.md").read_text()
         assert "## Claim by claim" in report and (tmp_path / name / "curves.png").exists()
-        assert len(list((tmp_path / name).rglob("trial-*.json"))) == 2 * report.count(" | 2 | 5 |")
+        assert len(list((tmp_path / name).rglob("trial-*.json"))) == 2 * report.count(" | 2 | 2 |")
 
 
 def test_only_runs_the_chosen_conditions(tmp_path: Path) -> None:

@@ -26,7 +26,6 @@ from pipeline.commands.record import RecordConfig, record
 from pipeline.store import open_dataset
 from pipeline.store.manifest import read_manifest, write_manifest
 from pipeline.store.verify import verify
-from tests.conftest import timbrel
 
 MAPPING = Path(tasks.__file__).parent.parent / "transfer" / "mappings" / "mc2d-standard_to_mc3d.toml"
 
@@ -151,15 +150,15 @@ def test_a_relative_root_works(tmp_path: Path, random3: Path, monkeypatch: pytes
 def test_learn_from_a_minari_source_equals_learn_from_the_folder(
     tmp_path: Path, root: Path, random3: Path
 ) -> None:
-    """End to end as a user runs it: export, then TIMBREL on mc3d from the Minari dataset."""
-    assert timbrel("export", random3, "--to", "minari", "--name", "tests/source-v0").returncode == 0
-    small = ("--set", "grid_points=3", "--set", "plan_every=25")
+    """The commands a user runs (in-process; the subprocess is test_timbrel_reads_no_minari_setting_itself's
+    point): export to Minari's root by its variable, then TIMBREL on mc3d from the Minari dataset."""
+    ok("export", random3, "--to", "minari", "--name", "tests/source-v0")
+    small = ("--set", "grid_points=3", "--set", "plan_every=100")
     runs = {}
     for label, source in (("minari", "minari:tests/source-v0"), ("folder", str(random3))):
         out = tmp_path / label
         args = ("learn", "--task", "mc3d", "--episodes", "1", "--source", source, "--mapping", MAPPING)
-        done = timbrel(*args, "--out", out, "--quiet", *small)
-        assert done.returncode == 0, done.stderr
+        ok(*args, "--out", out, "--quiet", *small)
         runs[label] = pq.read_table(out / "episodes.parquet").drop(["seconds"]).to_pylist()
     assert runs["minari"] == runs["folder"]
     assert runs["minari"][0]["source_rows"] > 0  # the Minari tuples filled in models
