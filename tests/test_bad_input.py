@@ -84,7 +84,7 @@ SETS = [
     (("--set", "breadth="), "breadth"),
     (("--set", "=3"), "NAME=VALUE"),
     (("--set", "no_such_field=1"), "no_such_field"),
-    (("--set", "points.x=200", "--task", "mc3d"), "GiB of memory"),
+    (("--set", "points.x=200", "--set", "points.y=200", "--task", "mc3d"), "GiB of memory"),
     (("--agent", "sarsa", "--set", "alpha=inf"), "alpha"),
     (("--agent", "sarsa", "--set", "tiles_per_dim=0"), "tiles_per_dim"),
     (("--agent", "sarsa", "--set", "n_tilings=abc"), "n_tilings"),
