@@ -43,6 +43,7 @@ def condition_from_fingerprint(fingerprint: dict[str, Any]) -> Condition:
         source_dataset=Path(fp["source_dataset"]) if fp.get("source_dataset") else None,
         mapping=_mapping(fp.get("mapping")), mapping_episodes=fp.get("mapping_episodes"),
         index=dict(fp.get("index", {})) if transfers else {},
+        more_sources=tuple(SourceRecipe(**r) for r in fp.get("more_sources", ())),
     )  # fmt: skip
     if condition.fingerprint() != fp:
         rebuilt = condition.fingerprint()

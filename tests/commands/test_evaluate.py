@@ -86,7 +86,7 @@ def table(path: Path) -> list[dict[str, Any]]:
 
 
 def test_fitted_rmax_frozen_acts_greedily_and_learns_nothing(tmp_path: Path) -> None:
-    finished_run(tmp_path / "run", "fitted-rmax", 6, {"grid_points": 6})
+    finished_run(tmp_path / "run", "fitted-rmax", 6, {"grid_points": 6, "breadth": 0.4})
     agent: Any = load_agent(tmp_path / "run" / "agent.pkl").agent
     counts, V, C = [d.n for d in agent.model.data], agent.V.copy(), agent.C.copy()
     assert sum(counts) > 0
