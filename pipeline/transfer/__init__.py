@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from pipeline.core.source_set import SourceSet
 from pipeline.tasks.spec import TaskSpec
 from pipeline.transfer.index import (
     DEFAULT_K,
@@ -15,7 +16,6 @@ from pipeline.transfer.index import (
     IndexStats,
     NoSourceDataWarning,
     SourceIndex,
-    SourceSet,
 )
 from pipeline.transfer.mapping import (
     InterTaskMapping,

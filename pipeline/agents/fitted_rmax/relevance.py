@@ -57,8 +57,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.core.instances import InstanceSource, Neighbours
+from pipeline.core.source_set import SourceSet, ends_episodes
 from pipeline.tasks.spec import TaskSpec
-from pipeline.transfer.index import SourceSet, ends_episodes
 
 MAX_REGIONS = 4096
 """At most this many regions (cells per variable ** variables)."""
