@@ -34,9 +34,9 @@ from tqdm import tqdm
 from pipeline import tasks
 from pipeline.analysis import plots
 from pipeline.analysis.measure import STEPS, Measure, measure_for
+from pipeline.checks import check_count
 from pipeline.commands import learn
 from pipeline.commands.record import RecordConfig, record
-from pipeline.core.checks import check_count
 from pipeline.core.loop import EpisodeResult
 
 PAPER_NOTE = (

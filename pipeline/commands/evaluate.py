@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pipeline.core.checks import check_count
+from pipeline.checks import check_count
 
 if TYPE_CHECKING:
     from pipeline.experiments.evaluate import Evaluation

@@ -25,7 +25,7 @@ from typing import Any
 
 from pipeline.agents import AGENTS
 from pipeline.analysis import ANALYSES
-from pipeline.core.checks import check_count, check_seconds
+from pipeline.checks import check_count, check_seconds
 from pipeline.experiments.backends import BackendConfig, Progress, run_jobs
 from pipeline.experiments.estimate import Stage, estimate, estimate_lines, plan_lines
 from pipeline.experiments.pair import PairConfig, prepare, timing_stage

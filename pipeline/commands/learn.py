@@ -46,11 +46,11 @@ from tqdm import tqdm
 
 from pipeline import tasks
 from pipeline.agents import make_agent
+from pipeline.checks import check_count, check_seconds
 from pipeline.commands import evaluate
 from pipeline.commands.rerun_hook import check_rerun_path, rerun_hooks
 from pipeline.core import files
 from pipeline.core.agent import Agent
-from pipeline.core.checks import check_count, check_seconds
 from pipeline.core.instances import InstanceSource
 from pipeline.core.loop import EpisodeResult, RunHook
 from pipeline.experiments import runner

@@ -13,8 +13,8 @@ from tqdm import tqdm
 
 from pipeline import tasks
 from pipeline.agents import make_agent
+from pipeline.checks import check_count
 from pipeline.commands.rerun_hook import check_rerun_path, rerun_hooks
-from pipeline.core.checks import check_count
 from pipeline.experiments.sources import recording
 from pipeline.store.manifest import Manifest, read_manifest
 from pipeline.store.writer import FORMATS, Mode

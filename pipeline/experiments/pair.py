@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline import tasks
-from pipeline.core.checks import check_count
+from pipeline.checks import check_count
 from pipeline.experiments.paper import NO_TRANSFER, Claim, Experiment
 from pipeline.experiments.settings import transfer_guard
 from pipeline.experiments.trials import Condition, SourceRecipe, slugify

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import pipeline
 from pipeline.agents.sarsa import SarsaAgent, SarsaConfig
@@ -30,7 +31,13 @@ def test_bench_sarsa_quick_rows() -> None:
     assert all(r.ours > 0 and r.baseline > 0 and r.unit == "us/step" for r in rows)
 
 
-def test_bench_agent_ends_with_the_sarsa_rows() -> None:
+def test_bench_agent_ends_with_the_sarsa_rows(monkeypatch: pytest.MonkeyPatch) -> None:
+    from pipeline.bench import agent
+
+    monkeypatch.setattr(agent, "CASES", agent.CASES[1:2])  # mc2d-standard mc2d: the cheapest case
+    monkeypatch.setattr(agent, "PAIRS", (("mc2d-standard", "gym-mountaincar"),))  # acrobot takes minutes
     rows = load_benches()["agent"](BenchConfig(quick=True))
     assert [r.what for r in rows[-2:]] == ["sarsa act+observe mc3d", "sarsa act+observe mc2d-standard"]
     assert any(r.what.startswith("act query") for r in rows)  # and the Fitted R-MAX rows before them
+    pair = [r for r in rows if r.what.startswith("gym-mountaincar from mc2d-standard")]
+    assert [r.what.split()[-1] for r in pair] == ["median", "mean"] and all(r.ours > 0 for r in pair)
