@@ -160,6 +160,12 @@ def test_record_verify_and_learn_with_the_baselines(task_id: str, tmp_path: Path
         )
         (row,) = pq.read_table(out / "episodes.parquet").to_pylist()
         assert 0 < row["steps"] <= tasks.get_spec(task_id).max_episode_steps
+    # the learnt policy, then the recording of the dataset, in the view for a task of any family
+    assert main(["evaluate", str(tmp_path / "sarsa"), "--episodes", "1"]) == 0
+    assert (tmp_path / "sarsa" / "evaluate-seed-0" / "episodes.parquet").exists()
+    rrd = tmp_path / "data.rrd"
+    assert main(["replay", str(data), "--out", str(rrd), quiet]) == 0
+    assert main(["replay", str(rrd), "--summary"]) == 0
 
 
 def test_fitted_rmax_learns_gym_mountaincar_from_the_papers_task(tmp_path: Path) -> None:
