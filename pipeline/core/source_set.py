@@ -13,7 +13,7 @@ import numpy as np
 from pipeline.core.instances import Neighbours
 
 DEFAULT_K = 20
-"""The paper's limit of source instances per (x, a) (Section 5), as `transfer.index.DEFAULT_K`."""
+"""The paper's limit of source instances per (x, a) (Section 5); the source index's default too."""
 
 
 def ends_episodes(source: object) -> bool:

@@ -32,13 +32,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from pipeline.core.instances import Neighbours
-from pipeline.core.source_set import empty_neighbours
+from pipeline.core.source_set import DEFAULT_K, empty_neighbours
 from pipeline.tasks.spec import TaskSpec
 from pipeline.transfer.mapping import InterTaskMapping, StateAlternative
 from pipeline.transfer.source import SourceInstances
-
-DEFAULT_K = 20  # as core.source_set.DEFAULT_K
-"""The paper's limit of source instances per (x, a) (Section 5)."""
 
 
 class NoSourceDataWarning(UserWarning):
